@@ -1,0 +1,69 @@
+"""The ``flexmpc`` command line: parses, loads configuration, calls the library; no logic.
+
+Each command lives in its own module under :mod:`flexmpc.cli` with a ``register(app)`` function;
+:data:`COMMAND_MODULES` lists them.  Bad usage or input exits with status 2, a failed run with 1.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from flexmpc.errors import InputError
+
+__all__ = ["app", "main"]
+
+COMMAND_MODULES = (
+    "simulate",
+    "demo",
+)
+
+app = typer.Typer(
+    name="flexmpc",
+    help=(
+        "Neural-network-based adaptive MPC for flexure-based roll-to-roll contact printing "
+        "(after Yan & Du, IEEE/ASME Trans. Mechatronics, 2022)."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"flexmpc.cli.{_name}").register(app)
+
+
+def fail_input(message: str) -> None:
+    """Print ``message`` as a usage error and exit with status 2."""
+    typer.echo(f"flexmpc: error: {message}", err=True)
+    raise SystemExit(2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``flexmpc`` console script."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except InputError as exc:
+        typer.echo(f"flexmpc: error: {exc}", err=True)
+        return 2
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    except KeyboardInterrupt:
+        typer.echo("flexmpc: interrupted", err=True)
+        return 130
+    except Exception as exc:  # click usage errors carry exit code 2
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            return exc.exit_code
+        if isinstance(exc, click.exceptions.Abort):
+            return 1
+        raise
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,5 @@
+import sys
+
+from flexmpc.cli import main
+
+sys.exit(main())

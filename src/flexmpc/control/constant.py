@@ -1,0 +1,38 @@
+"""The open-loop "controller": a constant command."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexmpc.control.protocol import ControllerInfo
+from flexmpc.errors import InputError
+
+__all__ = ["ConstantController"]
+
+
+class ConstantController:
+    """Holds a fixed command; the open-loop case of the closed-loop machinery.
+
+    Parameters
+    ----------
+    u_V : array_like, shape (2,)
+        Command (inner, outer), V.
+    """
+
+    preview_steps = 1
+
+    def __init__(self, u_V) -> None:
+        u = np.asarray(u_V, dtype=float)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise InputError(f"u_V must be two finite voltages (inner, outer), got {u_V!r}")
+        self.u_V = u
+        self.last_info = ControllerInfo()
+
+    def reset(self, y_past: np.ndarray, u_past: np.ndarray) -> None:
+        self.last_info = ControllerInfo()
+
+    def step(self, y_measured: np.ndarray, reference_future: np.ndarray) -> np.ndarray:
+        y = np.asarray(y_measured, dtype=float)
+        if y.shape != (2,):
+            raise InputError(f"y_measured must have shape (2,), got {y.shape}")
+        return self.u_V.copy()

@@ -1,0 +1,72 @@
+"""The ``Controller`` protocol and the diagnostics record every controller fills each step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Controller", "ControllerInfo", "STATUS_OK"]
+
+STATUS_OK = "ok"
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """Diagnostics of one controller step.
+
+    Attributes
+    ----------
+    cost : float
+        Cost reached by the optimiser (nan where there is none, e.g. PID).
+    iterations : int
+        Optimiser iterations used.
+    prediction_N : ndarray, shape (2,)
+        The model's one-step prediction of the next measurement, N (nan if no model).
+    output_bias : ndarray, shape (2,)
+        The output-layer bias ``b2`` in use (scaled units), or zeros.
+    solve_time_s : float
+        Wall time of the step, s.
+    status : str
+        ``"ok"`` or a short reason (``"max_iter"``, ``"nonfinite"``, ...).
+    extra : dict
+        Variant-specific figures (e.g. the terminal-constraint residual).
+    """
+
+    cost: float = float("nan")
+    iterations: int = 0
+    prediction_N: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    output_bias: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    solve_time_s: float = 0.0
+    status: str = STATUS_OK
+    extra: dict = field(default_factory=dict)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A two-input, two-output force controller.
+
+    Timing convention (``docs/control.md``): ``step(y(k), r)`` returns ``u(k)``, applied by the plant
+    over the period ``[k, k+1)``; the next measurement ``y(k+1)`` is the load cells' mean over it.
+
+    Attributes
+    ----------
+    preview_steps : int
+        How many future reference samples ``step`` wants (the MPC's P; 1 for PID).
+    last_info : ControllerInfo
+        Diagnostics of the last step.
+    """
+
+    preview_steps: int
+    last_info: ControllerInfo
+
+    def reset(self, y_past: np.ndarray, u_past: np.ndarray) -> None:
+        """Start from past measurements (shape (h, 2), N) and commands (shape (h, 2), V), oldest
+        first, most recent last."""
+        ...
+
+    def step(self, y_measured: np.ndarray, reference_future: np.ndarray) -> np.ndarray:
+        """One control period: measurement (2,) N and reference preview (preview_steps, 2) N to
+        the command (2,) V."""
+        ...

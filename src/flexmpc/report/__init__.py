@@ -1,0 +1,1 @@
+"""Plots and the report (Markdown + HTML); takes results only, never simulates."""

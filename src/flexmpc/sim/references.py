@@ -1,0 +1,193 @@
+"""Reference force profiles (both ends), sampled at any times, with preview over a horizon."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flexmpc.errors import InputError
+
+__all__ = [
+    "Reference",
+    "ConstantReference",
+    "StepReference",
+    "RampReference",
+    "SineReference",
+    "ProfileReference",
+    "make_reference",
+    "REFERENCE_NAMES",
+]
+
+REFERENCE_NAMES = ("step", "ramp", "sine", "constant")
+
+
+class Reference:
+    """A force reference for the two ends.
+
+    Subclasses implement :meth:`values_N`; ``duration_s`` is the profile's natural length.
+    """
+
+    duration_s: float = 10.0
+
+    def values_N(self, t_s: np.ndarray) -> np.ndarray:
+        """Reference at times ``t_s`` (shape (n,), s) as shape (n, 2), N."""
+        raise NotImplementedError
+
+    def preview(self, t_s: float, steps: int, period_s: float) -> np.ndarray:
+        """The ``steps`` future samples ``r(t+T), ..., r(t+steps*T)``, shape (steps, 2), N."""
+        return self.values_N(t_s + period_s * np.arange(1, steps + 1))
+
+
+def _pair(value, name: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (2,)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0.0) or np.any(arr > 100.0):
+        raise InputError(f"{name} must be a force in [0, 100] N per end, got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class ConstantReference(Reference):
+    """Hold ``level_N`` (scalar or per end) for ``duration_s``."""
+
+    level_N: float | tuple[float, float] = 12.0
+    duration_s: float = 20.0
+
+    def values_N(self, t_s):
+        lv = _pair(self.level_N, "level_N")
+        return np.tile(lv, (np.size(t_s), 1))
+
+
+@dataclass(frozen=True)
+class StepReference(Reference):
+    """Piecewise-constant levels, each held ``hold_s`` (the paper's step test, Fig. 9).
+
+    ``levels_N`` has shape (n,) (both ends alike) or (n, 2) (per end).
+    """
+
+    levels_N: tuple = (12.0, 14.0, 11.0, 13.0, 12.0)
+    hold_s: float = 2.0
+
+    @property
+    def duration_s(self) -> float:  # type: ignore[override]
+        return self.hold_s * len(self.levels_N)
+
+    def values_N(self, t_s):
+        lv = np.asarray(self.levels_N, dtype=float)
+        lv = np.column_stack([lv, lv]) if lv.ndim == 1 else lv
+        idx = np.clip((np.asarray(t_s, dtype=float) // self.hold_s).astype(int), 0, len(lv) - 1)
+        return lv[idx]
+
+
+@dataclass(frozen=True)
+class RampReference(Reference):
+    """Hold ``low_N``, ramp to ``high_N`` over ``ramp_s``, hold, ramp back (Fig. 10)."""
+
+    low_N: float = 11.0
+    high_N: float = 14.0
+    hold_s: float = 1.5
+    ramp_s: float = 3.0
+
+    @property
+    def duration_s(self) -> float:  # type: ignore[override]
+        return 3 * self.hold_s + 2 * self.ramp_s
+
+    def values_N(self, t_s):
+        t = np.asarray(t_s, dtype=float)
+        h, r = self.hold_s, self.ramp_s
+        knots_t = [0.0, h, h + r, 2 * h + r, 2 * h + 2 * r, 3 * h + 2 * r]
+        knots_v = [self.low_N, self.low_N, self.high_N, self.high_N, self.low_N, self.low_N]
+        v = np.interp(t, knots_t, knots_v)
+        return np.column_stack([v, v])
+
+
+@dataclass(frozen=True)
+class SineReference(Reference):
+    """``mean_N + amplitude_N sin(2 pi f t)`` at both ends (Fig. 11)."""
+
+    mean_N: float = 12.5
+    amplitude_N: float = 1.5
+    frequency_Hz: float = 0.2
+    duration_s: float = 10.0
+
+    def values_N(self, t_s):
+        t = np.asarray(t_s, dtype=float)
+        v = self.mean_N + self.amplitude_N * np.sin(2 * np.pi * self.frequency_Hz * t)
+        return np.column_stack([v, v])
+
+
+class ProfileReference(Reference):
+    """A user's profile: rows of (time_s, ref_inner_N, ref_outer_N), each held to the next row.
+
+    Parameters
+    ----------
+    time_s : ndarray, shape (n,)
+        Strictly increasing, starting at 0 or later.
+    values_N : ndarray, shape (n, 2)
+    """
+
+    def __init__(self, time_s: np.ndarray, values_N: np.ndarray) -> None:
+        t = np.asarray(time_s, dtype=float)
+        v = np.asarray(values_N, dtype=float)
+        if t.ndim != 1 or v.shape != (t.size, 2) or t.size < 1:
+            raise InputError("a reference profile needs rows of time_s, ref_inner_N, ref_outer_N")
+        for name, arr in (("time_s", t), ("ref_inner_N", v[:, 0]), ("ref_outer_N", v[:, 1])):
+            bad = np.where(~np.isfinite(arr))[0]
+            if bad.size:
+                raise InputError(f"reference profile: row {bad[0] + 1}, column {name!r} is not finite")
+        dec = np.where(np.diff(t) <= 0)[0]
+        if dec.size:
+            raise InputError(
+                f"reference profile: row {dec[0] + 2}, column 'time_s' ({t[dec[0] + 1]}) is not "
+                "after the row before it"
+            )
+        self._t, self._v = t, v
+        self.duration_s = float(t[-1] + (t[-1] - t[-2] if t.size > 1 else 1.0))
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> ProfileReference:
+        """Read a CSV with columns ``time_s``, ``ref_inner_N``, ``ref_outer_N``."""
+        import pandas as pd
+
+        path = Path(path)
+        if not path.exists():
+            raise InputError(f"reference file {str(path)!r} does not exist")
+        try:
+            df = pd.read_csv(path)
+        except Exception as exc:  # noqa: BLE001 - any parse failure is the user's file
+            raise InputError(f"reference file {str(path)!r} is not a readable CSV: {exc}") from None
+        for col in ("time_s", "ref_inner_N", "ref_outer_N"):
+            if col not in df.columns:
+                raise InputError(
+                    f"reference file {str(path)!r} has no column {col!r} "
+                    "(needs time_s, ref_inner_N, ref_outer_N)"
+                )
+        try:
+            t = df["time_s"].to_numpy(dtype=float)
+            v = df[["ref_inner_N", "ref_outer_N"]].to_numpy(dtype=float)
+        except ValueError:
+            raise InputError(f"reference file {str(path)!r} holds non-numeric values") from None
+        return cls(t, v)
+
+    def values_N(self, t_s):
+        t = np.asarray(t_s, dtype=float)
+        idx = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, self._t.size - 1)
+        return self._v[idx]
+
+
+def make_reference(name: str, *, level_N: float = 12.0) -> Reference:
+    """The named reference (``step``, ``ramp``, ``sine``, ``constant``) or a CSV profile path."""
+    if name == "step":
+        return StepReference()
+    if name == "ramp":
+        return RampReference()
+    if name == "sine":
+        return SineReference()
+    if name == "constant":
+        return ConstantReference(level_N=level_N)
+    if name.lower().endswith(".csv"):
+        return ProfileReference.from_csv(name)
+    raise InputError(
+        f"--reference {name!r} is not one of {', '.join(REFERENCE_NAMES)} or a .csv profile"
+    )
