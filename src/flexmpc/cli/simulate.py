@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -24,10 +24,10 @@ def register(app: typer.Typer) -> None:
     def simulate(
         controller: Annotated[str, typer.Option(help="controller name, e.g. constant")] = "constant",
         u_v: Annotated[
-            Optional[tuple[float, float]],
+            tuple[float, float] | None,
             typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)"),
         ] = None,
-        plant: Annotated[Optional[Path], typer.Option(help="plant parameters, TOML [plant]")] = None,
+        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
         reference: Annotated[
             str, typer.Option(help="step, ramp, sine, constant or a CSV profile")
         ] = "constant",
@@ -35,11 +35,11 @@ def register(app: typer.Typer) -> None:
             float, typer.Option("--level-N", help="force of --reference constant, N")
         ] = 12.0,
         duration_s: Annotated[
-            Optional[float], typer.Option("--duration-s", help="simulated time, s")
+            float | None, typer.Option("--duration-s", help="simulated time, s")
         ] = None,
         seed: Annotated[int, typer.Option(help="seed of the twin's noise and runout")] = 0,
-        json_out: Annotated[Optional[Path], typer.Option("--json", help="metrics JSON")] = None,
-        log: Annotated[Optional[Path], typer.Option(help="trace, .parquet or .csv")] = None,
+        json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
+        log: Annotated[Path | None, typer.Option(help="trace, .parquet or .csv")] = None,
     ) -> None:
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_output_path, make_twin

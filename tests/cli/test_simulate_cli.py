@@ -1,0 +1,59 @@
+"""``flexmpc simulate`` open loop and its refusals (exit status 2, nothing written)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+
+from flexmpc.cli import main
+
+
+def test_constant_open_loop_writes_json_and_parquet(tmp_path):
+    js, log = tmp_path / "out.json", tmp_path / "out.parquet"
+    rc = main(
+        ["simulate", "--controller", "constant", "--u-V", "4.75", "1.0", "--duration-s", "5",
+         "--json", str(js), "--log", str(log)]
+    )
+    assert rc == 0
+    summary = json.loads(js.read_text())
+    for k in range(2):
+        assert 12.0 < summary["mean_force_N"][k] < 14.0
+        assert 0.0 < summary["peak_to_peak_force_N"][k] < 1.0
+    frame = pd.read_parquet(log)
+    assert list(frame.columns[:5]) == [
+        "time_s", "u_inner_V", "u_outer_V", "force_inner_N", "force_outer_N"
+    ]
+    assert len(frame) == 500
+    assert (frame["u_inner_V"] == 4.75).all()
+
+
+def test_bad_plant_file_exits_2_naming_the_key(tmp_path, capsys):
+    bad = tmp_path / "p.toml"
+    bad.write_text("[plant]\nflexure_stiffness_N_per_mm = -3\n")
+    js = tmp_path / "out.json"
+    rc = main(["simulate", "--plant", str(bad), "--u-V", "4.75", "1.0", "--json", str(js)])
+    assert rc == 2
+    assert "flexure_stiffness_N_per_mm" in capsys.readouterr().err
+    assert not js.exists()
+
+
+def test_missing_voltage_and_bad_duration_exit_2(tmp_path, capsys):
+    assert main(["simulate", "--controller", "constant"]) == 2
+    assert "--u-V" in capsys.readouterr().err
+    assert main(["simulate", "--u-V", "4", "1", "--duration-s", "-1"]) == 2
+    assert main(["simulate", "--u-V", "4", "1", "--json", str(tmp_path / "x.txt")]) == 2
+
+
+def test_console_script_help_and_usage_error():
+    proc = subprocess.run(
+        [sys.executable, "-m", "flexmpc.cli", "simulate", "--help"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and "--u-V" in proc.stdout
+    proc = subprocess.run(
+        [sys.executable, "-m", "flexmpc.cli", "simulate", "--no-such-option"],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 2
