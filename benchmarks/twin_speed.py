@@ -12,8 +12,6 @@ import json
 import platform
 import time
 
-import numpy as np
-
 from flexmpc.ident.excitation import pulse_train
 from flexmpc.plant import FlexurePrinterTwin
 
