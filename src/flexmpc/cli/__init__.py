@@ -18,6 +18,8 @@ __all__ = ["app", "main"]
 COMMAND_MODULES = (
     "simulate",
     "demo",
+    "identify",
+    "compare",
 )
 
 app = typer.Typer(

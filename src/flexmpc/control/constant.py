@@ -33,6 +33,13 @@ class ConstantController:
 
     def step(self, y_measured: np.ndarray, reference_future: np.ndarray) -> np.ndarray:
         y = np.asarray(y_measured, dtype=float)
-        if y.shape != (2,):
-            raise InputError(f"y_measured must have shape (2,), got {y.shape}")
+        if y.shape != (2,) or not np.all(np.isfinite(y)):
+            raise InputError(
+                f"y_measured must be two finite forces (inner, outer) in N, got {y_measured!r}"
+            )
+        r = np.asarray(reference_future, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < 1 or not np.all(np.isfinite(r)):
+            raise InputError(
+                f"reference_future must be finite rows of (inner, outer) N, got shape {r.shape}"
+            )
         return self.u_V.copy()

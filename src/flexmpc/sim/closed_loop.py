@@ -88,6 +88,7 @@ def simulate_closed_loop(
     seed: int | None = None,
     history: int = 4,
     progress: bool = False,
+    settle_s: float = 0.0,
 ) -> SimResult:
     """Run ``controller`` against ``plant`` following ``reference``.
 
@@ -109,6 +110,10 @@ def simulate_closed_loop(
         Rows of past data given to ``controller.reset``.
     progress : bool
         Show a progress bar.
+    settle_s : float
+        Before the record starts, run the closed loop this long on the reference's initial value
+        (the machine brought into contact at the set point before printing), unrecorded; 0 (the
+        default) starts the record at the plant's initial equilibrium.
 
     Returns
     -------
@@ -118,11 +123,17 @@ def simulate_closed_loop(
     duration = reference.duration_s if duration_s is None else float(duration_s)
     if not np.isfinite(duration) or duration <= 0:
         raise InputError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
+    if not (np.isfinite(settle_s) and settle_s >= 0):
+        raise InputError(f"settle_s must be a non-negative number of seconds, got {settle_s!r}")
     n = int(round(duration / dt))
     y = np.asarray(plant.reset(seed=seed), dtype=float)
     u0 = np.asarray(getattr(plant, "initial_command_V", np.mean(plant.input_limits_V, axis=1)))
     controller.reset(np.tile(y, (history, 1)), np.tile(u0, (history, 1)))
     preview = max(1, int(getattr(controller, "preview_steps", 1)))
+    if settle_s > 0:
+        r_hold = np.tile(reference.values_N(np.zeros(1))[0], (preview, 1))
+        for _ in range(int(round(settle_s / dt))):
+            y = np.asarray(plant.step(np.asarray(controller.step(y, r_hold), dtype=float)))
     t = np.arange(n) * dt
     ys = np.empty((n, 2))
     us = np.empty((n, 2))

@@ -1,0 +1,74 @@
+"""``flexmpc compare``: every controller on step, ramp and sine (the paper's Table IV)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = """Run every controller on the step, ramp and sine references on the twin and write
+Table IV (RMSE per controller and reference) as JSON.
+
+Examples:
+
+  flexmpc compare --model m.npz --json table4.json
+
+  flexmpc compare --model m.npz --plant stiff.toml --json table4.json --figure figs9_11.png
+
+  flexmpc compare --model m.npz --controllers pid,adaptive --json t.json
+"""
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("compare", help=HELP)
+    def compare(
+        model: Annotated[Path, typer.Option(help="identified model, .npz")],
+        json_out: Annotated[Path, typer.Option("--json", help="Table IV JSON to write")],
+        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
+        controllers: Annotated[
+            str | None, typer.Option(help="comma-separated names (default: all of Table IV)")
+        ] = None,
+        seed: Annotated[int, typer.Option(help="seed of every twin")] = 0,
+        settle_s: Annotated[
+            float, typer.Option("--settle-s", help="unrecorded settling before each run, s")
+        ] = 1.0,
+        figure: Annotated[
+            Path | None, typer.Option(help="PNG like Figs. 9-11 (adaptive vs standard)")
+        ] = None,
+    ) -> None:
+        from flexmpc._io import write_json
+        from flexmpc.cli._common import check_output_path, load_plant_params
+        from flexmpc.cli.simulate import load_model
+        from flexmpc.control.registry import CONTROLLER_NAMES, TABLE4_CONTROLLERS
+        from flexmpc.sim.compare import compare_controllers, format_table4
+
+        check_output_path(json_out, "--json", (".json",))
+        check_output_path(figure, "--figure", (".png",))
+        if not settle_s >= 0:
+            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
+        names = TABLE4_CONTROLLERS
+        if controllers is not None:
+            names = tuple(n.strip() for n in controllers.split(",") if n.strip())
+            bad = [n for n in names if n not in CONTROLLER_NAMES or n == "constant"]
+            if bad or not names:
+                raise InputError(
+                    f"--controllers {controllers!r}: {', '.join(bad) or 'empty'} not among "
+                    f"{', '.join(n for n in CONTROLLER_NAMES if n != 'constant')}"
+                )
+        params = load_plant_params(plant)
+        net = load_model(model)
+
+        def on_run(name: str, ref: str, summ: dict) -> None:
+            typer.echo(f"  {name:18s} {ref:5s} RMSE {summ['rmse_mean_N']:.4f} N", err=True)
+
+        comp = compare_controllers(net, params=params, controllers=names, seed=seed,
+                                   settle_s=settle_s, on_run=on_run)
+        write_json(json_out, comp.to_json())
+        if figure is not None:
+            from flexmpc.report.tracking import plot_tracking
+
+            plot_tracking(comp.results, figure)
+        typer.echo(format_table4(comp.table4))

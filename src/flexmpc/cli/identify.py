@@ -1,0 +1,121 @@
+"""``flexmpc identify``: pulse-train identification of the NARX network on the twin or a log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = """Identify the NARX network (paper Section III-B): pulse-train excitation on the twin (or
+a user's CSV/Parquet log), 80/20 chronological split, Levenberg-Marquardt fit, test RMSE.
+
+Examples:
+
+  flexmpc identify --samples 50000 --seed 0 --out m.npz --json id.json
+
+  flexmpc identify --plant my_plant.toml --out m.npz --compare --json id.json --figure fig7.png
+
+  flexmpc identify --data log.parquet --out m.npz --training multi_step
+"""
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("identify", help=HELP)
+    def identify(
+        out: Annotated[Path, typer.Option(help="model file to write, .npz")],
+        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
+        samples: Annotated[int, typer.Option(help="pulse-train samples (paper: 50000)")] = 50_000,
+        seed: Annotated[int, typer.Option(help="seed of excitation, twin and weights")] = 0,
+        data: Annotated[
+            Path | None, typer.Option(help="fit to this log (.parquet or .csv) instead")
+        ] = None,
+        json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
+        compare: Annotated[
+            bool, typer.Option(help="also fit ARX, GP, GMR and MSVR and fill table1")
+        ] = False,
+        training: Annotated[
+            str, typer.Option(help="one_step (paper) or multi_step (horizon error)")
+        ] = "one_step",
+        horizon_steps: Annotated[
+            int, typer.Option(help="horizon of multi_step training and the multi-step RMSE")
+        ] = 7,
+        hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)")] = 7,
+        restarts: Annotated[int, typer.Option(help="seeded LM restarts")] = 3,
+        max_iter: Annotated[int, typer.Option(help="LM iterations per restart")] = 150,
+        test_fraction: Annotated[float, typer.Option(help="final fraction for testing")] = 0.2,
+        figure: Annotated[
+            Path | None, typer.Option(help="PNG like the paper's Fig. 7")
+        ] = None,
+        save_data: Annotated[
+            Path | None, typer.Option(help="write the record, .parquet or .csv")
+        ] = None,
+        progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
+    ) -> None:
+        import dataclasses
+
+        from flexmpc._io import write_json
+        from flexmpc.cli._common import check_output_path, load_plant_params
+        from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
+        from flexmpc.ident.identify import excitation_data
+        from flexmpc.plant import FlexurePrinterTwin
+
+        check_output_path(out, "--out", (".npz",))
+        check_output_path(json_out, "--json", (".json",))
+        check_output_path(figure, "--figure", (".png",))
+        check_output_path(save_data, "--save-data", (".parquet", ".csv"))
+        if data is not None and plant is not None:
+            raise InputError("give --data or --plant, not both")
+        try:
+            config = NarxConfig(hidden=hidden, restarts=restarts, max_iter=max_iter, seed=seed,
+                                training=training, horizon_steps=horizon_steps)
+        except InputError as exc:  # "max_iter must be ..." -> "--max-iter must be ..."
+            msg = str(exc)
+            name = msg.split(" ", 1)[0]
+            raise InputError(f"--{name.replace('_', '-')}{msg[len(name):]}") from None
+        if data is not None:
+            record = read_dataset(data)
+        else:
+            if samples < 200:
+                raise InputError(f"--samples must be at least 200, got {samples}")
+            twin = FlexurePrinterTwin(load_plant_params(plant), seed=seed)
+            record = excitation_data(twin, n_samples=samples, seed=seed)
+        if save_data is not None:
+            write_dataset(record, save_data)
+        res = identify_on_data(record, config=config, test_fraction=test_fraction,
+                               progress=progress)
+        summary = dict(res.metrics)
+        summary["config"] = dataclasses.asdict(config)
+        summary["model_file"] = str(out)
+        if compare:
+            from flexmpc.ident.comparison import compare_models
+
+            summary["table1"] = compare_models(res, seed=seed)
+            res.model.metadata_["metrics"] = {**res.model.metadata_["metrics"],
+                                              "table1": summary["table1"]}
+        res.model.save(out)
+        if figure is not None:
+            from flexmpc.report.figures_ident import plot_identification
+
+            plot_identification(res.test.time_s, res.test.y, res.model.predict(res.test.u,
+                                res.test.y), figure, lag=res.model.max_lag)
+            summary["figure"] = str(figure)
+        if json_out is not None:
+            from flexmpc.ident.model_io import to_jsonable
+
+            write_json(json_out, to_jsonable(summary))
+        one = summary["one_step_rmse_N"]
+        typer.echo(
+            f"one-step test RMSE {one['mean']:.4f} N (inner {one['per_output'][0]:.4f}, outer "
+            f"{one['per_output'][1]:.4f}); {config.horizon_steps}-step "
+            f"{summary['multi_step_rmse_N']['mean']:.4f} N; free run "
+            f"{summary['free_run_rmse_N']['mean']:.4f} N; fit {summary['fit_time_s']:.1f} s "
+            f"-> {out}"
+        )
+        for row in summary.get("table1", []):
+            typer.echo(
+                f"  {row['model']:<8} RMSE {row['rmse_N']:.4f} N  fit {row['fit_time_s']:.2f} s  "
+                f"predict {row['predict_time_s']:.4f} s"
+            )

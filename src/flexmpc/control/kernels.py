@@ -1,0 +1,647 @@
+"""Compiled NN-MPC kernels (numba, ``cache=True``): rollout, cost, gradient, Jacobian, solvers.
+
+Every function works in place on preallocated arrays (see :class:`Workspace`) and allocates
+nothing per call.  :mod:`flexmpc.control.kernels_ref` holds a plain-numpy reference of each; the
+tests hold the two equal.
+
+Conventions (all arrays C-contiguous float64, scaled units):
+
+* ``y_hist`` (n_y, 2): past outputs, most recent first: ``y(k), y(k-1), ...``.
+* ``u_hist`` (n_u, 2): past inputs, most recent first: ``u(k-1), u(k-2), ...``.
+* ``u_fix`` (max(n_fix, 1), 2): inputs ``u(k), ..., u(k+n_fix-1)`` already decided (``n_fix`` is
+  the computational delay in periods, 0 or 1).
+* ``U`` (M, 2): decision ``u(k+n_fix), ..., u(k+n_fix+M-1)``; later inputs hold ``U[M-1]``.
+* ``target``, ``weight`` (H, 2): the cost is
+  ``sum_j sum_c weight[j, c] (target[j, c] - y(k+1+j)_c)^2 + lam sum_m ||U[m] - U[m-1]||^2``
+  with ``U[-1] = u_prev`` (the input before ``U[0]``).  Plain MPC: ``H = P``, ``weight = 1``,
+  ``target = r``.  The augmented Lagrangian of a terminal equality constraint appends rows with
+  ``weight = rho / 2`` and ``target = r + mu / rho``.
+* Feature of step ``j``: ``[y lags 1..n_y, u lags 1..n_u]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "Workspace",
+    "rollout",
+    "cost_grad",
+    "jacobian",
+    "solve_gd",
+    "solve_gn",
+    "solve_gd_al",
+    "solve_minmax_gd",
+    "online_weight_step",
+    "disturbance_update",
+]
+
+
+class Workspace:
+    """Preallocated arrays of one controller's kernels.
+
+    Parameters
+    ----------
+    hidden : int
+    n_y, n_u : int
+    horizon : int
+        Prediction steps ``H`` (P, or P + N_c with a terminal constraint).
+    control_horizon : int
+        ``M``.
+    """
+
+    def __init__(self, hidden: int, n_y: int, n_u: int, horizon: int, control_horizon: int):
+        n_in = 2 * (n_y + n_u)
+        h, m = int(horizon), int(control_horizon)
+        self.x = np.zeros((h, n_in))
+        self.hid = np.zeros((h, hidden))
+        self.gy = np.zeros((h, 2))
+        self.ypred = np.zeros((h, 2))
+        self.grad = np.zeros((m, 2))
+        self.grad_best = np.zeros((m, 2))
+        self.sens = np.zeros((h, 2, 2 * m))
+        self.dx = np.zeros((n_in, 2 * m))
+        self.a = np.zeros((hidden, 2 * m))
+        self.jtj = np.zeros((2 * m, 2 * m))
+        self.jtj_d = np.zeros((2 * m, 2 * m))
+        self.jtr = np.zeros(2 * m)
+        self.step = np.zeros(2 * m)
+        self.trial = np.zeros((m, 2))
+        self.lagr = np.zeros((h, 2))
+        self.target_al = np.zeros((h, 2))
+        self.weight_al = np.zeros((h, 2))
+
+
+@nb.njit(cache=True, inline="always")
+def _tanh(x):
+    """``tanh(x)`` to a few ulp, inlined: a rational function (Cephes) below 0.625, else
+    ``1 - 2 / (exp(2|x|) + 1)``.  About twice as fast as the C library's ``tanh``; the exported
+    C step (:mod:`flexmpc.codegen`) uses the same arithmetic."""
+    a = abs(x)
+    if a < 0.625:
+        z = x * x
+        p = (-9.64399179425052238628e-1 * z - 9.92877231001918586564e1) * z \
+            - 1.61468768441708447952e3
+        q = ((z + 1.12811678491632931402e2) * z + 2.23548839060100448583e3) * z \
+            + 4.84406305325125486048e3
+        return x + x * z * p / q
+    if a > 22.0:
+        r = 1.0
+    else:
+        r = 1.0 - 2.0 / (math.exp(2.0 * a) + 1.0)
+    return r if x > 0 else -r
+
+
+@nb.njit(cache=True, inline="always")
+def _u_at(i, u_hist, u_fix, n_fix, U):
+    """Row index source for input time ``k+i``: returns (array id, row)."""
+    if i < 0:
+        return 0, -i - 1
+    if i < n_fix:
+        return 1, i
+    m = i - n_fix
+    if m > U.shape[0] - 1:
+        m = U.shape[0] - 1
+    return 2, m
+
+
+@nb.njit(cache=True)
+def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
+    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` and hidden ``hid``."""
+    n_y = y_hist.shape[0]
+    n_u = u_hist.shape[0]
+    hn = w1.shape[0]
+    n_in = w1.shape[1]
+    horizon = ypred.shape[0]
+    for j in range(horizon):
+        # y lags: y(k+1+j-l), l = 1..n_y; index into ypred is j-l, into y_hist l-j-1
+        for lag in range(1, n_y + 1):
+            idx = j - lag
+            for c in range(2):
+                x[j, 2 * (lag - 1) + c] = ypred[idx, c] if idx >= 0 else y_hist[-idx - 1, c]
+        for lag in range(1, n_u + 1):
+            which, row = _u_at(j + 1 - lag, u_hist, u_fix, n_fix, U)
+            for c in range(2):
+                if which == 0:
+                    v = u_hist[row, c]
+                elif which == 1:
+                    v = u_fix[row, c]
+                else:
+                    v = U[row, c]
+                x[j, 2 * (n_y + lag - 1) + c] = v
+        for h in range(hn):
+            s = b1[h]
+            for i in range(n_in):
+                s += w1[h, i] * x[j, i]
+            hid[j, h] = _tanh(s)
+        for c in range(2):
+            s = b2[c]
+            for h in range(hn):
+                s += w2[c, h] * hid[j, h]
+            ypred[j, c] = s
+
+
+@nb.njit(cache=True)
+def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
+              grad, x, hid, gy, ypred):
+    """Cost (4) of ``U`` and its gradient by backpropagation through the rollout.
+
+    Returns the cost; ``grad`` (M, 2) receives dJ/dU, ``ypred`` (H, 2) the predictions.
+    """
+    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    n_y = y_hist.shape[0]
+    n_u = u_hist.shape[0]
+    hn = w1.shape[0]
+    n_in = w1.shape[1]
+    horizon = ypred.shape[0]
+    m_h = U.shape[0]
+    cost = 0.0
+    for j in range(horizon):
+        for c in range(2):
+            e = target[j, c] - ypred[j, c]
+            cost += weight[j, c] * e * e
+            gy[j, c] = -2.0 * weight[j, c] * e
+    for m in range(m_h):
+        for c in range(2):
+            prev = u_prev[c] if m == 0 else U[m - 1, c]
+            d = U[m, c] - prev
+            cost += lam * d * d
+            grad[m, c] = 2.0 * lam * d
+            if m > 0:
+                grad[m - 1, c] -= 2.0 * lam * d
+    for j in range(horizon - 1, -1, -1):
+        for h in range(hn):
+            s = w2[0, h] * gy[j, 0] + w2[1, h] * gy[j, 1]
+            d = s * (1.0 - hid[j, h] * hid[j, h])
+            for lag in range(1, n_y + 1):
+                idx = j - lag
+                if idx >= 0:
+                    for c in range(2):
+                        gy[idx, c] += w1[h, 2 * (lag - 1) + c] * d
+            for lag in range(1, n_u + 1):
+                i = j + 1 - lag
+                if i >= n_fix:
+                    m = i - n_fix
+                    if m > m_h - 1:
+                        m = m_h - 1
+                    for c in range(2):
+                        grad[m, c] += w1[h, 2 * (n_y + lag - 1) + c] * d
+    _ = n_in
+    return cost
+
+
+@nb.njit(cache=True)
+def jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred, sens, dx, a):
+    """Forward-mode sensitivities ``sens[j] = d y(k+1+j) / d vec(U)``, shape (H, 2, 2M).
+
+    ``vec(U)`` is row-major: column ``2 m + c`` is ``U[m, c]``.  Also fills ``ypred``.
+    """
+    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    n_y = y_hist.shape[0]
+    n_u = u_hist.shape[0]
+    hn = w1.shape[0]
+    n_in = w1.shape[1]
+    horizon = ypred.shape[0]
+    m_h = U.shape[0]
+    nc = 2 * m_h
+    for j in range(horizon):
+        for i in range(n_in):
+            for q in range(nc):
+                dx[i, q] = 0.0
+        for lag in range(1, n_y + 1):
+            idx = j - lag
+            if idx >= 0:
+                for c in range(2):
+                    for q in range(nc):
+                        dx[2 * (lag - 1) + c, q] = sens[idx, c, q]
+        for lag in range(1, n_u + 1):
+            i = j + 1 - lag
+            if i >= n_fix:
+                m = i - n_fix
+                if m > m_h - 1:
+                    m = m_h - 1
+                for c in range(2):
+                    dx[2 * (n_y + lag - 1) + c, 2 * m + c] = 1.0
+        for h in range(hn):
+            g = 1.0 - hid[j, h] * hid[j, h]
+            for q in range(nc):
+                s = 0.0
+                for i in range(n_in):
+                    s += w1[h, i] * dx[i, q]
+                a[h, q] = g * s
+        for c in range(2):
+            for q in range(nc):
+                s = 0.0
+                for h in range(hn):
+                    s += w2[c, h] * a[h, q]
+                sens[j, c, q] = s
+
+
+@nb.njit(cache=True, inline="always")
+def _clip(U, u_lo, u_hi):
+    for m in range(U.shape[0]):
+        for c in range(2):
+            if U[m, c] < u_lo[c]:
+                U[m, c] = u_lo[c]
+            elif U[m, c] > u_hi[c]:
+                U[m, c] = u_hi[c]
+
+
+@nb.njit(cache=True)
+def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
+             u_lo, u_hi, n_iter, eta, tol, grad, x, hid, gy, ypred):
+    """Projected gradient descent (5)-(6): ``U <- clip(U - eta dJ/dU)``, ``n_iter`` times.
+
+    Stops early when the projected step is below ``tol`` (0: never).  ``U`` is updated in place;
+    ``ypred``, ``x`` and ``hid`` hold the rollout of the final ``U`` (``grad`` and ``gy`` are
+    scratch).  Returns ``(cost, iterations)``.
+
+    The rollout, cost and backpropagation of :func:`rollout` and :func:`cost_grad` are written
+    out here in one function (calling them costs a reference count per array argument per
+    call, which doubled the time of this, the default step); the backpropagation sums over the
+    hidden units before accumulating, which changes only the rounding.  The exported C step
+    (:mod:`flexmpc.codegen`) does the same operations in the same order.
+    """
+    n_y = y_hist.shape[0]
+    n_u = u_hist.shape[0]
+    hn = w1.shape[0]
+    n_in = w1.shape[1]
+    horizon = ypred.shape[0]
+    m_h = U.shape[0]
+    it = 0
+    stop = False
+    cost = 0.0
+    for sweep in range(n_iter + 1):
+        # rollout (7) of the current U
+        for j in range(horizon):
+            for lag in range(1, n_y + 1):
+                idx = j - lag
+                for c in range(2):
+                    x[j, 2 * (lag - 1) + c] = ypred[idx, c] if idx >= 0 else y_hist[-idx - 1, c]
+            for lag in range(1, n_u + 1):
+                i = j + 1 - lag
+                for c in range(2):
+                    if i < 0:
+                        v = u_hist[-i - 1, c]
+                    elif i < n_fix:
+                        v = u_fix[i, c]
+                    else:
+                        m = i - n_fix
+                        if m > m_h - 1:
+                            m = m_h - 1
+                        v = U[m, c]
+                    x[j, 2 * (n_y + lag - 1) + c] = v
+            for h in range(hn):
+                s = b1[h]
+                for i in range(n_in):
+                    s += w1[h, i] * x[j, i]
+                hid[j, h] = _tanh(s)
+            for c in range(2):
+                s = b2[c]
+                for h in range(hn):
+                    s += w2[c, h] * hid[j, h]
+                ypred[j, c] = s
+        # cost (4) and its gradient
+        cost = 0.0
+        for j in range(horizon):
+            for c in range(2):
+                e = target[j, c] - ypred[j, c]
+                cost += weight[j, c] * e * e
+                gy[j, c] = -2.0 * weight[j, c] * e
+        for m in range(m_h):
+            for c in range(2):
+                prev = u_prev[c] if m == 0 else U[m - 1, c]
+                d = U[m, c] - prev
+                cost += lam * d * d
+                grad[m, c] = 2.0 * lam * d
+                if m > 0:
+                    grad[m - 1, c] -= 2.0 * lam * d
+        if sweep == n_iter or stop:
+            break
+        # backpropagation; hid[j] becomes dJ/d(pre-activation) once step j is done with it,
+        # and each feature's sum over the hidden units is formed before it is added (a short
+        # chain of additions into grad instead of one through every step and unit)
+        for j in range(horizon - 1, -1, -1):
+            g0 = gy[j, 0]
+            g1 = gy[j, 1]
+            for h in range(hn):
+                t = hid[j, h]
+                hid[j, h] = (w2[0, h] * g0 + w2[1, h] * g1) * (1.0 - t * t)
+            for lag in range(1, n_y + 1):
+                idx = j - lag
+                if idx >= 0:
+                    for c in range(2):
+                        col = 2 * (lag - 1) + c
+                        s = 0.0
+                        for h in range(hn):
+                            s += w1[h, col] * hid[j, h]
+                        gy[idx, c] += s
+            for lag in range(1, n_u + 1):
+                i = j + 1 - lag
+                if i >= n_fix:
+                    m = i - n_fix
+                    if m > m_h - 1:
+                        m = m_h - 1
+                    for c in range(2):
+                        col = 2 * (n_y + lag - 1) + c
+                        s = 0.0
+                        for h in range(hn):
+                            s += w1[h, col] * hid[j, h]
+                        grad[m, c] += s
+        # the projected step
+        moved = 0.0
+        for m in range(m_h):
+            for c in range(2):
+                old = U[m, c]
+                v = old - eta * grad[m, c]
+                if v < u_lo[c]:
+                    v = u_lo[c]
+                elif v > u_hi[c]:
+                    v = u_hi[c]
+                U[m, c] = v
+                moved = max(moved, abs(v - old))
+        it += 1
+        if moved < tol:
+            stop = True
+    return cost, it
+
+
+@nb.njit(cache=True)
+def _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
+               x, hid, ypred):
+    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    cost = 0.0
+    for j in range(ypred.shape[0]):
+        for c in range(2):
+            e = target[j, c] - ypred[j, c]
+            cost += weight[j, c] * e * e
+    for m in range(U.shape[0]):
+        for c in range(2):
+            prev = u_prev[c] if m == 0 else U[m - 1, c]
+            d = U[m, c] - prev
+            cost += lam * d * d
+    return cost
+
+
+@nb.njit(cache=True)
+def _cholesky_solve(a, b, out):
+    """Solve ``a out = b`` for symmetric positive definite ``a`` (overwritten by its factor)."""
+    n = a.shape[0]
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        if s <= 0.0:
+            return False
+        a[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= a[i, k] * a[j, k]
+            a[i, j] = s / a[j, j]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= a[i, k] * out[k]
+        out[i] = s / a[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= a[k, i] * out[k]
+        out[i] = s / a[i, i]
+    return True
+
+
+@nb.njit(cache=True)
+def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
+             u_lo, u_hi, n_iter, mu0, tol, x, hid, ypred, sens, dx, a, jtj, jtj_d, jtr, step,
+             trial):
+    """Projected Levenberg-Marquardt on the sum of squares (4).
+
+    Residuals ``sqrt(weight) (target - y)`` and ``sqrt(lam) dU``; the step solves
+    ``(J'J + mu I) d = -J'r``, is clipped to the box and accepted when the cost falls (``mu``
+    shrinks), else ``mu`` grows tenfold.  Returns ``(cost, iterations)``.
+    """
+    m_h = U.shape[0]
+    nc = 2 * m_h
+    horizon = ypred.shape[0]
+    mu = mu0
+    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
+                      u_prev, x, hid, ypred)
+    it = 0
+    while it < n_iter:
+        it += 1
+        jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred, sens, dx, a)
+        for p in range(nc):
+            jtr[p] = 0.0
+            for q in range(nc):
+                jtj[p, q] = 0.0
+        # output residuals: r = sqrt(w)(t - y), J = -sqrt(w) S
+        for j in range(horizon):
+            for c in range(2):
+                wjc = weight[j, c]
+                e = target[j, c] - ypred[j, c]
+                for p in range(nc):
+                    sp = sens[j, c, p]
+                    jtr[p] -= wjc * sp * e
+                    for q in range(p, nc):
+                        jtj[p, q] += wjc * sp * sens[j, c, q]
+        # input-move residuals: r_m = sqrt(lam)(U[m] - U[m-1])
+        for m in range(m_h):
+            for c in range(2):
+                prev = u_prev[c] if m == 0 else U[m - 1, c]
+                d = U[m, c] - prev
+                p = 2 * m + c
+                jtr[p] += lam * d
+                jtj[p, p] += lam
+                if m > 0:
+                    jtr[p - 2] -= lam * d
+                    jtj[p - 2, p - 2] += lam
+                    jtj[p - 2, p] -= lam
+        for p in range(nc):
+            for q in range(p):
+                jtj[p, q] = jtj[q, p]
+        accepted = False
+        moved = 0.0
+        for _ in range(8):
+            # the factorisation overwrites its matrix: damp a copy
+            for p in range(nc):
+                for q in range(nc):
+                    jtj_d[p, q] = jtj[p, q]
+                jtj_d[p, p] += mu * (1.0 + jtj[p, p])
+            ok = _cholesky_solve(jtj_d, jtr, step)
+            if not ok:
+                mu *= 10.0
+                continue
+            moved = 0.0
+            for m in range(m_h):
+                for c in range(2):
+                    v = U[m, c] - step[2 * m + c]
+                    if v < u_lo[c]:
+                        v = u_lo[c]
+                    elif v > u_hi[c]:
+                        v = u_hi[c]
+                    trial[m, c] = v
+                    moved = max(moved, abs(v - U[m, c]))
+            new = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, trial, target,
+                             weight, lam, u_prev, x, hid, ypred)
+            if new <= cost:
+                for m in range(m_h):
+                    for c in range(2):
+                        U[m, c] = trial[m, c]
+                cost = new
+                mu = max(mu * 0.3, 1e-9)
+                accepted = True
+                break
+            mu *= 10.0
+        if not accepted or moved < tol:
+            break
+    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
+                      u_prev, x, hid, ypred)
+    return cost, it
+
+
+@nb.njit(cache=True)
+def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, n_main, lam, u_prev,
+                u_lo, u_hi, n_outer, n_inner, eta, rho, lagr, target_al, weight_al,
+                grad, x, hid, gy, ypred):
+    """Terminal-constrained NN-MPC by an augmented Lagrangian around :func:`solve_gd`.
+
+    Rows ``0..n_main-1`` of ``target`` are the tracked horizon (weight 1), the rest the equality
+    constraints ``target - y = 0`` (14).  ``lagr`` (H, 2) holds the multipliers (warm-started by
+    the caller, updated here by ``mu <- mu + rho h``).  The inner problem uses ``eta`` scaled by
+    ``1 / (1 + rho)`` for stability.  Returns ``(cost of (4) on the main rows, max |h|,
+    iterations)``.
+    """
+    horizon = target.shape[0]
+    total = 0
+    eta_in = eta / (1.0 + rho)
+    for _ in range(n_outer):
+        for j in range(horizon):
+            for c in range(2):
+                if j < n_main:
+                    target_al[j, c] = target[j, c]
+                    weight_al[j, c] = 1.0
+                else:
+                    target_al[j, c] = target[j, c] + lagr[j, c] / rho
+                    weight_al[j, c] = 0.5 * rho
+        _, it = solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target_al, weight_al,
+                         lam, u_prev, u_lo, u_hi, n_inner, eta_in, 0.0, grad, x, hid, gy, ypred)
+        total += it
+        # h = r - y at the constrained rows; mu <- mu + rho h
+        for j in range(n_main, horizon):
+            for c in range(2):
+                lagr[j, c] += rho * (target[j, c] - ypred[j, c])
+    cost = 0.0
+    resid = 0.0
+    for j in range(horizon):
+        for c in range(2):
+            e = target[j, c] - ypred[j, c]
+            if j < n_main:
+                cost += e * e
+            else:
+                resid = max(resid, abs(e))
+    for m in range(U.shape[0]):
+        for c in range(2):
+            prev = u_prev[c] if m == 0 else U[m - 1, c]
+            d = U[m, c] - prev
+            cost += lam * d * d
+    return cost, resid, total
+
+
+@nb.njit(cache=True)
+def solve_minmax_gd(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
+                    u_prev, u_lo, u_hi, n_iter, eta, grad, grad_best, trial, x, hid, gy, ypred):
+    """Min-max NN-MPC: minimise ``max_s J(U; b2_set[s])`` by projected subgradient descent.
+
+    ``b2_set`` (S, 2) lists the output biases of the uncertainty set's vertices.  Each iteration
+    steps along the gradient of the worst scenario with step ``eta / sqrt(1 + n / 10)``; the best
+    iterate is kept in ``U``.  ``ypred`` ends with the nominal (first scenario) prediction.
+    Returns ``(worst-case cost, iterations)``.
+    """
+    n_s = b2_set.shape[0]
+    best = np.inf
+    for m in range(U.shape[0]):
+        for c in range(2):
+            trial[m, c] = U[m, c]
+    for it in range(n_iter + 1):
+        worst = -np.inf
+        for s in range(n_s):
+            cs = cost_grad(w1, b1, w2, b2_set[s], y_hist, u_hist, u_fix, n_fix, trial, target,
+                           weight, lam, u_prev, grad, x, hid, gy, ypred)
+            if cs > worst:
+                worst = cs
+                for m in range(U.shape[0]):
+                    for c in range(2):
+                        grad_best[m, c] = grad[m, c]
+        if worst < best:
+            best = worst
+            for m in range(U.shape[0]):
+                for c in range(2):
+                    U[m, c] = trial[m, c]
+        if it == n_iter:
+            break
+        step = eta / math.sqrt(1.0 + it / 10.0)
+        for m in range(U.shape[0]):
+            for c in range(2):
+                trial[m, c] -= step * grad_best[m, c]
+        _clip(trial, u_lo, u_hi)
+    rollout(w1, b1, w2, b2_set[0], y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    return best, n_iter
+
+
+@nb.njit(cache=True)
+def online_weight_step(w1, b1, w2, b2, x_s, y_s, rate, hid):
+    """One stochastic-gradient step of every weight on one sample (full online update, [18]).
+
+    Minimises ``||y_s - net(x_s)||^2`` along its gradient with step ``rate``; updates ``w1``,
+    ``b1``, ``w2``, ``b2`` in place.  ``hid`` (hidden,) is workspace.  Returns the squared
+    error before the step.
+    """
+    hn = w1.shape[0]
+    n_in = w1.shape[1]
+    for h in range(hn):
+        s = b1[h]
+        for i in range(n_in):
+            s += w1[h, i] * x_s[i]
+        hid[h] = _tanh(s)
+    e0 = 0.0
+    e1 = 0.0
+    for c in range(2):
+        s = b2[c]
+        for h in range(hn):
+            s += w2[c, h] * hid[h]
+        if c == 0:
+            e0 = y_s[0] - s
+        else:
+            e1 = y_s[1] - s
+    # dL/dyhat = -2 e
+    for h in range(hn):
+        g = -2.0 * (w2[0, h] * e0 + w2[1, h] * e1) * (1.0 - hid[h] * hid[h])
+        for i in range(n_in):
+            w1[h, i] -= rate * g * x_s[i]
+        b1[h] -= rate * g
+    for h in range(hn):
+        w2[0, h] += rate * 2.0 * e0 * hid[h]
+        w2[1, h] += rate * 2.0 * e1 * hid[h]
+    b2[0] += rate * 2.0 * e0
+    b2[1] += rate * 2.0 * e1
+    return e0 * e0 + e1 * e1
+
+
+@nb.njit(cache=True)
+def disturbance_update(b2, d_u, gain_inv, y_s, pred_s, gain, input_model):
+    """Algorithm 1 lines 10-12 with gain ``gain``: the one-step error ``e = y_s - pred_s``
+    into the output bias (``b2 += gain e``) or, with ``input_model``, into the input-offset
+    estimate (``d_u += gain gain_inv e``).  Updates in place."""
+    e0 = y_s[0] - pred_s[0]
+    e1 = y_s[1] - pred_s[1]
+    if input_model:
+        d_u[0] += gain * (gain_inv[0, 0] * e0 + gain_inv[0, 1] * e1)
+        d_u[1] += gain * (gain_inv[1, 0] * e0 + gain_inv[1, 1] * e1)
+    else:
+        b2[0] += gain * e0
+        b2[1] += gain * e1

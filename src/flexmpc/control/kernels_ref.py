@@ -1,0 +1,215 @@
+"""Plain-numpy references of the kernels in :mod:`flexmpc.control.kernels`.
+
+Same arguments and conventions (see that module), written with array operations for clarity
+rather than speed; they allocate freely and return their results instead of filling buffers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "input_sequence",
+    "rollout_ref",
+    "cost_ref",
+    "cost_grad_ref",
+    "jacobian_ref",
+    "solve_gd_ref",
+    "solve_gn_ref",
+    "solve_gd_al_ref",
+    "solve_minmax_gd_ref",
+    "online_weight_step_ref",
+    "disturbance_update_ref",
+]
+
+
+def input_sequence(u_hist, u_fix, n_fix, U, horizon):
+    """Inputs ``u(k-n_u), ..., u(k+horizon-1)`` as rows, shape (n_u + horizon, 2)."""
+    future = [u_fix[i] if i < n_fix else U[min(i - n_fix, U.shape[0] - 1)] for i in range(horizon)]
+    return np.vstack([u_hist[::-1], np.array(future).reshape(horizon, 2)])
+
+
+def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
+    """Predictions ``y(k+1..k+horizon)`` (horizon, 2), features (horizon, n_in), hidden."""
+    n_y, n_u = y_hist.shape[0], u_hist.shape[0]
+    useq = input_sequence(u_hist, u_fix, n_fix, U, horizon)  # row n_u + i is u(k+i)
+    ys = list(y_hist[::-1])  # ys[n_y - 1 + i] is y(k+i)
+    feats, hids = [], []
+    for j in range(horizon):
+        y_lags = [ys[n_y - 1 + j + 1 - lag] for lag in range(1, n_y + 1)]
+        u_lags = [useq[n_u + j + 1 - lag] for lag in range(1, n_u + 1)]
+        x = np.concatenate(y_lags + u_lags)
+        h = np.tanh(w1 @ x + b1)
+        ys.append(w2 @ h + b2)
+        feats.append(x)
+        hids.append(h)
+    return np.array(ys[n_y:]), np.array(feats), np.array(hids)
+
+
+def cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev):
+    """Cost (4) in the kernels' weighted form."""
+    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target.shape[0])
+    du = np.diff(np.vstack([u_prev, U]), axis=0)
+    return float(np.sum(weight * (target - y) ** 2) + lam * np.sum(du**2))
+
+
+def jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
+    """``d y(k+1+j) / d vec(U)``, shape (horizon, 2, 2M), by forward-mode chain rule."""
+    n_y, n_u = y_hist.shape[0], u_hist.shape[0]
+    m_h = U.shape[0]
+    _, _, hid = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon)
+    sens = np.zeros((horizon, 2, 2 * m_h))
+    for j in range(horizon):
+        blocks = []
+        for lag in range(1, n_y + 1):
+            idx = j - lag
+            blocks.append(sens[idx] if idx >= 0 else np.zeros((2, 2 * m_h)))
+        for lag in range(1, n_u + 1):
+            i = j + 1 - lag
+            b = np.zeros((2, 2 * m_h))
+            if i >= n_fix:
+                m = min(i - n_fix, m_h - 1)
+                b[:, 2 * m : 2 * m + 2] = np.eye(2)
+            blocks.append(b)
+        dx = np.vstack(blocks)
+        sens[j] = w2 @ (((1.0 - hid[j] ** 2)[:, None]) * (w1 @ dx))
+    return sens
+
+
+def cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev):
+    """Cost (4) and dJ/dU (M, 2), via the chain rule through the sensitivities."""
+    horizon = target.shape[0]
+    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon)
+    sens = jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon)
+    e = target - y
+    g = -2.0 * np.einsum("jc,jcq->q", weight * e, sens).reshape(-1, 2)
+    du = np.diff(np.vstack([u_prev, U]), axis=0)
+    g += 2.0 * lam * du
+    g[:-1] -= 2.0 * lam * du[1:]
+    cost = float(np.sum(weight * e**2) + lam * np.sum(du**2))
+    return cost, g
+
+
+def solve_gd_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, weight, lam, u_prev,
+                 u_lo, u_hi, n_iter, eta, tol):
+    """Projected gradient descent; returns ``(U, cost, iterations)``."""
+    U = np.array(U0, dtype=float)
+    it = n_iter
+    for n in range(n_iter):
+        _, g = cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight,
+                             lam, u_prev)
+        new = np.clip(U - eta * g, u_lo, u_hi)
+        moved = np.max(np.abs(new - U))
+        U = new
+        if moved < tol:
+            it = n + 1
+            break
+    cost = cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev)
+    return U, cost, it
+
+
+def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, weight, lam, u_prev,
+                 u_lo, u_hi, n_iter, mu0, tol):
+    """Projected Levenberg-Marquardt with ``numpy.linalg.solve``; returns ``(U, cost, iters)``."""
+    U = np.array(U0, dtype=float)
+    m_h = U.shape[0]
+    horizon = target.shape[0]
+    d_mat = np.eye(2 * m_h) - np.eye(2 * m_h, k=-2)  # vec(dU) = D vec(U) - [u_prev, 0...]
+    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix)
+    cost = cost_ref(*args, U, target, weight, lam, u_prev)
+    mu = mu0
+    it = 0
+    while it < n_iter:
+        it += 1
+        y, _, _ = rollout_ref(*args, U, horizon)
+        sens = jacobian_ref(*args, U, horizon).reshape(2 * horizon, 2 * m_h)
+        wv = weight.ravel()
+        ev = (target - y).ravel()
+        du = np.diff(np.vstack([u_prev, U]), axis=0).ravel()
+        jtr = -(sens.T @ (wv * ev)) + lam * d_mat.T @ du
+        jtj = sens.T @ (wv[:, None] * sens) + lam * d_mat.T @ d_mat
+        accepted, moved = False, 0.0
+        for _ in range(8):
+            damped = jtj + mu * np.diag(1.0 + np.diag(jtj))
+            try:
+                step = np.linalg.solve(damped, jtr)
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                continue
+            trial = np.clip(U - step.reshape(m_h, 2), u_lo, u_hi)
+            moved = float(np.max(np.abs(trial - U)))
+            new = cost_ref(*args, trial, target, weight, lam, u_prev)
+            if new <= cost:
+                U, cost = trial, new
+                mu = max(mu * 0.3, 1e-9)
+                accepted = True
+                break
+            mu *= 10.0
+        if not accepted or moved < tol:
+            break
+    return U, cost_ref(*args, U, target, weight, lam, u_prev), it
+
+
+def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, n_main, lam,
+                    u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, lagr0):
+    """Augmented Lagrangian around :func:`solve_gd_ref`; returns ``(U, cost, resid, lagr)``."""
+    U = np.array(U0, dtype=float)
+    lagr = np.array(lagr0, dtype=float)
+    horizon = target.shape[0]
+    main = np.arange(horizon) < n_main
+    weight = np.where(main[:, None], 1.0, 0.5 * rho) * np.ones((horizon, 2))
+    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix)
+    for _ in range(n_outer):
+        t_al = np.where(main[:, None], target, target + lagr / rho)
+        U, _, _ = solve_gd_ref(*args, U, t_al, weight, lam, u_prev, u_lo, u_hi, n_inner,
+                               eta / (1.0 + rho), 0.0)
+        y, _, _ = rollout_ref(*args, U, horizon)
+        lagr[~main] += rho * (target - y)[~main]
+    y, _, _ = rollout_ref(*args, U, horizon)
+    e = target - y
+    du = np.diff(np.vstack([u_prev, U]), axis=0)
+    cost = float(np.sum(e[main] ** 2) + lam * np.sum(du**2))
+    resid = float(np.max(np.abs(e[~main]))) if np.any(~main) else 0.0
+    return U, cost, resid, lagr
+
+
+def solve_minmax_gd_ref(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, U0, target, weight,
+                        lam, u_prev, u_lo, u_hi, n_iter, eta):
+    """Projected subgradient descent on the worst scenario; returns ``(U, worst cost)``."""
+    args = (w1, b1, w2)
+    rest = (y_hist, u_hist, u_fix, n_fix)
+    trial = np.array(U0, dtype=float)
+    best, best_u = np.inf, trial.copy()
+    for it in range(n_iter + 1):
+        results = [cost_grad_ref(*args, b, *rest, trial, target, weight, lam, u_prev)
+                   for b in b2_set]
+        costs = [c for c, _ in results]
+        s = int(np.argmax(costs))
+        if costs[s] < best:
+            best, best_u = costs[s], trial.copy()
+        if it == n_iter:
+            break
+        trial = np.clip(trial - eta / np.sqrt(1.0 + it / 10.0) * results[s][1], u_lo, u_hi)
+    return best_u, best
+
+
+def online_weight_step_ref(w1, b1, w2, b2, x_s, y_s, rate):
+    """One gradient step of all weights on one sample; returns new (w1, b1, w2, b2, err^2)."""
+    h = np.tanh(w1 @ x_s + b1)
+    e = y_s - (w2 @ h + b2)
+    g_hid = -2.0 * (w2.T @ e) * (1.0 - h**2)
+    return (
+        w1 - rate * np.outer(g_hid, x_s),
+        b1 - rate * g_hid,
+        w2 + rate * 2.0 * np.outer(e, h),
+        b2 + rate * 2.0 * e,
+        float(e @ e),
+    )
+
+
+def disturbance_update_ref(b2, d_u, gain_inv, y_s, pred_s, gain, input_model):
+    """New ``(b2, d_u)`` after Algorithm 1's update (see the compiled kernel)."""
+    e = np.asarray(y_s) - np.asarray(pred_s)
+    if input_model:
+        return np.array(b2, dtype=float), d_u + gain * (gain_inv @ e)
+    return b2 + gain * e, np.array(d_u, dtype=float)

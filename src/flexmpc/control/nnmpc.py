@@ -1,0 +1,491 @@
+"""NN-based MPC (Section II-B) and its variants: adaptive output bias (Algorithm 1), terminal
+constraint (14), full online update, min-max robust MPC, Gauss-Newton solver."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from flexmpc.control import kernels as K
+from flexmpc.control.model import NarxWeights
+from flexmpc.control.protocol import ControllerInfo
+from flexmpc.errors import InputError
+
+__all__ = [
+    "NNMPCConfig",
+    "NNMPC",
+    "gd_step_size",
+    "terminal_constraint_horizon",
+    "DEFAULT_INPUT_LIMITS_V",
+]
+
+#: The amplifier's safe command range per channel (inner, outer), V: the twin's defaults.
+DEFAULT_INPUT_LIMITS_V = ((0.0, 7.0), (-3.0, 4.0))
+
+SOLVERS = ("gd", "gn")
+DISTURBANCE_MODELS = ("output", "input")
+
+
+def terminal_constraint_horizon(n_y: int, n_u: int, m: int, p: int) -> int:
+    """``N_c = max(n_y + 1, n_u + 1 + M - P)`` of Proposition 2."""
+    return max(n_y + 1, n_u + 1 + m - p)
+
+
+@dataclass(frozen=True)
+class NNMPCConfig:
+    """Settings of :class:`NNMPC` (all variants); validated at construction.
+
+    Attributes
+    ----------
+    prediction_horizon_steps : int
+        ``P`` (paper: 7).
+    control_horizon_steps : int
+        ``M``, inputs held after it (paper: 2).
+    move_weight : float
+        ``lambda`` of cost (4), scaled units (paper: 0.1).
+    solver : {"gd", "gn"}
+        Gradient descent (5)-(6), or projected Levenberg-Marquardt on the sum of squares.
+    iterations : int
+        ``N``: gradient-descent iterations (or LM iterations) per period.
+    learning_rate : float or None
+        ``eta``; ``None`` picks ``0.9 / L`` with ``L`` the largest curvature of the cost over the
+        model's operating box (:func:`gd_step_size`), so the step suits each model.
+    tolerance : float
+        Stop when no scaled input moves more than this in an iteration (0: always ``N``).
+    warm_start : bool
+        Start from the previous plan shifted by one period instead of Algorithm 1 lines 1-3
+        (every ``u`` equal to the last command).
+    bias_gain : float
+        Gain ``g`` of the update from the one-step prediction error ``e`` (scaled units; 0: a
+        static model).  With ``disturbance_model = "output"`` it is Algorithm 1 line 12,
+        ``b2 <- b2 + g e`` (the paper has ``g = 1``); a gain ``g < 1`` is the steady-state Kalman
+        filter of a random-walk bias.
+    disturbance_model : {"output", "input"}
+        Where the estimated disturbance enters the network: ``"output"``, the output-layer bias
+        ``b2`` (paper); ``"input"``, an offset ``d`` added to every command the network sees
+        (past and planned), updated by ``d <- d + g G^-1 e`` with ``G`` the network's static
+        input gain at the centre of its box.  An input offset keeps the network's features on
+        the manifold it was trained on; ``docs/control.md`` shows why that matters.
+    model_input_margin : float or None
+        With ``disturbance_model = "input"``: keep the commands the network sees within its
+        scaled identification box widened by this margin, ``[-1 - m, 1 + m]`` (the plant's
+        command is that minus the disturbance estimate, within ``input_limits_V``); ``None``:
+        only ``input_limits_V``.  Keeps the network out of regions where it extrapolates.
+    delay_steps : {0, 1}
+        Timing: 0 (ours): ``u(k)`` computed from ``y(k)`` is applied over ``[k, k+1)``;
+        1 (paper-literal Algorithm 1): it is applied one period later, over ``[k+1, k+2)``.
+    terminal : bool
+        Enforce the terminal constraint (14) over ``N_c`` steps by an augmented Lagrangian.
+    terminal_penalty : float
+        Penalty ``rho`` of the augmented Lagrangian.
+    terminal_outer_iterations : int
+        Multiplier updates per period (``iterations`` is split among them).
+    robust_bias_N : float
+        Half-width of the output-bias uncertainty box, N (> 0: min-max robust MPC).
+    online_rate : float
+        Step of the per-sample gradient update of every weight (> 0: full online update).
+    input_limits_V : tuple of (low, high) per channel
+        Command limits, V.
+    """
+
+    prediction_horizon_steps: int = 7
+    control_horizon_steps: int = 2
+    move_weight: float = 0.1
+    solver: str = "gd"
+    iterations: int = 100
+    learning_rate: float | None = None
+    tolerance: float = 0.0
+    warm_start: bool = False
+    bias_gain: float = 0.0
+    disturbance_model: str = "output"
+    model_input_margin: float | None = None
+    delay_steps: int = 0
+    terminal: bool = False
+    terminal_penalty: float = 10.0
+    terminal_outer_iterations: int = 4
+    robust_bias_N: float = 0.0
+    online_rate: float = 0.0
+    input_limits_V: tuple = field(default=DEFAULT_INPUT_LIMITS_V)
+
+    def __post_init__(self) -> None:
+        def _int(name: str, lo: int, hi: int) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+                raise InputError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+
+        def _float(name: str, lo: float, hi: float) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+                raise InputError(f"{name} must be a number in [{lo}, {hi}], got {v!r}")
+
+        _int("prediction_horizon_steps", 1, 100)
+        _int("control_horizon_steps", 1, 100)
+        if self.control_horizon_steps > self.prediction_horizon_steps:
+            raise InputError(
+                f"control_horizon_steps ({self.control_horizon_steps}) must not exceed "
+                f"prediction_horizon_steps ({self.prediction_horizon_steps})"
+            )
+        _float("move_weight", 0.0, 1e6)
+        if self.solver not in SOLVERS:
+            raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        _int("iterations", 1, 100_000)
+        if self.learning_rate is not None:
+            _float("learning_rate", 1e-12, 1e3)
+            if self.learning_rate <= 0:
+                raise InputError(f"learning_rate must be positive, got {self.learning_rate}")
+        _float("tolerance", 0.0, 1.0)
+        _float("bias_gain", 0.0, 2.0)
+        if self.disturbance_model not in DISTURBANCE_MODELS:
+            raise InputError(
+                f"disturbance_model must be one of {', '.join(DISTURBANCE_MODELS)}, got "
+                f"{self.disturbance_model!r}"
+            )
+        _int("delay_steps", 0, 1)
+        if self.model_input_margin is not None:
+            _float("model_input_margin", 0.0, 100.0)
+        _float("terminal_penalty", 1e-6, 1e6)
+        if self.terminal_penalty <= 0:
+            raise InputError("terminal_penalty must be positive")
+        _int("terminal_outer_iterations", 1, 1000)
+        _float("robust_bias_N", 0.0, 100.0)
+        _float("online_rate", 0.0, 10.0)
+        lim = np.asarray(self.input_limits_V, dtype=float)
+        if lim.shape != (2, 2) or not np.all(np.isfinite(lim)) or np.any(lim[:, 0] >= lim[:, 1]):
+            raise InputError(
+                f"input_limits_V must be two (low, high) pairs with low < high, got "
+                f"{self.input_limits_V!r}"
+            )
+        object.__setattr__(self, "input_limits_V", tuple(map(tuple, lim.tolist())))
+        if self.terminal and self.robust_bias_N > 0:
+            raise InputError("terminal and robust_bias_N > 0 cannot be combined")
+        if self.solver == "gn" and (self.terminal or self.robust_bias_N > 0):
+            raise InputError("solver 'gn' is for the plain cost; use 'gd' with terminal or robust")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], base: NNMPCConfig | None = None) -> NNMPCConfig:
+        """Config from a mapping (a TOML ``[controller]`` table); unknown keys are refused."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise InputError(
+                f"unknown controller setting(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
+            )
+        return replace(base or cls(), **values)
+
+
+def _box(weights: NarxWeights, limits_V) -> tuple[np.ndarray, np.ndarray]:
+    lim = np.asarray(limits_V, dtype=float)
+    return weights.scale_u(lim[:, 0]), weights.scale_u(lim[:, 1])
+
+
+def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 24,
+                 seed: int = 0) -> float:
+    """A gradient-descent rate for this model: ``0.9 / L``.
+
+    ``L`` is the largest eigenvalue of the Gauss-Newton Hessian ``2 (J'W J + lambda D'D)`` of the
+    cost, taken over the model's own steady states: ``n_points`` constant commands drawn in the
+    scaled box [-1, 1] (plus its centre), each run through the network until it settles.  Below
+    ``2 / L`` gradient descent on a quadratic model of the cost cannot diverge; checking the
+    curvature of each model is what keeps one fixed ``eta`` from diverging on another model.
+    """
+    p, m = config.prediction_horizon_steps, config.control_horizon_steps
+    horizon = p + (terminal_constraint_horizon(weights.n_y, weights.n_u, m, p)
+                   if config.terminal else 0)
+    ws = K.Workspace(weights.hidden, weights.n_y, weights.n_u, horizon, m)
+    rng = np.random.default_rng(seed)
+    d_mat = np.eye(2 * m) - np.eye(2 * m, k=-2)
+    w_rows = np.ones(horizon)
+    if config.terminal:
+        w_rows[p:] = 0.5 * config.terminal_penalty / (1.0 + config.terminal_penalty)
+    big = 0.0
+    commands = np.vstack([np.zeros((1, 2)), rng.uniform(-1.0, 1.0, (n_points, 2))])
+    for u_s in commands:
+        y = np.zeros(2)
+        feat_y = np.zeros((weights.n_y, 2))
+        for _ in range(200):
+            x = np.concatenate([feat_y.ravel(), np.tile(u_s, weights.n_u)])
+            y = weights.predict_scaled(x)
+            feat_y[1:] = feat_y[:-1].copy()
+            feat_y[0] = y
+        if not np.all(np.isfinite(feat_y)) or np.max(np.abs(feat_y)) > 3.0:
+            continue
+        u_hist = np.tile(u_s, (weights.n_u, 1))
+        U = np.tile(u_s, (m, 1))
+        u_fix = u_hist[:1].copy()
+        K.jacobian(weights.w1, weights.b1, weights.w2, weights.b2, feat_y, u_hist, u_fix,
+                   config.delay_steps, U, ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a)
+        s = (ws.sens * np.sqrt(w_rows)[:, None, None]).reshape(2 * horizon, 2 * m)
+        hess = 2.0 * (s.T @ s + config.move_weight * d_mat.T @ d_mat)
+        big = max(big, float(np.linalg.eigvalsh(hess)[-1]))
+    if big <= 0.0:
+        raise InputError("the model has no finite steady state in its box; set learning_rate")
+    return 0.9 / big
+
+
+def settled_history(weights: NarxWeights, u_s: np.ndarray, n: int = 200) -> np.ndarray:
+    """The network's own output history after holding ``u_s`` (scaled) ``n`` steps."""
+    feat_y = np.zeros((weights.n_y, 2))
+    for _ in range(n):
+        x = np.concatenate([feat_y.ravel(), np.tile(u_s, weights.n_u)])
+        y = weights.predict_scaled(x)
+        feat_y[1:] = feat_y[:-1].copy()
+        feat_y[0] = y
+    return feat_y
+
+
+def static_input_gain(weights: NarxWeights, u_s: np.ndarray | None = None) -> np.ndarray:
+    """The network's steady-state gain ``d y_s / d u_s`` (2, 2) at command ``u_s`` (scaled,
+    default the centre of the box), by central differences of its settled output."""
+    u0 = np.zeros(2) if u_s is None else np.asarray(u_s, dtype=float)
+    g = np.zeros((2, 2))
+    h = 1e-3
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = h
+        up, um = settled_history(weights, u0 + e)[0], settled_history(weights, u0 - e)[0]
+        g[:, j] = (up - um) / (2 * h)
+    return g
+
+
+class NNMPC:
+    """NN-based MPC of the two end forces, with the variants of the paper and beyond.
+
+    Parameters
+    ----------
+    model : NarxNet or NarxWeights
+        The identified network (its weights are copied; the adaptive and online variants change
+        only the copy).
+    config : NNMPCConfig, optional
+    name : str
+        Reported in results.
+
+    Notes
+    -----
+    Timing (``docs/control.md``): ``step(y(k), r(k+1..k+P))`` returns ``u(k)``, applied over
+    ``[k, k+1)``, so the model's prediction of ``y(k+1)`` already depends on the decision.  With
+    ``delay_steps = 1`` (paper-literal) the returned command is the one decided one period
+    earlier and the decision starts at ``u(k+1)``.
+    """
+
+    def __init__(self, model: Any, config: NNMPCConfig | None = None, *, name: str = "nnmpc"):
+        self.weights = NarxWeights.from_model(model)
+        self.config = config or NNMPCConfig()
+        self.name = name
+        c, w = self.config, self.weights
+        self.preview_steps = c.prediction_horizon_steps + (
+            terminal_constraint_horizon(w.n_y, w.n_u, c.control_horizon_steps,
+                                        c.prediction_horizon_steps) if c.terminal else 0
+        )
+        self.eta = c.learning_rate if c.learning_rate is not None else gd_step_size(w, c)
+        self._u_lo, self._u_hi = _box(w, c.input_limits_V)
+        m = c.control_horizon_steps
+        self._ws = K.Workspace(w.hidden, w.n_y, w.n_u, self.preview_steps, m)
+        self._weight = np.ones((self.preview_steps, 2))
+        self._target = np.zeros((self.preview_steps, 2))
+        self._U = np.zeros((m, 2))
+        self._y_hist = np.zeros((w.n_y, 2))
+        self._u_hist = np.zeros((w.n_u, 2))
+        self._u_fix = np.zeros((1, 2))
+        self._u_prev = np.zeros(2)
+        self._pred_s = np.zeros(2)
+        self._x_last = np.zeros(w.w1.shape[1])
+        self._hid1 = np.zeros(w.hidden)
+        if c.robust_bias_N > 0:
+            corners = np.array([[0.0, 0.0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+            self._corners_s = corners * (c.robust_bias_N * w.y_gain)
+        else:
+            self._corners_s = np.zeros((1, 2))
+        self._b2_set = np.zeros_like(self._corners_s)
+        self._dist_u = np.zeros(2)
+        self._gain_inv = np.eye(2)
+        if c.disturbance_model == "input" and c.bias_gain > 0:
+            g = static_input_gain(w)
+            if not np.all(np.isfinite(g)) or abs(np.linalg.det(g)) < 1e-6:
+                raise InputError("the model's static input gain is singular; use "
+                                 "disturbance_model = 'output'")
+            self._gain_inv = np.linalg.inv(g)
+        self._uh_eff = np.zeros_like(self._u_hist)
+        self._uf_eff = np.zeros_like(self._u_fix)
+        self._up_eff = np.zeros(2)
+        self._lo_eff = np.zeros(2)
+        self._hi_eff = np.zeros(2)
+        self.last_info = ControllerInfo()
+        #: set True to keep each period's optimisation problem in :attr:`last_problem`
+        self.record_problems = False
+        self.last_problem: dict | None = None
+        self.reset(np.zeros((w.n_y, 2)) + w.unscale_y(np.zeros(2)),
+                   np.zeros((w.n_u, 2)) + w.unscale_u(np.zeros(2)))
+
+    # ------------------------------------------------------------------------------- state
+    @property
+    def output_bias(self) -> np.ndarray:
+        """The output-layer bias ``b2`` in use (scaled units), shape (2,)."""
+        return self._b2.copy()
+
+    @property
+    def current_weights(self) -> NarxWeights:
+        """The network as it is now (changed by the online update, and ``b2`` by the bias)."""
+        return replace(self.weights, w1=self._w1.copy(), b1=self._b1.copy(), w2=self._w2.copy(),
+                       b2=self._b2.copy())
+
+    def reset(self, y_past: np.ndarray, u_past: np.ndarray) -> None:
+        """Restart from past measurements (h, 2) N and commands (h, 2) V, oldest first.
+
+        Restores the identified weights (the bias and any online changes are forgotten) and
+        starts bumplessly from the last command.
+        """
+        w = self.weights
+        y = _rows(y_past, "y_past", w.n_y)
+        u = _rows(u_past, "u_past", w.n_u)
+        self._w1, self._b1 = w.w1.copy(), w.b1.copy()
+        self._w2, self._b2 = w.w2.copy(), w.b2.copy()
+        ys, us = w.scale_y(y), w.scale_u(u)
+        self._y_hist[:] = ys[::-1][: w.n_y]
+        # u_hist holds u(k-1), u(k-2), ... relative to the next step
+        self._u_hist[:] = us[::-1][: w.n_u]
+        self._u_fix[0] = us[-1]
+        self._u_prev[:] = us[-1]
+        self._U[:] = us[-1]
+        self._have_pred = False
+        self._dist_u[:] = 0.0
+        self._d_last = np.zeros(2)
+        self._lagr = np.zeros((self.preview_steps, 2))
+        self.last_info = ControllerInfo(output_bias=self._b2.copy())
+
+    # -------------------------------------------------------------------------------- step
+    def step(self, y_measured: np.ndarray, reference_future: np.ndarray) -> np.ndarray:
+        """One period: measurement ``y(k)`` (2,) N and preview (preview_steps, 2) N to ``u`` V."""
+        t0 = time.perf_counter()
+        y = np.asarray(y_measured, dtype=float)
+        if y.shape != (2,) or not np.all(np.isfinite(y)):
+            raise InputError(
+                f"y_measured must be two finite forces (inner, outer) in N, got {y_measured!r}"
+            )
+        r = np.asarray(reference_future, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < self.preview_steps \
+                or not np.all(np.isfinite(r[: self.preview_steps])):
+            raise InputError(
+                f"reference_future must be {self.preview_steps} finite rows of (inner, outer) N, "
+                f"got shape {r.shape}"
+            )
+        c, w = self.config, self.weights
+        ys = w.scale_y(y)
+        # Algorithm 1 lines 10-12: prediction error of y(k) into the output bias
+        if self._have_pred:
+            if c.online_rate > 0:
+                K.online_weight_step(self._w1, self._b1, self._w2, self._b2, self._x_last, ys,
+                                     c.online_rate, self._hid1)
+            if c.bias_gain > 0:
+                K.disturbance_update(self._b2, self._dist_u, self._gain_inv, ys, self._pred_s,
+                                     c.bias_gain, c.disturbance_model == "input")
+        # shift the output history: y_hist[0] = y(k)
+        self._y_hist[1:] = self._y_hist[:-1].copy()
+        self._y_hist[0] = ys
+        self._target[:] = w.scale_y(r[: self.preview_steps])
+        # the inputs as the network sees them (plus the input-disturbance estimate)
+        d = self._dist_u
+        self._uh_eff[:] = self._u_hist + d
+        self._uf_eff[:] = self._u_fix + d
+        self._up_eff[:] = self._u_prev + d
+        self._lo_eff[:] = self._u_lo + d
+        self._hi_eff[:] = self._u_hi + d
+        if c.model_input_margin is not None and c.disturbance_model == "input":
+            edge = 1.0 + c.model_input_margin
+            np.clip(self._lo_eff, -edge, edge, out=self._lo_eff)
+            np.clip(self._hi_eff, -edge, edge, out=self._hi_eff)
+        # initial plan: Algorithm 1 lines 1-3, or the previous plan shifted
+        if c.warm_start and self._have_pred:
+            self._U[:-1] = self._U[1:].copy()
+            self._U += d - self._d_last
+        else:
+            self._U[:] = self._up_eff
+        self._d_last = d.copy()
+        n_fix = c.delay_steps
+        ws = self._ws
+        args = (self._w1, self._b1, self._w2)
+        hist = (self._y_hist, self._uh_eff, self._uf_eff, n_fix, self._U)
+        if self.record_problems:
+            self.last_problem = {
+                "w1": self._w1.copy(), "b1": self._b1.copy(), "w2": self._w2.copy(),
+                "b2": self._b2.copy(), "y_hist": self._y_hist.copy(),
+                "u_hist": self._uh_eff.copy(), "u_fix": self._uf_eff.copy(), "n_fix": n_fix,
+                "U0": self._U.copy(), "target": self._target.copy(),
+                "weight": self._weight.copy(), "lam": c.move_weight,
+                "u_prev": self._up_eff.copy(), "u_lo": self._lo_eff.copy(),
+                "u_hi": self._hi_eff.copy(),
+            }
+        resid = float("nan")
+        if c.terminal:
+            self._lagr[: c.prediction_horizon_steps] = 0.0
+            n_inner = max(1, c.iterations // c.terminal_outer_iterations)
+            cost, resid, iters = K.solve_gd_al(
+                *args, self._b2, *hist,
+                self._target, c.prediction_horizon_steps, c.move_weight, self._up_eff,
+                self._lo_eff, self._hi_eff, c.terminal_outer_iterations, n_inner, self.eta,
+                c.terminal_penalty, self._lagr, ws.target_al, ws.weight_al, ws.grad, ws.x,
+                ws.hid, ws.gy, ws.ypred,
+            )
+            np.clip(self._lagr, -1e3, 1e3, out=self._lagr)
+        elif c.robust_bias_N > 0:
+            self._b2_set[:] = self._b2 + self._corners_s
+            cost, iters = K.solve_minmax_gd(
+                *args, self._b2_set, *hist,
+                self._target, self._weight, c.move_weight, self._up_eff, self._lo_eff, self._hi_eff,
+                c.iterations, self.eta, ws.grad, ws.grad_best, ws.trial, ws.x, ws.hid, ws.gy,
+                ws.ypred,
+            )
+        elif c.solver == "gn":
+            cost, iters = K.solve_gn(
+                *args, self._b2, *hist,
+                self._target, self._weight, c.move_weight, self._up_eff, self._lo_eff, self._hi_eff,
+                c.iterations, 1e-3, c.tolerance, ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a,
+                ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
+            )
+        else:
+            cost, iters = K.solve_gd(
+                *args, self._b2, *hist,
+                self._target, self._weight, c.move_weight, self._up_eff, self._lo_eff, self._hi_eff,
+                c.iterations, self.eta, c.tolerance, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred,
+            )
+        status = "ok"
+        if not (math.isfinite(cost) and np.all(np.isfinite(self._U))):
+            status = "nonfinite"
+            self._U[:] = self._up_eff
+            ws.ypred[0] = self._y_hist[0]
+        # the command applied over [k, k+1) and the one-step prediction of y(k+1)
+        u_apply = self._u_fix[0].copy() if n_fix == 1 else self._U[0] - d
+        self._pred_s[:] = ws.ypred[0]
+        self._x_last[:] = ws.x[0]
+        self._have_pred = True
+        self._u_hist[1:] = self._u_hist[:-1].copy()
+        self._u_hist[0] = u_apply
+        if n_fix == 1:
+            self._u_fix[0] = self._U[0] - d
+            self._u_prev[:] = self._U[0] - d
+        else:
+            self._u_prev[:] = u_apply
+        extra = {}
+        if c.disturbance_model == "input":
+            extra["input_disturbance_V"] = (d / w.u_gain).tolist()
+        if c.terminal:
+            extra["terminal_residual_N"] = float(resid / np.min(w.y_gain))
+        u_V = w.unscale_u(u_apply)
+        self.last_info = ControllerInfo(
+            cost=float(cost), iterations=int(iters), prediction_N=w.unscale_y(self._pred_s),
+            output_bias=self._b2.copy(), solve_time_s=time.perf_counter() - t0, status=status,
+            extra=extra,
+        )
+        return u_V
+
+
+def _rows(arr: np.ndarray, name: str, need: int) -> np.ndarray:
+    a = np.asarray(arr, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < need or not np.all(np.isfinite(a)):
+        raise InputError(
+            f"{name} must be at least {need} finite rows of (inner, outer), got shape {a.shape}"
+        )
+    return a[-need:]

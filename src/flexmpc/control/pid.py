@@ -1,0 +1,146 @@
+"""Per-end discrete PID with derivative filter, anti-windup, output limits and bumpless start."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from flexmpc.control.protocol import ControllerInfo
+from flexmpc.errors import InputError
+
+__all__ = ["PIDConfig", "PIDController"]
+
+
+def _pair(value: Any, name: str, *, low: float = 0.0) -> tuple[float, float]:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (2,))
+    if not np.all(np.isfinite(arr)) or np.any(arr < low):
+        raise InputError(f"{name} must be two finite numbers >= {low} (inner, outer), got {value!r}")
+    return (float(arr[0]), float(arr[1]))
+
+
+@dataclass(frozen=True)
+class PIDConfig:
+    """Gains and limits of :class:`PIDController` (per end: inner, outer).
+
+    ``u = P + I + D`` with ``P = kp e``, ``I += ki T e`` (back-calculation anti-windup with time
+    constant ``tracking_time_s``, and ``I`` clamped to the output limits), ``D`` the filtered derivative of ``-y`` (no kick on set-point
+    steps) with filter time ``derivative_filter_s``.
+
+    Attributes
+    ----------
+    kp_V_per_N, ki_V_per_N_s, kd_V_s_per_N : (float, float)
+        Proportional (V/N), integral (V/(N s)) and derivative (V s/N) gains.
+    derivative_filter_s : float
+        First-order filter time of the derivative, s.
+    tracking_time_s : float
+        Anti-windup back-calculation time, s.
+    control_period_s : float
+    input_limits_V : ((low, high), (low, high))
+    """
+
+    kp_V_per_N: tuple = (0.02, 0.02)
+    ki_V_per_N_s: tuple = (10.0, 10.0)
+    kd_V_s_per_N: tuple = (0.0, 0.0)
+    derivative_filter_s: float = 0.02
+    tracking_time_s: float = 0.05
+    control_period_s: float = 0.01
+    input_limits_V: tuple = field(default=((0.0, 7.0), (-3.0, 4.0)))
+
+    def __post_init__(self) -> None:
+        for name in ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N"):
+            object.__setattr__(self, name, _pair(getattr(self, name), name))
+        for name in ("derivative_filter_s", "tracking_time_s", "control_period_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < 1e3):
+                raise InputError(f"{name} must be a positive time in s, got {v!r}")
+        lim = np.asarray(self.input_limits_V, dtype=float)
+        if lim.shape != (2, 2) or not np.all(np.isfinite(lim)) or np.any(lim[:, 0] >= lim[:, 1]):
+            raise InputError(
+                f"input_limits_V must be two (low, high) pairs, got {self.input_limits_V!r}"
+            )
+        object.__setattr__(self, "input_limits_V", tuple(map(tuple, lim.tolist())))
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], base: PIDConfig | None = None) -> PIDConfig:
+        """Config from a mapping (a TOML ``[controller]`` table); unknown keys are refused."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise InputError(
+                f"unknown PID setting(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
+            )
+        vals = {k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()}
+        return replace(base or cls(), **vals)
+
+
+class PIDController:
+    """Two independent PID loops, inner command from inner force, outer from outer.
+
+    Parameters
+    ----------
+    config : PIDConfig, optional
+    name : str
+    """
+
+    preview_steps = 1
+
+    def __init__(self, config: PIDConfig | None = None, *, name: str = "pid") -> None:
+        self.config = config or PIDConfig()
+        self.name = name
+        c = self.config
+        self._kp = np.array(c.kp_V_per_N)
+        self._ki = np.array(c.ki_V_per_N_s)
+        self._kd = np.array(c.kd_V_s_per_N)
+        lim = np.asarray(c.input_limits_V)
+        self._lo, self._hi = lim[:, 0], lim[:, 1]
+        self._integ = np.zeros(2)
+        self._deriv = np.zeros(2)
+        self._y_prev = np.zeros(2)
+        self._first = True
+        self.last_info = ControllerInfo()
+
+    def reset(self, y_past: np.ndarray, u_past: np.ndarray) -> None:
+        """Bumpless start: the first command equals the last of ``u_past`` (h, 2), V."""
+        y = np.asarray(y_past, dtype=float)
+        u = np.asarray(u_past, dtype=float)
+        if y.ndim != 2 or y.shape[1] != 2 or y.shape[0] < 1 or not np.all(np.isfinite(y)):
+            raise InputError(f"y_past must be rows of two finite forces, got shape {y.shape}")
+        if u.ndim != 2 or u.shape[1] != 2 or u.shape[0] < 1 or not np.all(np.isfinite(u)):
+            raise InputError(f"u_past must be rows of two finite voltages, got shape {u.shape}")
+        self._integ = np.clip(u[-1], self._lo, self._hi).astype(float)
+        self._deriv = np.zeros(2)
+        self._y_prev = y[-1].copy()
+        self._first = True
+        self.last_info = ControllerInfo()
+
+    def step(self, y_measured: np.ndarray, reference_future: np.ndarray) -> np.ndarray:
+        """One period: ``y(k)`` (2,) N and the reference (>= 1, 2) N (row 0 used) to ``u`` V."""
+        t0 = time.perf_counter()
+        y = np.asarray(y_measured, dtype=float)
+        if y.shape != (2,) or not np.all(np.isfinite(y)):
+            raise InputError(
+                f"y_measured must be two finite forces (inner, outer) in N, got {y_measured!r}"
+            )
+        r = np.asarray(reference_future, dtype=float)
+        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < 1 or not np.all(np.isfinite(r[0])):
+            raise InputError(f"reference_future must be rows of (inner, outer) N, got {r.shape}")
+        c = self.config
+        dt = c.control_period_s
+        e = r[0] - y
+        a = c.derivative_filter_s / (c.derivative_filter_s + dt)
+        self._deriv = a * self._deriv - self._kd / (c.derivative_filter_s + dt) * (y - self._y_prev)
+        if self._first:
+            # bumpless: absorb the proportional and derivative parts into the integrator
+            self._integ = self._integ - self._kp * e - self._deriv
+            self._first = False
+        v = self._kp * e + self._integ + self._deriv
+        u = np.clip(v, self._lo, self._hi)
+        self._integ = self._integ + self._ki * dt * e + dt / c.tracking_time_s * (u - v)
+        np.clip(self._integ, self._lo, self._hi, out=self._integ)
+        self._y_prev = y
+        status = "ok" if np.array_equal(u, v) else "saturated"
+        self.last_info = ControllerInfo(solve_time_s=time.perf_counter() - t0, status=status)
+        return u

@@ -1,0 +1,194 @@
+"""End-to-end identification: pulse-train excitation on a plant (or a user's record), the NARX
+fit, and its test metrics."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from flexmpc.errors import InputError
+from flexmpc.ident.config import NarxConfig
+from flexmpc.ident.dataset import IdentData, collect
+from flexmpc.ident.evaluation import evaluate_narx
+from flexmpc.ident.excitation import PAPER_RANGES_V, pulse_train
+from flexmpc.ident.narx import FitCallback, NarxNet
+
+__all__ = ["IdentResult", "identify_on_plant", "identify_on_data", "excitation_data"]
+
+
+@dataclass(frozen=True)
+class IdentResult:
+    """Outcome of an identification.
+
+    Attributes
+    ----------
+    data : IdentData
+        The whole record.
+    train, test : IdentData
+        Its chronological split (the model saw only ``train``).
+    model : NarxNet
+        The fitted network (its ``metadata_`` holds the data hash, plant parameters, metrics).
+    metrics : dict
+        Test metrics (:func:`~flexmpc.ident.evaluation.evaluate_narx`) plus ``fit_time_s``,
+        ``collect_time_s`` and sample counts.
+    """
+
+    data: IdentData
+    train: IdentData
+    test: IdentData
+    model: NarxNet
+    metrics: dict[str, Any]
+
+
+def excitation_data(
+    plant: Any,
+    *,
+    n_samples: int = 50_000,
+    seed: int = 0,
+    pulse_s: float = 1.0,
+    ranges_V: Any = PAPER_RANGES_V,
+) -> IdentData:
+    """The paper's pulse-train experiment on ``plant`` (Section III-B).
+
+    Parameters
+    ----------
+    plant : Plant
+    n_samples : int
+        Samples (paper: 50,000 at 10 ms).
+    seed : int
+        Seed of the pulse amplitudes and of ``plant.reset``.
+    pulse_s : float
+        Pulse length, s (paper: 1 s).
+    ranges_V : sequence of (low, high)
+        Per-channel amplitude ranges, V (paper: [4, 5.5] inner, [0.5, 1.5] outer).
+    """
+    u = pulse_train(
+        n_samples, period_s=float(plant.control_period_s), pulse_s=pulse_s, ranges_V=ranges_V,
+        seed=seed,
+    )
+    return collect(plant, u, seed=seed)
+
+
+def identify_on_data(
+    data: IdentData,
+    *,
+    config: NarxConfig | None = None,
+    test_fraction: float = 0.2,
+    callback: FitCallback | None = None,
+    progress: bool = False,
+) -> IdentResult:
+    """Split ``data`` chronologically, fit a :class:`NarxNet` on the training part, test it.
+
+    Parameters
+    ----------
+    data : IdentData
+    config : NarxConfig, optional
+    test_fraction : float
+        Final fraction kept for testing (paper: 0.2).
+    callback : callable, optional
+        Passed to :meth:`NarxNet.fit`.
+    progress : bool
+        Show a progress bar over the LM iterations (on stderr).
+    """
+    config = config or NarxConfig()
+    if not isinstance(config, NarxConfig):
+        raise InputError(f"config must be a NarxConfig, got {type(config).__name__}")
+    train, test = data.split(test_fraction)
+    if test.n_samples <= config.max_lag + config.horizon_steps:
+        raise InputError(
+            f"the test split has {test.n_samples} samples; more than "
+            f"{config.max_lag + config.horizon_steps} are needed"
+        )
+    net = NarxNet(config)
+    t0 = time.perf_counter()
+    if progress:
+        from flexmpc.ident.progress import lm_progress
+
+        with lm_progress(config) as cb:
+            net.fit(train.u, train.y, callback=_chain(cb, callback))
+    else:
+        net.fit(train.u, train.y, callback=callback)
+    fit_time_s = time.perf_counter() - t0
+    metrics = evaluate_narx(net, test.u, test.y, horizon_steps=config.horizon_steps)
+    metrics = {
+        "model": "NN",
+        "training": config.training,
+        "fit_time_s": fit_time_s,
+        **metrics,
+        "n_train": train.n_samples,
+    }
+    meta: dict[str, Any] = {
+        "training_data_sha256": train.sha256(),
+        "data_source": {k: v for k, v in data.source.items() if k != "plant_params"},
+        "sample_period_s": data.period_s,
+        "metrics": metrics,
+    }
+    if "plant_params" in data.source:
+        meta["plant_params"] = data.source["plant_params"]
+    net.metadata_.update(meta)
+    return IdentResult(data, train, test, net, metrics)
+
+
+def _chain(a: FitCallback | None, b: FitCallback | None) -> FitCallback | None:
+    if a is None or b is None:
+        return a or b
+
+    def both(*args: Any) -> None:
+        a(*args)
+        b(*args)
+
+    return both
+
+
+def identify_on_plant(
+    plant: Any,
+    *,
+    n_samples: int = 50_000,
+    seed: int = 0,
+    config: NarxConfig | None = None,
+    test_fraction: float = 0.2,
+    pulse_s: float = 1.0,
+    ranges_V: Any = PAPER_RANGES_V,
+    progress: bool = False,
+    callback: FitCallback | None = None,
+) -> IdentResult:
+    """The paper's identification on a plant: pulse train, 80/20 split, NARX fit, test metrics.
+
+    Parameters
+    ----------
+    plant : Plant
+    n_samples : int
+        Samples of the pulse-train experiment (paper: 50,000).
+    seed : int
+        Seed of the excitation and of ``plant.reset``.
+    config : NarxConfig, optional
+        Network and training settings.
+    test_fraction : float
+    pulse_s : float
+    ranges_V : sequence of (low, high)
+    progress : bool
+        Show a progress bar over the LM iterations.
+    callback : callable, optional
+        Passed to :meth:`NarxNet.fit`.
+
+    Returns
+    -------
+    IdentResult
+
+    Examples
+    --------
+    >>> from flexmpc.plant import FlexurePrinterTwin
+    >>> res = identify_on_plant(FlexurePrinterTwin(), n_samples=5000)   # doctest: +SKIP
+    >>> res.metrics["one_step_rmse_N"]["mean"]                          # doctest: +SKIP
+    """
+    t0 = time.perf_counter()
+    data = excitation_data(plant, n_samples=n_samples, seed=seed, pulse_s=pulse_s, ranges_V=ranges_V)
+    collect_time_s = time.perf_counter() - t0
+    res = identify_on_data(
+        data, config=config, test_fraction=test_fraction, callback=callback, progress=progress
+    )
+    res.metrics["collect_time_s"] = collect_time_s
+    return res
+
+

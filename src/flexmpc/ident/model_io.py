@@ -1,0 +1,228 @@
+"""Model files of :class:`~flexmpc.ident.NarxNet`: ``.npz`` without pickle, JSON metadata.
+
+Layout (format ``flexmpc-narx``, version 1): float64 arrays ``w1`` (hidden, n_in), ``b1``
+(hidden,), ``w2`` (2, hidden), ``b2`` (2,), ``u_min``, ``u_max``, ``y_min``, ``y_max`` (2,);
+int64 ``lags`` = [n_y, n_u]; and ``metadata``, a 0-d unicode array holding a JSON object with
+``format``, ``format_version``, ``n_y``, ``n_u``, ``hidden``, ``scaling``, ``config``,
+``arrays_sha256`` (of the arrays above) and optional ``training_data_sha256``,
+``plant_params``, ``metrics`` and ``fit_info``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexmpc._io import atomic_path
+from flexmpc.errors import InputError
+from flexmpc.ident.config import NarxConfig
+from flexmpc.ident.scaling import MinMaxScaler
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "to_jsonable"]
+
+FORMAT = "flexmpc-narx"
+FORMAT_VERSION = 1
+_FLOAT_KEYS = ("w1", "b1", "w2", "b2", "u_min", "u_max", "y_min", "y_max")
+_KEYS = frozenset(_FLOAT_KEYS + ("lags", "metadata"))
+
+
+def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 over the float arrays of a model file, in a fixed order, as little-endian float64."""
+    h = hashlib.sha256()
+    for key in _FLOAT_KEYS:
+        a = np.ascontiguousarray(arrays[key], dtype="<f8")
+        h.update(key.encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def to_jsonable(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays as Python numbers and lists; NaN as None."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = None) -> Path:
+    """Write a fitted ``NarxNet`` to ``path`` atomically; see the module docstring for the layout.
+
+    Parameters
+    ----------
+    net : NarxNet
+        A fitted network.
+    path : path ending in ``.npz``
+    metadata : dict, optional
+        JSON-ready entries merged over ``net.metadata_`` (e.g. ``training_data_sha256``,
+        ``plant_params``, ``metrics``).
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".npz":
+        raise InputError(f"model path {str(path)!r} must end in .npz")
+    w1, b1, w2, b2 = net.weights_
+    sc = net.scaler_
+    arrays = {
+        "w1": w1, "b1": b1, "w2": w2, "b2": b2,
+        "u_min": sc.u_min_, "u_max": sc.u_max_, "y_min": sc.y_min_, "y_max": sc.y_max_,
+    }
+    arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
+    meta: dict[str, Any] = {}
+    meta.update(net.metadata_)
+    if metadata:
+        meta.update(metadata)
+    if getattr(net, "fit_info_", None) is not None and "fit_info" not in meta:
+        meta["fit_info"] = net.fit_info_
+    meta.update(
+        {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "n_y": net.n_y,
+            "n_u": net.n_u,
+            "hidden": net.hidden,
+            "scaling": sc.to_dict(),
+            "config": dataclasses.asdict(net.config),
+            "arrays_sha256": arrays_sha256(arrays),
+        }
+    )
+    text = json.dumps(to_jsonable(meta), allow_nan=False, sort_keys=True)
+    with atomic_path(path, suffix=".npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                **arrays,
+                lags=np.array([net.n_y, net.n_u], dtype=np.int64),
+                metadata=np.array(text),
+            )
+    return path
+
+
+def _bad(path: Path, why: str) -> InputError:
+    return InputError(f"model file {str(path)!r} refused: {why}")
+
+
+def load_narx(path: str | Path):
+    """Read and validate a model file written by :func:`save_narx`.
+
+    Checks: a readable zip of exactly the expected arrays, no pickled objects, float64 arrays of
+    the shapes implied by the lags and hidden size, finite values, scaling ranges with max > min,
+    a known format and version, metadata consistent with the arrays and an intact
+    ``arrays_sha256``.
+
+    Returns
+    -------
+    NarxNet
+
+    Raises
+    ------
+    InputError
+        Naming the file and the first failed check.
+    """
+    from flexmpc.ident.narx import NarxNet
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"model file {str(path)!r} does not exist")
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        raw = io.BytesIO(path.read_bytes())
+        with np.load(raw, allow_pickle=False) as npz:
+            if not hasattr(npz, "files"):
+                raise _bad(path, "not an .npz archive")
+            keys = set(npz.files)
+            if keys != _KEYS:
+                missing = sorted(_KEYS - keys)
+                extra = sorted(keys - _KEYS)
+                raise _bad(path, f"arrays missing {missing}, unexpected {extra}")
+            for key in sorted(keys):
+                arrays[key] = npz[key]
+    except InputError:
+        raise
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise _bad(path, "it holds pickled objects, which are never loaded") from None
+        raise _bad(path, f"unreadable ({exc})") from None
+    except Exception as exc:  # zipfile.BadZipFile, EOFError, OSError, CRC errors, ...
+        raise _bad(path, f"truncated or corrupt ({type(exc).__name__}: {exc})") from None
+
+    meta_arr = arrays["metadata"]
+    if meta_arr.dtype.kind != "U" or meta_arr.ndim != 0:
+        raise _bad(path, f"metadata must be a 0-d unicode string, got {meta_arr.dtype} {meta_arr.shape}")
+    try:
+        meta = json.loads(str(meta_arr))
+    except json.JSONDecodeError as exc:
+        raise _bad(path, f"metadata is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise _bad(path, "metadata must be a JSON object")
+    if meta.get("format") != FORMAT:
+        raise _bad(path, f"format {meta.get('format')!r} is not {FORMAT!r}")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise _bad(
+            path, f"format_version {meta.get('format_version')!r} is not {FORMAT_VERSION} "
+            "(the only version this flexmpc reads)"
+        )
+    lags = arrays["lags"]
+    if lags.dtype.kind not in "iu" or lags.shape != (2,):
+        raise _bad(path, f"lags must be 2 integers, got dtype {lags.dtype} shape {lags.shape}")
+    n_y, n_u = int(lags[0]), int(lags[1])
+    cfg_dict = meta.get("config")
+    if not isinstance(cfg_dict, dict):
+        raise _bad(path, "metadata has no config object")
+    known = {f.name for f in dataclasses.fields(NarxConfig)}
+    unknown = sorted(set(cfg_dict) - known)
+    if unknown:
+        raise _bad(path, f"unknown config key {unknown[0]!r}")
+    try:
+        config = NarxConfig(**cfg_dict)
+    except (InputError, TypeError) as exc:
+        raise _bad(path, f"invalid config ({exc})") from None
+    if (config.n_y, config.n_u) != (n_y, n_u) or meta.get("n_y") != n_y or meta.get("n_u") != n_u:
+        raise _bad(path, f"lags {[n_y, n_u]} disagree with the metadata")
+    if meta.get("hidden") != config.hidden:
+        raise _bad(path, f"hidden {meta.get('hidden')!r} disagrees with config {config.hidden}")
+    hidden, n_in = config.hidden, config.n_in
+    shapes = {
+        "w1": (hidden, n_in), "b1": (hidden,), "w2": (2, hidden), "b2": (2,),
+        "u_min": (2,), "u_max": (2,), "y_min": (2,), "y_max": (2,),
+    }
+    for key, shape in shapes.items():
+        a = arrays[key]
+        if a.dtype != np.float64:
+            raise _bad(path, f"array {key!r} must be float64, got {a.dtype}")
+        if a.shape != shape:
+            raise _bad(path, f"array {key!r} must have shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise _bad(path, f"array {key!r} holds non-finite values")
+    if meta.get("arrays_sha256") != arrays_sha256(arrays):
+        raise _bad(path, "arrays_sha256 does not match the arrays (the file was altered)")
+    try:
+        scaler = MinMaxScaler.from_ranges(
+            arrays["u_min"], arrays["u_max"], arrays["y_min"], arrays["y_max"]
+        )
+    except InputError as exc:
+        raise _bad(path, str(exc)) from None
+    if meta.get("scaling") != scaler.to_dict():
+        raise _bad(path, "scaling in the metadata disagrees with the arrays")
+    weights = (arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"])
+    return NarxNet.from_weights(config, weights, scaler, metadata=meta)

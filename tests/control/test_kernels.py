@@ -1,0 +1,171 @@
+"""The compiled kernels equal their numpy references; gradients and Jacobians equal finite
+differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexmpc.control import kernels as K
+from flexmpc.control import kernels_ref as R
+from flexmpc.control.model import NarxWeights
+
+
+def problem(rng, *, n_y=2, n_u=2, p=7, m=2, n_fix=0, extra_rows=0):
+    w = NarxWeights.random(rng, n_y=n_y, n_u=n_u)
+    h = p + extra_rows
+    pb = {
+        "w1": w.w1, "b1": w.b1, "w2": w.w2, "b2": w.b2,
+        "y_hist": rng.uniform(-1, 1, (n_y, 2)), "u_hist": rng.uniform(-1, 1, (n_u, 2)),
+        "u_fix": rng.uniform(-1, 1, (1, 2)), "n_fix": n_fix,
+        "U": rng.uniform(-0.8, 0.8, (m, 2)), "target": rng.uniform(-1, 1, (h, 2)),
+        "weight": np.ones((h, 2)), "lam": 0.1,
+    }
+    pb["u_prev"] = pb["u_fix"][0].copy() if n_fix else pb["u_hist"][0].copy()
+    ws = K.Workspace(w.hidden, n_y, n_u, h, m)
+    return pb, ws
+
+
+def args(pb, U=None):
+    return (pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"], pb["u_fix"],
+            pb["n_fix"], pb["U"] if U is None else U)
+
+
+SHAPES = [dict(), dict(n_fix=1), dict(n_y=3, n_u=1, p=5, m=3), dict(n_y=1, n_u=3, p=2, m=1),
+          dict(p=12, m=4, n_fix=1)]
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_rollout_cost_and_gradient_equal_reference(rng, shape):
+    pb, ws = problem(rng, **shape)
+    cost = K.cost_grad(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"], ws.grad,
+                       ws.x, ws.hid, ws.gy, ws.ypred)
+    y_ref, _, _ = R.rollout_ref(*args(pb), pb["target"].shape[0])
+    c_ref, g_ref = R.cost_grad_ref(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"])
+    np.testing.assert_allclose(ws.ypred, y_ref, rtol=0, atol=1e-13)
+    assert cost == pytest.approx(c_ref, rel=1e-13)
+    np.testing.assert_allclose(ws.grad, g_ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_gradient_matches_central_differences(rng, shape):
+    pb, ws = problem(rng, **shape)
+    K.cost_grad(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"], ws.grad, ws.x,
+                ws.hid, ws.gy, ws.ypred)
+    h = 1e-6
+    fd = np.zeros_like(pb["U"])
+    for idx in np.ndindex(*pb["U"].shape):
+        e = np.zeros_like(pb["U"])
+        e[idx] = h
+        cp = R.cost_ref(*args(pb, pb["U"] + e), pb["target"], pb["weight"], pb["lam"],
+                        pb["u_prev"])
+        cm = R.cost_ref(*args(pb, pb["U"] - e), pb["target"], pb["weight"], pb["lam"],
+                        pb["u_prev"])
+        fd[idx] = (cp - cm) / (2 * h)
+    np.testing.assert_allclose(ws.grad, fd, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_jacobian_equals_reference_and_differences(rng, shape):
+    pb, ws = problem(rng, **shape)
+    K.jacobian(*args(pb), ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a)
+    horizon = pb["target"].shape[0]
+    np.testing.assert_allclose(ws.sens, R.jacobian_ref(*args(pb), horizon), atol=1e-13)
+    h = 1e-6
+    for q in range(pb["U"].size):
+        e = np.zeros(pb["U"].size)
+        e[q] = h
+        yp, _, _ = R.rollout_ref(*args(pb, pb["U"] + e.reshape(-1, 2)), horizon)
+        ym, _, _ = R.rollout_ref(*args(pb, pb["U"] - e.reshape(-1, 2)), horizon)
+        np.testing.assert_allclose(ws.sens[:, :, q], (yp - ym) / (2 * h), atol=1e-7)
+
+
+@pytest.mark.parametrize("shape", SHAPES[:3])
+def test_solvers_equal_reference(rng, shape):
+    pb, ws = problem(rng, **shape)
+    lo, hi = -np.ones(2), np.ones(2)
+    common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
+    U = pb["U"].copy()
+    cost, it = K.solve_gd(*args(pb, U), *common, 50, 0.05, 0.0, ws.grad, ws.x, ws.hid, ws.gy,
+                          ws.ypred)
+    U_ref, c_ref, it_ref = R.solve_gd_ref(*args(pb), *common, 50, 0.05, 0.0)
+    np.testing.assert_allclose(U, U_ref, atol=1e-12)
+    assert (cost, it) == (pytest.approx(c_ref, rel=1e-12), it_ref)
+
+    U = pb["U"].copy()
+    cost, it = K.solve_gn(*args(pb, U), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.ypred,
+                          ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+    U_ref, c_ref, it_ref = R.solve_gn_ref(*args(pb), *common, 10, 1e-3, 1e-12)
+    np.testing.assert_allclose(U, U_ref, atol=1e-10)
+    assert cost == pytest.approx(c_ref, rel=1e-10)
+    assert it == it_ref
+
+
+def test_augmented_lagrangian_equals_reference(rng):
+    pb, ws = problem(rng, extra_rows=3)
+    lo, hi = -np.ones(2), np.ones(2)
+    lagr = np.zeros_like(pb["target"])
+    U = pb["U"].copy()
+    cost, resid, _ = K.solve_gd_al(*args(pb, U), pb["target"], 7, pb["lam"], pb["u_prev"], lo,
+                                   hi, 3, 40, 0.05, 10.0, lagr, ws.target_al, ws.weight_al,
+                                   ws.grad, ws.x, ws.hid, ws.gy, ws.ypred)
+    U_ref, c_ref, r_ref, l_ref = R.solve_gd_al_ref(*args(pb), pb["target"], 7, pb["lam"],
+                                                   pb["u_prev"], lo, hi, 3, 40, 0.05, 10.0,
+                                                   np.zeros_like(pb["target"]))
+    np.testing.assert_allclose(U, U_ref, atol=1e-12)
+    np.testing.assert_allclose(lagr, l_ref, atol=1e-10)
+    assert cost == pytest.approx(c_ref, rel=1e-12)
+    assert resid == pytest.approx(r_ref, rel=1e-12)
+
+
+def test_minmax_equals_reference_and_bounds_every_scenario(rng):
+    pb, ws = problem(rng)
+    lo, hi = -np.ones(2), np.ones(2)
+    b2_set = pb["b2"] + 0.1 * np.array([[0, 0], [1, 1], [1, -1], [-1, 1], [-1, -1]])
+    U = pb["U"].copy()
+    worst, _ = K.solve_minmax_gd(pb["w1"], pb["b1"], pb["w2"], b2_set, *args(pb, U)[4:],
+                                 pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi, 40,
+                                 0.05, ws.grad, ws.grad_best, ws.trial, ws.x, ws.hid, ws.gy,
+                                 ws.ypred)
+    U_ref, w_ref = R.solve_minmax_gd_ref(pb["w1"], pb["b1"], pb["w2"], b2_set,
+                                         *args(pb)[4:8], pb["U"], pb["target"], pb["weight"],
+                                         pb["lam"], pb["u_prev"], lo, hi, 40, 0.05)
+    np.testing.assert_allclose(U, U_ref, atol=1e-12)
+    assert worst == pytest.approx(w_ref, rel=1e-12)
+    costs = [R.cost_ref(pb["w1"], pb["b1"], pb["w2"], b, *args(pb, U)[4:], pb["target"],
+                        pb["weight"], pb["lam"], pb["u_prev"]) for b in b2_set]
+    assert max(costs) == pytest.approx(worst, rel=1e-12)
+
+
+def test_online_weight_step_equals_reference_and_reduces_the_error(rng):
+    w = NarxWeights.random(rng)
+    x, y = rng.uniform(-1, 1, 8), rng.uniform(-1, 1, 2)
+    arrays = [w.w1.copy(), w.b1.copy(), w.w2.copy(), w.b2.copy()]
+    err = K.online_weight_step(*arrays, x, y, 0.01, np.zeros(w.hidden))
+    ref = R.online_weight_step_ref(w.w1, w.b1, w.w2, w.b2, x, y, 0.01)
+    for got, want in zip(arrays, ref[:4], strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-14)
+    assert err == pytest.approx(ref[4])
+    after = R.online_weight_step_ref(*arrays, x, y, 0.0)[4]
+    assert after < err
+
+
+def test_gd_respects_the_box_and_lowers_the_cost(rng):
+    pb, ws = problem(rng)
+    lo, hi = np.array([-0.2, -0.3]), np.array([0.1, 0.4])
+    U = np.clip(pb["U"], lo, hi)
+    c0 = R.cost_ref(*args(pb, U), pb["target"], pb["weight"], pb["lam"], pb["u_prev"])
+    cost, _ = K.solve_gd(*args(pb, U), pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo,
+                         hi, 200, 0.05, 0.0, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred)
+    assert np.all(U >= lo) and np.all(U <= hi)
+    assert cost <= c0
+
+
+@pytest.mark.parametrize("input_model", [False, True])
+def test_disturbance_update_equals_reference(rng, input_model):
+    b2, d_u = rng.normal(size=2), rng.normal(size=2)
+    gain_inv, y_s, pred = rng.normal(size=(2, 2)), rng.normal(size=2), rng.normal(size=2)
+    b_ref, d_ref = R.disturbance_update_ref(b2, d_u, gain_inv, y_s, pred, 0.3, input_model)
+    K.disturbance_update(b2, d_u, gain_inv, y_s, pred, 0.3, input_model)
+    np.testing.assert_allclose(b2, b_ref, atol=1e-15)
+    np.testing.assert_allclose(d_u, d_ref, atol=1e-15)

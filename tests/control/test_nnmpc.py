@@ -1,0 +1,220 @@
+"""NN-MPC variants: configuration, timing convention, refusals, adaptation, closed loop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from flexmpc.checks import check_controller
+from flexmpc.control import NNMPC, NNMPCConfig, terminal_constraint_horizon
+from flexmpc.control.model import NarxWeights
+from flexmpc.control.registry import CONTROLLER_NAMES, default_config, make_controller
+from flexmpc.errors import InputError
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.sim import ConstantReference, simulate_closed_loop
+from flexmpc.sim.metrics import rmse_N, steady_state_error_N
+
+MISMATCHED = dataclasses.replace(PlantParams(), flexure_stiffness_N_per_mm=12.0,
+                                 stamp_modulus_MPa=1.2)
+
+
+def run(name, model, *, params=None, duration_s=6.0, level_N=12.0, config=None):
+    twin = FlexurePrinterTwin(params or PlantParams(), seed=0)
+    ctrl = make_controller(name, model=model, config=config, input_limits_V=twin.input_limits_V)
+    return simulate_closed_loop(twin, ctrl, ConstantReference(level_N=level_N), duration_s,
+                                seed=0, settle_s=1.0)
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_every_registered_controller_passes_check_controller(model, name):
+    ctrl = make_controller(name, model=model, u_V=(4.75, 1.0))
+    check_controller(ctrl, n_steps=20)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("prediction_horizon_steps", 0), ("control_horizon_steps", 9), ("move_weight", -1.0),
+     ("solver", "newton"), ("iterations", 0), ("learning_rate", -0.1), ("bias_gain", 3.0),
+     ("disturbance_model", "state"), ("delay_steps", 2), ("input_limits_V", ((1, 0), (0, 1))),
+     ("model_input_margin", -0.5)],
+)
+def test_bad_settings_are_refused_naming_the_setting(field, value):
+    with pytest.raises(InputError, match=field):
+        NNMPCConfig(**{field: value})
+
+
+def test_unknown_config_key_is_refused(model):
+    with pytest.raises(InputError, match="bias_gian"):
+        make_controller("adaptive", model=model, config={"bias_gian": 0.2})
+
+
+def test_model_controllers_need_a_model():
+    with pytest.raises(InputError, match="--model"):
+        make_controller("adaptive")
+
+
+@pytest.mark.parametrize("bad", [np.array([np.nan, 12.0]), np.array([12.0, np.inf]),
+                                 np.zeros(3), np.zeros((2, 2)), "12"])
+def test_bad_measurements_raise_input_error(model, bad):
+    ctrl = make_controller("adaptive", model=model)
+    with pytest.raises(InputError, match="y_measured"):
+        ctrl.step(bad, np.full((7, 2), 12.0))
+
+
+def test_short_or_nonfinite_preview_is_refused(model):
+    ctrl = make_controller("adaptive", model=model)
+    with pytest.raises(InputError, match="reference_future"):
+        ctrl.step(np.array([12.0, 12.0]), np.full((3, 2), 12.0))
+    with pytest.raises(InputError, match="reference_future"):
+        ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), np.nan))
+
+
+def test_terminal_constraint_horizon_is_proposition_2():
+    assert terminal_constraint_horizon(2, 2, 2, 7) == 3
+    assert terminal_constraint_horizon(1, 4, 5, 5) == 5
+
+
+def test_terminal_variant_previews_p_plus_nc_and_reports_its_residual(model):
+    ctrl = make_controller("adaptive-terminal", model=model)
+    assert ctrl.preview_steps == 7 + 3
+    ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
+    ctrl.step(np.array([12.0, 12.0]), np.full((10, 2), 12.5))
+    assert ctrl.last_info.extra["terminal_residual_N"] >= 0.0
+
+
+def test_delay_one_applies_the_command_decided_one_period_earlier(model):
+    cfg = dataclasses.replace(default_config("nnmpc"), delay_steps=1)
+    ctrl = NNMPC(model, cfg)
+    ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
+    u0 = ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 13.0))
+    np.testing.assert_allclose(u0, [4.6, 1.0])  # decided before the first step
+    decided = ctrl.weights.unscale_u(ctrl._U[0])
+    u1 = ctrl.step(np.array([12.1, 12.1]), np.full((7, 2), 13.0))
+    np.testing.assert_allclose(u1, decided)
+
+
+def test_delay_zero_plan_starts_with_the_returned_command(model):
+    ctrl = make_controller("nnmpc", model=model)
+    ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
+    u = ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 13.0))
+    np.testing.assert_allclose(u, ctrl.weights.unscale_u(ctrl._U[0]))
+    assert u[0] > 4.6  # more force wanted: more inner voltage
+
+
+def test_output_bias_update_is_algorithm_1_line_12(model):
+    ctrl = make_controller("adaptive-paper", model=model)
+    ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
+    ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 12.0))
+    pred = ctrl.last_info.prediction_N
+    b_before = ctrl.output_bias
+    y_next = pred + np.array([0.4, -0.2])
+    ctrl.step(y_next, np.full((7, 2), 12.0))
+    w = ctrl.weights
+    np.testing.assert_allclose(ctrl.output_bias - b_before, w.scale_y(y_next) - w.scale_y(pred),
+                               atol=1e-12)
+
+
+def test_static_controller_never_changes_its_model(model):
+    res = run("nnmpc", model, duration_s=1.0)
+    b2 = NarxWeights.from_model(model).b2
+    for info in res.info:
+        np.testing.assert_array_equal(info.output_bias, b2)
+
+
+def test_adaptive_holds_12_N_on_the_nominal_twin(model):
+    res = run("adaptive", model, duration_s=10.0)
+    assert np.all(rmse_N(res) <= 0.075)
+    assert np.all(np.abs(steady_state_error_N(res)) < 0.03)
+    assert set(res.status) == {"ok"}
+
+
+def test_adaptive_removes_the_offset_that_static_nnmpc_leaves_under_mismatch(model):
+    adaptive = run("adaptive", model, params=MISMATCHED)
+    static = run("nnmpc", model, params=MISMATCHED)
+    assert np.all(np.abs(steady_state_error_N(adaptive)) < 0.03)
+    assert np.max(np.abs(steady_state_error_N(static))) > 0.2
+    assert np.all(rmse_N(adaptive) < 0.075)
+
+
+def one_step_rmse_N(weights: NarxWeights, u_V: np.ndarray, y_N: np.ndarray) -> float:
+    us, ys = weights.scale_u(u_V), weights.scale_y(y_N)
+    x = np.hstack([ys[1:-1], ys[:-2], us[1:-1], us[:-2]])
+    err = weights.unscale_y(weights.predict_scaled(x)) - y_N[2:]
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def test_full_online_update_forgets_the_model_and_tracks_worse(model):
+    from flexmpc.ident import excitation_data
+    from flexmpc.sim import StepReference
+
+    twin = FlexurePrinterTwin(seed=0)
+    ctrls = {n: make_controller(n, model=model, input_limits_V=twin.input_limits_V)
+             for n in ("full-update", "adaptive")}
+    rmse = {}
+    for n, ctrl in ctrls.items():
+        res = simulate_closed_loop(FlexurePrinterTwin(seed=0), ctrl, StepReference(), seed=0,
+                                   settle_s=1.0)
+        rmse[n] = float(np.mean(rmse_N(res)))
+    data = excitation_data(FlexurePrinterTwin(seed=5), n_samples=2000, seed=5)
+    before = one_step_rmse_N(NarxWeights.from_model(model), data.u, data.y)
+    after = one_step_rmse_N(ctrls["full-update"].current_weights, data.u, data.y)
+    assert after > 1.2 * before, (before, after)
+    assert rmse["full-update"] > rmse["adaptive"]
+
+
+def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model):
+    gd = run("adaptive", model, duration_s=2.0)
+    gn = run("nnmpc-gn", model, duration_s=2.0)
+    assert np.mean([i.iterations for i in gn.info]) < 10
+    np.testing.assert_allclose(rmse_N(gn), rmse_N(gd), atol=0.01)
+
+
+def test_recorded_problem_reproduces_the_step(model):
+    from flexmpc.control import kernels as K
+
+    ctrl = make_controller("adaptive", model=model)
+    ctrl.record_problems = True
+    ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
+    ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 12.5))
+    pb = ctrl.last_problem
+    U = pb["U0"].copy()
+    ws = K.Workspace(7, 2, 2, 7, 2)
+    cost, _ = K.solve_gd(pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"],
+                         pb["u_fix"], pb["n_fix"], U, pb["target"], pb["weight"], pb["lam"],
+                         pb["u_prev"], pb["u_lo"], pb["u_hi"], 100, ctrl.eta, 0.0, ws.grad, ws.x,
+                         ws.hid, ws.gy, ws.ypred)
+    assert cost == pytest.approx(ctrl.last_info.cost, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_adaptive_one_print_roller_revolution_at_12_N(model):
+    """Fig. 12: 12 N for one revolution of the print roller at 1 mm/s (about 170 s)."""
+    res = run("adaptive", model, duration_s=170.0)
+    assert np.all(rmse_N(res) <= 0.075)
+    assert np.all(np.abs(steady_state_error_N(res)) < 0.03)
+
+
+def test_adaptive_holds_unequal_ends_inside_the_identified_region(model):
+    res = run("adaptive", model, level_N=(11.0, 14.0), duration_s=5.0)
+    assert np.all(rmse_N(res) <= 0.075)
+    assert np.all(np.abs(steady_state_error_N(res)) < 0.03)
+
+
+def test_input_disturbance_estimate_converges_to_the_mismatch(model):
+    res = run("adaptive", model, params=MISMATCHED, duration_s=5.0)
+    d_end = np.array(res.info[-1].extra["input_disturbance_V"])
+    d_mid = np.array(res.info[-200].extra["input_disturbance_V"])
+    np.testing.assert_allclose(d_end, d_mid, atol=0.02)  # settled
+    assert np.max(np.abs(d_end)) > 0.1  # the mismatch is about 0.4 V on the inner end
+
+
+def test_model_input_margin_keeps_the_network_inside_its_widened_box(model):
+    twin = FlexurePrinterTwin(seed=0)
+    ctrl = make_controller("adaptive", model=model, input_limits_V=twin.input_limits_V)
+    ctrl.record_problems = True
+    res = simulate_closed_loop(twin, ctrl, ConstantReference(level_N=(10.0, 15.0)), 1.0, seed=0)
+    pb = ctrl.last_problem
+    assert np.all(pb["u_lo"] >= -1.25 - 1e-12) and np.all(pb["u_hi"] <= 1.25 + 1e-12)
+    assert np.all(np.isfinite(res.y_N))
