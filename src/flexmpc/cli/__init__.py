@@ -19,6 +19,9 @@ COMMAND_MODULES = (
     "simulate",
     "demo",
     "identify",
+    "serve_twin",
+    "run",
+    "certs",
     "compare",
 )
 

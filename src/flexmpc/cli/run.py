@@ -1,0 +1,161 @@
+"""``flexmpc run``: the supervised real-time loop against a machine (OPC UA) or the twin."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = """The supervised real-time loop against an OPC UA machine (or the twin).
+
+One checked command per period; on faults hold, fallback and a ramp to the retract command; the retract command last on SIGINT/SIGTERM. After a reconnect the run stays disarmed until SIGUSR1 arms it.
+
+--machine is opc.tcp://HOST:PORT (--cert/--key of this client, --server-cert to pin the server, --user with the password in $FLEXMPC_OPCUA_PASSWORD) or "twin" for the embedded twin on the wall clock. The JSON has the keys of `flexmpc simulate` plus period_ms {p50, p99, max}, missed_deadline_share, the transitions and the final state.
+
+Examples:
+
+  flexmpc run --machine opc.tcp://127.0.0.1:4840 --cert pki/client_cert.der --key pki/client_key.pem --server-cert pki/server_cert.der --user operator --model model.npz --controller adaptive --duration-s 60 --json run.json
+
+  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 --duration-s 5 --log run.parquet
+"""
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("run", help=HELP)
+    def run(
+        machine: Annotated[str, typer.Option(help="opc.tcp://HOST:PORT or twin")],
+        controller: Annotated[str, typer.Option(help="controller name, e.g. adaptive")] = "constant",
+        model: Annotated[Path | None, typer.Option(help="identified model, .npz")] = None,
+        u_v: Annotated[
+            tuple[float, float] | None,
+            typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)"),
+        ] = None,
+        fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
+        reference: Annotated[
+            str, typer.Option(help="step, ramp, sine, constant or a CSV profile")
+        ] = "constant",
+        level_n: Annotated[
+            float, typer.Option("--level-N", help="force of --reference constant, N")
+        ] = 12.0,
+        duration_s: Annotated[
+            float | None, typer.Option("--duration-s", help="run time, s (default: until Ctrl-C)")
+        ] = None,
+        retract_v: Annotated[
+            tuple[float, float], typer.Option("--retract-V", help="safe-state command, V")
+        ] = (0.0, -2.0),
+        hold_periods: Annotated[
+            int, typer.Option(help="bad periods held over before fallback or safe state")
+        ] = 5,
+        max_rate: Annotated[
+            float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s")
+        ] = 50.0,
+        cert: Annotated[Path | None, typer.Option(help="client certificate (DER or PEM)")] = None,
+        key: Annotated[Path | None, typer.Option(help="client private key (PEM)")] = None,
+        server_cert: Annotated[
+            Path | None, typer.Option(help="server certificate to pin")
+        ] = None,
+        user: Annotated[str | None, typer.Option(help="OPC UA user name")] = None,
+        password_file: Annotated[
+            Path | None, typer.Option(help="file whose first line is the password")
+        ] = None,
+        insecure: Annotated[
+            bool, typer.Option("--insecure", help="security policy None (loopback tests only)")
+        ] = False,
+        timeout_s: Annotated[float, typer.Option(help="OPC UA request timeout, s")] = 1.0,
+        plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
+        seed: Annotated[int, typer.Option(help="twin seed (--machine twin)")] = 0,
+        settle_s: Annotated[
+            float, typer.Option("--settle-s", help="rmse_settled_N counts from this time on, s")
+        ] = 2.0,
+        json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
+        log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
+    ) -> None:
+        from flexmpc._io import write_json
+        from flexmpc.cli._common import check_output_path, make_twin
+        from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+        from flexmpc.runtime.checks import MeasurementLimits
+        from flexmpc.runtime.machine import SimulatedMachine
+        from flexmpc.runtime.model_io import load_model
+        from flexmpc.runtime.session import make_fallback, run_session
+        from flexmpc.runtime.supervisor import SupervisorConfig
+        from flexmpc.sim import make_reference
+
+        check_output_path(json_out, "--json", (".json",))
+        check_output_path(log, "--log", (".parquet",))
+        if duration_s is not None and not duration_s > 0:
+            raise InputError(f"--duration-s must be positive, got {duration_s}")
+        if not settle_s >= 0:
+            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
+        if not timeout_s > 0:
+            raise InputError(f"--timeout-s must be positive, got {timeout_s}")
+        ref = make_reference(reference, level_N=level_n)
+        net = load_model(model) if model is not None else None
+        if controller not in CONTROLLER_NAMES:
+            raise InputError(f"--controller {controller!r} is not one of {', '.join(CONTROLLER_NAMES)}")
+        if fallback != "none" and fallback not in CONTROLLER_NAMES:
+            raise InputError(f"--fallback {fallback!r} is not none or one of {', '.join(CONTROLLER_NAMES)}")
+        config = SupervisorConfig(
+            measurement=MeasurementLimits(), max_rate_V_per_s=max_rate, retract_V=retract_v,
+            hold_periods=hold_periods,
+        )
+        if machine == "twin":
+            target = SimulatedMachine(make_twin(plant, seed=seed), seed=seed)
+        else:
+            from flexmpc.runtime.opcua_client import OpcUaMachine, check_machine_url
+            from flexmpc.runtime.security import ClientSecurity, read_password
+
+            check_machine_url(machine)
+            password = read_password(password_file) if user is not None else None
+            security = ClientSecurity(
+                cert_path=cert, key_path=key, server_cert_path=server_cert, user=user,
+                password=password, insecure=insecure,
+            )
+            target = OpcUaMachine(machine, security=security, timeout_s=timeout_s)
+        from flexmpc.runtime.machine import MachineConnectionError
+        from flexmpc.runtime.runner import RunAborted
+
+        try:
+            target.connect()  # the machine's limits and period shape the controllers
+        except MachineConnectionError as exc:
+            target.close()
+            typer.echo(f"flexmpc: run failed: {exc}", err=True)
+            raise SystemExit(1) from None
+        opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
+        try:
+            ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
+            fb = make_fallback(fallback, net, **opts)
+        except BaseException:
+            target.close()
+            raise
+        try:
+            summary = run_session(
+                target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
+                log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
+            )
+        except (MachineConnectionError, RunAborted) as exc:
+            typer.echo(f"flexmpc: run failed: {exc}", err=True)
+            raise SystemExit(1) from None
+        out = {
+            "controller": controller,
+            "reference": reference,
+            "machine": machine,
+            **summary,
+        }
+        if json_out is not None:
+            write_json(json_out, out)
+        pm = out["period_ms"]
+        mean = out["mean_force_N"]
+        typer.echo(
+            f"final state {out['final_state']}; mean force {mean[0]} / {mean[1]} N; period p50 "
+            f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
+            f"{100 * out['missed_deadline_share']:.3f} %"
+        )
+        faulted = any(
+            t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
+            for t in out["transitions"]
+        )
+        if faulted:
+            raise SystemExit(1)

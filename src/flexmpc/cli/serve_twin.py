@@ -1,0 +1,88 @@
+"""``flexmpc serve-twin``: the digital twin as an OPC UA machine."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = """The twin as an OPC UA machine (secure by default).
+
+Command voltages in; forces, status and heartbeat out (docs/runtime.md lists the nodes). Basic256Sha256 Sign&Encrypt with the certificate of --cert/--key and a user (--user, password in $FLEXMPC_OPCUA_PASSWORD or --password-file); bound to 127.0.0.1 unless --host says otherwise. --insecure (security policy None) is for loopback tests only.
+
+Examples:
+
+  flexmpc certs --out pki --name server && flexmpc certs --out pki --name client
+
+  FLEXMPC_OPCUA_PASSWORD=secret flexmpc serve-twin --cert pki/server_cert.der --key pki/server_key.pem --trust pki/client_cert.der --user operator
+
+  flexmpc serve-twin --insecure --lock-step --port 4841
+"""
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("serve-twin", help=HELP)
+    def serve_twin(
+        host: Annotated[str, typer.Option(help="bind address")] = "127.0.0.1",
+        port: Annotated[int, typer.Option(help="TCP port")] = 4840,
+        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
+        seed: Annotated[int, typer.Option(help="seed of the twin's noise and runout")] = 0,
+        lock_step: Annotated[
+            bool, typer.Option("--lock-step", help="step once per command (tests), not in real time")
+        ] = False,
+        watchdog_periods: Annotated[
+            int, typer.Option(help="periods without a command before the twin retracts itself")
+        ] = 20,
+        retract_v: Annotated[
+            tuple[float, float], typer.Option("--retract-V", help="watchdog retract command, V")
+        ] = (0.0, -2.0),
+        cert: Annotated[Path | None, typer.Option(help="server certificate (DER or PEM)")] = None,
+        key: Annotated[Path | None, typer.Option(help="server private key (PEM)")] = None,
+        trust: Annotated[
+            list[Path] | None, typer.Option(help="client certificate to trust (repeatable)")
+        ] = None,
+        user: Annotated[str | None, typer.Option(help="user name clients log in with")] = None,
+        password_file: Annotated[
+            Path | None, typer.Option(help="file whose first line is the password")
+        ] = None,
+        insecure: Annotated[
+            bool, typer.Option("--insecure", help="security policy None (loopback tests only)")
+        ] = False,
+        duration_s: Annotated[
+            float | None, typer.Option("--duration-s", help="stop after this long, s")
+        ] = None,
+    ) -> None:
+        from flexmpc.cli._common import make_twin
+        from flexmpc.runtime.opcua_server import TwinServer
+        from flexmpc.runtime.opcua_server import serve_twin as serve
+        from flexmpc.runtime.security import PASSWORD_ENV, ServerSecurity, read_password
+
+        if duration_s is not None and not duration_s > 0:
+            raise InputError(f"--duration-s must be positive, got {duration_s}")
+        users = None
+        if user is not None:
+            pw = read_password(password_file)
+            if not pw:
+                raise InputError(f"--user {user!r} needs a password in ${PASSWORD_ENV} or --password-file")
+            users = {user: pw}
+        security = ServerSecurity(
+            cert_path=cert, key_path=key, trusted_client_certs=tuple(trust or ()), users=users,
+            insecure=insecure,
+        )
+        twin = make_twin(plant, seed=seed)
+        lim = twin.input_limits_V
+        if not all(lim[c, 0] <= retract_v[c] <= lim[c, 1] for c in range(2)):
+            raise InputError(f"--retract-V {retract_v} must lie within the command limits {lim.tolist()} V")
+        server = TwinServer(
+            twin, host=host, port=port, security=security, lock_step=lock_step,
+            watchdog_periods=watchdog_periods, retract_V=retract_v, seed=seed,
+        )
+        mode = "lock-step" if lock_step else "real time"
+        sec = "security None (insecure)" if insecure else "Basic256Sha256 Sign&Encrypt"
+        serve(
+            server, duration_s,
+            announce=lambda line: typer.echo(f"{line} ({mode}, {sec}); Ctrl-C stops", err=True),
+        )

@@ -1,0 +1,116 @@
+"""What the runner talks to: a machine that is read and written once per period.
+
+:class:`Machine` is the runner's view of a plant; :class:`SimulatedMachine` wraps any
+:class:`~flexmpc.plant.Plant` (the twin), and :class:`~flexmpc.runtime.opcua_client.OpcUaMachine`
+a real machine or ``flexmpc serve-twin`` over OPC UA.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from flexmpc.plant.protocol import Plant
+
+__all__ = ["Machine", "MachineConnectionError", "SimulatedMachine"]
+
+
+class MachineConnectionError(ConnectionError):
+    """The link to the machine is lost (a read or a write did not go through)."""
+
+
+@runtime_checkable
+class Machine(Protocol):
+    """A machine sampled at ``control_period_s``.
+
+    Attributes
+    ----------
+    control_period_s : float
+    input_limits_V : ndarray, shape (2, 2)
+    initial_command_V : ndarray, shape (2,)
+        The command the machine applies now, V.
+    """
+
+    control_period_s: float
+    input_limits_V: np.ndarray
+
+    def connect(self) -> np.ndarray:
+        """Open the link; return the command the machine applies now, shape (2,), V."""
+        ...
+
+    def read(self) -> tuple[np.ndarray, int]:
+        """The latest reading (shape (2,), N) and the machine's measurement counter."""
+        ...
+
+    def write(self, u_V: np.ndarray) -> None:
+        """Send the command for the coming period, shape (2,), V."""
+        ...
+
+    def reconnect(self) -> np.ndarray:
+        """Re-open a lost link; return the command the machine applies now, V."""
+        ...
+
+    def close(self) -> None:
+        """Close the link."""
+        ...
+
+
+class SimulatedMachine:
+    """A :class:`~flexmpc.plant.Plant` as a machine: each write steps the plant one period.
+
+    Parameters
+    ----------
+    plant : Plant
+    seed : int, optional
+        Passed to ``plant.reset`` on :meth:`connect`.
+    """
+
+    def __init__(self, plant: Plant, *, seed: int | None = None) -> None:
+        self.plant = plant
+        self.seed = seed
+        self.control_period_s = float(plant.control_period_s)
+        self.input_limits_V = np.asarray(plant.input_limits_V, dtype=float)
+        self._y = np.full(2, np.nan)
+        self._seq = 0
+        self._warm = False
+        self._u = np.asarray(
+            getattr(plant, "initial_command_V", self.input_limits_V.mean(axis=1)), dtype=float
+        )
+
+    @property
+    def initial_command_V(self) -> np.ndarray:
+        """The command applied now, V."""
+        return self._u.copy()
+
+    def connect(self) -> np.ndarray:
+        """Reset the plant at its initial command; return that command, V.
+
+        The first connect also steps the plant once before the reset, so that compiled kernels
+        are ready before a real-time loop starts.
+        """
+        if not self._warm:
+            self.plant.reset(seed=self.seed)
+            self.plant.step(self._u)
+            self._warm = True
+        self._y = np.asarray(self.plant.reset(seed=self.seed), dtype=float)
+        self._seq = 0
+        return self._u.copy()
+
+    def read(self) -> tuple[np.ndarray, int]:
+        """The last reading, N, and the number of periods stepped."""
+        return self._y.copy(), self._seq
+
+    def write(self, u_V: np.ndarray) -> None:
+        """Step the plant one period under ``u_V``."""
+        u = np.asarray(u_V, dtype=float)
+        self._y = np.asarray(self.plant.step(u), dtype=float)
+        self._u = u.copy()
+        self._seq += 1
+
+    def reconnect(self) -> np.ndarray:
+        """Nothing to re-open; the command applied now, V."""
+        return self._u.copy()
+
+    def close(self) -> None:
+        """Nothing to close."""

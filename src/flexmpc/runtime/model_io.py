@@ -1,0 +1,104 @@
+"""Loading a model file for the runner: never a pickle, never a half-valid model.
+
+:func:`load_model` first opens the ``.npz`` with ``allow_pickle=False`` and reads every member
+(a member that needs a pickle, a corrupt archive or a non-finite weight is refused there), then
+hands the path to the model's own loader, :meth:`flexmpc.ident.NarxNet.load`, which checks the
+format and the shapes.  Every failure is an :class:`~flexmpc.errors.InputError` naming the option.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexmpc.errors import InputError
+
+__all__ = ["check_npz", "load_model"]
+
+_ALLOWED_KINDS = frozenset("biufU")
+
+
+def check_npz(path: str | Path, option: str = "--model") -> list[str]:
+    """Open ``path`` as ``.npz`` without pickle and read every member.
+
+    Parameters
+    ----------
+    path : str or Path
+    option : str
+        Named in error messages.
+
+    Returns
+    -------
+    list of str
+        The member names.
+
+    Raises
+    ------
+    InputError
+        Missing file, wrong suffix, not a zip archive, a member holding a pickle (object array),
+        a member of another dtype than bool, integer, float or text, or a non-finite float.
+    """
+    p = Path(path)
+    if p.suffix.lower() != ".npz":
+        raise InputError(f"{option} {str(p)!r} must be a .npz model file")
+    if not p.is_file():
+        raise InputError(f"{option} {str(p)!r} does not exist")
+    try:
+        with open(p, "rb") as fh:
+            data = np.load(fh, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise InputError(f"{option} {str(p)!r} is a single array, not a .npz model archive")
+            with data:
+                names = list(data.files)
+                for name in names:
+                    _check_member(data, name, p, option)
+    except InputError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as exc:
+        raise InputError(f"{option} {str(p)!r} is not a readable .npz archive: {exc}") from None
+    if not names:
+        raise InputError(f"{option} {str(p)!r} holds no arrays")
+    return names
+
+
+def _check_member(data, name: str, p: Path, option: str) -> None:
+    try:
+        arr = data[name]
+    except ValueError as exc:
+        raise InputError(
+            f"{option} {str(p)!r}: member {name!r} cannot be read without pickle ({exc}); "
+            "model files never hold pickles"
+        ) from None
+    if arr.dtype.kind not in _ALLOWED_KINDS:
+        raise InputError(
+            f"{option} {str(p)!r}: member {name!r} has dtype {arr.dtype}, allowed are bool, "
+            "integer, float and text"
+        )
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        raise InputError(f"{option} {str(p)!r}: member {name!r} holds NaN or inf")
+
+
+def load_model(path: str | Path, option: str = "--model") -> Any:
+    """The model in ``path``, checked (see the module docstring).
+
+    Raises
+    ------
+    InputError
+        See :func:`check_npz`; also any refusal of the model's loader, or no loader installed.
+    """
+    check_npz(path, option)
+    try:
+        from flexmpc.ident import NarxNet
+    except ImportError:
+        raise InputError(
+            f"{option}: no model loader is installed (flexmpc.ident.NarxNet)"
+        ) from None
+    try:
+        return NarxNet.load(path)
+    except InputError as exc:
+        raise InputError(f"{option} {str(path)!r}: {exc}") from None
+    except (ValueError, KeyError, TypeError, OSError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{option} {str(path)!r} is not a valid model: {exc}") from None

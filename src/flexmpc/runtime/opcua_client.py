@@ -1,0 +1,229 @@
+"""The client side: an OPC UA machine (or ``flexmpc serve-twin``) as a runner ``Machine`` and as a
+``Plant``.
+
+The asyncua client runs on its own event loop in a background thread; each :meth:`read` and
+:meth:`write` is one OPC UA request, bounded by ``timeout_s``.  Any failure (timeout, closed
+socket, bad status) raises :class:`~flexmpc.runtime.machine.MachineConnectionError`, which the
+runner answers by disarming and reconnecting.  Node names: :mod:`flexmpc.runtime.opcua_server`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import logging
+import threading
+from urllib.parse import urlparse
+
+import numpy as np
+
+from flexmpc.errors import InputError
+from flexmpc.runtime.machine import MachineConnectionError
+from flexmpc.runtime.opcua_server import NAMESPACE_URI, OBJECT_NAME
+from flexmpc.runtime.security import ClientSecurity, application_uri_of
+
+__all__ = ["OpcUaMachine", "check_machine_url"]
+
+_log = logging.getLogger("flexmpc.runtime.client")
+
+
+def check_machine_url(url: str) -> str:
+    """Refuse anything but ``opc.tcp://HOST:PORT``."""
+    p = urlparse(url)
+    if p.scheme != "opc.tcp" or not p.hostname:
+        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}")
+    try:
+        port = p.port
+    except ValueError:
+        port = None
+    if port is None:
+        raise InputError(f"--machine {url!r} needs a port, e.g. opc.tcp://127.0.0.1:4840")
+    return url
+
+
+class OpcUaMachine:
+    """A machine behind OPC UA.
+
+    Parameters
+    ----------
+    url : str
+        ``opc.tcp://HOST:PORT``.
+    security : ClientSecurity
+    timeout_s : float
+        Bound on each request and on connecting, s.
+
+    Notes
+    -----
+    ``control_period_s`` and ``input_limits_V`` come from the machine: they are NaN until
+    :meth:`connect`.  As a ``Plant`` (``reset``/``step``) it suits lock-step servers, where each
+    write steps the machine once.
+    """
+
+    input_names = ("u_inner_V", "u_outer_V")
+    output_names = ("force_inner_N", "force_outer_N")
+
+    def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0) -> None:
+        self.url = check_machine_url(url)
+        self.security = security
+        self.timeout_s = float(timeout_s)
+        self.control_period_s = float("nan")
+        self.input_limits_V = np.full((2, 2), np.nan)
+        self.mode = ""
+        self._client = None
+        self._nodes: dict = {}
+        self._seq = 0
+        self._applied = np.full(2, np.nan)
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="flexmpc-opcua", daemon=True)
+        self._thread.start()
+
+    # --------------------------------------------------------------------------- plumbing
+    def _run(self, coro, timeout_s: float | None = None):
+        fut = asyncio.run_coroutine_threadsafe(coro, self._loop)
+        try:
+            return fut.result(timeout_s if timeout_s is not None else self.timeout_s)
+        except concurrent.futures.TimeoutError:
+            fut.cancel()
+            raise MachineConnectionError(f"{self.url}: no answer within {self.timeout_s} s") from None
+        except MachineConnectionError:
+            raise
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - every transport failure means the link is lost
+            raise MachineConnectionError(f"{self.url}: {type(exc).__name__}: {exc}") from exc
+
+    async def _connect(self) -> np.ndarray:
+        from asyncua import Client, ua
+        from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+
+        sec = self.security
+        client = Client(self.url, timeout=self.timeout_s)
+        if not sec.insecure:
+            client.application_uri = application_uri_of(sec.cert_path)
+            await client.set_security(
+                SecurityPolicyBasic256Sha256,
+                certificate=str(sec.cert_path),
+                private_key=str(sec.key_path),
+                server_certificate=str(sec.server_cert_path) if sec.server_cert_path else None,
+                mode=ua.MessageSecurityMode.SignAndEncrypt,
+            )
+        if sec.user is not None:
+            client.set_user(sec.user)
+            client.set_password(sec.password or "")
+        await client.connect()
+        try:
+            idx = await client.get_namespace_index(NAMESPACE_URI)
+            obj = await client.nodes.objects.get_child([f"{idx}:{OBJECT_NAME}"])
+            names = (
+                "CommandVoltage_V", "CommandSeq", "Force_N", "MeasurementSeq", "AppliedCommand_V",
+                "Heartbeat", "Status", "Mode", "ControlPeriod_s", "InputLimits_V",
+            )
+            nodes = {n: await obj.get_child([f"{idx}:{n}"]) for n in names}
+            period, limits, mode, seq, applied = await client.read_values(
+                [nodes["ControlPeriod_s"], nodes["InputLimits_V"], nodes["Mode"],
+                 nodes["CommandSeq"], nodes["AppliedCommand_V"]]
+            )
+        except BaseException:
+            await client.disconnect()
+            raise
+        self._client = client
+        self._nodes = nodes
+        self.control_period_s = float(period)
+        self.input_limits_V = np.asarray(limits, dtype=float).reshape(2, 2)
+        self.mode = str(mode)
+        self._seq = max(self._seq, int(seq))
+        self._applied = np.asarray(applied, dtype=float)
+        return self._applied.copy()
+
+    async def _disconnect(self) -> None:
+        client, self._client = self._client, None
+        if client is not None:
+            try:
+                await asyncio.wait_for(client.disconnect(), timeout=self.timeout_s)
+            except Exception:  # noqa: BLE001 - the link may already be gone
+                try:
+                    client.disconnect_socket()
+                except Exception:  # noqa: BLE001
+                    pass
+
+    async def _read(self) -> tuple[np.ndarray, int]:
+        if self._client is None:
+            raise MachineConnectionError(f"{self.url}: not connected")
+        n = self._nodes
+        y, mseq = await self._client.read_values([n["Force_N"], n["MeasurementSeq"]])
+        return np.asarray(y, dtype=float), int(mseq)
+
+    async def _write(self, u: np.ndarray, seq: int) -> None:
+        from asyncua import ua
+
+        if self._client is None:
+            raise MachineConnectionError(f"{self.url}: not connected")
+        n = self._nodes
+        await self._client.write_values(
+            [n["CommandVoltage_V"], n["CommandSeq"]],
+            [ua.Variant([float(u[0]), float(u[1])], ua.VariantType.Double),
+             ua.Variant(seq % 2**32, ua.VariantType.UInt32)],
+        )
+
+    async def _status(self) -> dict:
+        if self._client is None:
+            raise MachineConnectionError(f"{self.url}: not connected")
+        n = self._nodes
+        status, applied, beat, mode = await self._client.read_values(
+            [n["Status"], n["AppliedCommand_V"], n["Heartbeat"], n["Mode"]]
+        )
+        return {"status": str(status), "applied_command_V": list(applied), "heartbeat": int(beat),
+                "mode": str(mode)}
+
+    def status(self) -> dict:
+        """The machine's ``Status``, ``AppliedCommand_V``, ``Heartbeat`` and ``Mode``."""
+        return self._run(self._status())
+
+    # ------------------------------------------------------------------------------ Machine
+    @property
+    def initial_command_V(self) -> np.ndarray:
+        """The command the machine applied when last (re)connected, V."""
+        return self._applied.copy()
+
+    def connect(self) -> np.ndarray:
+        """Connect (no-op when connected); return the command the machine applies, V."""
+        if self._client is not None:
+            return self._applied.copy()
+        return self._run(self._connect(), 4 * self.timeout_s + 5.0)
+
+    def reconnect(self) -> np.ndarray:
+        """Drop the old session and connect again."""
+        self._run(self._disconnect(), 2 * self.timeout_s + 1.0)
+        return self._run(self._connect(), 4 * self.timeout_s + 5.0)
+
+    def read(self) -> tuple[np.ndarray, int]:
+        """Latest forces, N, and the measurement counter."""
+        return self._run(self._read())
+
+    def write(self, u_V: np.ndarray) -> None:
+        """Send a command (with the next command counter)."""
+        u = np.asarray(u_V, dtype=float).reshape(2)
+        self._seq += 1
+        self._run(self._write(u, self._seq))
+
+    def close(self) -> None:
+        """Disconnect and stop the client's event loop."""
+        try:
+            self._run(self._disconnect(), 2 * self.timeout_s + 1.0)
+        except MachineConnectionError:
+            pass
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(5.0)
+        if not self._thread.is_alive():
+            self._loop.close()
+
+    # -------------------------------------------------------------------------------- Plant
+    def reset(self, *, seed: int | None = None, u0_V: np.ndarray | None = None) -> np.ndarray:
+        """Plant protocol: connect and return the current reading (a machine cannot be reset)."""
+        self.connect()
+        return self.read()[0]
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """Plant protocol: send ``u``, return the reading after it (lock-step servers)."""
+        self.write(u)
+        return self.read()[0]

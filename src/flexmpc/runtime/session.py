@@ -1,0 +1,125 @@
+"""One supervised run against a machine, as ``flexmpc run`` does it (the CLI only parses)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexmpc.runtime.machine import Machine
+from flexmpc.runtime.runlog import RunLogWriter
+from flexmpc.runtime.runner import Backoff, Runner, stop_on_signals
+from flexmpc.runtime.supervisor import Supervisor, SupervisorConfig, ThreadedCall
+from flexmpc.runtime.timing import WallClock
+from flexmpc.sim.references import Reference
+
+__all__ = ["make_fallback", "run_session"]
+
+_log = logging.getLogger("flexmpc.runtime")
+
+
+def make_fallback(name: str | None, model: Any = None, **options: Any):
+    """The fallback controller called ``name`` from the registry (``None`` or ``"none"``: none).
+
+    ``options`` go to :func:`~flexmpc.control.registry.make_controller` (the machine's
+    ``input_limits_V`` and ``control_period_s``).  Returns ``None`` (with a warning) when the
+    registry does not offer it.
+    """
+    if name is None or name == "none":
+        return None
+    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+    from flexmpc.errors import InputError
+
+    if name not in CONTROLLER_NAMES:
+        _log.warning("fallback %r is not available; a controller fault goes straight to SAFE", name)
+        return None
+    try:
+        return make_controller(name, model=model, **options)
+    except InputError as exc:
+        _log.warning("fallback %r cannot be built (%s); a controller fault goes to SAFE", name, exc)
+        return None
+
+
+def run_session(
+    machine: Machine,
+    controller,
+    reference: Reference,
+    *,
+    duration_s: float | None,
+    fallback=None,
+    config: SupervisorConfig | None = None,
+    log_path: str | Path | None = None,
+    threaded: bool = True,
+    handle_signals: bool = True,
+    backoff: Backoff | None = None,
+    announce=None,
+    settle_s: float = 2.0,
+) -> dict:
+    """Connect, run the supervised loop on the wall clock, stop safely; return the summary.
+
+    Parameters
+    ----------
+    machine : Machine
+    controller : Controller
+        The primary controller.
+    reference : Reference
+    duration_s : float or None
+        Run time, s (``None``: until SIGINT/SIGTERM).
+    fallback : Controller, optional
+    config : SupervisorConfig, optional
+    log_path : path ending in ``.parquet``, optional
+    threaded : bool
+        Run the primary in a worker thread (a late step never delays the command).
+    handle_signals : bool
+        SIGINT/SIGTERM stop, SIGUSR1 arms (main thread only).
+    backoff : Backoff, optional
+    announce : callable, optional
+        Called with one line when the loop starts (after the signal handlers are in place).
+    settle_s : float
+        Start of ``rmse_settled_N``, s.
+
+    Returns
+    -------
+    dict
+        :attr:`RunResult.summary`.
+    """
+    try:
+        machine.connect()
+    except BaseException:
+        machine.close()
+        raise
+    sup = Supervisor(
+        controller, machine.input_limits_V, machine.control_period_s, fallback=fallback,
+        config=config, call=ThreadedCall() if threaded else None,
+    )
+    log = RunLogWriter(log_path) if log_path is not None else None
+    runner = Runner(
+        machine, sup, reference, clock=WallClock(), log=log, keep_trace=False, backoff=backoff,
+        settle_s=settle_s,
+    )
+    try:
+        if handle_signals:
+            with stop_on_signals(runner):
+                if announce is not None:
+                    announce(_start_line(machine))
+                result = runner.run(duration_s)
+        else:
+            if announce is not None:
+                announce(_start_line(machine))
+            result = runner.run(duration_s)
+    finally:
+        if log is not None:
+            log.close()
+        machine.close()
+    summary = dict(result.summary)
+    summary["command_limits_V"] = np.asarray(machine.input_limits_V).tolist()
+    return summary
+
+
+def _start_line(machine) -> str:
+    return (
+        f"running at {1e3 * machine.control_period_s:g} ms; SIGINT/SIGTERM stops safely, "
+        "SIGUSR1 arms after a reconnect"
+    )

@@ -1,0 +1,146 @@
+"""The loop: deadlines, statistics, the run log, a clean stop (also on SIGTERM in a subprocess)."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from flexmpc.control import ConstantController
+from flexmpc.errors import InputError
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.runtime import (
+    RunLogWriter,
+    Runner,
+    SimulatedClock,
+    SimulatedMachine,
+    Supervisor,
+    WallClock,
+    read_run_log,
+)
+from flexmpc.runtime.faults import RecordingMachine
+from flexmpc.runtime.runlog import run_log_parts
+from flexmpc.sim import ConstantReference
+
+U0 = np.array([4.75, 1.0])
+RETRACT = np.array([0.0, -2.0])
+
+
+def _setup(clock=None):
+    twin = FlexurePrinterTwin(seed=0)
+    rec = RecordingMachine(SimulatedMachine(twin, seed=0), timer=(clock or WallClock()).now)
+    sup = Supervisor(ConstantController(U0), twin.input_limits_V, 0.01)
+    return rec, sup
+
+
+def test_wall_clock_loop_keeps_the_period(check_commands):
+    rec, sup = _setup()
+    res = Runner(rec, sup, ConstantReference(12.0), clock=WallClock()).run(0.5)
+    s = res.summary
+    check_commands(rec.commands_V)
+    assert s["periods"] + s["skipped_periods"] == 50
+    assert 9.0 < s["period_ms"]["p50"] < 11.0
+    # absolute deadlines: the writes keep the 10 ms grid on average (no drift)
+    t = np.asarray(rec.write_times_s[: s["periods"]])
+    assert abs((t[-1] - t[0]) / (len(t) - 1 + s["skipped_periods"]) - 0.01) < 0.002
+    assert set(s) >= {"duration_s", "mean_force_N", "peak_to_peak_force_N", "rmse_N", "period_ms",
+                      "missed_deadline_share"}
+
+
+def test_stop_request_ramps_and_writes_retract_last(check_commands):
+    clock = SimulatedClock()
+    rec, sup = _setup(clock)
+    runner = Runner(rec, sup, ConstantReference(12.0), clock=clock)
+    runner.on_period = lambda r, t: r.request_stop("test stop") if t >= 0.5 else None
+    res = runner.run(5.0)
+    check_commands(rec.commands_V)
+    assert res.summary["stop_cause"] == "test stop"
+    assert res.summary["periods"] == 51
+    assert np.array_equal(rec.commands_V[-1], RETRACT)
+    assert res.transitions[-1].cause == "test stop"
+
+
+def test_run_log_is_rotated_and_complete(tmp_path):
+    clock = SimulatedClock()
+    rec, sup = _setup(clock)
+    log = RunLogWriter(tmp_path / "run.parquet", rows_per_file=120, batch_rows=50)
+    Runner(rec, sup, ConstantReference(12.0), clock=clock, log=log).run(3.0)
+    log.close()
+    parts = run_log_parts(tmp_path / "run.parquet")
+    assert [p.name for p in parts][:3] == ["run.parquet", "run.1.parquet", "run.2.parquet"]
+    df = read_run_log(tmp_path / "run.parquet")
+    assert len(df) == log.written_rows and log.dropped_rows == 0
+    assert len(df) >= 300
+    assert list(df.columns[:5]) == ["time_s", "u_inner_V", "u_outer_V", "force_inner_N", "force_outer_N"]
+    assert np.all(np.diff(df["time_s"].to_numpy()) > 0)
+    assert not list(tmp_path.glob(".*.tmp")), "a temporary part was left behind"
+    assert df["transition"].iloc[0] == "SAFE->RUNNING: run started"
+
+
+def test_slow_disk_never_blocks_the_loop(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    real = pq.ParquetWriter.write_table
+
+    def slow(self, table, *a, **k):
+        time.sleep(0.2)
+        return real(self, table, *a, **k)
+
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", slow)
+    clock = SimulatedClock()
+    rec, sup = _setup(clock)
+    log = RunLogWriter(tmp_path / "run.parquet", batch_rows=10, queue_rows=50)
+    t0 = time.perf_counter()
+    Runner(rec, sup, ConstantReference(12.0), clock=clock, log=log).run(5.0)
+    loop_s = time.perf_counter() - t0
+    assert loop_s < 1.5, f"the loop waited for the disk ({loop_s:.2f} s)"
+    assert log.dropped_rows > 0
+    log.close()
+    assert log.written_rows + log.dropped_rows >= 500
+
+
+def test_run_log_refuses_a_wrong_suffix(tmp_path):
+    with pytest.raises(InputError, match="must end in .parquet"):
+        RunLogWriter(tmp_path / "run.csv")
+
+
+def test_sigterm_stops_cleanly_with_retract_last(tmp_path):
+    """``flexmpc run --machine twin`` in a subprocess; SIGTERM; retract is the last command."""
+    out, log = tmp_path / "run.json", tmp_path / "run.parquet"
+    cmd = [sys.executable, "-m", "flexmpc.cli", "run", "--machine", "twin", "--controller",
+           "constant", "--u-V", "4.75", "1.0", "--fallback", "none", "--json", str(out),
+           "--log", str(log)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        line = ""
+        while "running at" not in line:
+            ready, _, _ = select.select([proc.stderr], [], [], 1.0)
+            assert time.monotonic() < deadline, "the run did not start"
+            assert proc.poll() is None, proc.communicate()
+            if ready:
+                line = proc.stderr.readline()
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    summary = json.loads(out.read_text())
+    assert summary["stop_cause"] == "signal SIGTERM"
+    assert summary["transitions"][-1]["to"] == "SAFE"
+    df = read_run_log(log)
+    u = df[["u_inner_V", "u_outer_V"]].to_numpy()
+    assert np.all(np.isfinite(u))
+    assert np.array_equal(u[-1], RETRACT)
+    assert np.abs(np.diff(u, axis=0)).max() <= 0.5 + 1e-9
+    assert os.path.getsize(log) > 0
