@@ -52,6 +52,14 @@ def register(app: typer.Typer) -> None:
         save_data: Annotated[
             Path | None, typer.Option(help="write the record, .parquet or .csv")
         ] = None,
+        inner_range_v: Annotated[
+            tuple[float, float],
+            typer.Option("--inner-range-V", help="pulse amplitudes of the inner VCA, LOW HIGH, V"),
+        ] = (4.0, 5.5),
+        outer_range_v: Annotated[
+            tuple[float, float],
+            typer.Option("--outer-range-V", help="pulse amplitudes of the outer VCA, LOW HIGH, V"),
+        ] = (0.5, 1.5),
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
     ) -> None:
         import dataclasses
@@ -81,7 +89,16 @@ def register(app: typer.Typer) -> None:
             if samples < 200:
                 raise InputError(f"--samples must be at least 200, got {samples}")
             twin = FlexurePrinterTwin(load_plant_params(plant), seed=seed)
-            record = excitation_data(twin, n_samples=samples, seed=seed)
+            ranges = (inner_range_v, outer_range_v)
+            for opt, (lo, hi), k in (("--inner-range-V", inner_range_v, 0),
+                                     ("--outer-range-V", outer_range_v, 1)):
+                lim = twin.input_limits_V[k]
+                if not (lim[0] <= lo < hi <= lim[1]):
+                    raise InputError(
+                        f"{opt} {lo} {hi} must satisfy {lim[0]} <= LOW < HIGH <= {lim[1]} "
+                        "(the amplifier's range)"
+                    )
+            record = excitation_data(twin, n_samples=samples, seed=seed, ranges_V=ranges)
         if save_data is not None:
             write_dataset(record, save_data)
         res = identify_on_data(record, config=config, test_fraction=test_fraction,
