@@ -23,6 +23,8 @@ COMMAND_MODULES = (
     "run",
     "certs",
     "compare",
+    "bench",
+    "export_c",
 )
 
 app = typer.Typer(

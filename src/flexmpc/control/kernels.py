@@ -77,7 +77,7 @@ class Workspace:
 
 @nb.njit(cache=True, inline="always")
 def _tanh(x):
-    """``tanh(x)`` to a few ulp, inlined: a rational function (Cephes) below 0.625, else
+    """``tanh(x)`` within 2 ulp, inlined: a rational function (Cephes) below 0.625, else
     ``1 - 2 / (exp(2|x|) + 1)``.  About twice as fast as the C library's ``tanh``; the exported
     C step (:mod:`flexmpc.codegen`) uses the same arithmetic."""
     a = abs(x)

@@ -1,0 +1,734 @@
+"""Controller-step and twin speed, against peers, in one run (``flexmpc bench``).
+
+All methods solve the same optimisation problems, recorded from a closed loop of the default
+adaptive NN-MPC on the twin (a step reference): our compiled gradient-descent step (numba, the
+default solver and ``N``), its plain-numpy reference, our Gauss-Newton (Levenberg-Marquardt)
+variant, CasADi + IPOPT warm-started on the identical cost, and the exported C step (compiled with
+the system C compiler, replaying the same measurements and previews, so that it meets the same
+problems).  Each reports the median, 99th percentile and maximum wall time per step
+(``time.perf_counter_ns``, after a warm-up, garbage collection off) and the mean relative excess
+of the cost it reaches over a converged optimum (the lowest cost any method, or a long
+Gauss-Newton run, found on that problem).  Ratios are only meaningful within one run.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexmpc.control import kernels as K
+from flexmpc.control import kernels_ref as R
+from flexmpc.errors import InputError
+
+__all__ = [
+    "BenchConfig",
+    "Record",
+    "METHODS",
+    "run_bench",
+    "record_problems",
+    "time_numba",
+    "time_numpy",
+    "time_gauss_newton",
+    "time_ipopt",
+    "time_c",
+    "IpoptSolver",
+    "converged_costs",
+    "twin_periods_per_s",
+    "closed_loop_periods_per_s",
+    "table6",
+    "machine_info",
+    "format_table",
+    "format_table6",
+]
+
+#: The compared methods, in the order of the table.
+METHODS = ("numba", "numpy", "gauss_newton", "ipopt", "c")
+
+#: Gauss-Newton settings of the ``nnmpc-gn`` controller (iterations, tolerance, initial damping).
+_GN_ITER, _GN_TOL, _GN_MU0 = 10, 1e-6, 1e-3
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Sizes of a benchmark run.
+
+    Attributes
+    ----------
+    periods : int
+        Closed-loop periods recorded on the twin; each is one problem for every method.
+    numpy_problems : int
+        Problems given to the (slow) numpy reference, evenly spread over the record.
+    twin_periods : int
+        Periods of the twin-only speed test.
+    closed_loop_s : float
+        Simulated seconds of the twin + adaptive NN-MPC speed test.
+    table6_problems : int
+        Problems per cell of the Table VI grid.
+    table6_quick : bool
+        The coarse grid (M in 1, 2, 5, 10; P in 1, 2, 5, 7, 10, 15, 20) instead of the full one.
+    identify_samples : int
+        Pulse-train samples of the model fitted when none is given.
+    seed : int
+    """
+
+    periods: int = 1000
+    numpy_problems: int = 30
+    twin_periods: int = 3000
+    closed_loop_s: float = 5.0
+    table6_problems: int = 40
+    table6_quick: bool = False
+    identify_samples: int = 8000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, lo in (("periods", 20), ("numpy_problems", 1), ("twin_periods", 10),
+                         ("table6_problems", 1), ("identify_samples", 2000)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if not (np.isfinite(self.closed_loop_s) and self.closed_loop_s > 0):
+            raise InputError(f"closed_loop_s must be a positive number of seconds, got "
+                             f"{self.closed_loop_s!r}")
+
+    @classmethod
+    def quick(cls) -> BenchConfig:
+        """A run of a few seconds: fewer problems and the coarse Table VI grid."""
+        return cls(periods=300, numpy_problems=6, twin_periods=1000, closed_loop_s=2.0,
+                   table6_problems=10, table6_quick=True, identify_samples=4000)
+
+
+# ------------------------------------------------------------------------------------ helpers
+def _stats_us(ns: np.ndarray) -> dict[str, float]:
+    us = np.asarray(ns, dtype=float) / 1e3
+    return {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+            "max_us": float(np.max(us)), "n": int(us.size)}
+
+
+class _NoGC:
+    def __enter__(self) -> None:
+        self._was = gc.isenabled()
+        gc.collect()
+        gc.disable()
+
+    def __exit__(self, *exc: object) -> None:
+        if self._was:
+            gc.enable()
+
+
+def machine_info() -> dict[str, Any]:
+    """The machine and the versions the figures belong to."""
+    import numba
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info = {"cpu": cpu, "logical_cores": os.cpu_count(), "system": platform.platform(),
+            "python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__}
+    try:
+        info["load_average_1min"] = os.getloadavg()[0]
+    except OSError:
+        pass
+    try:
+        import casadi
+
+        info["casadi"] = casadi.__version__
+    except ImportError:
+        info["casadi"] = None
+    from flexmpc.codegen import find_compiler
+
+    cc = find_compiler()
+    info["c_compiler"] = None
+    if cc is not None:
+        import subprocess
+
+        proc = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
+        info["c_compiler"] = (proc.stdout.splitlines() or [cc])[0]
+    return info
+
+
+def _model(model: Any, config: BenchConfig):
+    if model is not None:
+        return model
+    from flexmpc.ident import NarxConfig, identify_on_plant
+    from flexmpc.plant import FlexurePrinterTwin
+
+    res = identify_on_plant(FlexurePrinterTwin(seed=config.seed),
+                            n_samples=config.identify_samples, seed=config.seed,
+                            config=NarxConfig(restarts=1, seed=config.seed))
+    return res.model
+
+
+@dataclass
+class Record:
+    """A recorded closed loop: per period the problem, the measurement and the previews."""
+
+    problems: list[dict]
+    y_N: np.ndarray           # (n, 2)
+    preview_N: np.ndarray     # (n, P, 2)
+    preview20_N: np.ndarray   # (n, 20, 2)
+    step_ns: np.ndarray       # (n,) whole NNMPC.step, Python
+    eta: float
+    u0_V: np.ndarray          # (2,) the twin's initial command (the controller's reset)
+
+
+def record_problems(controller: Any, periods: int, *, seed: int = 0) -> Record:
+    """Run ``controller`` (an :class:`~flexmpc.control.nnmpc.NNMPC`) on the twin and keep
+    every period's optimisation problem.
+
+    Parameters
+    ----------
+    controller : NNMPC
+        Reset here; its ``record_problems`` flag is set for the run and restored.
+    periods : int
+        Control periods (10 ms each) of a 12 / 14 / 11 / 13 N step reference (2 s per level).
+    seed : int
+        Seed of the twin.
+
+    Returns
+    -------
+    Record
+    """
+    from flexmpc.plant import FlexurePrinterTwin
+    from flexmpc.sim import StepReference
+
+    twin = FlexurePrinterTwin(seed=seed)
+    ref = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0), hold_s=2.0)
+    dt = twin.control_period_s
+    p = controller.preview_steps
+    y = np.asarray(twin.reset(seed=seed), dtype=float)
+    controller.reset(np.tile(y, (4, 1)), np.tile(twin.initial_command_V, (4, 1)))
+    was = controller.record_problems
+    controller.record_problems = True
+    problems, ys, prev, prev20, ns = [], [], [], [], []
+    try:
+        with _NoGC():
+            for k in range(periods):
+                r20 = ref.preview(k * dt, max(20, p), dt)
+                t0 = time.perf_counter_ns()
+                u = controller.step(y, r20[:p])
+                ns.append(time.perf_counter_ns() - t0)
+                problems.append(controller.last_problem)
+                ys.append(y.copy())
+                prev.append(r20[:p].copy())
+                prev20.append(r20[:20].copy())
+                y = np.asarray(twin.step(u), dtype=float)
+    finally:
+        controller.record_problems = was
+    return Record(problems, np.array(ys), np.array(prev), np.array(prev20),
+                  np.array(ns, dtype=np.int64), float(controller.eta),
+                  np.asarray(twin.initial_command_V, dtype=float).copy())
+
+
+def _args(pb: dict) -> tuple:
+    return (pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"], pb["u_fix"],
+            pb["n_fix"])
+
+
+def _common(pb: dict) -> tuple:
+    return (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], pb["u_lo"], pb["u_hi"])
+
+
+# ------------------------------------------------------------------------------------ methods
+def time_numba(problems: list[dict], n_iter: int, eta: float, tol: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gd`."""
+    pb0 = problems[0]
+    ws = K.Workspace(pb0["w1"].shape[0], pb0["y_hist"].shape[0], pb0["u_hist"].shape[0],
+                     pb0["target"].shape[0], pb0["U0"].shape[0])
+    U = np.zeros_like(pb0["U0"])
+    ns = np.zeros(len(problems), dtype=np.int64)
+    cost = np.zeros(len(problems))
+    solve, clock = K.solve_gd, time.perf_counter_ns
+    for warm in (True, False):
+        with _NoGC():
+            for i, pb in enumerate(problems[:20] if warm else problems):
+                U[:] = pb["U0"]
+                a, c = _args(pb), _common(pb)
+                t0 = clock()
+                cst, _ = solve(*a, U, *c, n_iter, eta, tol, ws.grad, ws.x, ws.hid, ws.gy,
+                               ws.ypred)
+                t1 = clock()
+                if not warm:
+                    ns[i], cost[i] = t1 - t0, cst
+    return ns, cost
+
+
+def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of the numpy reference ``solve_gd_ref``."""
+    ns = np.zeros(len(problems), dtype=np.int64)
+    cost = np.zeros(len(problems))
+    R.solve_gd_ref(*_args(problems[0]), problems[0]["U0"], *_common(problems[0]), 2, eta, tol)
+    with _NoGC():
+        for i, pb in enumerate(problems):
+            t0 = time.perf_counter_ns()
+            _, cst, _ = R.solve_gd_ref(*_args(pb), pb["U0"], *_common(pb), n_iter, eta, tol)
+            ns[i] = time.perf_counter_ns() - t0
+            cost[i] = cst
+    return ns, cost
+
+
+def time_gauss_newton(problems: list[dict], n_iter: int = _GN_ITER, tol: float = _GN_TOL
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gn` with
+    the ``nnmpc-gn`` settings."""
+    pb0 = problems[0]
+    ws = K.Workspace(pb0["w1"].shape[0], pb0["y_hist"].shape[0], pb0["u_hist"].shape[0],
+                     pb0["target"].shape[0], pb0["U0"].shape[0])
+    U = np.zeros_like(pb0["U0"])
+    ns = np.zeros(len(problems), dtype=np.int64)
+    cost = np.zeros(len(problems))
+    solve, clock = K.solve_gn, time.perf_counter_ns
+    for warm in (True, False):
+        with _NoGC():
+            for i, pb in enumerate(problems[:20] if warm else problems):
+                U[:] = pb["U0"]
+                a, c = _args(pb), _common(pb)
+                t0 = clock()
+                cst, _ = solve(*a, U, *c, n_iter, _GN_MU0, tol, ws.x, ws.hid, ws.ypred, ws.sens,
+                               ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+                t1 = clock()
+                if not warm:
+                    ns[i], cost[i] = t1 - t0, cst
+    return ns, cost
+
+
+def converged_costs(problems: list[dict], n_iter: int = 60) -> np.ndarray:
+    """Cost of each problem after a long Levenberg-Marquardt run (tolerance 0)."""
+    _, cost = time_gauss_newton(problems, n_iter=n_iter, tol=0.0)
+    return cost
+
+
+class IpoptSolver:
+    """CasADi + IPOPT on cost (4), built once with the problem data as parameters.
+
+    The formulation is the kernels' (same features, inputs held after ``M``, same move
+    penalty); the box on ``U`` is IPOPT's simple bounds.  Each :meth:`solve` starts from the
+    previous solution shifted by one period (its last row repeated), clipped into the box,
+    with the previous bound multipliers (``warm_start_init_point``).
+
+    Parameters
+    ----------
+    pb : dict
+        A recorded problem (sizes and weights are taken from it).
+    tol : float
+        IPOPT's ``tol``.
+    """
+
+    def __init__(self, pb: dict, *, tol: float = 1e-8) -> None:
+        try:
+            import casadi as ca
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("the IPOPT comparison needs casadi: pip install 'flexmpc[bench]'"
+                              ) from exc
+        self.ca = ca
+        n_y, n_u = pb["y_hist"].shape[0], pb["u_hist"].shape[0]
+        h, m = pb["target"].shape[0], pb["U0"].shape[0]
+        self.m, self.n_fix = m, int(pb["n_fix"])
+        U = ca.SX.sym("U", m, 2)
+        yh = ca.SX.sym("yh", n_y, 2)
+        uh = ca.SX.sym("uh", n_u, 2)
+        uf = ca.SX.sym("uf", 1, 2)
+        tg = ca.SX.sym("tg", h, 2)
+        wt = ca.SX.sym("wt", h, 2)
+        up = ca.SX.sym("up", 1, 2)
+        b2 = ca.SX.sym("b2", 2, 1)
+        lam = ca.SX.sym("lam")
+        w1, b1, w2 = (ca.DM(pb[k]) for k in ("w1", "b1", "w2"))
+
+        def u_at(i):
+            if i < 0:
+                return uh[-i - 1, :]
+            if i < self.n_fix:
+                return uf[0, :]
+            return U[min(i - self.n_fix, m - 1), :]
+
+        ys: list = []
+        cost = 0
+        for j in range(h):
+            feats = []
+            for lag in range(1, n_y + 1):
+                idx = j - lag
+                feats.append(ys[idx] if idx >= 0 else yh[-idx - 1, :])
+            for lag in range(1, n_u + 1):
+                feats.append(u_at(j + 1 - lag))
+            x = ca.horzcat(*feats).T
+            y = (ca.mtimes(w2, ca.tanh(ca.mtimes(w1, x) + b1)) + b2).T
+            ys.append(y)
+            e = tg[j, :] - y
+            cost += ca.sum2(wt[j, :] * e * e)
+        prev = up
+        for i in range(m):
+            cost += lam * ca.sumsqr(U[i, :] - prev)
+            prev = U[i, :]
+        par = ca.vertcat(ca.vec(yh), ca.vec(uh), ca.vec(uf), ca.vec(tg), ca.vec(wt), ca.vec(up),
+                         b2, lam)
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.tol": tol, "ipopt.warm_start_init_point": "yes"}
+        self.solver = ca.nlpsol("nnmpc", "ipopt", {"x": ca.vec(U), "p": par, "f": cost}, opts)
+        self._x = None
+        self._lam_x = None
+
+    def _par(self, pb: dict) -> np.ndarray:
+        f = lambda a: np.asarray(a, dtype=float).T.ravel()  # noqa: E731 - casadi's column order
+        return np.concatenate([f(pb["y_hist"]), f(pb["u_hist"]), f(pb["u_fix"][:1]),
+                               f(pb["target"]), f(pb["weight"]), f(pb["u_prev"][None, :]),
+                               np.asarray(pb["b2"], dtype=float), [float(pb["lam"])]])
+
+    def solve(self, pb: dict) -> tuple[int, float, np.ndarray]:
+        """Solve ``pb``; returns (wall time ns, cost, U (M, 2))."""
+        m = self.m
+        lo, hi = np.repeat(pb["u_lo"], m), np.repeat(pb["u_hi"], m)
+        if self._x is None:
+            x0 = pb["U0"].T.ravel()
+            kw: dict = {}
+        else:
+            prevU = self._x.reshape(2, m).T
+            x0 = np.clip(np.vstack([prevU[1:], prevU[-1:]]), pb["u_lo"], pb["u_hi"]).T.ravel()
+            kw = {"lam_x0": self._lam_x}
+        p = self._par(pb)
+        t0 = time.perf_counter_ns()
+        sol = self.solver(x0=x0, p=p, lbx=lo, ubx=hi, **kw)
+        t1 = time.perf_counter_ns()
+        self._x = np.asarray(sol["x"], dtype=float).ravel()
+        self._lam_x = np.asarray(sol["lam_x"], dtype=float).ravel()
+        return t1 - t0, float(sol["f"]), self._x.reshape(2, m).T.copy()
+
+
+def time_ipopt(problems: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of CasADi + IPOPT, in the record's order."""
+    warm = IpoptSolver(problems[0])
+    for pb in problems[:10]:
+        warm.solve(pb)
+    solver = IpoptSolver(problems[0])
+    ns = np.zeros(len(problems), dtype=np.int64)
+    cost = np.zeros(len(problems))
+    with _NoGC():
+        for i, pb in enumerate(problems):
+            ns[i], cost[i], _ = solver.solve(pb)
+    return ns, cost
+
+
+def time_c(controller: Any, record: Record) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step wall time (ns, inside C) and cost of the exported C step replaying ``record``.
+
+    The C controller starts as the recorded one did and reads the same measurements and
+    previews, so its problems are the recorded ones.
+    """
+    from flexmpc.codegen import CompiledStep
+
+    cstep = CompiledStep(controller)
+    y0 = record.y_N[0]
+    for _ in range(2):  # warm-up, then the timed replay from the same start
+        cstep.reset(np.tile(y0, (4, 1)), np.tile(record.u0_V, (4, 1)))
+        _, cost, ns = cstep.replay(record.y_N, record.preview_N)
+    return ns, cost
+
+
+def twin_periods_per_s(periods: int, *, seed: int = 0) -> tuple[float, float]:
+    """Periods of the twin alone per second of wall time, and per second of this thread's CPU
+    time (a command held near equilibrium)."""
+    from flexmpc.plant import FlexurePrinterTwin
+
+    twin = FlexurePrinterTwin(seed=seed)
+    twin.reset(seed=seed)
+    u = np.asarray(twin.initial_command_V, dtype=float)
+    for _ in range(50):
+        twin.step(u)
+    with _NoGC():
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+        for _ in range(periods):
+            twin.step(u)
+        t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+    return periods / ((t1 - t0) * 1e-9), periods / (max(c1 - c0, 1) * 1e-9)
+
+
+def closed_loop_periods_per_s(model: Any, duration_s: float, *, seed: int = 0,
+                              controller: str = "adaptive") -> tuple[float, float]:
+    """Periods per second of wall time, and per second of this thread's CPU time, of
+    ``simulate_closed_loop`` with the twin and an NN-MPC (default: ``adaptive`` with its
+    default settings; step reference).  On a machine shared with other work the CPU-time
+    figure is the one that does not depend on the others' load."""
+    from flexmpc.control.registry import make_controller
+    from flexmpc.plant import FlexurePrinterTwin
+    from flexmpc.sim import StepReference, simulate_closed_loop
+
+    ref = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0), hold_s=2.0)
+    twin = FlexurePrinterTwin(seed=seed)
+    ctrl = make_controller(controller, model=model, input_limits_V=twin.input_limits_V)
+    simulate_closed_loop(twin, ctrl, ref, 0.2, seed=seed)  # warm-up
+    with _NoGC():
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+        res = simulate_closed_loop(twin, ctrl, ref, duration_s, seed=seed)
+        t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+    n = res.time_s.size
+    return n / ((t1 - t0) * 1e-9), n / (max(c1 - c0, 1) * 1e-9)
+
+
+def _paper_table6() -> dict[tuple[int, int], float]:
+    import json
+    from importlib import resources
+
+    data = json.loads(resources.files("flexmpc.data").joinpath("paper_values.json")
+                      .read_text(encoding="utf-8"))
+    rows = data["table6"]["rows_from_P_equals_M_ms"]
+    out = {}
+    for m_text, vals in rows.items():
+        m = int(m_text)
+        for k, v in enumerate(vals):
+            out[(m, m + k)] = float(v)
+    return out
+
+
+def table6(record: Record, weights: Any, n_problems: int, n_iter: int, eta: float, *,
+           quick: bool = False) -> dict[str, Any]:
+    """Median step time of the numba solver over the grid of Table VI (M 1-10, P 1-20).
+
+    The problems are the recorded ones with the reference preview cut to ``P`` rows and the
+    plan to ``M`` rows (Algorithm 1's start); ``N`` and ``eta`` are the default controller's.
+    Each cell is timed in three passes and reports the pass with the lowest median.
+    """
+    ms = (1, 2, 5, 10) if quick else tuple(range(1, 11))
+    ps = (1, 2, 5, 7, 10, 15, 20) if quick else tuple(range(1, 21))
+    paper = _paper_table6()
+    step = max(1, len(record.problems) // n_problems)
+    base = record.problems[::step][:n_problems]
+    idx = list(range(0, len(record.problems), step))[:n_problems]
+    cells = []
+    for m in ms:
+        for p in ps:
+            if m > p:
+                continue
+            probs = []
+            for pb, k in zip(base, idx, strict=True):
+                target = weights.scale_y(record.preview20_N[k, :p])
+                probs.append(replace_problem(pb, target=np.ascontiguousarray(target),
+                                             weight=np.ones((p, 2)),
+                                             U0=np.tile(pb["u_prev"], (m, 1))))
+            # three passes, the one with the lowest median: a cell takes milliseconds, so one
+            # burst of other work on a shared machine can cover a whole pass
+            runs = [_stats_us(time_numba(probs, n_iter, eta, 0.0)[0]) for _ in range(3)]
+            best = min(runs, key=lambda r: r["median_us"])
+            cell = {"M": m, "P": p, **{k: v for k, v in best.items() if k != "n"}}
+            if (m, p) in paper:
+                cell["paper_ms"] = paper[(m, p)]
+            cells.append(cell)
+    return {"iterations": n_iter, "problems_per_cell": len(base), "hidden": weights.hidden,
+            "grid": "coarse" if quick else "full", "cells": cells}
+
+
+def replace_problem(pb: dict, **changes: Any) -> dict:
+    """A copy of a recorded problem with some entries replaced."""
+    out = dict(pb)
+    out.update(changes)
+    return out
+
+
+# ---------------------------------------------------------------------------------- the run
+def run_bench(model: Any = None, config: BenchConfig | None = None, *,
+              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run every comparison once and return the results (the JSON of ``flexmpc bench``).
+
+    Parameters
+    ----------
+    model : NarxNet or NarxWeights, optional
+        The identified network; default: fitted here on the twin
+        (``config.identify_samples`` pulse-train samples, one LM restart).
+    config : BenchConfig, optional
+    progress : callable, optional
+        Called with a short line as each stage starts.
+
+    Returns
+    -------
+    dict
+        ``methods`` (``numba``, ``numpy``, ``gauss_newton``, ``ipopt``, ``c``; each
+        ``median_us``, ``p99_us``, ``max_us``, ``cost_excess``, or ``None`` with a reason in
+        ``skipped`` when its tool is missing), ``ipopt_over_numba``, ``twin_periods_per_s``,
+        ``closed_loop_periods_per_s``, ``table6``, and the context (``machine``, ``settings``,
+        ``controller_step``, ``per_cpu_s``, ``closed_loop_gauss_newton_periods_per_s``, and
+        ``c_gauss_newton``: the exported C step of ``nnmpc-gn`` replaying the same
+        measurements and previews — its own problems, as its commands differ).
+    """
+    from flexmpc.control.registry import make_controller
+    from flexmpc.plant import FlexurePrinterTwin
+
+    cfg = config or BenchConfig()
+    say = progress or (lambda _msg: None)
+    say("model")
+    model = _model(model, cfg)
+    twin = FlexurePrinterTwin(seed=cfg.seed)
+    ctrl = make_controller("adaptive", model=model, input_limits_V=twin.input_limits_V)
+    c = ctrl.config
+    say(f"recording {cfg.periods} closed-loop periods")
+    record_problems(ctrl, min(50, cfg.periods), seed=cfg.seed)  # compile and warm up
+    rec = record_problems(ctrl, cfg.periods, seed=cfg.seed)
+    w = ctrl.weights
+    probs = rec.problems
+    n_iter, eta, tol = c.iterations, rec.eta, c.tolerance
+
+    results: dict[str, Any] = {}
+    costs: dict[str, np.ndarray] = {}
+    index: dict[str, np.ndarray] = {}
+    skipped: dict[str, str] = {}
+    all_idx = np.arange(len(probs))
+
+    say("numba")
+    ns, cost = time_numba(probs, n_iter, eta, tol)
+    results["numba"], costs["numba"], index["numba"] = _stats_us(ns), cost, all_idx
+    say("numpy reference")
+    sub = np.unique(np.linspace(0, len(probs) - 1, cfg.numpy_problems).astype(int))
+    ns, cost = time_numpy([probs[i] for i in sub], n_iter, eta, tol)
+    results["numpy"], costs["numpy"], index["numpy"] = _stats_us(ns), cost, sub
+    say("gauss-newton")
+    ns, cost = time_gauss_newton(probs)
+    results["gauss_newton"], costs["gauss_newton"], index["gauss_newton"] = (
+        _stats_us(ns), cost, all_idx)
+    say("casadi + ipopt")
+    try:
+        ns, cost = time_ipopt(probs)
+        results["ipopt"], costs["ipopt"], index["ipopt"] = _stats_us(ns), cost, all_idx
+    except ImportError as exc:
+        skipped["ipopt"] = str(exc)
+    say("exported C step")
+    try:
+        from flexmpc.codegen import find_compiler
+
+        if find_compiler() is None:
+            raise RuntimeError("no C compiler found (set CC or install cc)")
+        ns, cost = time_c(ctrl, rec)
+        results["c"], costs["c"], index["c"] = _stats_us(ns), cost, all_idx
+    except RuntimeError as exc:
+        skipped["c"] = str(exc).splitlines()[0]
+
+    say("exported C step, Gauss-Newton")
+    c_gn = None
+    if "c" in results:
+        gn_ctrl = make_controller("nnmpc-gn", model=model, input_limits_V=twin.input_limits_V)
+        ns, _ = time_c(gn_ctrl, rec)
+        c_gn = {k: v for k, v in _stats_us(ns).items()}
+    say("converged optima")
+    best = converged_costs(probs)
+    for name in costs:
+        best[index[name]] = np.minimum(best[index[name]], costs[name])
+    methods: dict[str, Any] = {}
+    for name in METHODS:
+        if name not in results:
+            methods[name] = None
+            continue
+        ex = (costs[name] - best[index[name]]) / np.maximum(best[index[name]], 1e-12)
+        methods[name] = {**results[name], "cost_excess": float(np.mean(ex)),
+                         "cost_excess_max": float(np.max(ex))}
+
+    say("twin and closed loop")
+    twin_rate, twin_cpu = twin_periods_per_s(cfg.twin_periods, seed=cfg.seed)
+    loop_rate, loop_cpu = closed_loop_periods_per_s(model, cfg.closed_loop_s, seed=cfg.seed)
+    loop_rate_gn, loop_cpu_gn = closed_loop_periods_per_s(model, cfg.closed_loop_s,
+                                                          seed=cfg.seed, controller="nnmpc-gn")
+    say("table VI grid")
+    t6 = table6(rec, w, cfg.table6_problems, n_iter, eta, quick=cfg.table6_quick)
+
+    ratio = None
+    if methods["ipopt"] is not None:
+        ratio = methods["ipopt"]["median_us"] / methods["numba"]["median_us"]
+    out: dict[str, Any] = {
+        "methods": methods,
+        "ipopt_over_numba": ratio,
+        "twin_periods_per_s": twin_rate,
+        "closed_loop_periods_per_s": loop_rate,
+        "table6": t6,
+        "closed_loop_gauss_newton_periods_per_s": loop_rate_gn,
+        "c_gauss_newton": c_gn,
+        "per_cpu_s": {"twin_periods": twin_cpu, "closed_loop_periods": loop_cpu,
+                      "closed_loop_gauss_newton_periods": loop_cpu_gn},
+        "controller_step": {k: v for k, v in _stats_us(rec.step_ns).items()},
+        "settings": {
+            "controller": "adaptive", "solver": c.solver, "iterations": n_iter,
+            "prediction_horizon_steps": c.prediction_horizon_steps,
+            "control_horizon_steps": c.control_horizon_steps, "learning_rate": eta,
+            "hidden": w.hidden, "n_y": w.n_y, "n_u": w.n_u, "problems": len(probs),
+            "numpy_problems": int(sub.size), "gauss_newton_iterations": _GN_ITER,
+            "seed": cfg.seed,
+        },
+        "machine": machine_info(),
+    }
+    if skipped:
+        out["skipped"] = skipped
+    if methods["c"] is not None and methods["ipopt"] is not None:
+        out["ipopt_over_c"] = methods["ipopt"]["median_us"] / methods["c"]["median_us"]
+    return out
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The benchmark as a plain-text (Markdown) table."""
+    lines = ["| method | median µs | p99 µs | max µs | cost excess (mean) |",
+             "|---|---:|---:|---:|---:|"]
+    labels = {"numba": "numba (GD, N = {n})", "numpy": "numpy reference",
+              "gauss_newton": "Gauss-Newton (numba)", "ipopt": "CasADi + IPOPT",
+              "c": "exported C step"}
+    n = result.get("settings", {}).get("iterations", "")
+    for name in METHODS:
+        m = result["methods"].get(name)
+        label = labels[name].format(n=n)
+        if m is None:
+            why = result.get("skipped", {}).get(name, "skipped")
+            lines.append(f"| {label} | – | – | – | {why} |")
+            continue
+        lines.append(f"| {label} | {m['median_us']:.1f} | {m['p99_us']:.1f} | "
+                     f"{m['max_us']:.1f} | {m['cost_excess']:.2e} |")
+    out = "\n".join(lines)
+    r = result.get("ipopt_over_numba")
+    extra = []
+    if r is not None:
+        extra.append(f"IPOPT / numba (medians): {r:.1f}x")
+    cg = result.get("c_gauss_newton")
+    if cg:
+        extra.append(f"exported C step with Gauss-Newton (nnmpc-gn), the same measurements: "
+                     f"median {cg['median_us']:.1f} µs, p99 {cg['p99_us']:.1f} µs")
+    cpu = result.get("per_cpu_s", {})
+
+    def rate(wall: float, key: str) -> str:
+        text = f"{wall:,.0f} periods/s"
+        if key in cpu:
+            text += f" (per CPU second: {cpu[key]:,.0f})"
+        return text
+
+    extra.append("twin: " + rate(result["twin_periods_per_s"], "twin_periods"))
+    extra.append("twin + adaptive NN-MPC closed loop: "
+                 + rate(result["closed_loop_periods_per_s"], "closed_loop_periods"))
+    gn = result.get("closed_loop_gauss_newton_periods_per_s")
+    if gn is not None:
+        extra.append("twin + nnmpc-gn closed loop: "
+                     + rate(gn, "closed_loop_gauss_newton_periods"))
+    cs = result.get("controller_step")
+    if cs:
+        extra.append(f"whole NNMPC.step (Python, numba solver): median {cs['median_us']:.1f} µs")
+    return out + "\n\n" + "\n".join(extra)
+
+
+def format_table6(result: dict[str, Any]) -> str:
+    """The Table VI grid as text: median µs per (M, P), rows M, columns P."""
+    cells = result["table6"]["cells"]
+    ps = sorted({c["P"] for c in cells})
+    ms = sorted({c["M"] for c in cells})
+    val = {(c["M"], c["P"]): c["median_us"] for c in cells}
+    head = "| M \\ P | " + " | ".join(str(p) for p in ps) + " |"
+    lines = [head, "|---" * (len(ps) + 1) + "|"]
+    for m in ms:
+        row = [f"{val[(m, p)]:.0f}" if (m, p) in val else "" for p in ps]
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+

@@ -1,0 +1,65 @@
+"""``flexmpc export-c``: C99 source of the adaptive NN-MPC step for embedded targets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+HELP = """Write C99 source and header of the NN-MPC step (default: the adaptive controller)
+with the model's weights and sizes fixed in: no heap, only libm, an API of init, reset, step
+(measurement and reference preview to command) and the bias state; and a README.
+
+Covers adaptive, adaptive-paper, nnmpc (gradient descent) and nnmpc-gn (Gauss-Newton), with
+their settings (--config C.toml, its [controller] table).  Command limits are the twin's unless --plant says
+otherwise.
+
+Examples:
+
+  flexmpc export-c --model m.npz --out c_step/
+
+  flexmpc export-c --model m.npz --out c_step/ --controller nnmpc-gn
+"""
+
+
+#: The named controllers the C export implements.
+EXPORTABLE = ("adaptive", "adaptive-paper", "nnmpc", "nnmpc-gn")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("export-c", help=HELP)
+    def export_c(
+        model: Annotated[Path, typer.Option(help="identified model, .npz")],
+        out: Annotated[Path, typer.Option(help="directory to write the C files into")],
+        controller: Annotated[
+            str, typer.Option(help="adaptive, adaptive-paper, nnmpc or nnmpc-gn")
+        ] = "adaptive",
+        config: Annotated[
+            Path | None, typer.Option(help="controller settings, TOML [controller]")
+        ] = None,
+        plant: Annotated[
+            Path | None, typer.Option(help="plant parameters, TOML [plant] (command limits)")
+        ] = None,
+    ) -> None:
+        from flexmpc.cli._common import load_plant_params
+        from flexmpc.cli.simulate import load_controller_config, load_model
+        from flexmpc.codegen import write_c
+        from flexmpc.control.registry import make_controller
+        from flexmpc.errors import InputError
+
+        if out.exists() and not out.is_dir():
+            raise InputError(f"--out {str(out)!r} exists and is not a directory")
+        if controller not in EXPORTABLE:
+            raise InputError(
+                f"--controller {controller!r}: the C export covers {', '.join(EXPORTABLE)}"
+            )
+        settings = load_controller_config(config)
+        params = load_plant_params(plant)
+        limits = tuple(zip(params.command_min_V, params.command_max_V, strict=True))
+        ctrl = make_controller(controller, model=load_model(model), config=settings,
+                               input_limits_V=limits)
+        paths = write_c(ctrl, out, model_name=model.name)
+        for p in paths:
+            typer.echo(f"-> {p}")
+

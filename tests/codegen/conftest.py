@@ -1,0 +1,16 @@
+"""Fixtures of the C-export tests: one identified model of the default twin."""
+
+from __future__ import annotations
+
+import pytest
+
+from flexmpc.ident import NarxConfig, identify_on_plant
+from flexmpc.plant import FlexurePrinterTwin
+
+
+@pytest.fixture(scope="session")
+def model():
+    """The paper's NARX network fitted on 8000 samples (80 s) of the pulse train, seed 0."""
+    res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=8000, seed=0,
+                            config=NarxConfig(restarts=1, seed=0))
+    return res.model

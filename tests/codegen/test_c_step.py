@@ -1,0 +1,156 @@
+"""The exported C step, compiled with the system C compiler, equals the Python controller."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import numpy as np
+import pytest
+
+from flexmpc.cli import main
+from flexmpc.codegen import CompiledStep, check_exportable, find_compiler, generate_c, write_c
+from flexmpc.control.registry import make_controller
+from flexmpc.errors import InputError
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.sim import StepReference
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+
+#: 100 s of steps between 11 and 14 N (5 s per level), for 10,000 periods of 10 ms.
+LONG_STEPS = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0) * 4, hold_s=5.0)
+
+
+def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: int = 0):
+    """The Python controller and the C step, each in its own closed loop on a twin of the same
+    seed; yields per period (u_python, u_c, bias python, bias c)."""
+    tw_py, tw_c = FlexurePrinterTwin(seed=seed), FlexurePrinterTwin(seed=seed)
+    py = make_controller(name, model=model, config=config, input_limits_V=tw_py.input_limits_V)
+    cs = CompiledStep(py)
+    y_py, y_c = tw_py.reset(seed=seed), tw_c.reset(seed=seed)
+    u0 = tw_py.initial_command_V
+    py.reset(np.tile(y_py, (4, 1)), np.tile(u0, (4, 1)))
+    cs.reset(np.tile(y_c, (4, 1)), np.tile(u0, (4, 1)))
+    dt = tw_py.control_period_s
+    p = py.preview_steps
+    for k in range(n):
+        r = LONG_STEPS.preview(k * dt, p, dt)
+        u_py = py.step(y_py, r)
+        u_c = cs.step(y_c, r)
+        assert cs.status == 0
+        b2, d_V = cs.bias()
+        d_py = np.asarray(py.last_info.extra.get("input_disturbance_V", [0.0, 0.0]))
+        yield u_py, u_c, (py.output_bias, d_py), (b2, d_V), py.last_info.cost, cs
+        y_py, y_c = tw_py.step(u_py), tw_c.step(u_c)
+
+
+@needs_cc
+def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model):
+    worst_u = worst_b = worst_cost = 0.0
+    n = 0
+    for u_py, u_c, (b_py, d_py), (b_c, d_c), cost_py, cs in closed_loops(model, "adaptive",
+                                                                      10_000):
+        worst_u = max(worst_u, float(np.max(np.abs(u_py - u_c))))
+        worst_b = max(worst_b, float(np.max(np.abs(b_py - b_c))),
+                      float(np.max(np.abs(d_py - d_c))))
+        cost_c = cs.last_cost()
+        worst_cost = max(worst_cost, abs(cost_py - cost_c) / max(abs(cost_py), 1e-12))
+        n += 1
+    assert n == 10_000
+    assert worst_u <= 1e-9, f"commands differ by up to {worst_u:.3e} V"
+    assert worst_b <= 1e-9, f"adaptation states differ by up to {worst_b:.3e}"
+    assert worst_cost <= 1e-6, f"costs differ by up to {worst_cost:.3e} (relative)"
+
+
+@needs_cc
+@pytest.mark.parametrize(("name", "config"), [
+    ("adaptive-paper", None),
+    ("nnmpc", {"delay_steps": 1, "warm_start": True}),
+    ("nnmpc-gn", None),
+    ("nnmpc-gn", {"disturbance_model": "output", "delay_steps": 1, "tolerance": 0.0}),
+    ("adaptive", {"disturbance_model": "output", "tolerance": 1e-4, "iterations": 30,
+                  "prediction_horizon_steps": 5, "control_horizon_steps": 3}),
+])
+def test_other_exported_variants_equal_python(model, name, config):
+    worst = 0.0
+    for u_py, u_c, (b_py, _), (b_c, _), _, _ in closed_loops(model, name, 600, config):
+        worst = max(worst, float(np.max(np.abs(u_py - u_c))), float(np.max(np.abs(b_py - b_c))))
+    assert worst <= 1e-9
+
+
+@needs_cc
+def test_bad_measurement_is_refused_and_leaves_the_state(model):
+    py = make_controller("adaptive", model=model)
+    cs = CompiledStep(py)
+    r = np.full((7, 2), 12.0)
+    u1 = cs.step(np.array([12.0, 12.0]), r)
+    u_bad = cs.step(np.array([np.nan, 12.0]), r)
+    assert cs.status == 2  # FLEXMPC_BAD_INPUT
+    np.testing.assert_array_equal(u_bad, u1)
+    u2_c = cs.step(np.array([12.1, 11.9]), r)
+    py.step(np.array([12.0, 12.0]), r)
+    u2_py = py.step(np.array([12.1, 11.9]), r)
+    np.testing.assert_allclose(u2_c, u2_py, rtol=0, atol=1e-9)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["adaptive", "nnmpc-gn"])
+def test_exported_files_build_warning_free_and_use_no_heap(model, tmp_path, name):
+    ctrl = make_controller(name, model=model)
+    paths = write_c(ctrl, tmp_path / "out", model_name="m.npz")
+    assert sorted(p.name for p in paths) == ["README.md", "flexmpc_step.c", "flexmpc_step.h"]
+    src = (tmp_path / "out" / "flexmpc_step.c").read_text()
+    hdr = (tmp_path / "out" / "flexmpc_step.h").read_text()
+    assert set(re.findall(r"#include\s+[<\"]([^>\"]+)", src + hdr)) == {"math.h",
+                                                                        "flexmpc_step.h"}
+    assert not re.search(r"\b(malloc|calloc|realloc|free|printf)\s*\(", src)
+    for api in ("flexmpc_init", "flexmpc_reset", "flexmpc_step", "flexmpc_bias"):
+        assert re.search(rf"\b{api}\s*\(", hdr), api
+    obj = tmp_path / "step.o"
+    proc = subprocess.run([find_compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic",
+                           "-Werror", "-c", str(tmp_path / "out" / "flexmpc_step.c"), "-o",
+                           str(obj)], capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    # the model's first weight is in the source, exactly
+    assert repr(float(ctrl.weights.w1[0, 0])) in src
+
+
+@pytest.mark.parametrize("name", ["robust", "adaptive-terminal", "full-update"])
+def test_unsupported_variants_are_refused(model, name):
+    ctrl = make_controller(name, model=model)
+    with pytest.raises(InputError, match="C export covers"):
+        check_exportable(ctrl)
+    with pytest.raises(InputError):
+        generate_c(ctrl)
+
+
+def test_export_c_command(model, tmp_path):
+    path = tmp_path / "m.npz"
+    model.save(path)
+    out = tmp_path / "c"
+    assert main(["export-c", "--model", str(path), "--out", str(out)]) == 0
+    readme = (out / "README.md").read_text()
+    assert "flexmpc_step" in readme and "P = 7" in readme and "M = 2" in readme
+    assert main(["export-c", "--model", str(path), "--out", str(out), "--controller",
+                 "robust"]) == 2
+    assert main(["export-c", "--model", str(tmp_path / "none.npz"), "--out", str(out)]) == 2
+    (tmp_path / "file").write_text("x")
+    assert main(["export-c", "--model", str(path), "--out", str(tmp_path / "file")]) == 2
+
+
+@needs_cc
+@pytest.mark.parametrize(("name", "config"), [
+    ("adaptive", {}),
+    ("nnmpc-gn", {}),
+    ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
+])
+def test_readme_states_the_size_of_the_state(model, name, config):
+    from flexmpc.codegen.c_step import _state_bytes
+
+    ctrl = make_controller(name, model=model, config=config)
+    cs = CompiledStep(ctrl)
+    size = int(cs._lib.flexmpc_state_size())
+    c, w = ctrl.config, ctrl.weights
+    assert size == _state_bytes(w.n_y, w.n_u, w.hidden, c.prediction_horizon_steps,
+                                c.control_horizon_steps, gn=c.solver == "gn")
+    assert f"about {size} bytes" in generate_c(ctrl).readme
