@@ -1,7 +1,7 @@
 """The measurements behind the defaults of ``adaptive`` (docs/control.md): prints JSON.
 
-1. Gradient-descent convergence: optimisation problems recorded from a closed loop of the
-   default ``adaptive`` on the twin (step and sine references); for each iteration count N and
+1. Gradient-descent convergence: optimisation problems recorded from a closed loop of
+   ``adaptive-gd`` (the adaptive NN-MPC with the paper's gradient descent) on the twin (step and sine references); for each iteration count N and
    rate factor (times the model's automatic eta), the cost excess over a converged optimum.
 2. Disturbance model and gain: RMSE and steady-state error at a constant 12 N on the nominal and
    on a mismatched twin (stiffer flexure, softer stamp).
@@ -35,7 +35,7 @@ def record_problems(model, n_keep: int = 300, seed: int = 0) -> tuple[list[dict]
     eta = None
     for ref in ("step", "sine"):
         twin = FlexurePrinterTwin(seed=seed)
-        ctrl = make_controller("adaptive", model=model, input_limits_V=twin.input_limits_V)
+        ctrl = make_controller("adaptive-gd", model=model, input_limits_V=twin.input_limits_V)
         ctrl.record_problems = True
         eta = ctrl.eta
         reference = make_reference(ref)
@@ -102,11 +102,11 @@ def closed_loop_sweep(model, duration_s: float) -> dict:
     variants = {"static": ("nnmpc", {})}
     for dm in ("output", "input"):
         for g in (0.03, 0.1, 0.3, 1.0):
-            variants[f"{dm}_g{g}"] = ("adaptive", {"disturbance_model": dm, "bias_gain": g})
+            variants[f"{dm}_g{g}"] = ("adaptive-gd", {"disturbance_model": dm, "bias_gain": g})
     for n in (10, 30, 100):
-        variants[f"input_g0.3_N{n}"] = ("adaptive", {"iterations": n})
-        variants[f"input_g0.3_N{n}_warm"] = ("adaptive", {"iterations": n, "warm_start": True})
-    variants["nnmpc-gn"] = ("nnmpc-gn", {})
+        variants[f"input_g0.3_N{n}"] = ("adaptive-gd", {"iterations": n})
+        variants[f"input_g0.3_N{n}_warm"] = ("adaptive-gd", {"iterations": n, "warm_start": True})
+    variants["adaptive_gauss_newton"] = ("adaptive", {})
     out: dict = {}
     for pname, params in plants.items():
         out[pname] = {}

@@ -1,8 +1,9 @@
 """Controller-step speed against peers in one run (the library behind ``flexmpc bench``).
 
 Times, on the same problems recorded from a closed loop of the default adaptive NN-MPC on the
-twin: the numba step (default solver and N), its numpy reference, the Gauss-Newton variant,
-CasADi + IPOPT warm-started on the identical cost, and the exported C step; the cost each
+twin: the numba step (default solver and settings: Gauss-Newton), its numpy reference, the
+Gauss-Newton kernel, the paper's gradient descent (N = 100), CasADi + IPOPT warm-started on the
+identical cost, and the exported C step of the default; the cost each
 reaches against a converged optimum; the twin's and the closed loop's periods per second; the
 Table VI grid.  Prints JSON (see ``docs/performance.md`` for the keys).
 

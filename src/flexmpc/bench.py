@@ -1,9 +1,10 @@
 """Controller-step and twin speed, against peers, in one run (``flexmpc bench``).
 
 All methods solve the same optimisation problems, recorded from a closed loop of the default
-adaptive NN-MPC on the twin (a step reference): our compiled gradient-descent step (numba, the
-default solver and ``N``), its plain-numpy reference, our Gauss-Newton (Levenberg-Marquardt)
-variant, CasADi + IPOPT warm-started on the identical cost, and the exported C step (compiled with
+adaptive NN-MPC on the twin (a step reference): our compiled step (numba, the default solver and
+settings: Gauss-Newton), its plain-numpy reference, the Gauss-Newton (Levenberg-Marquardt) kernel,
+the paper's gradient descent (5)-(6) with ``N = 100`` (the ``adaptive-gd`` settings), CasADi +
+IPOPT warm-started on the identical cost, and the exported C step of the default (compiled with
 the system C compiler, replaying the same measurements and previews, so that it meets the same
 problems).  Each reports the median, 99th percentile and maximum wall time per step
 (``time.perf_counter_ns``, after a warm-up, garbage collection off) and the mean relative excess
@@ -36,6 +37,7 @@ __all__ = [
     "time_numba",
     "time_numpy",
     "time_gauss_newton",
+    "time_default",
     "time_ipopt",
     "time_c",
     "IpoptSolver",
@@ -48,10 +50,12 @@ __all__ = [
     "format_table6",
 ]
 
-#: The compared methods, in the order of the table.
-METHODS = ("numba", "numpy", "gauss_newton", "ipopt", "c")
+#: The compared methods, in the order of the table: ``numba``, ``numpy`` and ``c`` are the
+#: default ``adaptive`` step (its solver and settings), ``gradient_descent`` the paper's.
+METHODS = ("numba", "numpy", "gauss_newton", "gradient_descent", "ipopt", "c")
 
-#: Gauss-Newton settings of the ``nnmpc-gn`` controller (iterations, tolerance, initial damping).
+#: Gauss-Newton settings of ``adaptive`` and ``nnmpc-gn`` (iterations, tolerance), and the
+#: initial Levenberg-Marquardt damping of the controller.
 _GN_ITER, _GN_TOL, _GN_MU0 = 10, 1e-6, 1e-3
 
 
@@ -267,16 +271,23 @@ def time_numba(problems: list[dict], n_iter: int, eta: float, tol: float
     return ns, cost
 
 
-def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-problem wall time (ns) and cost of the numpy reference ``solve_gd_ref``."""
+def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float, *,
+               solver: str = "gd") -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of the numpy reference: ``solve_gd_ref``, or with
+    ``solver = "gn"`` ``solve_gn_ref`` (``eta`` unused)."""
     ns = np.zeros(len(problems), dtype=np.int64)
     cost = np.zeros(len(problems))
-    R.solve_gd_ref(*_args(problems[0]), problems[0]["U0"], *_common(problems[0]), 2, eta, tol)
+    if solver == "gn":
+        def run(pb, n):
+            return R.solve_gn_ref(*_args(pb), pb["U0"], *_common(pb), n, _GN_MU0, tol)
+    else:
+        def run(pb, n):
+            return R.solve_gd_ref(*_args(pb), pb["U0"], *_common(pb), n, eta, tol)
+    run(problems[0], 2)
     with _NoGC():
         for i, pb in enumerate(problems):
             t0 = time.perf_counter_ns()
-            _, cst, _ = R.solve_gd_ref(*_args(pb), pb["U0"], *_common(pb), n_iter, eta, tol)
+            _, cst, _ = run(pb, n_iter)
             ns[i] = time.perf_counter_ns() - t0
             cost[i] = cst
     return ns, cost
@@ -284,8 +295,8 @@ def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float
 
 def time_gauss_newton(problems: list[dict], n_iter: int = _GN_ITER, tol: float = _GN_TOL
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gn` with
-    the ``nnmpc-gn`` settings."""
+    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gn`
+    (default: the settings of ``adaptive`` and ``nnmpc-gn``)."""
     pb0 = problems[0]
     ws = K.Workspace(pb0["w1"].shape[0], pb0["y_hist"].shape[0], pb0["u_hist"].shape[0],
                      pb0["target"].shape[0], pb0["U0"].shape[0])
@@ -305,6 +316,15 @@ def time_gauss_newton(problems: list[dict], n_iter: int = _GN_ITER, tol: float =
                 if not warm:
                     ns[i], cost[i] = t1 - t0, cst
     return ns, cost
+
+
+def time_default(problems: list[dict], config: Any, eta: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of the numba solver ``config`` (an
+    :class:`~flexmpc.control.nnmpc.NNMPCConfig`) names, with its iterations and tolerance."""
+    if config.solver == "gn":
+        return time_gauss_newton(problems, config.iterations, config.tolerance)
+    return time_numba(problems, config.iterations, eta, config.tolerance)
 
 
 def converged_costs(problems: list[dict], n_iter: int = 60) -> np.ndarray:
@@ -496,10 +516,11 @@ def _paper_table6() -> dict[tuple[int, int], float]:
 
 def table6(record: Record, weights: Any, n_problems: int, n_iter: int, eta: float, *,
            quick: bool = False) -> dict[str, Any]:
-    """Median step time of the numba solver over the grid of Table VI (M 1-10, P 1-20).
+    """Median step time of the numba gradient-descent solver over the grid of Table VI (M 1-10,
+    P 1-20): the paper's optimiser, as the paper timed it.
 
     The problems are the recorded ones with the reference preview cut to ``P`` rows and the
-    plan to ``M`` rows (Algorithm 1's start); ``N`` and ``eta`` are the default controller's.
+    plan to ``M`` rows (Algorithm 1's start); ``N`` and ``eta`` are those of ``adaptive-gd``.
     Each cell is timed in three passes and reports the pass with the lowest median.
     """
     ms = (1, 2, 5, 10) if quick else tuple(range(1, 11))
@@ -527,7 +548,7 @@ def table6(record: Record, weights: Any, n_problems: int, n_iter: int, eta: floa
             if (m, p) in paper:
                 cell["paper_ms"] = paper[(m, p)]
             cells.append(cell)
-    return {"iterations": n_iter, "problems_per_cell": len(base), "hidden": weights.hidden,
+    return {"solver": "gd", "iterations": n_iter, "problems_per_cell": len(base), "hidden": weights.hidden,
             "grid": "coarse" if quick else "full", "cells": cells}
 
 
@@ -555,13 +576,17 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     Returns
     -------
     dict
-        ``methods`` (``numba``, ``numpy``, ``gauss_newton``, ``ipopt``, ``c``; each
-        ``median_us``, ``p99_us``, ``max_us``, ``cost_excess``, or ``None`` with a reason in
-        ``skipped`` when its tool is missing), ``ipopt_over_numba``, ``twin_periods_per_s``,
-        ``closed_loop_periods_per_s``, ``table6``, and the context (``machine``, ``settings``,
-        ``controller_step``, ``per_cpu_s``, ``closed_loop_gauss_newton_periods_per_s``, and
-        ``c_gauss_newton``: the exported C step of ``nnmpc-gn`` replaying the same
-        measurements and previews — its own problems, as its commands differ).
+        ``methods`` (``numba``, ``numpy``, ``c``: the default ``adaptive`` step, its numpy
+        reference and its export; ``gauss_newton``: the Gauss-Newton kernel;
+        ``gradient_descent``: the paper's gradient descent, ``N = 100``, numba; ``ipopt``;
+        each ``median_us``, ``p99_us``, ``max_us``, ``cost_excess``, or ``None`` with a reason
+        in ``skipped`` when its tool is missing), ``ipopt_over_numba``,
+        ``twin_periods_per_s``, ``closed_loop_periods_per_s``, ``table6``, and the context
+        (``machine``, ``settings``, ``controller_step``, ``per_cpu_s``,
+        ``ipopt_over_gradient_descent``, ``closed_loop_gradient_descent_periods_per_s`` (the
+        closed loop with ``adaptive-gd``), and ``c_gradient_descent``: the exported C step of
+        ``adaptive-gd`` replaying the same measurements and previews — its own problems, as its
+        commands differ slightly).
     """
     from flexmpc.control.registry import make_controller
     from flexmpc.plant import FlexurePrinterTwin
@@ -572,13 +597,14 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     model = _model(model, cfg)
     twin = FlexurePrinterTwin(seed=cfg.seed)
     ctrl = make_controller("adaptive", model=model, input_limits_V=twin.input_limits_V)
-    c = ctrl.config
+    gd_ctrl = make_controller("adaptive-gd", model=model, input_limits_V=twin.input_limits_V)
+    c, gd = ctrl.config, gd_ctrl.config
     say(f"recording {cfg.periods} closed-loop periods")
     record_problems(ctrl, min(50, cfg.periods), seed=cfg.seed)  # compile and warm up
     rec = record_problems(ctrl, cfg.periods, seed=cfg.seed)
     w = ctrl.weights
     probs = rec.problems
-    n_iter, eta, tol = c.iterations, rec.eta, c.tolerance
+    eta_gd = float(gd_ctrl.eta)
 
     results: dict[str, Any] = {}
     costs: dict[str, np.ndarray] = {}
@@ -586,16 +612,21 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     skipped: dict[str, str] = {}
     all_idx = np.arange(len(probs))
 
-    say("numba")
-    ns, cost = time_numba(probs, n_iter, eta, tol)
+    say(f"numba ({c.solver})")
+    ns, cost = time_default(probs, c, rec.eta)
     results["numba"], costs["numba"], index["numba"] = _stats_us(ns), cost, all_idx
     say("numpy reference")
     sub = np.unique(np.linspace(0, len(probs) - 1, cfg.numpy_problems).astype(int))
-    ns, cost = time_numpy([probs[i] for i in sub], n_iter, eta, tol)
+    ns, cost = time_numpy([probs[i] for i in sub], c.iterations, rec.eta, c.tolerance,
+                          solver=c.solver)
     results["numpy"], costs["numpy"], index["numpy"] = _stats_us(ns), cost, sub
     say("gauss-newton")
     ns, cost = time_gauss_newton(probs)
     results["gauss_newton"], costs["gauss_newton"], index["gauss_newton"] = (
+        _stats_us(ns), cost, all_idx)
+    say(f"gradient descent (N = {gd.iterations})")
+    ns, cost = time_numba(probs, gd.iterations, eta_gd, gd.tolerance)
+    results["gradient_descent"], costs["gradient_descent"], index["gradient_descent"] = (
         _stats_us(ns), cost, all_idx)
     say("casadi + ipopt")
     try:
@@ -614,12 +645,11 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     except RuntimeError as exc:
         skipped["c"] = str(exc).splitlines()[0]
 
-    say("exported C step, Gauss-Newton")
-    c_gn = None
+    say("exported C step, gradient descent")
+    c_gd = None
     if "c" in results:
-        gn_ctrl = make_controller("nnmpc-gn", model=model, input_limits_V=twin.input_limits_V)
-        ns, _ = time_c(gn_ctrl, rec)
-        c_gn = {k: v for k, v in _stats_us(ns).items()}
+        ns, _ = time_c(gd_ctrl, rec)
+        c_gd = dict(_stats_us(ns))
     say("converged optima")
     best = converged_costs(probs)
     for name in costs:
@@ -636,32 +666,37 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     say("twin and closed loop")
     twin_rate, twin_cpu = twin_periods_per_s(cfg.twin_periods, seed=cfg.seed)
     loop_rate, loop_cpu = closed_loop_periods_per_s(model, cfg.closed_loop_s, seed=cfg.seed)
-    loop_rate_gn, loop_cpu_gn = closed_loop_periods_per_s(model, cfg.closed_loop_s,
-                                                          seed=cfg.seed, controller="nnmpc-gn")
+    loop_rate_gd, loop_cpu_gd = closed_loop_periods_per_s(
+        model, cfg.closed_loop_s, seed=cfg.seed, controller="adaptive-gd")
     say("table VI grid")
-    t6 = table6(rec, w, cfg.table6_problems, n_iter, eta, quick=cfg.table6_quick)
+    t6 = table6(rec, w, cfg.table6_problems, gd.iterations, eta_gd, quick=cfg.table6_quick)
 
-    ratio = None
+    ratio = ratio_gd = None
     if methods["ipopt"] is not None:
         ratio = methods["ipopt"]["median_us"] / methods["numba"]["median_us"]
+        ratio_gd = methods["ipopt"]["median_us"] / methods["gradient_descent"]["median_us"]
     out: dict[str, Any] = {
         "methods": methods,
         "ipopt_over_numba": ratio,
         "twin_periods_per_s": twin_rate,
         "closed_loop_periods_per_s": loop_rate,
         "table6": t6,
-        "closed_loop_gauss_newton_periods_per_s": loop_rate_gn,
-        "c_gauss_newton": c_gn,
+        "ipopt_over_gradient_descent": ratio_gd,
+        "closed_loop_gradient_descent_periods_per_s": loop_rate_gd,
+        "c_gradient_descent": c_gd,
         "per_cpu_s": {"twin_periods": twin_cpu, "closed_loop_periods": loop_cpu,
-                      "closed_loop_gauss_newton_periods": loop_cpu_gn},
-        "controller_step": {k: v for k, v in _stats_us(rec.step_ns).items()},
+                      "closed_loop_gradient_descent_periods": loop_cpu_gd},
+        "controller_step": dict(_stats_us(rec.step_ns)),
         "settings": {
-            "controller": "adaptive", "solver": c.solver, "iterations": n_iter,
+            "controller": "adaptive", "solver": c.solver, "iterations": c.iterations,
+            "tolerance": c.tolerance,
             "prediction_horizon_steps": c.prediction_horizon_steps,
-            "control_horizon_steps": c.control_horizon_steps, "learning_rate": eta,
+            "control_horizon_steps": c.control_horizon_steps,
+            "gradient_descent_controller": "adaptive-gd",
+            "gradient_descent_iterations": gd.iterations, "learning_rate": eta_gd,
             "hidden": w.hidden, "n_y": w.n_y, "n_u": w.n_u, "problems": len(probs),
             "numpy_problems": int(sub.size), "gauss_newton_iterations": _GN_ITER,
-            "seed": cfg.seed,
+            "gauss_newton_tolerance": _GN_TOL, "seed": cfg.seed,
         },
         "machine": machine_info(),
     }
@@ -676,13 +711,19 @@ def format_table(result: dict[str, Any]) -> str:
     """The benchmark as a plain-text (Markdown) table."""
     lines = ["| method | median µs | p99 µs | max µs | cost excess (mean) |",
              "|---|---:|---:|---:|---:|"]
-    labels = {"numba": "numba (GD, N = {n})", "numpy": "numpy reference",
-              "gauss_newton": "Gauss-Newton (numba)", "ipopt": "CasADi + IPOPT",
-              "c": "exported C step"}
-    n = result.get("settings", {}).get("iterations", "")
+    st = result.get("settings", {})
+    solver = {"gn": "Gauss-Newton", "gd": "GD"}.get(st.get("solver"), st.get("solver", ""))
+    default = f"{solver}, N ≤ {st.get('iterations', '')}" if st.get("solver") == "gn" else (
+        f"{solver}, N = {st.get('iterations', '')}")
+    labels = {"numba": f"numba, default `adaptive` ({default})",
+              "numpy": "numpy reference of the default",
+              "gauss_newton": "Gauss-Newton kernel (numba)",
+              "gradient_descent": "gradient descent, N = "
+                                  f"{st.get('gradient_descent_iterations', '')} (numba)",
+              "ipopt": "CasADi + IPOPT", "c": "exported C step of the default"}
     for name in METHODS:
         m = result["methods"].get(name)
-        label = labels[name].format(n=n)
+        label = labels[name]
         if m is None:
             why = result.get("skipped", {}).get(name, "skipped")
             lines.append(f"| {label} | – | – | – | {why} |")
@@ -693,11 +734,14 @@ def format_table(result: dict[str, Any]) -> str:
     r = result.get("ipopt_over_numba")
     extra = []
     if r is not None:
-        extra.append(f"IPOPT / numba (medians): {r:.1f}x")
-    cg = result.get("c_gauss_newton")
+        extra.append(f"IPOPT / numba default (medians): {r:.1f}x")
+    rg = result.get("ipopt_over_gradient_descent")
+    if rg is not None:
+        extra.append(f"IPOPT / gradient descent (medians): {rg:.1f}x")
+    cg = result.get("c_gradient_descent")
     if cg:
-        extra.append(f"exported C step with Gauss-Newton (nnmpc-gn), the same measurements: "
-                     f"median {cg['median_us']:.1f} µs, p99 {cg['p99_us']:.1f} µs")
+        extra.append(f"exported C step with gradient descent (adaptive-gd), the same "
+                     f"measurements: median {cg['median_us']:.1f} µs, p99 {cg['p99_us']:.1f} µs")
     cpu = result.get("per_cpu_s", {})
 
     def rate(wall: float, key: str) -> str:
@@ -709,13 +753,14 @@ def format_table(result: dict[str, Any]) -> str:
     extra.append("twin: " + rate(result["twin_periods_per_s"], "twin_periods"))
     extra.append("twin + adaptive NN-MPC closed loop: "
                  + rate(result["closed_loop_periods_per_s"], "closed_loop_periods"))
-    gn = result.get("closed_loop_gauss_newton_periods_per_s")
-    if gn is not None:
-        extra.append("twin + nnmpc-gn closed loop: "
-                     + rate(gn, "closed_loop_gauss_newton_periods"))
+    gd = result.get("closed_loop_gradient_descent_periods_per_s")
+    if gd is not None:
+        extra.append("twin + adaptive-gd closed loop: "
+                     + rate(gd, "closed_loop_gradient_descent_periods"))
     cs = result.get("controller_step")
     if cs:
-        extra.append(f"whole NNMPC.step (Python, numba solver): median {cs['median_us']:.1f} µs")
+        extra.append(f"whole NNMPC.step (Python around the numba solver): median "
+                     f"{cs['median_us']:.1f} µs")
     return out + "\n\n" + "\n".join(extra)
 
 

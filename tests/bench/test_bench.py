@@ -34,8 +34,8 @@ def test_json_has_the_issue_keys(result):
                 "closed_loop_periods_per_s", "table6"):
         assert key in result
     assert set(result["methods"]) == set(METHODS) == {"numba", "numpy", "gauss_newton",
-                                                      "ipopt", "c"}
-    for name in ("numba", "numpy", "gauss_newton"):
+                                                      "gradient_descent", "ipopt", "c"}
+    for name in ("numba", "numpy", "gauss_newton", "gradient_descent"):
         m = result["methods"][name]
         assert STAT_KEYS <= set(m)
         assert 0 < m["median_us"] <= m["p99_us"] <= m["max_us"]
@@ -51,9 +51,29 @@ def test_ipopt_and_ratio(result):
         ip["median_us"] / result["methods"]["numba"]["median_us"])
 
 
+def test_default_is_gauss_newton_and_the_paper_gd_is_timed_beside_it(result):
+    st = result["settings"]
+    assert (st["controller"], st["solver"]) == ("adaptive", "gn")
+    assert (st["gradient_descent_controller"], st["gradient_descent_iterations"]) == (
+        "adaptive-gd", 100)
+    ms = result["methods"]
+    # the default step and the Gauss-Newton kernel solve the same problems the same way
+    assert ms["numba"]["cost_excess"] == pytest.approx(ms["gauss_newton"]["cost_excess"],
+                                                       rel=1e-9, abs=1e-15)
+    assert ms["gradient_descent"]["n"] == ms["numba"]["n"] == TINY.periods
+    assert result["closed_loop_gradient_descent_periods_per_s"] > 0
+
+
+def test_numpy_reference_reaches_the_numba_cost(result):
+    ms = result["methods"]
+    assert ms["numpy"]["cost_excess"] < 1e-6
+    assert ms["numpy"]["n"] == TINY.numpy_problems
+
+
 def test_converged_solvers_reach_the_optimum_and_gd_is_not_below_it(result):
     ms = result["methods"]
     assert ms["gauss_newton"]["cost_excess"] < 1e-6
+    assert ms["numba"]["cost_excess"] < 1e-6
     if ms["ipopt"] is not None:
         assert ms["ipopt"]["cost_excess"] < 1e-6
     for name in METHODS:
@@ -68,7 +88,7 @@ def test_c_step_meets_the_same_problems_as_numba(result):
     # the same problems, the same iterations: the same cost excess
     assert c["cost_excess"] == pytest.approx(nb["cost_excess"], rel=1e-6, abs=1e-12)
     assert c["cost_excess_max"] == pytest.approx(nb["cost_excess_max"], rel=1e-6, abs=1e-12)
-    cg = result["c_gauss_newton"]
+    cg = result["c_gradient_descent"]
     assert 0 < cg["median_us"] <= cg["p99_us"] <= cg["max_us"]
     assert cg["n"] == c["n"] == TINY.periods
 
@@ -76,7 +96,7 @@ def test_c_step_meets_the_same_problems_as_numba(result):
 def test_table6_grid(result):
     t6 = result["table6"]
     cells = t6["cells"]
-    assert t6["iterations"] == 100
+    assert (t6["solver"], t6["iterations"]) == ("gd", 100)
     assert all(c["M"] <= c["P"] for c in cells)
     assert {(c["M"], c["P"]) for c in cells} >= {(1, 1), (2, 7), (10, 20)}
     assert all(math.isfinite(c["median_us"]) and c["median_us"] > 0 for c in cells)

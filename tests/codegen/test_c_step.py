@@ -45,10 +45,12 @@ def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: 
 
 
 @needs_cc
-def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model):
+@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
+def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model, name):
+    """The default (Gauss-Newton) and the paper's gradient descent, 10,000 periods each."""
     worst_u = worst_b = worst_cost = 0.0
     n = 0
-    for u_py, u_c, (b_py, d_py), (b_c, d_c), cost_py, cs in closed_loops(model, "adaptive",
+    for u_py, u_c, (b_py, d_py), (b_c, d_c), cost_py, cs in closed_loops(model, name,
                                                                       10_000):
         worst_u = max(worst_u, float(np.max(np.abs(u_py - u_c))))
         worst_b = max(worst_b, float(np.max(np.abs(b_py - b_c))),
@@ -67,9 +69,10 @@ def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model):
     ("adaptive-paper", None),
     ("nnmpc", {"delay_steps": 1, "warm_start": True}),
     ("nnmpc-gn", None),
-    ("nnmpc-gn", {"disturbance_model": "output", "delay_steps": 1, "tolerance": 0.0}),
-    ("adaptive", {"disturbance_model": "output", "tolerance": 1e-4, "iterations": 30,
-                  "prediction_horizon_steps": 5, "control_horizon_steps": 3}),
+    ("adaptive", {"disturbance_model": "output", "delay_steps": 1, "tolerance": 0.0}),
+    ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
+    ("adaptive-gd", {"disturbance_model": "output", "tolerance": 1e-4, "iterations": 30,
+                     "prediction_horizon_steps": 5, "control_horizon_steps": 3}),
 ])
 def test_other_exported_variants_equal_python(model, name, config):
     worst = 0.0
@@ -94,7 +97,7 @@ def test_bad_measurement_is_refused_and_leaves_the_state(model):
 
 
 @needs_cc
-@pytest.mark.parametrize("name", ["adaptive", "nnmpc-gn"])
+@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
 def test_exported_files_build_warning_free_and_use_no_heap(model, tmp_path, name):
     ctrl = make_controller(name, model=model)
     paths = write_c(ctrl, tmp_path / "out", model_name="m.npz")
@@ -141,6 +144,7 @@ def test_export_c_command(model, tmp_path):
 @needs_cc
 @pytest.mark.parametrize(("name", "config"), [
     ("adaptive", {}),
+    ("adaptive-gd", {}),
     ("nnmpc-gn", {}),
     ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
 ])

@@ -164,27 +164,52 @@ def test_full_online_update_forgets_the_model_and_tracks_worse(model):
     assert rmse["full-update"] > rmse["adaptive"]
 
 
-def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model):
-    gd = run("adaptive", model, duration_s=2.0)
-    gn = run("nnmpc-gn", model, duration_s=2.0)
+@pytest.mark.parametrize(("gd_name", "gn_name"), [("adaptive-gd", "adaptive"),
+                                                   ("nnmpc", "nnmpc-gn")])
+def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model, gd_name, gn_name):
+    gd = run(gd_name, model, duration_s=2.0)
+    gn = run(gn_name, model, duration_s=2.0)
     assert np.mean([i.iterations for i in gn.info]) < 10
+    assert np.mean([i.iterations for i in gd.info]) == 100
     np.testing.assert_allclose(rmse_N(gn), rmse_N(gd), atol=0.01)
 
 
-def test_recorded_problem_reproduces_the_step(model):
+def test_registry_pairs_gradient_descent_with_gauss_newton():
+    """``adaptive`` is ``adaptive-gd`` solved by Gauss-Newton, ``nnmpc-gn`` is ``nnmpc`` so."""
+    solver_fields = {"solver", "iterations", "tolerance"}
+    for gd_name, gn_name in (("adaptive-gd", "adaptive"), ("nnmpc", "nnmpc-gn")):
+        gd, gn = default_config(gd_name), default_config(gn_name)
+        assert (gd.solver, gd.iterations) == ("gd", 100)
+        assert gn.solver == "gn"
+        assert dataclasses.replace(gn, **{f: getattr(gd, f) for f in solver_fields}) == gd
+    assert default_config("nnmpc-gn").bias_gain == 0.0
+    paper = default_config("adaptive-paper")
+    assert (paper.solver, paper.bias_gain, paper.disturbance_model) == ("gd", 1.0, "output")
+    for name in ("adaptive-terminal", "robust"):
+        assert default_config(name).solver == "gd"
+
+
+@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
+def test_recorded_problem_reproduces_the_step(model, name):
     from flexmpc.control import kernels as K
 
-    ctrl = make_controller("adaptive", model=model)
+    ctrl = make_controller(name, model=model)
+    c = ctrl.config
     ctrl.record_problems = True
     ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
     ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 12.5))
     pb = ctrl.last_problem
     U = pb["U0"].copy()
     ws = K.Workspace(7, 2, 2, 7, 2)
-    cost, _ = K.solve_gd(pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"],
-                         pb["u_fix"], pb["n_fix"], U, pb["target"], pb["weight"], pb["lam"],
-                         pb["u_prev"], pb["u_lo"], pb["u_hi"], 100, ctrl.eta, 0.0, ws.grad, ws.x,
-                         ws.hid, ws.gy, ws.ypred)
+    a = (pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"], pb["u_fix"],
+         pb["n_fix"], U, pb["target"], pb["weight"], pb["lam"], pb["u_prev"], pb["u_lo"],
+         pb["u_hi"])
+    if c.solver == "gn":
+        cost, _ = K.solve_gn(*a, c.iterations, 1e-3, c.tolerance, ws.x, ws.hid, ws.ypred,
+                             ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+    else:
+        cost, _ = K.solve_gd(*a, c.iterations, ctrl.eta, c.tolerance, ws.grad, ws.x, ws.hid,
+                             ws.gy, ws.ypred)
     assert cost == pytest.approx(ctrl.last_info.cost, rel=1e-12)
 
 

@@ -7,11 +7,12 @@ from typing import Annotated
 
 import typer
 
-HELP = """Time one control step of the default adaptive NN-MPC (numba, M = 2, P = 7, N = 100)
-against its numpy reference, the Gauss-Newton variant, CasADi + IPOPT on the identical cost
-and the exported C step, all on the same problems recorded from a closed loop on the twin;
-the cost each reaches against a converged optimum; the twin's and the closed loop's periods
-per second; and the Table VI grid (M 1-10, P 1-20).  Prints a table; --json writes all.
+HELP = """Time one control step of the default adaptive NN-MPC (numba, M = 2, P = 7,
+Gauss-Newton) against its numpy reference, the Gauss-Newton kernel, the paper's gradient
+descent (N = 100), CasADi + IPOPT on the identical cost and the exported C step, all on the
+same problems recorded from a closed loop on the twin; the cost each reaches against a
+converged optimum; the twin's and the closed loop's periods per second; and the Table VI grid
+(M 1-10, P 1-20) of the gradient-descent step.  Prints a table; --json writes all.
 
 Without --model a network is fitted on the twin first (a few seconds).  IPOPT needs the
 optional extra "bench" (casadi); the C step needs a C compiler (cc).  Timings are wall times
@@ -53,7 +54,8 @@ def register(app: typer.Typer) -> None:
             f" --seed {seed}" if seed else "")
         typer.echo(format_table(result))
         typer.echo("")
-        typer.echo("Table VI grid, numba step median µs (rows M, columns P):")
+        typer.echo("Table VI grid, numba gradient-descent step (N = 100) median µs "
+                   "(rows M, columns P):")
         typer.echo(format_table6(result))
         if json_out is not None:
             write_json(json_out, result)

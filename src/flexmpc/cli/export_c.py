@@ -11,20 +11,20 @@ HELP = """Write C99 source and header of the NN-MPC step (default: the adaptive 
 with the model's weights and sizes fixed in: no heap, only libm, an API of init, reset, step
 (measurement and reference preview to command) and the bias state; and a README.
 
-Covers adaptive, adaptive-paper, nnmpc (gradient descent) and nnmpc-gn (Gauss-Newton), with
-their settings (--config C.toml, its [controller] table).  Command limits are the twin's unless --plant says
+Covers adaptive and nnmpc-gn (Gauss-Newton), adaptive-gd, adaptive-paper and nnmpc (gradient
+descent), with their settings (--config C.toml, its [controller] table).  Command limits are the twin's unless --plant says
 otherwise.
 
 Examples:
 
   flexmpc export-c --model m.npz --out c_step/
 
-  flexmpc export-c --model m.npz --out c_step/ --controller nnmpc-gn
+  flexmpc export-c --model m.npz --out c_step/ --controller adaptive-gd
 """
 
 
 #: The named controllers the C export implements.
-EXPORTABLE = ("adaptive", "adaptive-paper", "nnmpc", "nnmpc-gn")
+EXPORTABLE = ("adaptive", "adaptive-gd", "adaptive-paper", "nnmpc", "nnmpc-gn")
 
 
 def register(app: typer.Typer) -> None:
@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
         model: Annotated[Path, typer.Option(help="identified model, .npz")],
         out: Annotated[Path, typer.Option(help="directory to write the C files into")],
         controller: Annotated[
-            str, typer.Option(help="adaptive, adaptive-paper, nnmpc or nnmpc-gn")
+            str, typer.Option(help="adaptive, adaptive-gd, adaptive-paper, nnmpc or nnmpc-gn")
         ] = "adaptive",
         config: Annotated[
             Path | None, typer.Option(help="controller settings, TOML [controller]")

@@ -57,8 +57,8 @@ def check_exportable(controller: NNMPC) -> None:
     Raises
     ------
     InputError
-        For the terminal-constraint, robust (min-max), full-online-update and Gauss-Newton
-        variants, which the export does not cover.
+        For the terminal-constraint, robust (min-max) and full-online-update variants, which
+        the export does not cover.
     """
     if not isinstance(controller, NNMPC):
         raise InputError(
@@ -75,8 +75,8 @@ def check_exportable(controller: NNMPC) -> None:
     if unsupported:
         raise InputError(
             "the C export covers the NN-MPC with output-bias or input-disturbance adaptation "
-            "and the gradient-descent or Gauss-Newton solver (adaptive, adaptive-paper, "
-            "nnmpc, nnmpc-gn); not "
+            "and the gradient-descent or Gauss-Newton solver (adaptive, adaptive-gd, "
+            "adaptive-paper, nnmpc, nnmpc-gn); not "
             + ", ".join(unsupported)
         )
 
@@ -745,8 +745,9 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
     Parameters
     ----------
     controller : NNMPC
-        An NN-MPC without terminal constraint, robust or online variants (``adaptive``,
-        ``adaptive-paper``, ``nnmpc``, ``nnmpc-gn``); its
+        An NN-MPC without terminal constraint, robust or online variants (``adaptive``, by
+        default solved by Gauss-Newton, ``adaptive-gd``, ``adaptive-paper``, ``nnmpc``,
+        ``nnmpc-gn``); its
         weights, scaling, step size ``eta``, horizons, limits and adaptation settings are fixed
         into the source.
     model_name : str

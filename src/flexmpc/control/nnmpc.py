@@ -281,16 +281,23 @@ class NNMPC:
                                         c.prediction_horizon_steps) if c.terminal else 0
         )
         self.eta = c.learning_rate if c.learning_rate is not None else gd_step_size(w, c)
-        self._u_lo, self._u_hi = _box(w, c.input_limits_V)
+        u_lo, u_hi = _box(w, c.input_limits_V)
         m = c.control_horizon_steps
         self._ws = K.Workspace(w.hidden, w.n_y, w.n_u, self.preview_steps, m)
         self._weight = np.ones((self.preview_steps, 2))
         self._target = np.zeros((self.preview_steps, 2))
         self._U = np.zeros((m, 2))
         self._y_hist = np.zeros((w.n_y, 2))
-        self._u_hist = np.zeros((w.n_u, 2))
-        self._u_fix = np.zeros((1, 2))
-        self._u_prev = np.zeros(2)
+        # the command-side rows in one array, so that adding the input-disturbance estimate to
+        # all of them is one operation: u(k-1), ..., u(k-n_u); the fixed u (delay); the last
+        # command; the command box (low, high); views of it below
+        n_u = w.n_u
+        self._u_all = np.zeros((n_u + 4, 2))
+        self._u_hist = self._u_all[:n_u]
+        self._u_fix = self._u_all[n_u:n_u + 1]
+        self._u_prev = self._u_all[n_u + 1]
+        self._u_lo, self._u_hi = self._u_all[n_u + 2], self._u_all[n_u + 3]
+        self._u_lo[:], self._u_hi[:] = u_lo, u_hi
         self._pred_s = np.zeros(2)
         self._x_last = np.zeros(w.w1.shape[1])
         self._hid1 = np.zeros(w.hidden)
@@ -308,11 +315,27 @@ class NNMPC:
                 raise InputError("the model's static input gain is singular; use "
                                  "disturbance_model = 'output'")
             self._gain_inv = np.linalg.inv(g)
-        self._uh_eff = np.zeros_like(self._u_hist)
-        self._uf_eff = np.zeros_like(self._u_fix)
-        self._up_eff = np.zeros(2)
-        self._lo_eff = np.zeros(2)
-        self._hi_eff = np.zeros(2)
+        # the same rows as the network sees them (plus the input-disturbance estimate)
+        self._eff_all = np.zeros_like(self._u_all)
+        self._uh_eff = self._eff_all[:n_u]
+        self._uf_eff = self._eff_all[n_u:n_u + 1]
+        self._up_eff = self._eff_all[n_u + 1]
+        self._lo_eff, self._hi_eff = self._eff_all[n_u + 2], self._eff_all[n_u + 3]
+        self._box_eff = self._eff_all[n_u + 2:]
+        self._d_last = np.zeros(2)
+        # constants of every step, computed once: the scaling and the variant's branches
+        self._y_min, self._y_gain = np.array(w.y_min_N, dtype=float), np.array(w.y_gain)
+        self._u_min, self._u_gain = np.array(w.u_min_V, dtype=float), np.array(w.u_gain)
+        self._y_gain_min = float(np.min(self._y_gain))
+        self._input_model = c.disturbance_model == "input"
+        self._adapt = c.bias_gain > 0
+        self._edge = (1.0 + c.model_input_margin
+                      if c.model_input_margin is not None and self._input_model else None)
+        self._p_rows = self.preview_steps
+        # the command and the prediction, unscaled together: rows (u_s, y_s), gains, offsets
+        self._out_s = np.zeros((2, 2))
+        self._out_gain = np.vstack([self._u_gain, self._y_gain])
+        self._out_min = np.vstack([self._u_min, self._y_min])
         self.last_info = ControllerInfo()
         #: set True to keep each period's optimisation problem in :attr:`last_problem`
         self.record_problems = False
@@ -352,7 +375,7 @@ class NNMPC:
         self._U[:] = us[-1]
         self._have_pred = False
         self._dist_u[:] = 0.0
-        self._d_last = np.zeros(2)
+        self._d_last[:] = 0.0
         self._lagr = np.zeros((self.preview_steps, 2))
         self.last_info = ControllerInfo(output_bias=self._b2.copy())
 
@@ -361,49 +384,51 @@ class NNMPC:
         """One period: measurement ``y(k)`` (2,) N and preview (preview_steps, 2) N to ``u`` V."""
         t0 = time.perf_counter()
         y = np.asarray(y_measured, dtype=float)
-        if y.shape != (2,) or not np.all(np.isfinite(y)):
+        if y.shape != (2,) or not (math.isfinite(y[0]) and math.isfinite(y[1])):
             raise InputError(
                 f"y_measured must be two finite forces (inner, outer) in N, got {y_measured!r}"
             )
+        p_rows = self._p_rows
         r = np.asarray(reference_future, dtype=float)
-        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < self.preview_steps \
-                or not np.all(np.isfinite(r[: self.preview_steps])):
+        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < p_rows \
+                or not np.isfinite(r[:p_rows]).all():
             raise InputError(
-                f"reference_future must be {self.preview_steps} finite rows of (inner, outer) N, "
+                f"reference_future must be {p_rows} finite rows of (inner, outer) N, "
                 f"got shape {r.shape}"
             )
-        c, w = self.config, self.weights
-        ys = w.scale_y(y)
+        c = self.config
+        ys = (y - self._y_min) * self._y_gain - 1.0
         # Algorithm 1 lines 10-12: prediction error of y(k) into the output bias
         if self._have_pred:
             if c.online_rate > 0:
                 K.online_weight_step(self._w1, self._b1, self._w2, self._b2, self._x_last, ys,
                                      c.online_rate, self._hid1)
-            if c.bias_gain > 0:
+            if self._adapt:
                 K.disturbance_update(self._b2, self._dist_u, self._gain_inv, ys, self._pred_s,
-                                     c.bias_gain, c.disturbance_model == "input")
+                                     c.bias_gain, self._input_model)
         # shift the output history: y_hist[0] = y(k)
-        self._y_hist[1:] = self._y_hist[:-1].copy()
-        self._y_hist[0] = ys
-        self._target[:] = w.scale_y(r[: self.preview_steps])
+        yh = self._y_hist
+        for i in range(yh.shape[0] - 1, 0, -1):
+            yh[i] = yh[i - 1]
+        yh[0] = ys
+        target = self._target
+        np.subtract(r[:p_rows], self._y_min, out=target)
+        np.multiply(target, self._y_gain, out=target)
+        np.subtract(target, 1.0, out=target)
         # the inputs as the network sees them (plus the input-disturbance estimate)
         d = self._dist_u
-        self._uh_eff[:] = self._u_hist + d
-        self._uf_eff[:] = self._u_fix + d
-        self._up_eff[:] = self._u_prev + d
-        self._lo_eff[:] = self._u_lo + d
-        self._hi_eff[:] = self._u_hi + d
-        if c.model_input_margin is not None and c.disturbance_model == "input":
-            edge = 1.0 + c.model_input_margin
-            np.clip(self._lo_eff, -edge, edge, out=self._lo_eff)
-            np.clip(self._hi_eff, -edge, edge, out=self._hi_eff)
+        np.add(self._u_all, d, out=self._eff_all)
+        edge = self._edge
+        if edge is not None:  # np.clip(box, -edge, edge), without its dispatch
+            box = self._box_eff
+            np.minimum(np.maximum(box, -edge, out=box), edge, out=box)
         # initial plan: Algorithm 1 lines 1-3, or the previous plan shifted
         if c.warm_start and self._have_pred:
             self._U[:-1] = self._U[1:].copy()
             self._U += d - self._d_last
         else:
             self._U[:] = self._up_eff
-        self._d_last = d.copy()
+        self._d_last[:] = d
         n_fix = c.delay_steps
         ws = self._ws
         args = (self._w1, self._b1, self._w2)
@@ -452,30 +477,38 @@ class NNMPC:
                 c.iterations, self.eta, c.tolerance, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred,
             )
         status = "ok"
-        if not (math.isfinite(cost) and np.all(np.isfinite(self._U))):
+        # U.sum() is nan exactly when some entry is nan or of mixed infinities, inf when one is
+        if not (math.isfinite(cost) and math.isfinite(self._U.sum())):
             status = "nonfinite"
             self._U[:] = self._up_eff
             ws.ypred[0] = self._y_hist[0]
         # the command applied over [k, k+1) and the one-step prediction of y(k+1)
         u_apply = self._u_fix[0].copy() if n_fix == 1 else self._U[0] - d
         self._pred_s[:] = ws.ypred[0]
-        self._x_last[:] = ws.x[0]
+        if c.online_rate > 0:
+            self._x_last[:] = ws.x[0]
         self._have_pred = True
-        self._u_hist[1:] = self._u_hist[:-1].copy()
-        self._u_hist[0] = u_apply
+        uh = self._u_hist
+        for i in range(uh.shape[0] - 1, 0, -1):
+            uh[i] = uh[i - 1]
+        uh[0] = u_apply
         if n_fix == 1:
             self._u_fix[0] = self._U[0] - d
             self._u_prev[:] = self._U[0] - d
         else:
             self._u_prev[:] = u_apply
         extra = {}
-        if c.disturbance_model == "input":
-            extra["input_disturbance_V"] = (d / w.u_gain).tolist()
+        if self._input_model:
+            extra["input_disturbance_V"] = (d / self._u_gain).tolist()
         if c.terminal:
-            extra["terminal_residual_N"] = float(resid / np.min(w.y_gain))
-        u_V = w.unscale_u(u_apply)
+            extra["terminal_residual_N"] = float(resid / self._y_gain_min)
+        out = self._out_s
+        out[0] = u_apply
+        out[1] = self._pred_s
+        out = (out + 1.0) / self._out_gain + self._out_min  # a new array every step
+        u_V = out[0]
         self.last_info = ControllerInfo(
-            cost=float(cost), iterations=int(iters), prediction_N=w.unscale_y(self._pred_s),
+            cost=float(cost), iterations=int(iters), prediction_N=out[1],
             output_bias=self._b2.copy(), solve_time_s=time.perf_counter() - t0, status=status,
             extra=extra,
         )

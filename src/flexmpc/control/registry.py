@@ -22,20 +22,34 @@ __all__ = [
     "default_config",
 ]
 
-#: The default of ``adaptive``: Algorithm 1's update of the one-step prediction error, fed into
-#: an input-disturbance estimate (gain 0.3) instead of the output bias with gain 1; the commands
-#: the network sees kept within its identification box widened by 0.25 (scaled units).
-ADAPTIVE = NNMPCConfig(bias_gain=0.3, disturbance_model="input", model_input_margin=0.25,
-                       iterations=100)
+#: Algorithm 1's update of the one-step prediction error, fed into an input-disturbance
+#: estimate (gain 0.3) instead of the output bias with gain 1; the commands the network sees
+#: kept within its identification box widened by 0.25 (scaled units); cost (4) minimised by the
+#: paper's gradient descent (5)-(6), N = 100, eta per model: the controller ``adaptive-gd``.
+ADAPTIVE_GD = NNMPCConfig(bias_gain=0.3, disturbance_model="input", model_input_margin=0.25,
+                          iterations=100)
+
+#: Gauss-Newton settings: at most 10 projected Levenberg-Marquardt iterations, stopping once no
+#: scaled input moves more than 1e-6 (3 iterations on average in closed loop on the twin).
+GAUSS_NEWTON = {"solver": "gn", "iterations": 10, "tolerance": 1e-6}
+
+#: The default of ``adaptive``: the same cost and adaptation as ``adaptive-gd``, the cost (a
+#: sum of squares) minimised by Gauss-Newton, which reaches the converged optimum in a few
+#: iterations where gradient descent stops short of it after 100.
+ADAPTIVE = replace(ADAPTIVE_GD, **GAUSS_NEWTON)
+
+#: The standard (static-model) NN-MPC with the paper's gradient descent: ``nnmpc``.
+STANDARD = NNMPCConfig(bias_gain=0.0, iterations=100)
 
 _NNMPC_DEFAULTS: dict[str, NNMPCConfig] = {
-    "nnmpc": NNMPCConfig(bias_gain=0.0, iterations=100),
+    "nnmpc": STANDARD,
+    "nnmpc-gn": replace(STANDARD, **GAUSS_NEWTON),
     "adaptive": ADAPTIVE,
+    "adaptive-gd": ADAPTIVE_GD,
     "adaptive-paper": NNMPCConfig(bias_gain=1.0, iterations=100),
-    "adaptive-terminal": replace(ADAPTIVE, terminal=True),
+    "adaptive-terminal": replace(ADAPTIVE_GD, terminal=True),
     "full-update": NNMPCConfig(bias_gain=0.0, online_rate=0.05, iterations=100),
     "robust": NNMPCConfig(bias_gain=0.0, robust_bias_N=0.3, iterations=100),
-    "nnmpc-gn": replace(ADAPTIVE, solver="gn", iterations=10, tolerance=1e-6),
 }
 
 #: PID gains from ``flexmpc.control.pid_tuning.tune_pid()`` on the nominal twin, seed 0
@@ -46,10 +60,11 @@ PID_DEFAULT = PIDConfig(kp_V_per_N=(0.0, 0.0), ki_V_per_N_s=(9.29, 8.99),
 CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "constant")
 #: Controllers that need an identified model.
 MODEL_CONTROLLERS: tuple[str, ...] = tuple(_NNMPC_DEFAULTS)
-#: The rows of Table IV in ``flexmpc compare``.
+#: The rows of Table IV in ``flexmpc compare``: gradient descent against Gauss-Newton for the
+#: standard (``nnmpc`` / ``nnmpc-gn``) and the adaptive (``adaptive-gd`` / ``adaptive``) NN-MPC.
 TABLE4_CONTROLLERS: tuple[str, ...] = (
-    "pid", "nnmpc", "robust", "adaptive", "adaptive-paper", "adaptive-terminal", "full-update",
-    "nnmpc-gn",
+    "pid", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
+    "adaptive-terminal", "full-update",
 )
 
 

@@ -10,12 +10,24 @@ import numpy as np
 from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.plant.protocol import Plant
-from flexmpc.sim.references import Reference
+from flexmpc.sim.references import (
+    ConstantReference,
+    ProfileReference,
+    RampReference,
+    Reference,
+    SineReference,
+    StepReference,
+)
 
 __all__ = ["SimResult", "simulate_closed_loop", "TRACE_COLUMNS"]
 
 #: Columns of a trace / dataset file (DESIGN.md "Files"), in order.
 TRACE_COLUMNS = ("time_s", "u_inner_V", "u_outer_V", "force_inner_N", "force_outer_N")
+
+#: Periods whose reference previews are sampled in one call.
+_PREVIEW_BLOCK = 1024
+#: References whose ``values_N`` is elementwise in time (and ``preview`` the base class's).
+_ELEMENTWISE = (ConstantReference, StepReference, RampReference, SineReference, ProfileReference)
 
 
 @dataclass(frozen=True)
@@ -148,15 +160,30 @@ def simulate_closed_loop(
         bar = Progress(transient=True)
         bar.start()
         task = bar.add_task("closed loop", total=n)
+    # the built-in references' previews r(k+1..k+P) for a block of periods at once: the same
+    # times as ``reference.preview(t[k], preview, dt)`` (t[k] + dt j, the same operations) and,
+    # their values_N being elementwise in time, the same values
+    batched = type(reference) in _ELEMENTWISE
+    offsets = dt * np.arange(1, preview + 1)
+    block = _PREVIEW_BLOCK
+    previews = None
+    step, clock = controller.step, time.perf_counter
     try:
         for k in range(n):
             ys[k] = y
             if has_true:
                 true[k] = plant.true_contact_force_N
-            r_future = reference.preview(t[k], preview, dt)
-            t0 = time.perf_counter()
-            u = np.asarray(controller.step(y, r_future), dtype=float)
-            elapsed = time.perf_counter() - t0
+            if batched:
+                j = k % block
+                if j == 0:
+                    tb = t[k:k + block, None] + offsets
+                    previews = reference.values_N(tb.ravel()).reshape(tb.shape[0], preview, 2)
+                r_future = previews[j]
+            else:
+                r_future = reference.preview(t[k], preview, dt)
+            t0 = clock()
+            u = np.asarray(step(y, r_future), dtype=float)
+            elapsed = clock() - t0
             info = controller.last_info
             if info.solve_time_s == 0.0:
                 info = ControllerInfo(
