@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "run",
     "certs",
     "compare",
+    "reproduce",
     "bench",
     "export_c",
 )

@@ -1,0 +1,118 @@
+"""``flexmpc reproduce``: every table and figure of the paper on the twin, and the report."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = (
+    "Reproduce the paper's Tables I-VII and Figs. 7-13 (and a Monte Carlo beyond it) on the "
+    "twin; writes results.json, report.md, a self-contained report.html and the PNGs to --out."
+    "\n\nSweeps run on dask.distributed: a local cluster of --workers processes on 127.0.0.1 by "
+    "default, an existing cluster with --scheduler, or serially in this process with --workers "
+    "1. Every task has a fixed seed, so the results do not depend on how they were run."
+    """
+
+Examples:
+
+  flexmpc reproduce --quick --out repro_quick
+
+  flexmpc reproduce --workers 2 --out repro_full
+
+  flexmpc reproduce --scheduler tcp://10.0.0.5:8786 --out repro_full
+
+  flexmpc reproduce --from-results repro_full/results.json --out repro_full
+"""
+)
+
+
+def _default_workers() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("reproduce", help=HELP)
+    def reproduce(
+        out: Annotated[Path, typer.Option(help="output directory (created if missing)")],
+        quick: Annotated[bool, typer.Option(help="short runs, coarse grids, few draws")] = False,
+        workers: Annotated[
+            int, typer.Option(help="worker processes of the local cluster; 1: serial")
+        ] = _default_workers(),
+        scheduler: Annotated[
+            str | None, typer.Option(help="address of an existing dask scheduler")
+        ] = None,
+        seed: Annotated[int, typer.Option(help="base seed of every task")] = 0,
+        from_results: Annotated[
+            Path | None,
+            typer.Option(help="only write the report from an existing results.json"),
+        ] = None,
+    ) -> None:
+        from flexmpc._io import write_json
+        from flexmpc.report.writer import load_results, write_report
+
+        if out.exists() and not out.is_dir():
+            raise InputError(f"--out {str(out)!r} exists and is not a directory")
+        if not 1 <= workers <= 256:
+            raise InputError(f"--workers must be in [1, 256], got {workers}")
+        if seed < 0:
+            raise InputError(f"--seed must be non-negative, got {seed}")
+        if from_results is not None:
+            results = load_results(from_results)
+            paths = write_report(results, out)
+            typer.echo(f"report: {paths['report.html']} ({len(paths) - 2} figures)")
+            return
+        from flexmpc.experiments.config import full_config, quick_config
+
+        config = (quick_config if quick else full_config)(seed=seed)
+        results = _run_with_progress(config, workers, scheduler)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "results.json", results)
+        paths = write_report(results, out)
+        meta = results["meta"]
+        typer.echo(
+            f"{config.name} reproduction: {meta['n_tasks']} tasks in "
+            f"{meta['times_s']['total_s']:.1f} s on {meta['runner']['mode']} "
+            f"({meta['runner']['workers']} worker(s)) -> {out / 'results.json'}, "
+            f"{paths['report.html']}"
+        )
+        failed = meta["failed_tasks"]
+        if failed:
+            for key, err in list(failed.items())[:10]:
+                typer.echo(f"failed: {key}: {err.splitlines()[0]}", err=True)
+            typer.echo(f"flexmpc: {len(failed)} task(s) failed (see results.json meta)", err=True)
+            raise SystemExit(1)
+
+
+def _run_with_progress(config, workers: int, scheduler: str | None) -> dict:
+    """Run the reproduction with one rich progress bar per phase (on stderr)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from flexmpc.experiments.reproduce import run_reproduction
+
+    console = Console(stderr=True)
+    bars: dict[str, int] = {}
+    with Progress(
+        TextColumn("{task.description:<15}"), BarColumn(), MofNCompleteColumn(),
+        TimeElapsedColumn(), TimeRemainingColumn(), console=console,
+    ) as progress:
+
+        def on_progress(label: str, done: int, total: int) -> None:
+            if label not in bars:
+                bars[label] = progress.add_task(label, total=total)
+            progress.update(bars[label], completed=done, total=total)
+
+        return run_reproduction(config, workers=workers, scheduler=scheduler,
+                                progress=on_progress, log=lambda m: progress.console.log(m))

@@ -1,0 +1,134 @@
+"""What every experiment module shares: the context (identified model) and the ``run`` pattern.
+
+Each experiment module defines ``KEY``, ``tasks(config, context) -> list[Task]`` and
+``assemble(config, context, outcomes) -> dict``; :func:`run_module` runs its tasks on a
+:class:`~flexmpc.experiments.sweep.SweepRunner` (serial if none is given) and assembles the
+result.  Modules that share runs (Figs. 12 and 13, Tables VI and VII) give their tasks the same
+keys, so the orchestrator runs each once.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from flexmpc.experiments.common import ModelSpec, jsonable, narx_config, round_list
+from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.sweep import SweepRunner, TaskOutcome
+
+__all__ = ["Context", "prepare", "run_module", "task_error", "outcome_value"]
+
+
+@dataclass
+class Context:
+    """The identified model and what the experiments need to know about it.
+
+    Attributes
+    ----------
+    model : NarxNet
+        The network identified on the nominal twin.
+    ident_metrics : dict
+        Its test metrics (one-step, multi-step, free-run RMSE; fit and predict times).
+    fig7 : dict
+        Test-set traces for Fig. 7: ``time_s``, ``y_N`` (actual), ``prediction_N`` (one step
+        ahead), downsampled.
+    prepare_time_s : float
+    """
+
+    model: Any
+    ident_metrics: dict[str, Any]
+    fig7: dict[str, Any] = field(default_factory=dict)
+    prepare_time_s: float = 0.0
+
+    @property
+    def spec(self) -> ModelSpec:
+        """The model as plain arrays: what the tasks receive (:class:`ModelSpec`)."""
+        if not hasattr(self, "_spec"):
+            self._spec = ModelSpec.from_model(self.model)
+        return self._spec
+
+
+def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
+    """Identify the model on the nominal twin (as ``flexmpc identify`` does) and keep the
+    Fig. 7 traces of its test split.
+
+    Parameters
+    ----------
+    config : ReproduceConfig
+        ``ident_samples`` pulse-train samples, 80/20 split, ``seed``.
+    fig7_seconds : float
+        Length of the test-set excerpt kept for Fig. 7, s.
+    """
+    from flexmpc.ident import identify_on_plant
+    from flexmpc.plant import FlexurePrinterTwin
+
+    t0 = time.perf_counter()
+    res = identify_on_plant(
+        FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,
+        config=narx_config(config),
+    )
+    fig7 = _fig7_traces(res.model, res.test, fig7_seconds)
+    return Context(model=res.model, ident_metrics=jsonable(res.metrics), fig7=fig7,
+                   prepare_time_s=time.perf_counter() - t0)
+
+
+def _fig7_traces(model: Any, test: Any, seconds: float) -> dict[str, Any]:
+    n = min(test.n_samples, int(round(seconds / test.period_s)) + model.max_lag)
+    u, y = test.u[:n], test.y[:n]
+    pred = model.predict(u, y)
+    lag = model.max_lag
+    t = test.time_s[lag:n] - test.time_s[0]
+    err = y[lag:n] - pred
+    return {
+        "time_s": round_list(t, 3),
+        "y_N": round_list(y[lag:n]),
+        "prediction_N": round_list(pred),
+        "error_N": round_list(err),
+        "rmse_N": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+    }
+
+
+def task_error(outcome: TaskOutcome | None) -> str | None:
+    """The error of a task, or None if it ran."""
+    if outcome is None:
+        return "not run"
+    return outcome.error
+
+
+def outcome_value(outcomes: dict[str, TaskOutcome], key: str) -> Any:
+    """The value of task ``key``, or None if it failed or did not run."""
+    o = outcomes.get(key)
+    return None if o is None or not o.ok else o.value
+
+
+def run_module(
+    module: ModuleType,
+    config: ReproduceConfig,
+    context: Context | None = None,
+    runner: SweepRunner | None = None,
+) -> dict[str, Any]:
+    """Run one experiment module: its tasks (serially unless ``runner`` is given), then assemble.
+
+    Parameters
+    ----------
+    module : module
+        An experiment module (``tasks`` and ``assemble``).
+    config : ReproduceConfig
+    context : Context, optional
+        The identified model (identified now if not given).
+    runner : SweepRunner, optional
+        An entered runner; serial in this process if not given.
+    """
+    if context is None:
+        context = prepare(config)
+    tasks = module.tasks(config, context)
+    if runner is None:
+        with SweepRunner(workers=1) as serial:
+            outcomes = serial.run(tasks, label=module.KEY)
+    else:
+        outcomes = runner.run(tasks, label=module.KEY)
+    return module.assemble(config, context, outcomes)

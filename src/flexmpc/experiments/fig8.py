@@ -1,0 +1,90 @@
+"""Fig. 8: the update laws under a model mismatch: none, weights and biases, biases only.
+
+The simulation twin with a stiffer flexure and a softer stamp than the model was identified on
+(``config.fig8_plant``) holds a constant 12 N at both ends under ``nnmpc`` (no update),
+``full-update`` (every weight and bias updated online, the paper's reference [18]),
+``adaptive-paper`` (Algorithm 1, output bias with gain 1) and ``adaptive`` (the shipped bias
+update).
+
+Each law is judged by the instability criterion of Table II
+(:func:`flexmpc.experiments.table2.instability_reasons`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.common import (
+    SIMULATION_PLANT,
+    closed_loop,
+    controller_available,
+    paper_values,
+)
+from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+
+__all__ = ["KEY", "tasks", "assemble", "run", "LAWS"]
+
+KEY = "fig8"
+
+#: Update law -> controller.
+LAWS = {
+    "none": "nnmpc",
+    "weights_and_biases": "full-update",
+    "biases_only_paper": "adaptive-paper",
+    "biases_only": "adaptive",
+}
+LEVEL_N = 12.0
+
+
+def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
+    """One task per update law (the same plant seed for all)."""
+    plant = {**SIMULATION_PLANT, **config.fig8_plant}
+    ref = {"kind": "constant", "level_N": LEVEL_N, "duration_s": config.fig8_duration_s}
+    return [
+        Task(f"fig8/{law}", closed_loop,
+             {"controller": ctrl, "model": context.spec, "reference": ref,
+              "seed": task_seed(config.seed, "fig8"), "plant": plant, "skip_s": config.skip_s,
+              "trace_every_steps": 2},
+             cost_s=config.fig8_duration_s * 0.2)
+        for law, ctrl in LAWS.items() if controller_available(ctrl)
+    ]
+
+
+def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, TaskOutcome]
+             ) -> dict[str, Any]:
+    """Per law: RMSE and steady-state error per end, and the trace."""
+    laws: dict[str, Any] = {}
+    for law, ctrl in LAWS.items():
+        key = f"fig8/{law}"
+        if not controller_available(ctrl):
+            laws[law] = {"controller": ctrl, "status": "unavailable",
+                         "reason": f"controller {ctrl!r} is not registered"}
+            continue
+        v = outcome_value(outcomes, key)
+        if v is None:
+            laws[law] = {"controller": ctrl, "status": "error",
+                         "reason": task_error(outcomes.get(key))}
+        else:
+            from flexmpc.experiments.table2 import instability_reasons
+
+            reasons = instability_reasons(v)
+            laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons}
+    return {
+        "caption": "Update laws under a model mismatch (simulation twin, constant 12 N)",
+        "plant": {**SIMULATION_PLANT, **config.fig8_plant},
+        "level_N": LEVEL_N,
+        "laws": laws,
+        "paper": paper_values()["fig8"],
+    }
+
+
+def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
+        ) -> dict[str, Any]:
+    """Fig. 8 on its own."""
+    import sys
+
+    from flexmpc.experiments.base import run_module
+
+    return run_module(sys.modules[__name__], config, context, runner)

@@ -1,0 +1,138 @@
+"""Table I and Fig. 7: accuracy and running time of the NN against the comparison models.
+
+The NN row is the identification of the run's context (the model every controller uses).  The
+other rows fit the comparison models of :mod:`flexmpc.ident` (ARX, GP, GMR, MSVR: those it
+offers) on the same pulse-train record, lags, scaling and test split, each in its own task.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from flexmpc.errors import InputError
+from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.common import jsonable, paper_values, unavailable
+from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.sweep import Task, TaskOutcome
+
+__all__ = ["KEY", "tasks", "assemble", "run", "compare_model"]
+
+KEY = "table1"
+
+#: Our model names against the paper's row labels (the paper's "GMM" is mixture regression).
+PAPER_LABELS = {"nn": "NN", "gp": "GP", "gmr": "GMM", "msvr": "MSVR"}
+LABELS = {"arx": "linear ARX(2,2)", "gp": "GP", "gmr": "GMR (GMM)", "msvr": "MSVR",
+          "svr": "SVR (per output)"}
+
+
+def _make_model(name: str, seed: int, kernel_subset: int, gmr_subset: int | None) -> Any:
+    """The comparison model ``name`` of :mod:`flexmpc.ident.comparison_models`, or None."""
+    try:
+        from flexmpc.ident import comparison_models as cm
+    except ImportError:
+        return None
+    makers = {
+        "arx": lambda: cm.ArxModel(),
+        "gp": lambda: cm.GpModel(subset=kernel_subset, tune_subset=min(600, kernel_subset),
+                                 seed=seed),
+        "gmr": lambda: cm.GmrModel(subset=gmr_subset, seed=seed),
+        "msvr": lambda: cm.MsvrModel(subset=kernel_subset),
+        "svr": lambda: cm.SvrModel(subset=kernel_subset),
+    }
+    if name not in makers:
+        raise InputError(f"table1 model must be one of {', '.join(makers)}, got {name!r}")
+    return makers[name]()
+
+
+def compare_model(name: str, n_samples: int, seed: int, gp_subset: int,
+                  gmr_subset: int | None = None) -> dict[str, Any]:
+    """Fit comparison model ``name`` on the seeded pulse-train record and test it (a task).
+
+    The record, split (80/20, chronological), lags and scaling are those of the NN.  Kernel
+    models (GP, MSVR, SVR) condition on ``gp_subset`` evenly strided training samples, the
+    mixture's EM on ``gmr_subset`` (None: all).
+
+    Returns
+    -------
+    dict
+        ``rmse_N`` (pooled over both ends), ``rmse_per_end_N``, ``fit_time_s``,
+        ``predict_time_s`` (one-step prediction of the test split), ``info``; or an
+        ``unavailable`` record.
+    """
+    model = _make_model(name, seed, gp_subset, gmr_subset)
+    if model is None:
+        return unavailable("flexmpc.ident offers no comparison models")
+    from flexmpc.ident import excitation_data, rmse_summary
+    from flexmpc.plant import FlexurePrinterTwin
+
+    data = excitation_data(FlexurePrinterTwin(seed=seed), n_samples=n_samples, seed=seed)
+    train, test = data.split(0.2)
+    t0 = time.perf_counter()
+    model.fit(train.u, train.y)
+    fit_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pred = model.predict(test.u, test.y)
+    predict_s = time.perf_counter() - t0
+    err = rmse_summary(pred - test.y[model.max_lag:])
+    return jsonable({
+        "label": LABELS.get(name, name.upper()),
+        "rmse_N": err["mean"], "rmse_per_end_N": err["per_output"],
+        "fit_time_s": fit_s, "predict_time_s": predict_s,
+        "info": {k: v for k, v in getattr(model, "info_", {}).items() if k != "warnings"},
+    })
+
+
+def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
+    """One task per comparison model."""
+    return [
+        Task(f"table1/{name}", compare_model,
+             {"name": name, "n_samples": config.ident_samples, "seed": config.seed,
+              "gp_subset": config.table1_gp_subset, "gmr_subset": config.table1_gmr_subset},
+             cost_s={"gp": 60.0, "gmr": 30.0, "msvr": 20.0}.get(name, 3.0))
+        for name in config.table1_models
+    ]
+
+
+def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, TaskOutcome]
+             ) -> dict[str, Any]:
+    """Table I rows (ours and the paper's) and the Fig. 7 traces."""
+    m = context.ident_metrics
+    rows = [{
+        "model": "nn",
+        "label": "NN (NARX, LM)",
+        "rmse_N": m["one_step_rmse_N"]["mean"],
+        "rmse_per_end_N": m["one_step_rmse_N"]["per_output"],
+        "multi_step_rmse_N": m.get("multi_step_rmse_N", {}).get("mean"),
+        "free_run_rmse_N": m.get("free_run_rmse_N", {}).get("mean"),
+        "fit_time_s": m.get("fit_time_s"),
+        "predict_time_s": m.get("predict_time_s"),
+    }]
+    for name in config.table1_models:
+        key = f"table1/{name}"
+        value = outcome_value(outcomes, key)
+        if value is None:
+            rows.append({"model": name, "status": "error", "reason": task_error(outcomes.get(key))})
+        else:
+            rows.append({"model": name, **value})
+    paper = paper_values()["table1"]
+    return {
+        "caption": "One-step test RMSE and running time of the predictive models",
+        "rows": rows,
+        "n_samples": config.ident_samples,
+        "test_fraction": 0.2,
+        "identification": m,
+        "fig7": context.fig7,
+        "paper": paper,
+        "paper_labels": PAPER_LABELS,
+    }
+
+
+def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
+        ) -> dict[str, Any]:
+    """Table I on its own (identifies the model if no context is given)."""
+    import sys
+
+    from flexmpc.experiments.base import run_module
+
+    return run_module(sys.modules[__name__], config, context, runner)

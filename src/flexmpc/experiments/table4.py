@@ -1,0 +1,86 @@
+"""Table IV and Figs. 9-11: every controller on the step, ramp and sine references, both ends.
+
+On the default twin (runout, web-tension ripple, drift, load-cell noise and quantisation), as
+the paper's experiments.  RMSE is on the measured force (as in the paper) and, beside it, on the
+twin's true contact force.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.common import (
+    closed_loop,
+    controller_available,
+    paper_values,
+    reference_specs,
+)
+from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+
+__all__ = ["KEY", "tasks", "assemble", "run", "TRACED"]
+
+KEY = "table4"
+#: Controllers whose traces are kept for Figs. 9-11 (the paper shows these two).
+TRACED = ("adaptive", "nnmpc", "pid")
+
+
+def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
+    """One task per controller and reference; the seed depends on the reference only."""
+    out = []
+    for ctrl in config.table4_controllers:
+        if not controller_available(ctrl):
+            continue
+        for name, spec in reference_specs(config).items():
+            out.append(Task(
+                f"table4/{ctrl}/{name}", closed_loop,
+                {"controller": ctrl, "model": context.spec, "reference": spec,
+                 "seed": task_seed(config.seed, f"table4/{name}"),
+                 "trace_every_steps": 2 if ctrl in TRACED else 0},
+                cost_s=3.0,
+            ))
+    return out
+
+
+def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, TaskOutcome]
+             ) -> dict[str, Any]:
+    """RMSE per controller and reference (both ends and their mean), beside the paper's."""
+    refs = list(reference_specs(config))
+    paper = paper_values()["table4"]
+    table: dict[str, Any] = {}
+    traces: dict[str, Any] = {}
+    for ctrl in config.table4_controllers:
+        if not controller_available(ctrl):
+            table[ctrl] = {"status": "unavailable",
+                           "reason": f"controller {ctrl!r} is not registered"}
+            continue
+        row: dict[str, Any] = {}
+        for name in refs:
+            key = f"table4/{ctrl}/{name}"
+            v = outcome_value(outcomes, key)
+            if v is None:
+                row[name] = {"status": "error", "reason": task_error(outcomes.get(key))}
+                continue
+            trace = v.pop("trace", None)
+            if trace is not None:
+                traces.setdefault(ctrl, {})[name] = trace
+            row[name] = v
+        table[ctrl] = row
+    return {
+        "caption": "RMSE (N) of the measured force for each controller and reference (default twin)",
+        "references": reference_specs(config),
+        "rmse": table,
+        "traces": traces,
+        "paper": paper,
+    }
+
+
+def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
+        ) -> dict[str, Any]:
+    """Table IV on its own."""
+    import sys
+
+    from flexmpc.experiments.base import run_module
+
+    return run_module(sys.modules[__name__], config, context, runner)

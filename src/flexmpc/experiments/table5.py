@@ -1,0 +1,175 @@
+"""Table V: printed line width at the inner and outer portion, from the twin's pressure.
+
+Pressure-to-line-width model (documented in ``docs/reproduce.md``)::
+
+    w = w0 + S (p - p0)
+
+* ``w0 = 45 um``: the stamp's line width, printed at the nominal pressure ``p0``;
+* ``p0``: the mean pressure across the width of the disturbance-free twin in static equilibrium
+  with exactly 15 N at both ends (the paper prints its 45 um lines at 15 N);
+* ``S = (45.31 - 45.02) um / 0.0082 MPa = 35.4 um/MPa``: the paper's inner/outer line-width
+  difference under adaptive control (Table V) over its inner/outer pressure difference under
+  the same control (Fig. 13);
+* within a portion the lines also vary by ``sigma0 = 0.5 um`` for reasons other than pressure
+  (ink, etching, imaging; the paper's Table V standard deviation), independent of the pressure,
+  so ``std(w) = sqrt(sigma0**2 + S**2 var(p))``.
+
+The adaptive and the standard NN-MPC print the 88.9 mm pattern at 15 N and 1 mm/s on the default
+twin, and again on the twin with the model mismatch of Fig. 8 (as Fig. 13); the pressure of
+each strip along the printed length feeds the model.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.common import closed_loop, controller_available, paper_values
+from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+
+__all__ = [
+    "KEY", "tasks", "assemble", "run", "line_width_model", "nominal_pressure_MPa", "CONTROLLERS",
+]
+
+KEY = "table5"
+CONTROLLERS = ("adaptive", "nnmpc")
+FORCE_N = 15.0
+
+
+def line_width_model() -> dict[str, float]:
+    """Parameters of the pressure-to-line-width model, derived from the paper's values."""
+    pv = paper_values()
+    t5, f13 = pv["table5"], pv["fig13"]
+    dw = t5["outer"]["mean_um"] - t5["inner"]["mean_um"]
+    dp = f13["inner_outer_difference_MPa"]["adaptive"]
+    return {
+        "w0_um": float(t5["line_width_nominal_um"]),
+        "sensitivity_um_per_MPa": float(dw / dp),
+        "sigma0_um": float(t5["inner"]["std_um"]),
+        "derivation": (
+            f"S = ({t5['outer']['mean_um']} - {t5['inner']['mean_um']}) um / {dp} MPa "
+            f"= {dw / dp:.1f} um/MPa (Table V over Fig. 13, both under adaptive control)"
+        ),
+    }
+
+
+def nominal_pressure_MPa(force_N: float = FORCE_N, iterations: int = 12) -> dict[str, Any]:
+    """Mean pressure of the disturbance-free twin in static equilibrium at ``force_N`` per end.
+
+    The command is found by Newton's method on the static map (finite-difference gains).
+
+    Returns
+    -------
+    dict
+        ``p0_MPa``, ``command_V``, ``force_N`` (reached), ``profile_MPa`` (per strip).
+    """
+    from flexmpc.plant import FlexurePrinterTwin, PlantParams
+
+    twin = FlexurePrinterTwin(PlantParams(disturbances=False, loadcell_resolution_N=0.0), seed=0)
+    target = np.array([force_N, force_N])
+
+    def force(u: np.ndarray) -> np.ndarray:
+        twin.reset(seed=0, u0_V=u)
+        return twin.true_contact_force_N
+
+    u = twin.initial_command_V.copy()
+    for _ in range(iterations):
+        f = force(u)
+        if np.max(np.abs(f - target)) < 1e-6:
+            break
+        gain = np.empty((2, 2))
+        for j in range(2):
+            du = np.zeros(2)
+            du[j] = 1e-3
+            gain[:, j] = (force(u + du) - f) / 1e-3
+        u = u + np.linalg.solve(gain, target - f)
+    f = force(u)
+    prof = twin.pressure_profile_MPa()
+    return {"p0_MPa": float(prof.mean()), "command_V": u.tolist(), "force_N": f.tolist(),
+            "profile_MPa": prof.tolist()}
+
+
+def line_width_stats(pressure: dict[str, Any], skip_s: float, model: dict[str, float],
+                     p0_MPa: float) -> dict[str, Any]:
+    """Mean and standard deviation of the modelled line width in the inner and outer half."""
+    t = np.asarray(pressure["time_s"], dtype=float)
+    p = np.asarray(pressure["pressure_MPa"], dtype=float)[t >= skip_s]
+    x = np.asarray(pressure["strip_positions_mm"], dtype=float)
+    centre = 0.5 * (x[0] + x[-1])
+    s, w0, s0 = model["sensitivity_um_per_MPa"], model["w0_um"], model["sigma0_um"]
+    out: dict[str, Any] = {}
+    for name, mask in (("inner", x < centre), ("outer", x > centre)):
+        pp = p[:, mask]
+        out[name] = {
+            "mean_um": float(w0 + s * (pp.mean() - p0_MPa)),
+            "std_um": float(np.sqrt(s0**2 + (s * pp.std()) ** 2)),
+            "mean_pressure_MPa": float(pp.mean()),
+            "pressure_std_MPa": float(pp.std()),
+        }
+    out["difference_um"] = out["outer"]["mean_um"] - out["inner"]["mean_um"]
+    return out
+
+
+def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
+    """The nominal pressure, and one 15 N print per controller."""
+    ref = {"kind": "constant", "level_N": FORCE_N, "duration_s": config.table5_duration_s}
+    out = [Task("table5/p0", nominal_pressure_MPa, {"force_N": FORCE_N}, cost_s=0.5)]
+    for cond, plant in (("nominal", None), ("mismatch", dict(config.fig8_plant))):
+        out += [
+            Task(f"table5/{cond}/{ctrl}", closed_loop,
+                 {"controller": ctrl, "model": context.spec, "reference": ref,
+                  "seed": task_seed(config.seed, "table5"), "skip_s": config.skip_s,
+                  "plant": plant, "pressure_every_steps": config.pressure_every_steps},
+                 cost_s=config.table5_duration_s * 0.3)
+            for ctrl in CONTROLLERS if controller_available(ctrl)
+        ]
+    return out
+
+
+def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, TaskOutcome]
+             ) -> dict[str, Any]:
+    """Line-width statistics per controller beside the paper's Table V."""
+    model = line_width_model()
+    nominal = outcome_value(outcomes, "table5/p0")
+    by_condition: dict[str, Any] = {}
+    for cond in ("nominal", "mismatch"):
+        rows: dict[str, Any] = {}
+        for ctrl in CONTROLLERS:
+            key = f"table5/{cond}/{ctrl}"
+            if not controller_available(ctrl):
+                rows[ctrl] = {"status": "unavailable",
+                              "reason": f"controller {ctrl!r} is not registered"}
+                continue
+            v = outcome_value(outcomes, key)
+            if v is None or nominal is None or "pressure" not in v:
+                rows[ctrl] = {"status": "error",
+                              "reason": task_error(outcomes.get(key)) or task_error(
+                                  outcomes.get("table5/p0")) or "no pressure"}
+                continue
+            rows[ctrl] = {**line_width_stats(v["pressure"], config.skip_s, model,
+                                             nominal["p0_MPa"]),
+                          "rmse_N": v["rmse_N"], "steady_state_error_N": v.get("steady_state_error_N")}
+        by_condition[cond] = rows
+    return {
+        "caption": "Modelled line width at the inner and outer portion (15 N, 1 mm/s, default twin)",
+        "force_N": FORCE_N,
+        "duration_s": config.table5_duration_s,
+        "model": model,
+        "nominal": nominal,
+        "rows": by_condition["nominal"],
+        "mismatch": {"plant": dict(config.fig8_plant), "rows": by_condition["mismatch"]},
+        "paper": paper_values()["table5"],
+    }
+
+
+def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
+        ) -> dict[str, Any]:
+    """Table V on its own."""
+    import sys
+
+    from flexmpc.experiments.base import run_module
+
+    return run_module(sys.modules[__name__], config, context, runner)
