@@ -48,7 +48,46 @@ def run_demo(
         out, model=model, quick=quick, seed=seed, echo=echo
     )
     write_json(out / "summary.json", summary)
+    report = _write_report(out, summary)
+    echo(f"report -> {report['report.md']}, {report['report.html']}")
     return summary
+
+
+def _write_report(out: Path, summary: dict) -> dict[str, Path]:
+    """``report.md`` and a self-contained ``report.html`` of the demo's results."""
+    from flexmpc.report.writer import render_report
+
+    ident = summary["identification"]
+    table4 = summary["control"]["table4"]
+    refs = ("step", "ramp", "sine")
+    blocks = [
+        ("h1", "flexmpc demo: the adaptive NN-MPC on the digital twin"),
+        ("p", "Pulse-train excitation of the twin (paper Figs. 5-6), identification of the NARX "
+              "network by Levenberg-Marquardt (Section III-B, Fig. 7), and every controller on "
+              "the step, ramp and sine references (Table IV, Figs. 9-11). `flexmpc reproduce` "
+              "gives every table and figure of the paper."),
+        ("h2", "Excitation"),
+        ("img", summary["pulse_train"]["figure"], "pulse-train inputs and load-cell responses"),
+        ("h2", "Identification"),
+        ("table", ["metric", "inner (N)", "outer (N)", "mean (N)"], [
+            [name, *(f"{v:.4f}" for v in ident[key]["per_output"]), f"{ident[key]['mean']:.4f}"]
+            for name, key in (("one-step test RMSE", "one_step_rmse_N"),
+                              (f"{ident['multi_step_rmse_N']['horizon_steps']}-step RMSE",
+                               "multi_step_rmse_N"),
+                              ("free-run RMSE", "free_run_rmse_N"))
+        ]),
+        ("p", f"{ident['samples']} samples (80 % training, 20 % test), fit in "
+              f"{ident['fit_time_s']:.1f} s; paper: one-step test RMSE 0.048 N."),
+        ("img", ident["figure"], "test data and one-step predictions (cf. Fig. 7)"),
+        ("h2", "Controllers (Table IV)"),
+        ("p", "RMSE of the measured force, mean of the two ends, N."),
+        ("table", ["controller", *refs], [
+            [name, *(f"{table4[name][r]['rmse_mean_N']:.4f}" for r in refs)] for name in table4
+        ]),
+        ("img", summary["control"]["figure"], "adaptive against standard NN-MPC (cf. Figs. 9-11)"),
+    ]
+    images = {b[1]: out / b[1] for b in blocks if b[0] == "img"}
+    return render_report(blocks, images, out)
 
 
 def _identify(

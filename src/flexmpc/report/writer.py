@@ -618,3 +618,29 @@ def write_report(results: dict[str, Any], out_dir: str | Path) -> dict[str, Path
     with atomic_open(html_path, "w", encoding="utf-8") as fh:
         fh.write(_html(blocks, images))
     return {"report.md": md_path, "report.html": html_path, **images}
+
+
+def render_report(blocks: list[Block], images: dict[str, Path], out_dir: str | Path) -> dict[str, Path]:
+    """Write ``blocks`` as ``report.md`` and a self-contained ``report.html`` under ``out_dir``.
+
+    Parameters
+    ----------
+    blocks : list of tuple
+        ``("h1" | "h2" | "p", text)``, ``("table", header, rows)`` or ``("img", name, caption)``.
+    images : dict
+        PNG name (as in the ``img`` blocks, relative to ``out_dir``) -> path.
+    out_dir : path
+
+    Returns
+    -------
+    dict
+        ``{"report.md": path, "report.html": path}``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"report.md": out / "report.md", "report.html": out / "report.html"}
+    with atomic_open(paths["report.md"], "w", encoding="utf-8") as fh:
+        fh.write(_md(blocks, images))
+    with atomic_open(paths["report.html"], "w", encoding="utf-8") as fh:
+        fh.write(_html(blocks, images))
+    return paths
