@@ -67,28 +67,15 @@ def _ok(section: Any) -> bool:
 
 def plot_fig7(table1: dict[str, Any], path: str | Path) -> Path | None:
     """Fig. 7: actual and one-step predicted force on the test data, and the error, both ends."""
+    from flexmpc.report.figures_ident import plot_identification
+
     f7 = table1.get("fig7") if _ok(table1) else None
     if not f7 or not f7.get("time_s"):
         return None
-    t = np.asarray(f7["time_s"])
-    y = np.asarray(f7["y_N"])
-    p = np.asarray(f7["prediction_N"])
-    e = np.asarray(f7["error_N"])
-    fig, axes = new_figure(2, 2, width_in=12, height_in=6.5)
-    for k in range(2):
-        ax = axes[0, k]
-        ax.plot(t, y[:, k], color="k", lw=1.0, label="twin (measured)")
-        ax.plot(t, p[:, k], color=END_COLORS[k], lw=0.9, ls="--", label="NN one step ahead")
-        ax.set_title(f"({'ab'[k]}) {END_NAMES[k]} flexure")
-        ax.set_ylabel("force (N)")
-        ax.legend(loc="upper right", fontsize=8)
-        ax = axes[1, k]
-        ax.plot(t, e[:, k], color=END_COLORS[k], lw=0.7)
-        ax.set_title(f"({'cd'[k]}) error, RMSE {f7['rmse_N'][k]:.3f} N")
-        ax.set_ylabel("error (N)")
-        ax.set_xlabel("time in the test split (s)")
-    fig.suptitle("Fig. 7 on the twin: NARX network on the test data")
-    return save_figure(fig, path)
+    return plot_identification(
+        np.asarray(f7["time_s"]), np.asarray(f7["y_N"]), np.asarray(f7["prediction_N"]), path,
+        lag=0, title="Fig. 7 on the twin: NARX network on the test data",
+    )
 
 
 def _grid(cells: list[dict[str, Any]], ms: list[int], ps: list[int], key: str) -> np.ndarray:
