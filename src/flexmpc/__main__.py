@@ -1,6 +1,7 @@
 """``python -m flexmpc``: the command line, as ``flexmpc``."""
 
+import sys
+
 from flexmpc.cli import main
 
-if __name__ == "__main__":
-    main()
+sys.exit(main())
