@@ -167,12 +167,12 @@ def machine_info() -> dict[str, Any]:
 def _model(model: Any, config: BenchConfig):
     if model is not None:
         return model
-    from flexmpc.ident import NarxConfig, identify_on_plant
+    from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
     from flexmpc.plant import FlexurePrinterTwin
 
     res = identify_on_plant(FlexurePrinterTwin(seed=config.seed),
                             n_samples=config.identify_samples, seed=config.seed,
-                            config=NarxConfig(restarts=1, seed=config.seed))
+                            config=NarxConfig(restarts=1, seed=config.seed), ranges_V=PAPER_RANGES_V)
     return res.model
 
 

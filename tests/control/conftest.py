@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexmpc.ident import NarxConfig, identify_on_plant
+from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
 from flexmpc.plant import FlexurePrinterTwin
 
 
@@ -13,7 +13,7 @@ from flexmpc.plant import FlexurePrinterTwin
 def model():
     """The paper's NARX network fitted on 8000 samples (80 s) of the pulse train, seed 0."""
     res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=8000, seed=0,
-                            config=NarxConfig(restarts=1, seed=0))
+                            config=NarxConfig(restarts=1, seed=0), ranges_V=PAPER_RANGES_V)
     return res.model
 
 

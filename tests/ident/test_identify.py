@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flexmpc.cli import main
-from flexmpc.ident import NarxConfig, NarxNet, identify_on_plant
+from flexmpc.ident import PAPER_RANGES_V, NarxConfig, NarxNet, identify_on_plant
 from flexmpc.plant import FlexurePrinterTwin
 
 
@@ -16,8 +16,7 @@ from flexmpc.plant import FlexurePrinterTwin
 def quick_result():
     return identify_on_plant(
         FlexurePrinterTwin(seed=0), n_samples=3000, seed=0,
-        config=NarxConfig(max_iter=25, restarts=1),
-    )
+        config=NarxConfig(max_iter=25, restarts=1), ranges_V=PAPER_RANGES_V)
 
 
 def test_identify_on_plant_splits_fits_and_reports(quick_result):

@@ -8,13 +8,24 @@ from typing import Annotated
 import typer
 
 from flexmpc.errors import InputError
+from flexmpc.ident.excitation import PAPER_RANGES_V
+from flexmpc.ident.region import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, find_command_region
 
 HELP = """Identify the NARX network (paper Section III-B): pulse-train excitation on the twin (or
 a user's CSV/Parquet log), 80/20 chronological split, Levenberg-Marquardt fit, test RMSE.
 
+By default the excitation covers the working space: a short static sweep finds the commands
+that give 6-20 N at each end with the two ends up to 4 N apart (--force-range-N, --max-split-N),
+and the pulse train excites that region. --inner-range-V/--outer-range-V excite an explicit box
+instead (the paper's: 4 5.5 and 0.5 1.5).
+
 Examples:
 
   flexmpc identify --samples 50000 --seed 0 --out m.npz --json id.json
+
+  flexmpc identify --force-range-N 8 16 --max-split-N 2 --out m.npz
+
+  flexmpc identify --inner-range-V 4 5.5 --outer-range-V 0.5 1.5 --out paper_box.npz
 
   flexmpc identify --plant my_plant.toml --out m.npz --compare --json id.json --figure fig7.png
 
@@ -52,14 +63,24 @@ def register(app: typer.Typer) -> None:
         save_data: Annotated[
             Path | None, typer.Option(help="write the record, .parquet or .csv")
         ] = None,
+        force_range_n: Annotated[
+            tuple[float, float],
+            typer.Option("--force-range-N", help="forces to hold at each end, LOW HIGH, N"),
+        ] = DEFAULT_FORCE_RANGE_N,
+        max_split_n: Annotated[
+            float,
+            typer.Option("--max-split-N", help="largest difference between the two ends, N"),
+        ] = DEFAULT_MAX_SPLIT_N,
         inner_range_v: Annotated[
-            tuple[float, float],
-            typer.Option("--inner-range-V", help="pulse amplitudes of the inner VCA, LOW HIGH, V"),
-        ] = (4.0, 5.5),
+            tuple[float, float] | None,
+            typer.Option("--inner-range-V",
+                         help="explicit pulse amplitudes of the inner VCA, LOW HIGH, V (no sweep)"),
+        ] = None,
         outer_range_v: Annotated[
-            tuple[float, float],
-            typer.Option("--outer-range-V", help="pulse amplitudes of the outer VCA, LOW HIGH, V"),
-        ] = (0.5, 1.5),
+            tuple[float, float] | None,
+            typer.Option("--outer-range-V",
+                         help="explicit pulse amplitudes of the outer VCA, LOW HIGH, V (no sweep)"),
+        ] = None,
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
     ) -> None:
         import dataclasses
@@ -89,16 +110,28 @@ def register(app: typer.Typer) -> None:
             if samples < 200:
                 raise InputError(f"--samples must be at least 200, got {samples}")
             twin = FlexurePrinterTwin(load_plant_params(plant), seed=seed)
-            ranges = (inner_range_v, outer_range_v)
-            for opt, (lo, hi), k in (("--inner-range-V", inner_range_v, 0),
-                                     ("--outer-range-V", outer_range_v, 1)):
-                lim = twin.input_limits_V[k]
-                if not (lim[0] <= lo < hi <= lim[1]):
-                    raise InputError(
-                        f"{opt} {lo} {hi} must satisfy {lim[0]} <= LOW < HIGH <= {lim[1]} "
-                        "(the amplifier's range)"
-                    )
-            record = excitation_data(twin, n_samples=samples, seed=seed, ranges_V=ranges)
+            lo_n, hi_n = force_range_n
+            if not (0.5 <= lo_n < hi_n <= 100.0):
+                raise InputError(f"--force-range-N {lo_n} {hi_n} must satisfy 0.5 <= LOW < HIGH "
+                                 "<= 100 N")
+            if not 0.0 <= max_split_n <= 50.0:
+                raise InputError(f"--max-split-N {max_split_n} must be in [0, 50] N")
+            region = None
+            if inner_range_v is None and outer_range_v is None:
+                region = find_command_region(twin, force_range_n, max_split_n, seed=seed)
+                ranges = region.box_V
+            else:
+                ranges = (inner_range_v or PAPER_RANGES_V[0], outer_range_v or PAPER_RANGES_V[1])
+                for opt, (lo, hi), k in (("--inner-range-V", ranges[0], 0),
+                                         ("--outer-range-V", ranges[1], 1)):
+                    lim = twin.input_limits_V[k]
+                    if not (lim[0] <= lo < hi <= lim[1]):
+                        raise InputError(
+                            f"{opt} {lo} {hi} must satisfy {lim[0]} <= LOW < HIGH <= {lim[1]} "
+                            "(the amplifier's range)"
+                        )
+            record = excitation_data(twin, n_samples=samples, seed=seed, ranges_V=ranges,
+                                     region=region)
         if save_data is not None:
             write_dataset(record, save_data)
         res = identify_on_data(record, config=config, test_fraction=test_fraction,
@@ -131,6 +164,19 @@ def register(app: typer.Typer) -> None:
             f"{summary['free_run_rmse_N']['mean']:.4f} N; fit {summary['fit_time_s']:.1f} s "
             f"-> {out}"
         )
+        reg = res.model.metadata_["region"]
+        typer.echo(
+            f"region: inner {reg['box_V'][0][0]:.3f}-{reg['box_V'][0][1]:.3f} V, outer "
+            f"{reg['box_V'][1][0]:.3f}-{reg['box_V'][1][1]:.3f} V for "
+            f"{reg['force_range_N'][0]:g}-{reg['force_range_N'][1]:g} N, split up to "
+            f"{reg['max_split_N']:g} N ({reg['source']})"
+            + (f"; {len(reg['unreachable_N'])} boundary points unreachable"
+               if reg["unreachable_N"] else "")
+        )
+        for band in summary.get("one_step_rmse_by_band_N", []):
+            lo_b, hi_b = band["band_N"]
+            cells = " / ".join("-" if v is None else f"{v:.4f}" for v in band["rmse_N"])
+            typer.echo(f"  {lo_b:5.1f}-{hi_b:5.1f} N: one-step RMSE {cells} N (n {band['n']})")
         for row in summary.get("table1", []):
             typer.echo(
                 f"  {row['model']:<8} RMSE {row['rmse_N']:.4f} N  fit {row['fit_time_s']:.2f} s  "

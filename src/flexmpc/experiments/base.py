@@ -63,14 +63,13 @@ def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
     fig7_seconds : float
         Length of the test-set excerpt kept for Fig. 7, s.
     """
-    from flexmpc.ident import identify_on_plant
+    from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
     from flexmpc.plant import FlexurePrinterTwin
 
     t0 = time.perf_counter()
     res = identify_on_plant(
         FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,
-        config=narx_config(config),
-    )
+        config=narx_config(config), ranges_V=PAPER_RANGES_V)
     fig7 = _fig7_traces(res.model, res.test, fig7_seconds)
     return Context(model=res.model, ident_metrics=jsonable(res.metrics), fig7=fig7,
                    prepare_time_s=time.perf_counter() - t0)

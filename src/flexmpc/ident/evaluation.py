@@ -7,7 +7,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["rmse_summary", "evaluate_narx"]
+__all__ = ["rmse_summary", "evaluate_narx", "rmse_by_force_band"]
+
+#: Width of the force bands of :func:`rmse_by_force_band`, N.
+FORCE_BAND_N = 2.0
 
 
 def rmse_summary(error_N: np.ndarray) -> dict[str, Any]:
@@ -69,3 +72,38 @@ def evaluate_narx(model: Any, u: np.ndarray, y: np.ndarray, *, horizon_steps: in
         "predict_time_s": predict_time_s,
         "n_test": int(u.shape[0]),
     }
+
+
+def rmse_by_force_band(error_N: np.ndarray, y_N: np.ndarray, *, band_N: float = FORCE_BAND_N
+                       ) -> list[dict[str, Any]]:
+    """One-step RMSE per band of measured force, per end: where in the working space the model
+    is accurate.
+
+    Parameters
+    ----------
+    error_N : ndarray, shape (m, 2)
+        Prediction errors, N.
+    y_N : ndarray, shape (m, 2)
+        The measured forces they belong to, N.
+    band_N : float
+        Band width, N; bands start at multiples of it.
+
+    Returns
+    -------
+    list of dict
+        Per band with samples: ``{"band_N": [low, high], "n": [inner, outer],
+        "rmse_N": [inner, outer]}`` (``None`` for an end with no sample in the band).
+    """
+    e = np.asarray(error_N, dtype=float)
+    y = np.asarray(y_N, dtype=float)
+    idx = np.floor(y / band_N).astype(int)
+    rows = []
+    for b in range(int(idx.min()), int(idx.max()) + 1):
+        n, rmse = [], []
+        for c in range(2):
+            sel = idx[:, c] == b
+            n.append(int(sel.sum()))
+            rmse.append(float(np.sqrt(np.mean(e[sel, c] ** 2))) if sel.any() else None)
+        if sum(n):
+            rows.append({"band_N": [b * band_N, (b + 1) * band_N], "n": n, "rmse_N": rmse})
+    return rows

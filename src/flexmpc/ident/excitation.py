@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from flexmpc.errors import InputError
@@ -10,6 +12,8 @@ __all__ = ["pulse_train", "PAPER_RANGES_V"]
 
 #: The paper's per-channel command ranges, V: inner [4, 5.5], outer [0.5, 1.5].
 PAPER_RANGES_V = ((4.0, 5.5), (0.5, 1.5))
+#: Rounds of rejection sampling (each draws twice the pulses needed) before giving up.
+MAX_REJECTION_ROUNDS = 20
 
 
 def pulse_train(
@@ -19,6 +23,7 @@ def pulse_train(
     pulse_s: float = 1.0,
     ranges_V=PAPER_RANGES_V,
     seed: int | np.random.Generator | None = 0,
+    accept: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Pulses of random amplitude, each held ``pulse_s``, independently per channel.
 
@@ -33,6 +38,11 @@ def pulse_train(
     ranges_V : sequence of (low, high), one per channel
         Amplitude range of each channel, V; amplitudes are uniform in it.
     seed : int, Generator or None
+    accept : callable, optional
+        ``accept(amplitudes (k, n_channels)) -> bool (k,)``: pulses it refuses are drawn again
+        (for example :meth:`~flexmpc.ident.region.CommandRegion.accepts`, which keeps the
+        predicted static forces inside the working space).  The channels are still drawn
+        independently; only the pair is refused.
 
     Returns
     -------
@@ -51,5 +61,22 @@ def pulse_train(
     rng = np.random.default_rng(seed)
     per_pulse = max(1, int(round(pulse_s / period_s)))
     n_pulses = -(-n_samples // per_pulse)
-    amps = rng.uniform(rngs[:, 0], rngs[:, 1], size=(n_pulses, rngs.shape[0]))
+    if accept is None:
+        amps = rng.uniform(rngs[:, 0], rngs[:, 1], size=(n_pulses, rngs.shape[0]))
+    else:
+        kept: list[np.ndarray] = []
+        n_kept = 0
+        for _ in range(MAX_REJECTION_ROUNDS):
+            cand = rng.uniform(rngs[:, 0], rngs[:, 1], size=(2 * n_pulses, rngs.shape[0]))
+            ok = np.asarray(accept(cand), dtype=bool)
+            kept.append(cand[ok])
+            n_kept += int(ok.sum())
+            if n_kept >= n_pulses:
+                break
+        else:
+            raise InputError(
+                f"the region accepts too few pulse amplitudes in {ranges_V!r} "
+                f"({n_kept} of {n_pulses} after {MAX_REJECTION_ROUNDS} rounds)"
+            )
+        amps = np.vstack(kept)[:n_pulses]
     return np.repeat(amps, per_pulse, axis=0)[:n_samples]

@@ -7,14 +7,28 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.dataset import IdentData, collect
-from flexmpc.ident.evaluation import evaluate_narx
+from flexmpc.ident.evaluation import evaluate_narx, rmse_by_force_band
 from flexmpc.ident.excitation import PAPER_RANGES_V, pulse_train
 from flexmpc.ident.narx import FitCallback, NarxNet
+from flexmpc.ident.region import (
+    DEFAULT_FORCE_RANGE_N,
+    DEFAULT_MAX_SPLIT_N,
+    CommandRegion,
+    find_command_region,
+)
 
-__all__ = ["IdentResult", "identify_on_plant", "identify_on_data", "excitation_data"]
+__all__ = [
+    "IdentResult",
+    "identify_on_plant",
+    "identify_on_data",
+    "excitation_data",
+    "data_region",
+]
 
 
 @dataclass(frozen=True)
@@ -48,6 +62,7 @@ def excitation_data(
     seed: int = 0,
     pulse_s: float = 1.0,
     ranges_V: Any = PAPER_RANGES_V,
+    region: CommandRegion | None = None,
 ) -> IdentData:
     """The paper's pulse-train experiment on ``plant`` (Section III-B).
 
@@ -61,13 +76,35 @@ def excitation_data(
     pulse_s : float
         Pulse length, s (paper: 1 s).
     ranges_V : sequence of (low, high)
-        Per-channel amplitude ranges, V (paper: [4, 5.5] inner, [0.5, 1.5] outer).
+        Per-channel amplitude ranges, V (paper: [4, 5.5] inner, [0.5, 1.5] outer); ignored
+        when ``region`` is given.
+    region : CommandRegion, optional
+        Excite ``region.box_V``, keeping only pulses that ``region.accepts``; recorded in the
+        data's ``source["region"]``.
     """
+    accept = None
+    if region is not None:
+        ranges_V, accept = region.box_V, region.accepts
     u = pulse_train(
         n_samples, period_s=float(plant.control_period_s), pulse_s=pulse_s, ranges_V=ranges_V,
-        seed=seed,
+        seed=seed, accept=accept,
     )
-    return collect(plant, u, seed=seed)
+    data = collect(plant, u, seed=seed)
+    if region is None:
+        region = data_region(data, source="explicit_box", box_V=ranges_V)
+    data.source["region"] = region.to_dict()
+    return data
+
+
+def data_region(data: IdentData, *, source: str = "data", box_V: Any = None) -> CommandRegion:
+    """The region a record covers: its command box (or ``box_V``) and the range and largest
+    split of its forces (1st to 99th percentile, so that a few transients do not widen it)."""
+    box = (np.column_stack([data.u.min(axis=0), data.u.max(axis=0)]) if box_V is None
+           else np.asarray(box_V, dtype=float))
+    lo, hi = np.percentile(data.y, [1.0, 99.0])
+    split = float(np.percentile(np.abs(data.y[:, 0] - data.y[:, 1]), 99.0))
+    return CommandRegion(box, (float(max(lo, 0.0)), float(max(hi, lo + 1e-6))), split,
+                         source=source)
 
 
 def identify_on_data(
@@ -111,6 +148,9 @@ def identify_on_data(
         net.fit(train.u, train.y, callback=callback)
     fit_time_s = time.perf_counter() - t0
     metrics = evaluate_narx(net, test.u, test.y, horizon_steps=config.horizon_steps)
+    metrics["one_step_rmse_by_band_N"] = rmse_by_force_band(
+        net.predict(test.u, test.y) - test.y[net.max_lag:], test.y[net.max_lag:]
+    )
     metrics = {
         "model": "NN",
         "training": config.training,
@@ -123,6 +163,7 @@ def identify_on_data(
         "data_source": {k: v for k, v in data.source.items() if k != "plant_params"},
         "sample_period_s": data.period_s,
         "metrics": metrics,
+        "region": data.source.get("region") or data_region(data).to_dict(),
     }
     if "plant_params" in data.source:
         meta["plant_params"] = data.source["plant_params"]
@@ -149,11 +190,18 @@ def identify_on_plant(
     config: NarxConfig | None = None,
     test_fraction: float = 0.2,
     pulse_s: float = 1.0,
-    ranges_V: Any = PAPER_RANGES_V,
+    ranges_V: Any = None,
+    force_range_N: tuple[float, float] = DEFAULT_FORCE_RANGE_N,
+    max_split_N: float = DEFAULT_MAX_SPLIT_N,
     progress: bool = False,
     callback: FitCallback | None = None,
 ) -> IdentResult:
-    """The paper's identification on a plant: pulse train, 80/20 split, NARX fit, test metrics.
+    """Identification on a plant: pulse train, 80/20 split, NARX fit, test metrics.
+
+    By default the pulse train excites the working space ``force_range_N`` with splits up to
+    ``max_split_N`` (:func:`~flexmpc.ident.region.find_command_region` finds its command box
+    from a short static sweep of ``plant``); ``ranges_V`` excites an explicit box instead
+    (the paper's is :data:`~flexmpc.ident.excitation.PAPER_RANGES_V`).
 
     Parameters
     ----------
@@ -166,7 +214,12 @@ def identify_on_plant(
         Network and training settings.
     test_fraction : float
     pulse_s : float
-    ranges_V : sequence of (low, high)
+    ranges_V : sequence of (low, high), optional
+        Explicit per-channel pulse amplitudes, V (no sweep).
+    force_range_N : (low, high)
+        Forces to hold at each end, N (default 6-20).
+    max_split_N : float
+        Largest difference between the two ends, N (default 4).
     progress : bool
         Show a progress bar over the LM iterations.
     callback : callable, optional
@@ -183,7 +236,12 @@ def identify_on_plant(
     >>> res.metrics["one_step_rmse_N"]["mean"]                          # doctest: +SKIP
     """
     t0 = time.perf_counter()
-    data = excitation_data(plant, n_samples=n_samples, seed=seed, pulse_s=pulse_s, ranges_V=ranges_V)
+    region = None
+    if ranges_V is None:
+        region = find_command_region(plant, force_range_N, max_split_N, seed=seed)
+    data = excitation_data(plant, n_samples=n_samples, seed=seed, pulse_s=pulse_s,
+                           ranges_V=ranges_V if ranges_V is not None else PAPER_RANGES_V,
+                           region=region)
     collect_time_s = time.perf_counter() - t0
     res = identify_on_data(
         data, config=config, test_fraction=test_fraction, callback=callback, progress=progress

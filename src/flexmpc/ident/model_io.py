@@ -1,10 +1,10 @@
 """Model files of :class:`~flexmpc.ident.NarxNet`: ``.npz`` without pickle, JSON metadata.
 
-Layout (format ``flexmpc-narx``, version 1): float64 arrays ``w1`` (hidden, n_in), ``b1``
+Layout (format ``flexmpc-narx``, version 2): float64 arrays ``w1`` (hidden, n_in), ``b1``
 (hidden,), ``w2`` (2, hidden), ``b2`` (2,), ``u_min``, ``u_max``, ``y_min``, ``y_max`` (2,);
 int64 ``lags`` = [n_y, n_u]; and ``metadata``, a 0-d unicode array holding a JSON object with
 ``format``, ``format_version``, ``n_y``, ``n_u``, ``hidden``, ``scaling``, ``config``,
-``arrays_sha256`` (of the arrays above) and optional ``training_data_sha256``,
+``region`` (version 2), ``arrays_sha256`` (of the arrays above) and optional ``training_data_sha256``,
 ``plant_params``, ``metrics`` and ``fit_info``.
 """
 
@@ -23,12 +23,17 @@ import numpy as np
 from flexmpc._io import atomic_path
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
+from flexmpc.ident.region import CommandRegion, model_region
 from flexmpc.ident.scaling import MinMaxScaler
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "to_jsonable"]
 
 FORMAT = "flexmpc-narx"
-FORMAT_VERSION = 1
+#: Version 2 adds ``region`` (the command box and the force range it covers, see
+#: :class:`~flexmpc.ident.region.CommandRegion`); version 1 files still load, their region
+#: taken from the scaling.
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 _FLOAT_KEYS = ("w1", "b1", "w2", "b2", "u_min", "u_max", "y_min", "y_max")
 _KEYS = frozenset(_FLOAT_KEYS + ("lags", "metadata"))
 
@@ -92,6 +97,8 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
     meta.update(net.metadata_)
     if metadata:
         meta.update(metadata)
+    if meta.get("region") is None:
+        meta["region"] = model_region(net).to_dict()
     if getattr(net, "fit_info_", None) is not None and "fit_info" not in meta:
         meta["fit_info"] = net.fit_info_
     meta.update(
@@ -177,11 +184,17 @@ def load_narx(path: str | Path):
         raise _bad(path, "metadata must be a JSON object")
     if meta.get("format") != FORMAT:
         raise _bad(path, f"format {meta.get('format')!r} is not {FORMAT!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
+    version = meta.get("format_version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise _bad(
-            path, f"format_version {meta.get('format_version')!r} is not {FORMAT_VERSION} "
-            "(the only version this flexmpc reads)"
+            path, f"format_version {version!r} is not one of {list(READABLE_VERSIONS)} "
+            "(the versions this flexmpc reads; a newer flexmpc wrote it?)"
         )
+    if version >= 2:
+        try:
+            CommandRegion.from_dict(meta.get("region"))
+        except InputError as exc:
+            raise _bad(path, f"region: {exc}") from None
     lags = arrays["lags"]
     if lags.dtype.kind not in "iu" or lags.shape != (2,):
         raise _bad(path, f"lags must be 2 integers, got dtype {lags.dtype} shape {lags.shape}")
