@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from flexmpc._io import write_json
+from flexmpc._json import jsonable
 from flexmpc.ident.excitation import pulse_train
 from flexmpc.plant import FlexurePrinterTwin
 
@@ -96,7 +97,6 @@ def _identify(
     """The paper's identification on the twin (``quick``: 8000 samples, one LM restart; else
     50,000 samples, three restarts); writes ``model.npz`` and ``fig7_identification.png``."""
     from flexmpc.ident import NarxConfig, identify_on_plant
-    from flexmpc.ident.model_io import to_jsonable
     from flexmpc.report.figures_ident import plot_identification
 
     n = 8000 if quick else 50_000
@@ -115,5 +115,5 @@ def _identify(
         f"{m['multi_step_rmse_N']['horizon_steps']}-step {m['multi_step_rmse_N']['mean']:.4f} N, "
         f"free run {m['free_run_rmse_N']['mean']:.4f} N, fit {m['fit_time_s']:.1f} s -> {png}"
     )
-    entry = {"samples": n, **to_jsonable(m), "model": model_path.name, "figure": png.name}
+    entry = {"samples": n, **jsonable(m), "model": model_path.name, "figure": png.name}
     return entry, res.model

@@ -120,9 +120,9 @@ def register(app: typer.Typer) -> None:
                                 res.test.y), figure, lag=res.model.max_lag)
             summary["figure"] = str(figure)
         if json_out is not None:
-            from flexmpc.ident.model_io import to_jsonable
+            from flexmpc._json import jsonable
 
-            write_json(json_out, to_jsonable(summary))
+            write_json(json_out, jsonable(summary))
         one = summary["one_step_rmse_N"]
         typer.echo(
             f"one-step test RMSE {one['mean']:.4f} N (inner {one['per_output'][0]:.4f}, outer "

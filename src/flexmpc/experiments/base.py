@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.common import ModelSpec, jsonable, narx_config, round_list
+from flexmpc._json import jsonable
+from flexmpc.experiments.common import ModelSpec, narx_config, round_list
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import SweepRunner, TaskOutcome
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import time
 from dataclasses import dataclass
 from importlib import resources
@@ -17,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.experiments.config import ReproduceConfig
 
 __all__ = [
     "paper_values",
     "narx_config",
-    "jsonable",
     "summarize",
     "PressureRecorder",
     "ModelSpec",
@@ -70,17 +69,7 @@ def paper_values() -> PaperValues:
 
 def round_list(a: Any, decimals: int = TRACE_DECIMALS) -> Any:
     """``a`` as nested lists of floats rounded to ``decimals`` (non-finite values become None)."""
-    arr = np.round(np.asarray(a, dtype=float), decimals)
-    out = arr.tolist()
-    if np.all(np.isfinite(arr)):
-        return out
-
-    def fix(x: Any) -> Any:
-        if isinstance(x, list):
-            return [fix(v) for v in x]
-        return x if math.isfinite(x) else None
-
-    return fix(out)
+    return jsonable(np.round(np.asarray(a, dtype=float), decimals))
 
 
 def unavailable(reason: str) -> dict[str, Any]:
@@ -152,22 +141,6 @@ def narx_config(config: ReproduceConfig) -> Any:
     if config.ident_max_iter is not None:
         changes["max_iter"] = config.ident_max_iter
     return dataclasses.replace(NarxConfig(), **changes)
-
-
-def jsonable(value: Any) -> Any:
-    """``value`` with numpy types and arrays turned into JSON types (non-finite floats: None)."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
 
 
 # ------------------------------------------------------------------------------------- plant

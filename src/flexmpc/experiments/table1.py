@@ -10,9 +10,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import jsonable, paper_values, unavailable
+from flexmpc.experiments.common import paper_values, unavailable
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome
 

@@ -14,18 +14,18 @@ import dataclasses
 import hashlib
 import io
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from flexmpc._io import atomic_path
+from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.scaling import MinMaxScaler
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "to_jsonable"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256"]
 
 FORMAT = "flexmpc-narx"
 FORMAT_VERSION = 1
@@ -42,24 +42,6 @@ def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()
-
-
-def to_jsonable(value: Any) -> Any:
-    """``value`` with numpy scalars and arrays as Python numbers and lists; NaN as None."""
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = None) -> Path:
@@ -106,7 +88,7 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
             "arrays_sha256": arrays_sha256(arrays),
         }
     )
-    text = json.dumps(to_jsonable(meta), allow_nan=False, sort_keys=True)
+    text = json.dumps(jsonable(meta), allow_nan=False, sort_keys=True)
     with atomic_path(path, suffix=".npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexmpc._json import jsonable
 from flexmpc.sim.closed_loop import SimResult
 
 __all__ = [
@@ -126,10 +127,6 @@ def status_counts(result: SimResult) -> dict:
     return out
 
 
-def _jsonable(arr: np.ndarray) -> list:
-    return [None if not np.isfinite(v) else float(v) for v in np.asarray(arr, dtype=float)]
-
-
 def summary(result: SimResult) -> dict:
     """Every metric of a run, JSON-ready (units in the keys; ``None`` where undefined).
 
@@ -143,13 +140,13 @@ def summary(result: SimResult) -> dict:
     costs = np.array([i.cost for i in result.info])
     iters = np.array([i.iterations for i in result.info])
     out = {
-        "rmse_N": _jsonable(rm),
+        "rmse_N": jsonable(rm),
         "rmse_mean_N": float(np.mean(rm)),
-        "rmse_true_force_N": _jsonable(rmse_true_N(result)),
-        "steady_state_error_N": _jsonable(steady_state_error_N(result)),
-        "overshoot_pct": _jsonable(over),
-        "rise_time_ms": _jsonable(rise),
-        "max_abs_error_N": _jsonable(max_abs_error_N(result)),
+        "rmse_true_force_N": jsonable(rmse_true_N(result)),
+        "steady_state_error_N": jsonable(steady_state_error_N(result)),
+        "overshoot_pct": jsonable(over),
+        "rise_time_ms": jsonable(rise),
+        "max_abs_error_N": jsonable(max_abs_error_N(result)),
         "solve_time_us": solve_time_us(result),
         "status_counts": status_counts(result),
         "iterations_mean": float(np.mean(iters)),
