@@ -86,14 +86,6 @@ def test_instability_criterion_flags_each_part():
     assert table2.instability_reasons({**ok, "saturated_fraction": 0.9})
 
 
-def test_step_metrics_interpolate_crossings():
-    t = np.arange(0, 1, 0.01)
-    y = np.where(t < 0.5, 0.0, np.minimum(1.0, (t - 0.5) / 0.1) * 1.1)[:, None]
-    m = table3.step_response_metrics(t, y, 0.5, 0.0, 1.0)
-    assert m["overshoot_pct"][0] == pytest.approx(10.0)
-    assert m["rise_time_ms"][0] == pytest.approx(0.8 / 1.1 * 100, rel=1e-6)
-
-
 def test_table3_rows(tiny, context):
     r = _json(table3.run(tiny, context))
     assert [row["lambda"] for row in r["rows"]] == [0.01, 0.1, 1.0]

@@ -26,7 +26,7 @@ def _trace(n: int, level: float = 12.0) -> dict:
 
 def _run(rmse: float, trace: bool = True) -> dict:
     out = {"finite": True, "rmse_N": [rmse, rmse * 1.1], "rmse_mean_N": rmse * 1.05,
-           "steady_state_error_N": [0.001, -0.002], "true_force_rmse_N": [rmse * 2, rmse * 2],
+           "steady_state_error_N": [0.001, -0.002], "rmse_true_force_N": [rmse * 2, rmse * 2],
            "faults": []}
     if trace:
         out["trace"] = _trace(50)

@@ -12,13 +12,20 @@ from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.sim import ConstantReference, SimResult, simulate_closed_loop
 from flexmpc.sim.metrics import (
+    SOLVE_TIME_WARMUP_STEPS,
+    STEADY_STATE_WINDOW_S,
+    input_metrics,
     max_abs_error_N,
+    mean_force_N,
+    peak_to_peak_force_N,
     rmse_N,
     solve_time_us,
     status_counts,
     steady_state_error_N,
+    step_response,
     step_response_metrics,
     summary,
+    tracking_metrics,
 )
 
 
@@ -34,31 +41,102 @@ def make_result(y, r, *, dt=0.01, times=None, statuses=None):
                      info=infos)
 
 
-def test_rmse_steady_state_and_max_error():
-    n = 1000  # 10 s
+def test_each_tracking_metric_on_a_hand_computed_record():
+    # 3 s at 10 ms: inner reads 0.3 N low throughout, outer 0.4 N high; in the last 0.5 s the
+    # outer end reads 0.2 N high instead; one spike of the inner end at t = 0.5 s.
+    n = 300
+    t = np.arange(n) * 0.01
     r = np.full((n, 2), 12.0)
-    y = r.copy()
-    y[:, 0] -= 0.1  # inner reads 0.1 N low throughout
-    y[-200:, 1] += 0.05  # outer reads 0.05 N high in the last 2 s
-    y[10, 0] = 11.0
+    y = r + [-0.3, 0.4]
+    y[-50:, 1] = 12.2
+    y[50, 0] = 11.0
+    m = tracking_metrics(t, y, r, skip_s=1.0)
+    # after 1 s: 200 samples; inner error 0.3 each; outer -0.4 (150) and -0.2 (50)
+    outer_rmse = np.sqrt((150 * 0.16 + 50 * 0.04) / 200)
+    np.testing.assert_allclose(m["rmse_N"], [0.3, outer_rmse])
+    # the paper's average RMSE: the mean of the two ends' RMSEs, not the RMS pooled over both
+    assert m["rmse_mean_N"] == pytest.approx((0.3 + outer_rmse) / 2)
+    assert m["rmse_mean_N"] < np.sqrt((0.3**2 + outer_rmse**2) / 2)
+    np.testing.assert_allclose(m["max_abs_error_N"], [0.3, 0.4])  # the spike is skipped
+    np.testing.assert_allclose(m["mean_force_N"], [11.7, (150 * 12.4 + 50 * 12.2) / 200])
+    np.testing.assert_allclose(m["peak_to_peak_force_N"], [0.0, 0.2], atol=1e-12)
+    # last STEADY_STATE_WINDOW_S = 1 s: 100 samples, outer -0.4 (50) and -0.2 (50)
+    assert STEADY_STATE_WINDOW_S == 1.0
+    np.testing.assert_allclose(m["steady_state_error_N"], [0.3, -0.3])
+    np.testing.assert_allclose(m["late_rms_error_N"], [0.3, np.sqrt((0.16 + 0.04) / 2)])
+    assert m["n_samples"] == n and m["finite"] is True
+    # no skip: the spike counts
+    m0 = tracking_metrics(t, y, r)
+    np.testing.assert_allclose(m0["max_abs_error_N"], [1.0, 0.4])
+    np.testing.assert_allclose(m0["rmse_N"][0], np.sqrt((299 * 0.09 + 1.0) / n))
+    # a shorter window sees only the last level
+    np.testing.assert_allclose(tracking_metrics(t, y, r, window_s=0.5)["steady_state_error_N"],
+                               [0.3, -0.2])
+    assert "rmse_true_force_N" not in m
+    mt = tracking_metrics(t, y, r, true_force_N=r - 0.1)
+    np.testing.assert_allclose(mt["rmse_true_force_N"], [0.1, 0.1])
+    json.dumps(m, allow_nan=False)
+
+
+def test_the_simresult_functions_are_the_array_metrics():
+    rng = np.random.default_rng(1)
+    y = 12.0 + 0.1 * rng.standard_normal((400, 2))
+    r = np.full((400, 2), 12.0)
+    r[200:] = 13.0
     res = make_result(y, r)
-    np.testing.assert_allclose(rmse_N(res)[1], np.sqrt(200 * 0.05**2 / n))
-    np.testing.assert_allclose(steady_state_error_N(res), [0.1, -0.05], atol=1e-12)
-    np.testing.assert_allclose(max_abs_error_N(res), [1.0, 0.05])
+    m = tracking_metrics(res.time_s, res.y_N, res.reference_N, skip_s=0.5)
+    np.testing.assert_allclose(rmse_N(res, skip_s=0.5), m["rmse_N"])
+    np.testing.assert_allclose(max_abs_error_N(res, skip_s=0.5), m["max_abs_error_N"])
+    np.testing.assert_allclose(mean_force_N(res, skip_s=0.5), m["mean_force_N"])
+    np.testing.assert_allclose(peak_to_peak_force_N(res, skip_s=0.5), m["peak_to_peak_force_N"])
+    np.testing.assert_allclose(steady_state_error_N(res), m["steady_state_error_N"])
+    s = summary(res, skip_s=0.5)
+    for key, value in m.items():
+        assert s[key] == value, key
 
 
 def test_overshoot_and_rise_time_of_a_known_response():
     n = 400
+    t = np.arange(n) * 0.01
     r = np.full((n, 2), 10.0)
     r[100:] = 12.0
     y = np.full((n, 2), 10.0)
-    # linear rise over 10 samples from k=100, overshoot to 12.2 at k=110, then 12
+    # linear rise of 0.22 N per sample from k=100 to 12.2 N at k=110, then 12 N
     y[100:111, :] = 10.0 + np.linspace(0.0, 2.2, 11)[:, None]
     y[111:] = 12.0
     over, rise = step_response_metrics(make_result(y, r))
     np.testing.assert_allclose(over, 10.0, atol=1e-9)
-    # 10 % (10.2 N) first at sample 101, 90 % (11.8 N) first at sample 109 -> 80 ms
-    np.testing.assert_allclose(rise, 80.0)
+    # f = 0.11 (k - 100): 10 % at k = 100.909, 90 % at k = 108.182 (interpolated) -> 72.73 ms;
+    # the step is at k = 100 (1.0 s), so 90 % is reached 81.82 ms after it
+    np.testing.assert_allclose(rise, (0.9 - 0.1) / 0.11 * 10.0)
+    m = step_response(t, y, r)
+    np.testing.assert_allclose(m["time_to_90_ms"], 0.9 / 0.11 * 10.0)
+    # a downward step the same way round
+    m_down = step_response(t, 22.0 - y, 22.0 - r)
+    np.testing.assert_allclose(m_down["overshoot_pct"], 10.0, atol=1e-9)
+    np.testing.assert_allclose(m_down["rise_time_ms"], (0.9 - 0.1) / 0.11 * 10.0)
+
+
+def test_a_previewing_response_counts_from_before_the_step():
+    t = np.arange(0, 1, 0.01)
+    r = np.where(t < 0.5, 0.0, 1.0)[:, None].repeat(2, axis=1)
+    # starts 0.05 s early, linear to 1.0 at 0.05 s after the step
+    y = np.clip((t - 0.45) / 0.1, 0.0, 1.0)[:, None].repeat(2, axis=1)
+    m = step_response(t, y, r)
+    np.testing.assert_allclose(m["rise_time_ms"], 80.0)
+    np.testing.assert_allclose(m["time_to_90_ms"], 40.0)
+    np.testing.assert_allclose(m["overshoot_pct"], 0.0)
+
+
+def test_input_travel_and_saturation():
+    t = np.arange(300) * 0.01
+    u = np.zeros((300, 2))
+    u[-100:, 0] = np.tile([1.0, -1.0], 50)  # last 1 s: 99 moves of 2 V at the inner end
+    u[:30, 1] = 4.0  # outer end at its upper limit for the first 30 samples
+    m = input_metrics(t, u, limits_V=np.array([[-5.0, 5.0], [-3.0, 4.0]]))
+    np.testing.assert_allclose(m["late_input_travel_V"], [99 * 2.0, 0.0])
+    assert m["saturated_fraction"] == pytest.approx(30 / 300)
+    assert "saturated_fraction" not in input_metrics(t, u)
 
 
 def test_no_step_gives_undefined_overshoot():
@@ -68,23 +146,26 @@ def test_no_step_gives_undefined_overshoot():
     assert summary(res)["overshoot_pct"] == [None, None]
 
 
-def test_solve_time_and_status_counts():
-    times = np.array([1, 2, 3, 4, 100]) * 1e-6
-    res = make_result(np.full((5, 2), 1.0), np.full((5, 2), 1.0), times=times,
-                      statuses=["ok", "ok", "max_iter", "ok", "ok"])
+def test_solve_time_leaves_out_the_warm_up_and_status_counts():
+    times = np.array([500, 400] + [1] * (SOLVE_TIME_WARMUP_STEPS - 2) + [1, 2, 3, 4, 100]) * 1e-6
+    statuses = ["ok"] * times.size
+    statuses[-3] = "max_iter"
+    res = make_result(np.full((times.size, 2), 1.0), np.full((times.size, 2), 1.0), times=times,
+                      statuses=statuses)
     st = solve_time_us(res)
     assert st["median"] == pytest.approx(3.0)
     assert st["max"] == pytest.approx(100.0)
     assert 4.0 < st["p99"] <= 100.0
-    assert status_counts(res) == {"ok": 4, "max_iter": 1}
+    assert status_counts(res) == {"ok": times.size - 1, "max_iter": 1}
 
 
-def test_summary_is_json_with_the_issue_keys():
+def test_summary_is_json_and_holds_every_metric():
     res = make_result(np.full((300, 2), 12.0), np.full((300, 2), 12.1))
-    s = summary(res)
-    for key in ("rmse_N", "rmse_mean_N", "steady_state_error_N", "overshoot_pct", "rise_time_ms",
-                "max_abs_error_N", "solve_time_us", "status_counts"):
-        assert key in s
+    s = summary(res, limits_V=np.array([[-1.0, 7.0], [-3.0, 4.0]]))
+    np.testing.assert_allclose(s["rmse_N"], [0.1, 0.1])
+    np.testing.assert_allclose(s["steady_state_error_N"], [0.1, 0.1])
+    assert s["saturated_fraction"] == 0.0 and s["late_input_travel_V"] == [0.0, 0.0]
+    assert s["status_counts"] == {"ok": 300} and s["finite"] is True
     json.dumps(s, allow_nan=False)
 
 

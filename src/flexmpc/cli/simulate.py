@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
         from flexmpc.cli._common import check_output_path, make_twin
         from flexmpc.control.registry import make_controller
         from flexmpc.sim import make_reference, simulate_closed_loop
-        from flexmpc.sim.metrics import mean_force_N, peak_to_peak_force_N, summary
+        from flexmpc.sim.metrics import summary
         from flexmpc.sim.trace_io import write_trace
 
         check_output_path(json_out, "--json", (".json",))
@@ -120,8 +120,6 @@ def register(app: typer.Typer) -> None:
             "controller": controller,
             "reference": reference,
             "duration_s": float(result.time_s.size * twin.control_period_s),
-            "mean_force_N": mean_force_N(result).tolist(),
-            "peak_to_peak_force_N": peak_to_peak_force_N(result).tolist(),
             **summary(result),
         }
         if log is not None:

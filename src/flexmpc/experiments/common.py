@@ -19,11 +19,11 @@ import numpy as np
 from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.sim.metrics import STEADY_STATE_WINDOW_S, summary
 
 __all__ = [
     "paper_values",
     "narx_config",
-    "summarize",
     "PressureRecorder",
     "ModelSpec",
     "resolve_model",
@@ -311,7 +311,7 @@ def closed_loop(
     skip_s: float = 0.0,
     trace_every_steps: int = 0,
     pressure_every_steps: int = 0,
-    late_s: float = 1.0,
+    late_s: float = STEADY_STATE_WINDOW_S,
 ) -> dict[str, Any]:
     """One closed-loop run on the twin, summarised as a JSON-ready dict.
 
@@ -338,20 +338,16 @@ def closed_loop(
     pressure_every_steps : int
         Record the pressure across the width every this many periods (0: not at all).
     late_s : float
-        Length of the final window of the late-error and input-travel figures, s.
+        Length of the final window of the steady-state and input-travel figures, s.
 
     Returns
     -------
     dict
-        ``rmse_N`` [inner, outer], ``rmse_mean_N`` (RMS over both ends), ``max_abs_error_N``,
-        ``steady_state_error_N`` (mean error over the last ``late_s``), ``late_rms_error_N`` (RMS
-        error over the last ``late_s``), ``late_input_travel_V`` (sum of |du| over the last
-        ``late_s``, per end),
-        ``saturated_fraction`` (share of samples with a command at an amplifier limit),
-        ``finite``, ``faults``, ``solve_time_us`` {median, p99, max}, ``wall_s``; the trace
-        (``trace``: time_s, y_N, reference_N, u_V, true_force_N) and the pressure map
-        (``pressure``: time_s, pressure_MPa) when asked for; ``diverged`` with the reason if
-        the run stopped on a non-finite value.
+        The run's :func:`flexmpc.sim.metrics.summary` (``late_s`` its final window, with the
+        twin's amplifier limits), ``faults`` and ``wall_s``; the trace (``trace``: time_s,
+        y_N, reference_N, u_V, true_force_N) and the pressure map (``pressure``: time_s,
+        pressure_MPa) when asked for; ``diverged`` with the reason if the run stopped on a
+        non-finite value.
     """
     from flexmpc.sim import simulate_closed_loop
 
@@ -370,7 +366,7 @@ def closed_loop(
             "rmse_N": [None, None], "rmse_mean_N": None, "faults": list(twin.faults),
             "wall_s": time.perf_counter() - t0,
         }
-    out = summarize(res, skip_s=skip_s, limits_V=twin.input_limits_V, late_s=late_s)
+    out = summary(res, skip_s=skip_s, window_s=late_s, limits_V=twin.input_limits_V)
     out["faults"] = list(twin.faults)
     out["wall_s"] = time.perf_counter() - t0
     if trace_every_steps:
@@ -391,43 +387,3 @@ def closed_loop(
             "web_speed_mm_per_s": twin.params.web_speed_mm_per_s,
         }
     return out
-
-
-def summarize(res: Any, *, skip_s: float = 0.0, limits_V: np.ndarray | None = None,
-              late_s: float = 1.0) -> dict[str, Any]:
-    """Metrics of a :class:`~flexmpc.sim.SimResult` (see :func:`closed_loop`)."""
-    t = res.time_s
-    k0 = int(np.searchsorted(t, skip_s))
-    err = res.reference_N - res.y_N
-    finite = bool(np.all(np.isfinite(res.y_N)) and np.all(np.isfinite(res.u_V)))
-    e = err[k0:]
-    rmse = np.sqrt(np.mean(e * e, axis=0))
-    kl = int(np.searchsorted(t, t[-1] - late_s + 1e-9))
-    late = err[kl:]
-    du = np.abs(np.diff(res.u_V[kl:], axis=0)).sum(axis=0) if res.u_V.shape[0] - kl > 1 else np.zeros(2)
-    sat = 0.0
-    if limits_V is not None:
-        at = (res.u_V <= limits_V[:, 0] + 1e-9) | (res.u_V >= limits_V[:, 1] - 1e-9)
-        sat = float(np.mean(np.any(at, axis=1)))
-    st = res.solve_time_s * 1e6
-    st = st[min(5, st.size - 1):] if st.size > 5 else st
-    out: dict[str, Any] = {
-        "finite": finite,
-        "rmse_N": rmse.tolist(),
-        "rmse_mean_N": float(np.sqrt(np.mean(e * e))),
-        "max_abs_error_N": np.max(np.abs(e), axis=0).tolist(),
-        "steady_state_error_N": late.mean(axis=0).tolist(),
-        "late_rms_error_N": np.sqrt(np.mean(late * late, axis=0)).tolist(),
-        "late_input_travel_V": du.tolist(),
-        "saturated_fraction": sat,
-        "solve_time_us": {
-            "median": float(np.median(st)),
-            "p99": float(np.percentile(st, 99)),
-            "max": float(np.max(st)),
-        },
-        "n_samples": int(t.size),
-    }
-    if res.true_force_N is not None:
-        et = (res.reference_N - res.true_force_N)[k0:]
-        out["true_force_rmse_N"] = np.sqrt(np.mean(et * et, axis=0)).tolist()
-    return jsonable(out)

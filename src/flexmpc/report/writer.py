@@ -282,7 +282,7 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
     for c, row in t4["rmse"].items():
         if row.get("status"):
             continue
-        true_rows.append([_label(c), *[_pair(row.get(r, {}).get("true_force_rmse_N")) for r in refs]])
+        true_rows.append([_label(c), *[_pair(row.get(r, {}).get("rmse_true_force_N")) for r in refs]])
     out.append(("p", (
         "RMSE (N) of the measured force on the default twin: RMS over both ends, and in "
         "brackets inner / outer. The load cells also carry the web-wrap load of the tension "

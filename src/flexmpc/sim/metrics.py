@@ -1,6 +1,41 @@
-"""Metrics of a closed-loop run: pure functions of a :class:`~flexmpc.sim.SimResult`."""
+"""Metrics of a closed-loop run: the one place any tracking figure of flexmpc is computed.
+
+Every figure is a pure function of plain arrays -- times ``t_s`` (n,), measured forces ``y_N``
+(n, 2) and references ``r_N`` (n, 2) -- so that the simulation (:func:`summary` of a
+:class:`~flexmpc.sim.SimResult`), the experiments, the report and the real-time runner
+(:func:`tracking_metrics` on its own record) print the same numbers under the same names.
+
+Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the samples with
+``t >= skip_s``):
+
+- ``rmse_N``: ``sqrt(mean(e**2))`` per end after ``skip_s``.
+- ``rmse_mean_N``: the mean of the two ends' ``rmse_N`` -- the "average RMSE" of the paper's
+  Tables II and IV, which report one RMSE per end and average them (not the RMS over both ends
+  pooled, which weighs the worse end more).
+- ``rmse_true_force_N``: as ``rmse_N`` against the twin's true contact force.
+- ``max_abs_error_N``: ``max(|e|)`` per end after ``skip_s``.
+- ``steady_state_error_N``: ``mean(e)`` per end over the last :data:`STEADY_STATE_WINDOW_S`
+  of the run (the samples with ``t > t_end - window_s``); ``late_rms_error_N`` is
+  ``sqrt(mean(e**2))`` over the same window.  One second fits within the last level of every
+  reference of the paper (the step's levels are held 1.5-2 s), so the window sees the settled
+  loop rather than the last step's transient.
+- ``mean_force_N``, ``peak_to_peak_force_N``: of ``y`` per end after ``skip_s``.
+- ``overshoot_pct``, ``rise_time_ms``, ``time_to_90_ms``: for each step of the reference (a
+  jump of more than :data:`STEP_MIN_JUMP_N` between two samples, from ``r0`` to ``r1``), over
+  the samples from :data:`STEP_LEAD_S` before it (a previewing controller moves early; not
+  before the previous step) to the next step, with ``f = (y - r0) / (r1 - r0)``: overshoot
+  ``max(0, max(f) - 1)`` in %; rise time from the first time ``f`` reaches 0.1 to the first it
+  reaches 0.9, crossings interpolated linearly between samples; time to 90 % from the step to
+  that crossing (negative if before it); each averaged over the steps.
+- ``late_input_travel_V``: ``sum(|du|)`` per end over the last window;
+  ``saturated_fraction``: the share of all samples with a command at an amplifier limit.
+- ``solve_time_us``: median, 99th percentile and maximum of the controller's step time,
+  leaving out the first :data:`SOLVE_TIME_WARMUP_STEPS` steps (first calls fill caches).
+"""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -8,6 +43,12 @@ from flexmpc._json import jsonable
 from flexmpc.sim.closed_loop import SimResult
 
 __all__ = [
+    "STEADY_STATE_WINDOW_S",
+    "STEP_MIN_JUMP_N",
+    "STEP_LEAD_S",
+    "SOLVE_TIME_WARMUP_STEPS",
+    "tracking_metrics",
+    "input_metrics",
     "mean_force_N",
     "peak_to_peak_force_N",
     "rmse_N",
@@ -15,32 +56,184 @@ __all__ = [
     "steady_state_error_N",
     "max_abs_error_N",
     "step_response_metrics",
+    "step_response",
     "solve_time_us",
     "status_counts",
     "summary",
 ]
 
+#: Length of the final window of ``steady_state_error_N``, ``late_rms_error_N`` and
+#: ``late_input_travel_V``, s.
+STEADY_STATE_WINDOW_S = 1.0
+#: First controller steps left out of ``solve_time_us``.
+SOLVE_TIME_WARMUP_STEPS = 5
+#: A jump of the reference between two samples larger than this is a step, N.
+STEP_MIN_JUMP_N = 0.5
+#: The search for a step's response starts this long before the step (a controller that
+#: previews the reference moves early), s.
+STEP_LEAD_S = 0.2
+#: Tolerance of the window edges, s (sample times are multiples of the period in floats).
+_EDGE_S = 1e-9
 
-def _window(result: SimResult, skip_s: float) -> slice:
-    k0 = int(np.searchsorted(result.time_s, skip_s))
-    return slice(k0, None)
+
+# ------------------------------------------------------------------------- on plain arrays
+def _after(t_s: np.ndarray, skip_s: float) -> slice:
+    """The samples with ``t >= skip_s``."""
+    return slice(int(np.searchsorted(t_s, skip_s)), None)
+
+
+def _last(t_s: np.ndarray, window_s: float) -> slice:
+    """The samples of the last ``window_s`` of the run (``t > t_end - window_s``)."""
+    return slice(int(np.searchsorted(t_s, t_s[-1] - window_s + _EDGE_S)), None)
+
+
+def _rms(e: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(e * e, axis=0))
+
+
+def _crossing_s(t: np.ndarray, frac: np.ndarray, level: float) -> float:
+    """First time ``frac`` reaches ``level``, linearly interpolated between samples (nan if
+    never)."""
+    above = np.nonzero(frac >= level)[0]
+    if above.size == 0:
+        return np.nan
+    i = int(above[0])
+    if i == 0:
+        return float(t[0])
+    f0, f1 = frac[i - 1], frac[i]
+    return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
+
+
+def _step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
+                   min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S
+                   ) -> dict[str, np.ndarray]:
+    out = {key: np.full(2, np.nan) for key in ("overshoot_pct", "rise_time_ms", "time_to_90_ms")}
+    for c in range(2):
+        r, y = r_N[:, c], y_N[:, c]
+        ks = np.nonzero(np.abs(np.diff(r)) > min_jump_N)[0] + 1
+        per_step: list[tuple[float, float, float]] = []
+        for i, k in enumerate(ks):
+            start = max(int(np.searchsorted(t_s, t_s[k] - lead_s)), ks[i - 1] if i > 0 else 0)
+            end = ks[i + 1] if i + 1 < ks.size else r.size
+            r0, r1 = r[k - 1], r[k]
+            frac = (y[start:end] - r0) / (r1 - r0)  # 0 at the old level, 1 at the new one
+            a = _crossing_s(t_s[start:end], frac, 0.1)
+            b = _crossing_s(t_s[start:end], frac, 0.9)
+            per_step.append((max(0.0, (float(np.max(frac)) - 1.0) * 100.0), (b - a) * 1e3,
+                             (b - t_s[k]) * 1e3))
+        if per_step:
+            vals = np.array(per_step)
+            for j, key in enumerate(out):
+                col = vals[:, j][np.isfinite(vals[:, j])]
+                out[key][c] = float(np.mean(col)) if col.size else np.nan
+    return out
+
+
+def tracking_metrics(
+    t_s: np.ndarray,
+    y_N: np.ndarray,
+    r_N: np.ndarray,
+    *,
+    skip_s: float = 0.0,
+    window_s: float = STEADY_STATE_WINDOW_S,
+    true_force_N: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Every tracking figure of a record, JSON-ready (definitions in the module docstring).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s, increasing, evenly spaced (n >= 1).
+    y_N, r_N : ndarray, shape (n, 2)
+        Measured and reference forces (inner, outer), N.
+    skip_s : float
+        Start-up left out of the RMSEs, maximum error, mean and peak-to-peak, s.
+    window_s : float
+        Length of the final window of the steady-state figures, s.
+    true_force_N : ndarray, shape (n, 2), optional
+        The twin's true contact force; adds ``rmse_true_force_N``.
+
+    Returns
+    -------
+    dict
+        ``n_samples``, ``finite`` (no non-finite reading), ``rmse_N``, ``rmse_mean_N``,
+        ``max_abs_error_N``, ``steady_state_error_N``, ``late_rms_error_N``, ``mean_force_N``,
+        ``peak_to_peak_force_N``, ``overshoot_pct``, ``rise_time_ms``, ``time_to_90_ms`` (pairs are [inner, outer];
+        ``None`` where undefined, e.g. no step or a non-finite reading), and
+        ``rmse_true_force_N`` where ``true_force_N`` is given.
+    """
+    t = np.asarray(t_s, dtype=float)
+    y = np.asarray(y_N, dtype=float)
+    r = np.asarray(r_N, dtype=float)
+    after, last = _after(t, skip_s), _last(t, window_s)
+    e = r - y
+    rmse = _rms(e[after])
+    out: dict[str, Any] = {
+        "n_samples": int(t.size),
+        "finite": bool(np.all(np.isfinite(y))),
+        "rmse_N": rmse,
+        "rmse_mean_N": float(np.mean(rmse)),
+        "max_abs_error_N": np.max(np.abs(e[after]), axis=0),
+        "steady_state_error_N": np.mean(e[last], axis=0),
+        "late_rms_error_N": _rms(e[last]),
+        "mean_force_N": np.mean(y[after], axis=0),
+        "peak_to_peak_force_N": np.ptp(y[after], axis=0),
+        **_step_response(t, y, r),
+    }
+    if true_force_N is not None:
+        out["rmse_true_force_N"] = _rms((r - np.asarray(true_force_N, dtype=float))[after])
+    return jsonable(out)
+
+
+def input_metrics(
+    t_s: np.ndarray,
+    u_V: np.ndarray,
+    *,
+    window_s: float = STEADY_STATE_WINDOW_S,
+    limits_V: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """How the command moved: ``late_input_travel_V`` (sum of |du| per end over the last
+    ``window_s``) and, with the amplifier's ``limits_V`` (2, 2) [[lo, hi] per end],
+    ``saturated_fraction`` (share of samples with a command within 1e-9 V of a limit)."""
+    t = np.asarray(t_s, dtype=float)
+    u = np.asarray(u_V, dtype=float)
+    late = u[_last(t, window_s)]
+    travel = np.abs(np.diff(late, axis=0)).sum(axis=0) if late.shape[0] > 1 else np.zeros(2)
+    out: dict[str, Any] = {"late_input_travel_V": travel}
+    if limits_V is not None:
+        lim = np.asarray(limits_V, dtype=float)
+        at = (u <= lim[:, 0] + 1e-9) | (u >= lim[:, 1] - 1e-9)
+        out["saturated_fraction"] = float(np.mean(np.any(at, axis=1)))
+    return jsonable(out)
+
+
+def _solve_time_us(solve_time_s: np.ndarray) -> dict[str, float]:
+    t = np.asarray(solve_time_s, dtype=float) * 1e6
+    if t.size > SOLVE_TIME_WARMUP_STEPS:
+        t = t[SOLVE_TIME_WARMUP_STEPS:]
+    return {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)),
+            "max": float(np.max(t))}
+
+
+# ------------------------------------------------------------------------- of a SimResult
+def _pair(result: SimResult, key: str, **kw: Any) -> np.ndarray:
+    value = tracking_metrics(result.time_s, result.y_N, result.reference_N, **kw)[key]
+    return np.array([np.nan if v is None else v for v in value], dtype=float)
 
 
 def mean_force_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
     """Mean measured force per end after ``skip_s``, shape (2,), N."""
-    return result.y_N[_window(result, skip_s)].mean(axis=0)
+    return _pair(result, "mean_force_N", skip_s=skip_s)
 
 
 def peak_to_peak_force_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
     """Peak-to-peak measured force per end after ``skip_s``, shape (2,), N."""
-    return np.ptp(result.y_N[_window(result, skip_s)], axis=0)
+    return _pair(result, "peak_to_peak_force_N", skip_s=skip_s)
 
 
 def rmse_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
     """RMS of reference minus measured force per end after ``skip_s``, shape (2,), N."""
-    w = _window(result, skip_s)
-    err = result.reference_N[w] - result.y_N[w]
-    return np.sqrt(np.mean(err**2, axis=0))
+    return _pair(result, "rmse_N", skip_s=skip_s)
 
 
 def rmse_true_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
@@ -48,75 +241,51 @@ def rmse_true_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
     plant does not report it)."""
     if result.true_force_N is None:
         return np.full(2, np.nan)
-    w = _window(result, skip_s)
-    err = result.reference_N[w] - result.true_force_N[w]
-    return np.sqrt(np.mean(err**2, axis=0))
+    return _pair(result, "rmse_true_force_N", skip_s=skip_s, true_force_N=result.true_force_N)
 
 
-def steady_state_error_N(result: SimResult, window_s: float = 2.0) -> np.ndarray:
+def steady_state_error_N(result: SimResult,
+                         window_s: float = STEADY_STATE_WINDOW_S) -> np.ndarray:
     """Mean of reference minus measured force over the last ``window_s`` of the run, (2,), N."""
-    t_end = result.time_s[-1] + (result.time_s[1] - result.time_s[0] if result.time_s.size > 1
-                                 else 0.0)
-    w = _window(result, t_end - window_s - 1e-9)
-    return np.mean(result.reference_N[w] - result.y_N[w], axis=0)
+    return _pair(result, "steady_state_error_N", window_s=window_s)
 
 
 def max_abs_error_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
-    """Largest absolute tracking error per end, shape (2,), N."""
-    w = _window(result, skip_s)
-    return np.max(np.abs(result.reference_N[w] - result.y_N[w]), axis=0)
-
-
-def _steps(r: np.ndarray, min_jump_N: float) -> np.ndarray:
-    return np.where(np.abs(np.diff(r)) > min_jump_N)[0] + 1
+    """Largest absolute tracking error per end after ``skip_s``, shape (2,), N."""
+    return _pair(result, "max_abs_error_N", skip_s=skip_s)
 
 
 def step_response_metrics(
-    result: SimResult, *, min_jump_N: float = 0.5, lookback_steps: int = 10
+    result: SimResult, *, min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Overshoot (%) and 10-90 % rise time (ms) per end, averaged over the reference's steps.
-
-    A step is a jump of more than ``min_jump_N`` between two samples of the reference.  For a
-    step at sample ``k`` from ``r0`` to ``r1``, over the samples from ``k - lookback_steps``
-    (a previewing controller may move early) to the next step: overshoot is the largest
-    excursion past ``r1`` in the step's direction in % of ``|r1 - r0|`` (0 if none); rise time
-    is the time from the first crossing of 10 % of the change to the first of 90 %.
+    """Overshoot (%) and 10-90 % rise time (ms) per end, averaged over the reference's steps
+    (the module docstring defines them).
 
     Returns
     -------
     overshoot_pct, rise_time_ms : ndarray, shape (2,)
         nan where the reference has no step (or the response never reached 90 %).
     """
-    dt = float(result.time_s[1] - result.time_s[0]) if result.time_s.size > 1 else 1.0
-    over = np.full(2, np.nan)
-    rise = np.full(2, np.nan)
-    for c in range(2):
-        r, y = result.reference_N[:, c], result.y_N[:, c]
-        ks = _steps(r, min_jump_N)
-        os_list, rt_list = [], []
-        for i, k in enumerate(ks):
-            end = ks[i + 1] if i + 1 < len(ks) else r.size
-            start = max(k - lookback_steps, ks[i - 1] if i > 0 else 0)
-            r0, r1 = r[k - 1], r[k]
-            d = r1 - r0
-            seg = (y[start:end] - r0) / d  # 0 before, 1 at the new level
-            os_list.append(max(0.0, float(np.max(seg[k - start :]) - 1.0)) * 100.0)
-            above10 = np.nonzero(seg >= 0.1)[0]
-            above90 = np.nonzero(seg >= 0.9)[0]
-            if above10.size and above90.size:
-                rt_list.append((above90[0] - above10[0]) * dt * 1e3)
-        if os_list:
-            over[c] = float(np.mean(os_list))
-        if rt_list:
-            rise[c] = float(np.mean(rt_list))
-    return over, rise
+    m = _step_response(np.asarray(result.time_s, dtype=float), np.asarray(result.y_N, dtype=float),
+                       np.asarray(result.reference_N, dtype=float), min_jump_N=min_jump_N,
+                       lead_s=lead_s)
+    return m["overshoot_pct"], m["rise_time_ms"]
+
+
+def step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
+                  min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S
+                  ) -> dict[str, Any]:
+    """``overshoot_pct``, ``rise_time_ms`` and ``time_to_90_ms`` per end of a record (arrays as
+    :func:`tracking_metrics`), JSON-ready; ``None`` where undefined."""
+    return jsonable(_step_response(np.asarray(t_s, dtype=float), np.asarray(y_N, dtype=float),
+                                   np.asarray(r_N, dtype=float), min_jump_N=min_jump_N,
+                                   lead_s=lead_s))
 
 
 def solve_time_us(result: SimResult) -> dict:
-    """Controller step time: ``{"median", "p99", "max"}``, microseconds."""
-    t = result.solve_time_s * 1e6
-    return {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)),
-            "max": float(np.max(t))}
+    """Controller step time, ``{"median", "p99", "max"}``, microseconds, leaving out the first
+    :data:`SOLVE_TIME_WARMUP_STEPS` steps of a longer run."""
+    return _solve_time_us(result.solve_time_s)
 
 
 def status_counts(result: SimResult) -> dict:
@@ -127,31 +296,27 @@ def status_counts(result: SimResult) -> dict:
     return out
 
 
-def summary(result: SimResult) -> dict:
+def summary(result: SimResult, *, skip_s: float = 0.0, window_s: float = STEADY_STATE_WINDOW_S,
+            limits_V: np.ndarray | None = None) -> dict:
     """Every metric of a run, JSON-ready (units in the keys; ``None`` where undefined).
 
-    Keys: ``rmse_N`` (inner, outer), ``rmse_mean_N``, ``rmse_true_force_N``,
-    ``steady_state_error_N``, ``overshoot_pct``, ``rise_time_ms``, ``max_abs_error_N``,
-    ``solve_time_us`` {median, p99, max}, ``status_counts``, ``iterations_mean``,
-    ``cost_mean``.
+    Keys: those of :func:`tracking_metrics` (with ``rmse_true_force_N`` where the plant reports
+    its true force) and of :func:`input_metrics`, ``solve_time_us`` {median, p99, max},
+    ``status_counts``, ``iterations_mean``, ``cost_mean`` and, for a controller that reports
+    it, ``terminal_residual_N`` {median, max}.
     """
-    rm = rmse_N(result)
-    over, rise = step_response_metrics(result)
+    out = tracking_metrics(result.time_s, result.y_N, result.reference_N, skip_s=skip_s,
+                           window_s=window_s, true_force_N=result.true_force_N)
+    out["finite"] = out["finite"] and bool(np.all(np.isfinite(result.u_V)))
+    out.update(input_metrics(result.time_s, result.u_V, window_s=window_s, limits_V=limits_V))
     costs = np.array([i.cost for i in result.info])
     iters = np.array([i.iterations for i in result.info])
-    out = {
-        "rmse_N": jsonable(rm),
-        "rmse_mean_N": float(np.mean(rm)),
-        "rmse_true_force_N": jsonable(rmse_true_N(result)),
-        "steady_state_error_N": jsonable(steady_state_error_N(result)),
-        "overshoot_pct": jsonable(over),
-        "rise_time_ms": jsonable(rise),
-        "max_abs_error_N": jsonable(max_abs_error_N(result)),
-        "solve_time_us": solve_time_us(result),
+    out.update({
+        "solve_time_us": _solve_time_us(result.solve_time_s),
         "status_counts": status_counts(result),
         "iterations_mean": float(np.mean(iters)),
         "cost_mean": float(np.nanmean(costs)) if np.any(np.isfinite(costs)) else None,
-    }
+    })
     resid = [i.extra.get("terminal_residual_N") for i in result.info]
     if resid and resid[0] is not None:
         out["terminal_residual_N"] = {"median": float(np.median(resid)),
