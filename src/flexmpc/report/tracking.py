@@ -1,4 +1,9 @@
-"""Tracking figure like the paper's Figs. 9-11: adaptive vs standard NN-MPC per reference."""
+"""Tracking figure like the paper's Figs. 9-11: each controller's forces against the reference.
+
+The one figure of closed-loop runs: :func:`plot_tracking` draws a comparison (``flexmpc demo``,
+``flexmpc compare``) and :meth:`flexmpc.sim.SimResult.plot` a single run, both through
+:func:`draw_tracking`.
+"""
 
 from __future__ import annotations
 
@@ -8,35 +13,51 @@ from typing import Any
 
 from flexmpc.report.figures import END_NAMES, new_figure, save_figure
 
-__all__ = ["plot_tracking"]
+__all__ = ["draw_tracking", "plot_tracking"]
 
 _STYLE = {"adaptive": ("#d62728", "-"), "nnmpc": ("#1f77b4", "-"), "pid": ("#2ca02c", "-"),
           "robust": ("#9467bd", "-")}
+_TITLE = "Reference tracking on the twin, adaptive vs standard NN-MPC (cf. Figs. 9-11)"
 
 
-def plot_tracking(
+def draw_tracking(
     results: dict[str, dict[str, Any]],
-    path: str | Path,
     *,
     controllers: Sequence[str] = ("nnmpc", "adaptive"),
     references: Sequence[str] = ("step", "ramp", "sine"),
-) -> Path:
-    """One row per reference, one column per end: the reference and each controller's measured
-    force (and, dashed, the adaptive run's true contact force).
+    true_force_of: Sequence[str] = ("adaptive",),
+    show_commands: bool = False,
+    title: str = _TITLE,
+):
+    """The tracking figure as a matplotlib ``Figure`` (not saved, not closed).
+
+    One row per reference (and, with ``show_commands``, a row of the commands under it), one
+    column per end: the reference and each controller's measured force; dashed, the true
+    contact force of the controllers in ``true_force_of``.
 
     Parameters
     ----------
     results : dict
         ``{controller: {reference: SimResult}}`` (as :class:`~flexmpc.sim.compare.Comparison`).
-    path : path of the PNG
     controllers, references : sequence of str
         Those drawn (missing ones are skipped).
+    true_force_of : sequence of str
+        Controllers whose runs also show the true contact force (where known).
+    show_commands : bool
+        Add the command voltages under each reference's row.
+    title : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     refs = [r for r in references if any(r in results.get(c, {}) for c in controllers)]
-    fig, axes = new_figure(max(1, len(refs)), 2, width_in=12, height_in=3.2 * max(1, len(refs)))
+    per_ref = 2 if show_commands else 1
+    nrows = max(1, len(refs)) * per_ref
+    fig, axes = new_figure(nrows, 2, width_in=12, height_in=(3.2 if per_ref == 1 else 2.6) * nrows)
     for i, ref in enumerate(refs):
         for k in range(2):
-            ax = axes[i, k]
+            ax = axes[per_ref * i, k]
             drawn_ref = False
             for name in controllers:
                 res = results.get(name, {}).get(ref)
@@ -47,14 +68,42 @@ def plot_tracking(
                     drawn_ref = True
                 color, ls = _STYLE.get(name, (None, "-"))
                 ax.plot(res.time_s, res.y_N[:, k], color=color, ls=ls, lw=0.7, label=name)
-                if name == "adaptive" and res.true_force_N is not None:
+                if name in true_force_of and res.true_force_N is not None:
                     ax.plot(res.time_s, res.true_force_N[:, k], color=color, ls="--", lw=0.6,
-                            alpha=0.6, label="adaptive, true contact force")
+                            alpha=0.6, label=f"{name}, true contact force")
+                if show_commands:
+                    cax = axes[per_ref * i + 1, k]
+                    cax.step(res.time_s, res.u_V[:, k], where="post", color=color, lw=0.8,
+                             label=name)
+                    cax.set_ylabel("command (V)")
             ax.set_title(f"{ref}: {END_NAMES[k]} flexure")
             ax.set_ylabel("force (N)")
-            if i == len(refs) - 1:
-                ax.set_xlabel("time (s)")
             if i == 0 and k == 0:
                 ax.legend(fontsize=7, loc="best")
-    fig.suptitle("Reference tracking on the twin, adaptive vs standard NN-MPC (cf. Figs. 9-11)")
+    for k in range(2):
+        axes[-1, k].set_xlabel("time (s)")
+    fig.suptitle(title)
+    return fig
+
+
+def plot_tracking(
+    results: dict[str, dict[str, Any]],
+    path: str | Path,
+    *,
+    controllers: Sequence[str] = ("nnmpc", "adaptive"),
+    references: Sequence[str] = ("step", "ramp", "sine"),
+    **options: Any,
+) -> Path:
+    """:func:`draw_tracking` saved as a PNG at ``path`` (atomically); returns ``path``.
+
+    Parameters
+    ----------
+    results : dict
+        ``{controller: {reference: SimResult}}``.
+    path : path of the PNG
+    controllers, references : sequence of str
+    **options
+        ``true_force_of``, ``show_commands``, ``title`` of :func:`draw_tracking`.
+    """
+    fig = draw_tracking(results, controllers=controllers, references=references, **options)
     return save_figure(fig, path)

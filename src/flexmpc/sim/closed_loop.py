@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -70,7 +71,19 @@ class SimResult:
         return [i.status for i in self.info]
 
     def to_frame(self):
-        """The run as a pandas DataFrame (trace columns first, then reference and diagnostics)."""
+        """The run as a pandas DataFrame, one row per period, units in the column names.
+
+        Columns: ``time_s``; ``u_inner_V``, ``u_outer_V`` (commands); ``force_inner_N``,
+        ``force_outer_N`` (measured); ``ref_inner_N``, ``ref_outer_N``; where known
+        ``true_force_inner_N``, ``true_force_outer_N`` (contact force without noise);
+        ``solve_time_us`` (controller step time); ``cost`` (the controller's cost, scaled units,
+        dimensionless) and ``status``.  The first five are the trace columns of the dataset and
+        run-log files (:data:`TRACE_COLUMNS`).
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
         import pandas as pd
 
         data = {
@@ -89,6 +102,42 @@ class SimResult:
         data["cost"] = np.array([i.cost for i in self.info])
         data["status"] = self.status
         return pd.DataFrame(data)
+
+    def to_pandas(self):
+        """The same as :meth:`to_frame` (the name pandas-minded libraries use)."""
+        return self.to_frame()
+
+    def plot(self, path: str | Path | None = None, *, title: str | None = None):
+        """The standard tracking figure of this run: forces against the reference, commands.
+
+        Drawn by :func:`flexmpc.report.tracking.draw_tracking`, the figure of ``flexmpc demo``
+        and ``flexmpc compare``, with the commands under the forces and, dashed, the true
+        contact force where known.
+
+        Parameters
+        ----------
+        path : path ending in ``.png``, optional
+            Write the figure there (atomically) and close it.
+        title : str, optional
+            Default: the controller's name.
+
+        Returns
+        -------
+        Path or matplotlib.figure.Figure
+            ``path`` if given, else the open figure (e.g. to show in a notebook).
+        """
+        from flexmpc.report.figures import save_figure
+        from flexmpc.report.tracking import draw_tracking
+
+        if path is not None and Path(path).suffix.lower() != ".png":
+            raise InputError(f"figure path {str(path)!r} must end in .png")
+        name = self.controller_name or "run"
+        fig = draw_tracking(
+            {name: {"run": self}}, controllers=(name,), references=("run",),
+            true_force_of=(name,), show_commands=True,
+            title=title if title is not None else f"Closed loop on the twin: {name}",
+        )
+        return fig if path is None else save_figure(fig, path)
 
 
 def simulate_closed_loop(
