@@ -36,7 +36,7 @@ def test_onnxruntime_matches_the_model_on_the_test_split(ident, tmp_path):
     assert got.shape == want.shape == (test.n_samples - net.max_lag, 2)
     assert _rel(got, want) <= 1e-6
     # the predictions are forces near the data's, not a trivial map
-    assert np.all(np.abs(got - test.y[net.max_lag:]) < 1.0)
+    assert np.sqrt(np.mean((got - test.y[net.max_lag:]) ** 2)) < 0.2
 
 
 def test_the_graph_is_double_precision_with_documented_names_and_metadata(ident, model_path):
