@@ -93,6 +93,12 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
     **options
         ``u_V`` for ``constant``; ``input_limits_V`` (the plant's) and ``control_period_s`` for
         the others.
+
+    Returns
+    -------
+    Controller
+        Call ``reset(y_past, u_past)`` then ``step(y, r_future)`` each period (as
+        :func:`~flexmpc.sim.simulate_closed_loop` does).
     """
     config = dict(config or {})
     limits = options.get("input_limits_V")

@@ -9,8 +9,6 @@ Examples
 >>> obs, info = env.reset(seed=0)                                              # doctest: +SKIP
 """
 
-from __future__ import annotations
-
 try:
     import gymnasium
 except ImportError as exc:  # pragma: no cover - depends on the environment

@@ -261,6 +261,10 @@ def read_dataset(
     period_s : float, optional
         Expected sample period, s (e.g. the plant's control period).
     min_samples : int
+
+    Returns
+    -------
+    IdentData
     """
     import pandas as pd
 

@@ -127,6 +127,10 @@ def identify_on_data(
         Passed to :meth:`NarxNet.fit`.
     progress : bool
         Show a progress bar over the LM iterations (on stderr).
+
+    Returns
+    -------
+    IdentResult
     """
     config = config or NarxConfig()
     if not isinstance(config, NarxConfig):

@@ -127,6 +127,18 @@ class PlantParams:
     All values are validated at construction; use :func:`dataclasses.replace` for variants and
     :meth:`from_toml` to read a ``[plant]`` table.  Indices 0 and 1 of the pairs are the inner and
     outer end.  See ``docs/twin.md`` for where each value comes from.
+
+    Parameters
+    ----------
+    **fields
+        One keyword per parameter, each with its unit in its name (``web_tension_N``,
+        ``flexure_stiffness_N_per_mm``, ``command_max_V``, ...); the public ones are
+        :data:`PUBLIC_KEYS`.  Omitted ones keep the nominal twin's value.
+
+    Raises
+    ------
+    PlantParamsError
+        For a value of the wrong type or out of its range, naming the parameter.
     """
 
     # --- public keys (twin.md) ---------------------------------------------------------------

@@ -60,7 +60,17 @@ def run_log_parts(path: str | Path) -> list[Path]:
 
 
 def read_run_log(path: str | Path):
-    """All parts of the run log ``path`` as one pandas DataFrame."""
+    """All parts of the run log ``path`` as one pandas DataFrame.
+
+    Parameters
+    ----------
+    path : path of part 0 (``run.parquet``; ``run.1.parquet``, ... follow it)
+
+    Returns
+    -------
+    pandas.DataFrame
+        The columns of :data:`RUN_LOG_COLUMNS`, units in their names, one row per period.
+    """
     import pandas as pd
 
     parts = run_log_parts(path)

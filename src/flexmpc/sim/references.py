@@ -26,7 +26,12 @@ REFERENCE_NAMES = ("step", "ramp", "sine", "constant")
 class Reference:
     """A force reference for the two ends.
 
-    Subclasses implement :meth:`values_N`; ``duration_s`` is the profile's natural length.
+    Subclasses implement :meth:`values_N`.
+
+    Attributes
+    ----------
+    duration_s : float
+        The profile's natural length, s.
     """
 
     duration_s: float = 10.0
@@ -49,7 +54,15 @@ def _pair(value, name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ConstantReference(Reference):
-    """Hold ``level_N`` (scalar or per end) for ``duration_s``."""
+    """Hold ``level_N`` (scalar or per end) for ``duration_s``.
+
+    Parameters
+    ----------
+    level_N : float or (inner, outer)
+        Force, N.
+    duration_s : float
+        Length, s.
+    """
 
     level_N: float | tuple[float, float] = 12.0
     duration_s: float = 20.0
@@ -63,7 +76,12 @@ class ConstantReference(Reference):
 class StepReference(Reference):
     """Piecewise-constant levels, each held ``hold_s`` (the paper's step test, Fig. 9).
 
-    ``levels_N`` has shape (n,) (both ends alike) or (n, 2) (per end).
+    Parameters
+    ----------
+    levels_N : sequence, shape (n,) or (n, 2)
+        Forces, N: both ends alike, or (inner, outer) per level.
+    hold_s : float
+        Time each level is held, s.
     """
 
     levels_N: tuple = (12.0, 14.0, 11.0, 13.0, 12.0)
@@ -82,7 +100,17 @@ class StepReference(Reference):
 
 @dataclass(frozen=True)
 class RampReference(Reference):
-    """Hold ``low_N``, ramp to ``high_N`` over ``ramp_s``, hold, ramp back (Fig. 10)."""
+    """Hold ``low_N``, ramp to ``high_N`` over ``ramp_s``, hold, ramp back (Fig. 10).
+
+    Parameters
+    ----------
+    low_N, high_N : float
+        Forces at both ends, N.
+    hold_s : float
+        Length of each of the three holds, s.
+    ramp_s : float
+        Length of each ramp, s.
+    """
 
     low_N: float = 11.0
     high_N: float = 14.0
@@ -104,7 +132,16 @@ class RampReference(Reference):
 
 @dataclass(frozen=True)
 class SineReference(Reference):
-    """``mean_N + amplitude_N sin(2 pi f t)`` at both ends (Fig. 11)."""
+    """``mean_N + amplitude_N sin(2 pi f t)`` at both ends (Fig. 11).
+
+    Parameters
+    ----------
+    mean_N, amplitude_N : float
+        Forces, N.
+    frequency_Hz : float
+    duration_s : float
+        Length, s.
+    """
 
     mean_N: float = 12.5
     amplitude_N: float = 1.5
@@ -177,7 +214,20 @@ class ProfileReference(Reference):
 
 
 def make_reference(name: str, *, level_N: float = 12.0) -> Reference:
-    """The named reference (``step``, ``ramp``, ``sine``, ``constant``) or a CSV profile path."""
+    """The named reference or a CSV profile.
+
+    Parameters
+    ----------
+    name : str
+        ``step``, ``ramp``, ``sine``, ``constant`` (the defaults of those classes) or a path
+        ending in ``.csv`` (:meth:`ProfileReference.from_csv`).
+    level_N : float
+        Force of ``constant``, N.
+
+    Returns
+    -------
+    Reference
+    """
     if name == "step":
         return StepReference()
     if name == "ramp":
