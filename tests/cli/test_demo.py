@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from flexmpc._io import MARKER
 from flexmpc.cli import main
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -24,4 +25,5 @@ def test_quick_demo_end_to_end(tmp_path):
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 3
     assert "Table IV" in (out / "report.md").read_text()
-    assert not list(out.glob(".*"))  # no temporary files left behind
+    # no temporary files left behind, only the marker of a directory flexmpc made
+    assert [p.name for p in out.glob(".*")] == [MARKER]

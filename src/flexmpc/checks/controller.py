@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexmpc.checks._require import ConformanceError, require
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
 
@@ -34,7 +35,8 @@ def check_controller(controller, *, plant=None, n_steps: int = 40, seed: int = 0
 
     Raises
     ------
-    AssertionError
+    ConformanceError
+        (an ``AssertionError``, raised explicitly: ``python -O`` checks as much)
         Naming the first property that does not hold.
     """
     if plant is None:
@@ -42,9 +44,9 @@ def check_controller(controller, *, plant=None, n_steps: int = 40, seed: int = 0
 
         plant = FlexurePrinterTwin(seed=seed)
     for attr in ("preview_steps", "last_info", "reset", "step"):
-        assert hasattr(controller, attr), f"controller has no attribute {attr!r}"
+        require(hasattr(controller, attr), f"controller has no attribute {attr!r}")
     p = int(controller.preview_steps)
-    assert p >= 1, f"preview_steps must be >= 1, got {controller.preview_steps}"
+    require(p >= 1, f"preview_steps must be >= 1, got {controller.preview_steps}")
     lim = np.asarray(plant.input_limits_V, dtype=float)
     ref = np.full((p, 2), float(level_N))
     y0 = np.asarray(plant.reset(seed=seed), dtype=float)
@@ -53,22 +55,21 @@ def check_controller(controller, *, plant=None, n_steps: int = 40, seed: int = 0
 
     # closed loop, recording the measurements
     controller.reset(hist_y, hist_u)
-    assert isinstance(controller.last_info, ControllerInfo), "last_info must be a ControllerInfo"
+    require(isinstance(controller.last_info, ControllerInfo), "last_info must be a ControllerInfo")
     ys, us = [], []
     y = y0
     for k in range(n_steps):
         u = np.asarray(controller.step(y, ref), dtype=float)
-        assert u.shape == (2,), f"step {k}: command must have shape (2,), got {u.shape}"
-        assert np.all(np.isfinite(u)), f"step {k}: non-finite command {u}"
-        assert np.all(u >= lim[:, 0] - 1e-9) and np.all(u <= lim[:, 1] + 1e-9), (
-            f"step {k}: command {u} outside the plant's limits {lim.tolist()}"
-        )
+        require(u.shape == (2,), f"step {k}: command must have shape (2,), got {u.shape}")
+        require(np.all(np.isfinite(u)), f"step {k}: non-finite command {u}")
+        require(np.all(u >= lim[:, 0] - 1e-9) and np.all(u <= lim[:, 1] + 1e-9),
+                f"step {k}: command {u} outside the plant's limits {lim.tolist()}")
         info = controller.last_info
-        assert isinstance(info, ControllerInfo), f"step {k}: last_info must be a ControllerInfo"
-        assert info.solve_time_s >= 0.0, f"step {k}: negative solve_time_s"
-        assert isinstance(info.status, str) and info.status, f"step {k}: status must be a string"
-        assert np.shape(info.prediction_N) == (2,), f"step {k}: prediction_N must be shape (2,)"
-        assert np.shape(info.output_bias) == (2,), f"step {k}: output_bias must be shape (2,)"
+        require(isinstance(info, ControllerInfo), f"step {k}: last_info must be a ControllerInfo")
+        require(info.solve_time_s >= 0.0, f"step {k}: negative solve_time_s")
+        require(isinstance(info.status, str) and info.status, f"step {k}: status must be a string")
+        require(np.shape(info.prediction_N) == (2,), f"step {k}: prediction_N must be shape (2,)")
+        require(np.shape(info.output_bias) == (2,), f"step {k}: output_bias must be shape (2,)")
         ys.append(y)
         us.append(u)
         y = np.asarray(plant.step(u), dtype=float)
@@ -76,7 +77,7 @@ def check_controller(controller, *, plant=None, n_steps: int = 40, seed: int = 0
     # replay: same measurements after reset give the same commands
     controller.reset(hist_y, hist_u)
     replay = np.array([controller.step(yk, ref) for yk in ys])
-    assert np.array_equal(replay, np.array(us)), "reset did not restore the controller's state"
+    require(np.array_equal(replay, np.array(us)), "reset did not restore the controller's state")
 
     # bad inputs are refused and change nothing
     bad_measurements = (
@@ -94,13 +95,13 @@ def check_controller(controller, *, plant=None, n_steps: int = 40, seed: int = 0
         except InputError:
             pass
         else:
-            raise AssertionError(f"step({bad!r}, ...) must raise InputError")
+            raise ConformanceError(f"step({bad!r}, ...) must raise InputError")
     for bad in bad_references:
         try:
             controller.step(ys[half], bad)
         except InputError:
             pass
         else:
-            raise AssertionError(f"a reference preview of shape {bad.shape} must raise InputError")
+            raise ConformanceError(f"a reference preview of shape {bad.shape} must raise InputError")
     rest = np.array([controller.step(yk, ref) for yk in ys[half:]])
-    assert np.array_equal(rest, np.array(us[half:])), "a refused input changed the state"
+    require(np.array_equal(rest, np.array(us[half:])), "a refused input changed the state")

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc.checks._require import ConformanceError, require
+
 __all__ = ["check_model"]
 
 
@@ -46,27 +48,28 @@ def check_model(model: Any, *, n_samples: int = 60, seed: int = 0, check_io: boo
 
     Raises
     ------
-    AssertionError
+    ConformanceError
+        (an ``AssertionError``, raised explicitly: ``python -O`` checks as much)
         Naming the first property that does not hold.
     """
     for attr in ("w1_", "b1_", "w2_", "b2_", "scaler_", "n_y", "n_u", "max_lag"):
-        assert hasattr(model, attr), f"model has no attribute {attr!r} (is it fitted?)"
+        require(hasattr(model, attr), f"model has no attribute {attr!r} (is it fitted?)")
     n_y, n_u = int(model.n_y), int(model.n_u)
     n_in = 2 * n_y + 2 * n_u
-    assert model.max_lag == max(n_y, n_u), "max_lag must be max(n_y, n_u)"
+    require(model.max_lag == max(n_y, n_u), "max_lag must be max(n_y, n_u)")
     w1, b1, w2, b2 = (np.asarray(getattr(model, a)) for a in ("w1_", "b1_", "w2_", "b2_"))
     hidden = w1.shape[0]
-    assert w1.shape == (hidden, n_in), f"w1_ must have shape (hidden, {n_in}), got {w1.shape}"
-    assert b1.shape == (hidden,), f"b1_ must have shape ({hidden},), got {b1.shape}"
-    assert w2.shape == (2, hidden), f"w2_ must have shape (2, {hidden}), got {w2.shape}"
-    assert b2.shape == (2,), f"b2_ must have shape (2,), got {b2.shape}"
+    require(w1.shape == (hidden, n_in), f"w1_ must have shape (hidden, {n_in}), got {w1.shape}")
+    require(b1.shape == (hidden,), f"b1_ must have shape ({hidden},), got {b1.shape}")
+    require(w2.shape == (2, hidden), f"w2_ must have shape (2, {hidden}), got {w2.shape}")
+    require(b2.shape == (2,), f"b2_ must have shape (2,), got {b2.shape}")
     for a, name in ((w1, "w1_"), (b1, "b1_"), (w2, "w2_"), (b2, "b2_")):
-        assert np.all(np.isfinite(a)), f"{name} holds non-finite values"
+        require(np.all(np.isfinite(a)), f"{name} holds non-finite values")
     sc = model.scaler_
     for name in ("u_min_", "u_max_", "y_min_", "y_max_"):
         arr = np.asarray(getattr(sc, name))
-        assert arr.shape == (2,), f"scaler_.{name} must have shape (2,), got {arr.shape}"
-    assert np.all(sc.u_max_ > sc.u_min_) and np.all(sc.y_max_ > sc.y_min_), "ranges need max > min"
+        require(arr.shape == (2,), f"scaler_.{name} must have shape (2,), got {arr.shape}")
+    require(np.all(sc.u_max_ > sc.u_min_) and np.all(sc.y_max_ > sc.y_min_), "ranges need max > min")
     np.testing.assert_allclose(
         model.scale_u(np.stack([sc.u_min_, sc.u_max_])), [[-1, -1], [1, 1]], atol=1e-12,
         err_msg="scale_u must map [u_min_, u_max_] onto [-1, 1]",
@@ -83,9 +86,9 @@ def check_model(model: Any, *, n_samples: int = 60, seed: int = 0, check_io: boo
     u, y = _record(model, n_samples, rng)
     lag = model.max_lag
     pred = np.asarray(model.predict(u, y))
-    assert pred.shape == (n_samples - lag, 2), f"predict shape {pred.shape}"
-    assert np.all(np.isfinite(pred)), "predict returned non-finite values"
-    assert np.array_equal(pred, model.predict(u, y)), "predict must be deterministic"
+    require(pred.shape == (n_samples - lag, 2), f"predict shape {pred.shape}")
+    require(np.all(np.isfinite(pred)), "predict returned non-finite values")
+    require(np.array_equal(pred, model.predict(u, y)), "predict must be deterministic")
     k = lag + 3
     x = np.concatenate(
         [model.scale_y(y[k - j]) for j in range(1, n_y + 1)]
@@ -96,13 +99,13 @@ def check_model(model: Any, *, n_samples: int = 60, seed: int = 0, check_io: boo
                                err_msg="predict must be eq. (2) on [y(k-1).., u(k-1)..]")
 
     sim = np.asarray(model.simulate(u, y[:lag]))
-    assert sim.shape == u.shape, f"simulate shape {sim.shape}, expected {u.shape}"
+    require(sim.shape == u.shape, f"simulate shape {sim.shape}, expected {u.shape}")
     np.testing.assert_array_equal(sim[:lag], y[:lag], err_msg="simulate must start with y0")
     np.testing.assert_allclose(model.predict(u, sim), sim[lag:], rtol=1e-9, atol=1e-9,
                                err_msg="simulate must feed back its own one-step predictions")
 
     jac = np.asarray(model.jacobian_inputs(x))
-    assert jac.shape == (2, n_in), f"jacobian_inputs shape {jac.shape}, expected (2, {n_in})"
+    require(jac.shape == (2, n_in), f"jacobian_inputs shape {jac.shape}, expected (2, {n_in})")
     eps = 1e-6
 
     def out(xs: np.ndarray) -> np.ndarray:
@@ -117,7 +120,7 @@ def check_model(model: Any, *, n_samples: int = 60, seed: int = 0, check_io: boo
     if hasattr(model, "jacobian_weights"):
         jw = np.asarray(model.jacobian_weights(x))
         n_w = hidden * (n_in + 1) + 2 * (hidden + 1)
-        assert jw.shape == (2, n_w), f"jacobian_weights shape {jw.shape}, expected (2, {n_w})"
+        require(jw.shape == (2, n_w), f"jacobian_weights shape {jw.shape}, expected (2, {n_w})")
         theta = np.concatenate([w1.ravel(), b1, w2.ravel(), b2])
         for p in rng.choice(n_w, size=min(12, n_w), replace=False):
             tp, tm = theta.copy(), theta.copy()
@@ -140,11 +143,11 @@ def check_model(model: Any, *, n_samples: int = 60, seed: int = 0, check_io: boo
     except ValueError:
         pass
     else:
-        raise AssertionError("predict must refuse a NaN command with ValueError")
+        raise ConformanceError("predict must refuse a NaN command with ValueError")
 
     if check_io and hasattr(model, "save") and hasattr(type(model), "load"):
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "model.npz"
             model.save(path)
             back = type(model).load(path)
-        assert np.array_equal(back.predict(u, y), pred), "save/load must round-trip exactly"
+        require(np.array_equal(back.predict(u, y), pred), "save/load must round-trip exactly")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexmpc.checks._require import ConformanceError, require
+
 __all__ = ["check_plant"]
 
 
@@ -24,16 +26,17 @@ def check_plant(plant, *, n_steps: int = 50, seed: int = 123) -> None:
 
     Raises
     ------
-    AssertionError
+    ConformanceError
+        (an ``AssertionError``, raised explicitly: ``python -O`` checks as much)
         Naming the first property that does not hold.
     """
     for attr in ("control_period_s", "input_names", "output_names", "input_limits_V"):
-        assert hasattr(plant, attr), f"plant has no attribute {attr!r}"
-    assert float(plant.control_period_s) > 0, "control_period_s must be positive"
-    assert len(plant.input_names) == 2 and len(plant.output_names) == 2, "two inputs, two outputs"
+        require(hasattr(plant, attr), f"plant has no attribute {attr!r}")
+    require(float(plant.control_period_s) > 0, "control_period_s must be positive")
+    require(len(plant.input_names) == 2 and len(plant.output_names) == 2, "two inputs, two outputs")
     lim = np.asarray(plant.input_limits_V, dtype=float)
-    assert lim.shape == (2, 2), f"input_limits_V must have shape (2, 2), got {lim.shape}"
-    assert np.all(lim[:, 0] < lim[:, 1]), "input_limits_V rows must be [min, max] with min < max"
+    require(lim.shape == (2, 2), f"input_limits_V must have shape (2, 2), got {lim.shape}")
+    require(np.all(lim[:, 0] < lim[:, 1]), "input_limits_V rows must be [min, max] with min < max")
 
     rng = np.random.default_rng(seed)
     lo = np.maximum(lim[:, 0], np.mean(lim, axis=1) - 0.5)
@@ -42,19 +45,19 @@ def check_plant(plant, *, n_steps: int = 50, seed: int = 123) -> None:
 
     def trial() -> np.ndarray:
         y0 = np.asarray(plant.reset(seed=seed), dtype=float)
-        assert y0.shape == (2,), f"reset must return shape (2,), got {y0.shape}"
-        assert np.all(np.isfinite(y0)), "reset returned a non-finite reading"
+        require(y0.shape == (2,), f"reset must return shape (2,), got {y0.shape}")
+        require(np.all(np.isfinite(y0)), "reset returned a non-finite reading")
         ys = [y0]
         for u in commands:
             y = np.asarray(plant.step(u), dtype=float)
-            assert y.shape == (2,), f"step must return shape (2,), got {y.shape}"
-            assert np.all(np.isfinite(y)), f"step({u}) returned a non-finite reading {y}"
+            require(y.shape == (2,), f"step must return shape (2,), got {y.shape}")
+            require(np.all(np.isfinite(y)), f"step({u}) returned a non-finite reading {y}")
             ys.append(y)
         return np.array(ys)
 
     first = trial()
     second = trial()
-    assert np.array_equal(first, second), "same seed and commands must give identical readings"
+    require(np.array_equal(first, second), "same seed and commands must give identical readings")
 
     # bad commands are refused and leave the state unchanged
     bad_commands = (
@@ -75,6 +78,6 @@ def check_plant(plant, *, n_steps: int = 50, seed: int = 123) -> None:
         except ValueError:
             pass
         else:
-            raise AssertionError(f"step({bad!r}) must raise ValueError")
+            raise ConformanceError(f"step({bad!r}) must raise ValueError")
     rest = np.array([plant.step(u) for u in commands[half:]])
-    assert np.array_equal(rest, first[half + 1 :]), "a refused command changed the plant's state"
+    require(np.array_equal(rest, first[half + 1 :]), "a refused command changed the plant's state")

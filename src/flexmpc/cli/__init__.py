@@ -43,10 +43,17 @@ for _name in COMMAND_MODULES:
     importlib.import_module(f"flexmpc.cli.{_name}").register(app)
 
 
-def fail_input(message: str) -> None:
-    """Print ``message`` as a usage error and exit with status 2."""
-    typer.echo(f"flexmpc: error: {message}", err=True)
-    raise SystemExit(2)
+def cli_message(exc: InputError) -> str:
+    """The message of ``exc`` with its library parameter (its first mention) named as the option."""
+    import re
+
+    from flexmpc.cli._options import FLAGS
+
+    msg = str(exc)
+    flag = FLAGS.get(getattr(exc, "param", None) or "")
+    if flag:
+        msg = re.sub(rf"(?<![\w-]){re.escape(exc.param)}(?![\w-])", flag, msg, count=1)
+    return msg
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         app(args=argv, standalone_mode=False)
     except InputError as exc:
-        typer.echo(f"flexmpc: error: {exc}", err=True)
+        typer.echo(f"flexmpc: error: {cli_message(exc)}", err=True)
         return 2
     except SystemExit as exc:
         return int(exc.code or 0)

@@ -1,19 +1,76 @@
-"""Helpers shared by the command modules: loading a plant, writing results."""
+"""The loaders of the command modules, in one place: input files, the twin, models, references.
+
+Each input file is checked before it is parsed (it exists, is a regular file, is not larger than
+its kind allows); each output path before any work (suffix, a writable directory, not the same
+file as an input).  Every refusal is an :class:`~flexmpc.errors.InputError` naming the option.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+
+from flexmpc._io import check_distinct, check_writable
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
 
-__all__ = ["load_plant_params", "make_twin", "check_output_path"]
+__all__ = [
+    "check_input_file",
+    "check_output_path",
+    "check_outputs",
+    "load_controller_config",
+    "load_model",
+    "load_plant_params",
+    "load_reference",
+    "make_twin",
+    "reachable_force_N",
+]
+
+#: Largest TOML file read (plant parameters, controller settings), bytes.
+MAX_TOML_BYTES = 1 << 20
+#: Largest model file read, bytes (a paper-sized model is a few kB).
+MAX_MODEL_BYTES = 64 << 20
+#: Largest reference profile read, bytes.
+MAX_PROFILE_BYTES = 256 << 20
+
+
+def check_input_file(path: Path, option: str, max_bytes: int) -> Path:
+    """Refuse a missing, non-regular, oversized or unreadable input file."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{option} {str(p)!r} does not exist")
+    if not p.is_file():
+        raise InputError(f"{option} {str(p)!r} is not a regular file")
+    size = p.stat().st_size
+    if size > max_bytes:
+        raise InputError(f"{option} {str(p)!r} is {size} bytes; at most {max_bytes} are read")
+    try:
+        with open(p, "rb") as fh:
+            fh.read(1)
+    except OSError as exc:
+        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    return p
+
+
+def _read_toml(path: Path, option: str) -> dict:
+    import tomllib
+
+    raw = check_input_file(path, option, MAX_TOML_BYTES).read_bytes()
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{option} {str(path)!r} is not UTF-8 text (a TOML file is)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{option} {str(path)!r} is not valid TOML: {exc}") from None
 
 
 def load_plant_params(path: Path | None) -> PlantParams:
     """The plant parameters of ``--plant P.toml`` (defaults if ``None``)."""
     if path is None:
         return PlantParams()
+    check_input_file(path, "--plant", MAX_TOML_BYTES)
     try:
         return PlantParams.from_toml(path)
     except PlantParamsError as exc:
@@ -22,14 +79,87 @@ def load_plant_params(path: Path | None) -> PlantParams:
 
 def make_twin(path: Path | None, seed: int = 0) -> FlexurePrinterTwin:
     """A twin with the parameters of ``--plant``."""
-    return FlexurePrinterTwin(load_plant_params(path), seed=seed)
+    params = load_plant_params(path)
+    try:
+        return FlexurePrinterTwin(params, seed=seed)
+    except (ValueError, RuntimeError) as exc:  # e.g. a static equilibrium that does not exist
+        raise InputError(f"--plant {str(path)!r}: the twin cannot be built: {exc}") from None
+
+
+def reachable_force_N(twin: FlexurePrinterTwin) -> np.ndarray:
+    """The contact force at each end under the largest command, at rest, N, shape (2,).
+
+    The twin is reset afterwards (the run that follows resets it again with its own seed).
+    """
+    try:
+        twin.reset(seed=0, u0_V=np.asarray(twin.input_limits_V, dtype=float)[:, 1])
+        force = np.asarray(twin.true_contact_force_N, dtype=float)
+    except (ValueError, RuntimeError) as exc:
+        raise InputError(f"--plant: no rest state at the largest command ({exc})") from None
+    finally:
+        try:
+            twin.reset(seed=0)
+        except (ValueError, RuntimeError):
+            pass
+    return np.maximum(force, 0.0)
+
+
+def load_controller_config(path: Path | None) -> dict:
+    """The ``[controller]`` table of ``--config C.toml`` (empty if ``None``)."""
+    if path is None:
+        return {}
+    data = _read_toml(path, "--config")
+    unknown = sorted(set(data) - {"controller"})
+    if unknown:
+        raise InputError(f"--config {str(path)!r}: unknown table(s) {', '.join(unknown)}; "
+                         "only [controller] is read")
+    table = data.get("controller", {})
+    if not isinstance(table, dict):
+        raise InputError(f"--config {str(path)!r}: [controller] must be a table")
+    return table
+
+
+def load_model(path: Path | None, option: str = "--model") -> Any:
+    """The model of ``--model M.npz`` (``None`` if not given), checked and never unpickled."""
+    if path is None:
+        return None
+    from flexmpc.runtime.model_io import load_model as _load
+
+    check_input_file(path, option, MAX_MODEL_BYTES)
+    return _load(path, option)
+
+
+def load_reference(name: str, level_N: float, max_force_N) -> Any:
+    """The reference of ``--reference`` (a name or a CSV profile), its forces within reach."""
+    from flexmpc.sim import make_reference
+
+    if name.lower().endswith(".csv"):
+        check_input_file(Path(name), "--reference", MAX_PROFILE_BYTES)
+    return make_reference(name, level_N=level_N, max_force_N=max_force_N)
 
 
 def check_output_path(path: Path | None, option: str, suffixes: tuple[str, ...]) -> None:
-    """Refuse an output path with the wrong suffix or in a missing directory, before any work."""
+    """Refuse an output path with the wrong suffix or in a directory that cannot be written."""
     if path is None:
         return
     if path.suffix.lower() not in suffixes:
         raise InputError(f"{option} {str(path)!r} must end in {' or '.join(suffixes)}")
     if path.is_dir():
         raise InputError(f"{option} {str(path)!r} is a directory, not a file")
+    check_writable(path, option)
+
+
+def check_outputs(inputs: dict[str, Any], outputs: dict[str, tuple[Path | None, tuple[str, ...]]]
+                  ) -> None:
+    """Check each output (suffix, writable) and that none of them names an input or another.
+
+    Parameters
+    ----------
+    inputs : dict
+        Option -> path of the inputs (``None`` skipped).
+    outputs : dict
+        Option -> (path or ``None``, allowed suffixes).
+    """
+    for option, (path, suffixes) in outputs.items():
+        check_output_path(path, option, suffixes)
+    check_distinct(inputs, {k: v[0] for k, v in outputs.items()})

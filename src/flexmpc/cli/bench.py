@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SEED_MAX
+
 HELP = """Time one control step of the default adaptive NN-MPC (numba, M = 2, P = 7,
 Gauss-Newton) against its numpy reference, the Gauss-Newton kernel, the paper's gradient
 descent (N = 100), CasADi + IPOPT on the identical cost and the exported C step, all on the
@@ -36,16 +38,17 @@ def register(app: typer.Typer) -> None:
         model: Annotated[
             Path | None, typer.Option(help="identified model, .npz (default: fit one)")
         ] = None,
-        seed: Annotated[int, typer.Option(help="seed of the twin (and of the fit)")] = 0,
+        seed: Annotated[
+            int, typer.Option(help="seed of the twin (and of the fit)", min=0, max=SEED_MAX)
+        ] = 0,
     ) -> None:
         import dataclasses
 
         from flexmpc._io import write_json
         from flexmpc.bench import BenchConfig, format_table, format_table6, run_bench
-        from flexmpc.cli._common import check_output_path
-        from flexmpc.cli.simulate import load_model
+        from flexmpc.cli._common import check_outputs, load_model
 
-        check_output_path(json_out, "--json", (".json",))
+        check_outputs({"--model": model}, {"--json": (json_out, (".json",))})
         net = load_model(model)
         cfg = dataclasses.replace(BenchConfig.quick() if quick else BenchConfig(), seed=seed)
         result = run_bench(net, cfg, progress=lambda msg: typer.echo(f"... {msg}", err=True))

@@ -9,7 +9,7 @@ import typer
 
 HELP = """A self-signed certificate and key for the OPC UA link.
 
-Writes NAME_cert.der and NAME_key.pem (mode 0600) for Basic256Sha256; the application URI is urn:flexmpc:NAME.
+Writes NAME_cert.der and NAME_key.pem for Basic256Sha256; the application URI is urn:flexmpc:NAME. The key is written with mode 0600 into a directory of mode 0700 (created if missing; an existing one writable by others is refused), never through a planted file or link.
 
 Examples:
 
@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
             list[str] | None,
             typer.Option(help="host name or IP address to name (repeatable)"),
         ] = None,
-        days: Annotated[int, typer.Option(help="validity, days")] = 365,
+        days: Annotated[int, typer.Option(help="validity, days", min=1, max=3650)] = 365,
         force: Annotated[bool, typer.Option(help="replace existing files")] = False,
     ) -> None:
         from flexmpc.runtime.security import make_self_signed

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import PlantOpt, SeedOpt, settle_opt
 from flexmpc.errors import InputError
 
 HELP = """Run every controller on the step, ramp and sine references on the twin and write
@@ -27,28 +28,23 @@ def register(app: typer.Typer) -> None:
     def compare(
         model: Annotated[Path, typer.Option(help="identified model, .npz")],
         json_out: Annotated[Path, typer.Option("--json", help="Table IV JSON to write")],
-        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
+        plant: PlantOpt = None,
         controllers: Annotated[
             str | None, typer.Option(help="comma-separated names (default: all of Table IV)")
         ] = None,
-        seed: Annotated[int, typer.Option(help="seed of every twin")] = 0,
-        settle_s: Annotated[
-            float, typer.Option("--settle-s", help="unrecorded settling before each run, s")
-        ] = 1.0,
+        seed: SeedOpt = 0,
+        settle_s: settle_opt("unrecorded settling before each run, s") = 1.0,
         figure: Annotated[
             Path | None, typer.Option(help="PNG like Figs. 9-11 (adaptive vs standard)")
         ] = None,
     ) -> None:
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, load_plant_params
-        from flexmpc.cli.simulate import load_model
+        from flexmpc.cli._common import check_outputs, load_model, load_plant_params
         from flexmpc.control.registry import CONTROLLER_NAMES, TABLE4_CONTROLLERS
         from flexmpc.sim.compare import compare_controllers, format_table4
 
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(figure, "--figure", (".png",))
-        if not settle_s >= 0:
-            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
+        check_outputs({"--model": model, "--plant": plant},
+                      {"--json": (json_out, (".json",)), "--figure": (figure, (".png",))})
         names = TABLE4_CONTROLLERS
         if controllers is not None:
             names = tuple(n.strip() for n in controllers.split(",") if n.strip())
@@ -60,6 +56,8 @@ def register(app: typer.Typer) -> None:
                 )
         params = load_plant_params(plant)
         net = load_model(model)
+        if net is None:
+            raise InputError("--model is required")
 
         def on_run(name: str, ref: str, summ: dict) -> None:
             typer.echo(f"  {name:18s} {ref:5s} RMSE {summ['rmse_mean_N']:.4f} N", err=True)

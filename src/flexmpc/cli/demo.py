@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SEED_MAX
+
 HELP = """The main job end to end on the embedded twin; writes its figures and summary to --out.
 
 Examples:
@@ -22,8 +24,15 @@ def register(app: typer.Typer) -> None:
     def demo(
         out: Annotated[Path, typer.Option(help="output directory")] = Path("demo_out"),
         quick: Annotated[bool, typer.Option(help="shorter runs")] = False,
-        seed: Annotated[int, typer.Option(help="seed of the twin and the excitation")] = 0,
+        seed: Annotated[
+            int, typer.Option(help="seed of the twin and the excitation", min=0, max=SEED_MAX)
+        ] = 0,
+        force: Annotated[
+            bool, typer.Option(help="write into an existing directory flexmpc did not make")
+        ] = False,
     ) -> None:
+        from flexmpc._io import prepare_output_dir
         from flexmpc.demo import run_demo
 
+        prepare_output_dir(out, "--out", force=force)
         run_demo(out, quick=quick, seed=seed, echo=typer.echo)

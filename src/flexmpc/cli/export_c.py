@@ -20,6 +20,9 @@ Examples:
   flexmpc export-c --model m.npz --out c_step/
 
   flexmpc export-c --model m.npz --out c_step/ --controller adaptive-gd
+
+--out is created if missing; an existing directory that flexmpc did not make and that holds
+files (e.g. a README.md of yours) is refused unless --force.
 """
 
 
@@ -41,15 +44,25 @@ def register(app: typer.Typer) -> None:
         plant: Annotated[
             Path | None, typer.Option(help="plant parameters, TOML [plant] (command limits)")
         ] = None,
+        force: Annotated[
+            bool, typer.Option(help="write into an existing directory flexmpc did not make")
+        ] = False,
     ) -> None:
-        from flexmpc.cli._common import load_plant_params
-        from flexmpc.cli.simulate import load_controller_config, load_model
+        from flexmpc._io import check_distinct, prepare_output_dir
+        from flexmpc.cli._common import load_controller_config, load_model, load_plant_params
         from flexmpc.codegen import write_c
         from flexmpc.control.registry import make_controller
         from flexmpc.errors import InputError
 
         if out.exists() and not out.is_dir():
             raise InputError(f"--out {str(out)!r} exists and is not a directory")
+        from flexmpc.codegen.c_step import CSource
+
+        check_distinct(
+            {"--model": model, "--config": config, "--plant": plant},
+            {f"--out ({n})": out / n
+             for n in (CSource.HEADER_NAME, CSource.SOURCE_NAME, CSource.README_NAME)},
+        )
         if controller not in EXPORTABLE:
             raise InputError(
                 f"--controller {controller!r}: the C export covers {', '.join(EXPORTABLE)}"
@@ -59,6 +72,7 @@ def register(app: typer.Typer) -> None:
         limits = tuple(zip(params.command_min_V, params.command_max_V, strict=True))
         ctrl = make_controller(controller, model=load_model(model), config=settings,
                                input_limits_V=limits)
+        prepare_output_dir(out, "--out", force=force)
         paths = write_c(ctrl, out, model_name=model.name)
         for p in paths:
             typer.echo(f"-> {p}")

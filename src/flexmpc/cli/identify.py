@@ -7,7 +7,13 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SEED_MAX, PlantOpt, finite
 from flexmpc.errors import InputError
+
+#: Fewest and most pulse-train samples (and dataset rows): 2 s to 10,000 s at 10 ms.
+MIN_SAMPLES, MAX_SAMPLES = 200, 1_000_000
+#: Largest dataset file read, bytes.
+MAX_DATA_BYTES = 1 << 30
 
 HELP = """Identify the NARX network (paper Section III-B): pulse-train excitation on the twin (or
 a user's CSV/Parquet log), 80/20 chronological split, Levenberg-Marquardt fit, test RMSE.
@@ -26,9 +32,14 @@ def register(app: typer.Typer) -> None:
     @app.command("identify", help=HELP)
     def identify(
         out: Annotated[Path, typer.Option(help="model file to write, .npz")],
-        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
-        samples: Annotated[int, typer.Option(help="pulse-train samples (paper: 50000)")] = 50_000,
-        seed: Annotated[int, typer.Option(help="seed of excitation, twin and weights")] = 0,
+        plant: PlantOpt = None,
+        samples: Annotated[
+            int, typer.Option(help=f"pulse-train samples (paper: 50000; {MIN_SAMPLES} to {MAX_SAMPLES})",
+                              min=MIN_SAMPLES, max=MAX_SAMPLES)
+        ] = 50_000,
+        seed: Annotated[
+            int, typer.Option(help="seed of excitation, twin and weights", min=0, max=SEED_MAX)
+        ] = 0,
         data: Annotated[
             Path | None, typer.Option(help="fit to this log (.parquet or .csv) instead")
         ] = None,
@@ -40,12 +51,18 @@ def register(app: typer.Typer) -> None:
             str, typer.Option(help="one_step (paper) or multi_step (horizon error)")
         ] = "one_step",
         horizon_steps: Annotated[
-            int, typer.Option(help="horizon of multi_step training and the multi-step RMSE")
+            int, typer.Option(help="horizon of multi_step training and the multi-step RMSE",
+                              min=1, max=100)
         ] = 7,
-        hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)")] = 7,
-        restarts: Annotated[int, typer.Option(help="seeded LM restarts")] = 3,
-        max_iter: Annotated[int, typer.Option(help="LM iterations per restart")] = 150,
-        test_fraction: Annotated[float, typer.Option(help="final fraction for testing")] = 0.2,
+        hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)", min=1, max=64)] = 7,
+        restarts: Annotated[int, typer.Option(help="seeded LM restarts", min=1, max=20)] = 3,
+        max_iter: Annotated[
+            int, typer.Option(help="LM iterations per restart", min=0, max=5000)
+        ] = 150,
+        test_fraction: Annotated[
+            float, typer.Option(help="final fraction for testing",
+                                callback=finite("--test-fraction", 0.0, 0.9, lo_open=True))
+        ] = 0.2,
         figure: Annotated[
             Path | None, typer.Option(help="PNG like the paper's Fig. 7")
         ] = None,
@@ -54,28 +71,33 @@ def register(app: typer.Typer) -> None:
         ] = None,
         inner_range_v: Annotated[
             tuple[float, float],
-            typer.Option("--inner-range-V", help="pulse amplitudes of the inner VCA, LOW HIGH, V"),
+            typer.Option("--inner-range-V", help="pulse amplitudes of the inner VCA, LOW HIGH, V",
+                         callback=finite("--inner-range-V", -10.0, 10.0)),
         ] = (4.0, 5.5),
         outer_range_v: Annotated[
             tuple[float, float],
-            typer.Option("--outer-range-V", help="pulse amplitudes of the outer VCA, LOW HIGH, V"),
+            typer.Option("--outer-range-V", help="pulse amplitudes of the outer VCA, LOW HIGH, V",
+                         callback=finite("--outer-range-V", -10.0, 10.0)),
         ] = (0.5, 1.5),
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
     ) -> None:
         import dataclasses
 
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, load_plant_params
+        from flexmpc.cli._common import check_input_file, check_outputs, load_plant_params
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
         from flexmpc.ident.identify import excitation_data
         from flexmpc.plant import FlexurePrinterTwin
 
-        check_output_path(out, "--out", (".npz",))
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(figure, "--figure", (".png",))
-        check_output_path(save_data, "--save-data", (".parquet", ".csv"))
+        check_outputs(
+            {"--data": data, "--plant": plant},
+            {"--out": (out, (".npz",)), "--json": (json_out, (".json",)),
+             "--figure": (figure, (".png",)), "--save-data": (save_data, (".parquet", ".csv"))},
+        )
         if data is not None and plant is not None:
             raise InputError("give --data or --plant, not both")
+        if data is not None:
+            check_input_file(data, "--data", MAX_DATA_BYTES)
         try:
             config = NarxConfig(hidden=hidden, restarts=restarts, max_iter=max_iter, seed=seed,
                                 training=training, horizon_steps=horizon_steps)
@@ -84,10 +106,8 @@ def register(app: typer.Typer) -> None:
             name = msg.split(" ", 1)[0]
             raise InputError(f"--{name.replace('_', '-')}{msg[len(name):]}") from None
         if data is not None:
-            record = read_dataset(data)
+            record = read_dataset(data, max_samples=MAX_SAMPLES)
         else:
-            if samples < 200:
-                raise InputError(f"--samples must be at least 200, got {samples}")
             twin = FlexurePrinterTwin(load_plant_params(plant), seed=seed)
             ranges = (inner_range_v, outer_range_v)
             for opt, (lo, hi), k in (("--inner-range-V", inner_range_v, 0),

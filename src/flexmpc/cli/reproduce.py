@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SEED_MAX
 from flexmpc.errors import InputError
 
 HELP = (
@@ -46,13 +47,17 @@ def register(app: typer.Typer) -> None:
         scheduler: Annotated[
             str | None, typer.Option(help="address of an existing dask scheduler")
         ] = None,
-        seed: Annotated[int, typer.Option(help="base seed of every task")] = 0,
+        seed: Annotated[int, typer.Option(help="base seed of every task", min=0, max=SEED_MAX)] = 0,
         from_results: Annotated[
             Path | None,
             typer.Option(help="only write the report from an existing results.json"),
         ] = None,
+        force: Annotated[
+            bool, typer.Option(help="write into an existing directory flexmpc did not make")
+        ] = False,
     ) -> None:
-        from flexmpc._io import write_json
+        from flexmpc._io import prepare_output_dir, write_json
+        from flexmpc.cli._common import check_input_file
         from flexmpc.report.writer import load_results, write_report
 
         if out.exists() and not out.is_dir():
@@ -62,15 +67,17 @@ def register(app: typer.Typer) -> None:
         if seed < 0:
             raise InputError(f"--seed must be non-negative, got {seed}")
         if from_results is not None:
+            check_input_file(from_results, "--from-results", 1 << 30)
             results = load_results(from_results)
+            prepare_output_dir(out, "--out", force=force)
             paths = write_report(results, out)
             typer.echo(f"report: {paths['report.html']} ({len(paths) - 2} figures)")
             return
         from flexmpc.experiments.config import full_config, quick_config
 
         config = (quick_config if quick else full_config)(seed=seed)
+        prepare_output_dir(out, "--out", force=force)
         results = _run_with_progress(config, workers, scheduler)
-        out.mkdir(parents=True, exist_ok=True)
         write_json(out / "results.json", results)
         paths = write_report(results, out)
         meta = results["meta"]

@@ -7,6 +7,19 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import (
+    MAX_RUN_S,
+    ControllerOpt,
+    LevelOpt,
+    ModelOpt,
+    ReferenceOpt,
+    RetractOpt,
+    SeedOpt,
+    UOpt,
+    duration_opt,
+    finite,
+    settle_opt,
+)
 from flexmpc.errors import InputError
 
 HELP = """The supervised real-time loop against an OPC UA machine (or the twin).
@@ -27,87 +40,92 @@ def register(app: typer.Typer) -> None:
     @app.command("run", help=HELP)
     def run(
         machine: Annotated[str, typer.Option(help="opc.tcp://HOST:PORT or twin")],
-        controller: Annotated[str, typer.Option(help="controller name, e.g. adaptive")] = "constant",
-        model: Annotated[Path | None, typer.Option(help="identified model, .npz")] = None,
-        u_v: Annotated[
-            tuple[float, float] | None,
-            typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)"),
-        ] = None,
+        controller: ControllerOpt = "constant",
+        model: ModelOpt = None,
+        u_v: UOpt = None,
         fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
-        reference: Annotated[
-            str, typer.Option(help="step, ramp, sine, constant or a CSV profile")
-        ] = "constant",
-        level_n: Annotated[
-            float, typer.Option("--level-N", help="force of --reference constant, N")
-        ] = 12.0,
-        duration_s: Annotated[
-            float | None, typer.Option("--duration-s", help="run time, s (default: until Ctrl-C)")
-        ] = None,
-        retract_v: Annotated[
-            tuple[float, float], typer.Option("--retract-V", help="safe-state command, V")
-        ] = (0.0, -2.0),
+        reference: ReferenceOpt = "constant",
+        level_n: LevelOpt = 12.0,
+        duration_s: duration_opt("run time, s (default: until Ctrl-C)", MAX_RUN_S) = None,
+        retract_v: RetractOpt = (0.0, -2.0),
         hold_periods: Annotated[
-            int, typer.Option(help="bad periods held over before fallback or safe state")
+            int, typer.Option(help="bad periods held over before fallback or safe state",
+                              min=1, max=1000)
         ] = 5,
         max_rate: Annotated[
-            float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s")
+            float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s (at most 1e4)",
+                                callback=finite("--max-rate-V-per-s", 0.0, 1e4, lo_open=True))
         ] = 50.0,
         cert: Annotated[Path | None, typer.Option(help="client certificate (DER or PEM)")] = None,
         key: Annotated[Path | None, typer.Option(help="client private key (PEM)")] = None,
         server_cert: Annotated[
-            Path | None, typer.Option(help="server certificate to pin")
+            Path | None, typer.Option(help="server certificate to pin (required unless --insecure)")
         ] = None,
         user: Annotated[str | None, typer.Option(help="OPC UA user name")] = None,
         password_file: Annotated[
             Path | None, typer.Option(help="file whose first line is the password")
         ] = None,
         insecure: Annotated[
-            bool, typer.Option("--insecure", help="security policy None (loopback tests only)")
+            bool, typer.Option("--insecure", help="security policy None, no login (loopback tests only)")
         ] = False,
-        timeout_s: Annotated[float, typer.Option(help="OPC UA request timeout, s")] = 1.0,
+        timeout_s: Annotated[
+            float, typer.Option(help="OPC UA request timeout, s (at most 60)",
+                                callback=finite("--timeout-s", 0.0, 60.0, lo_open=True))
+        ] = 1.0,
         plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
-        seed: Annotated[int, typer.Option(help="twin seed (--machine twin)")] = 0,
-        settle_s: Annotated[
-            float, typer.Option("--settle-s", help="rmse_settled_N counts from this time on, s")
-        ] = 2.0,
+        seed: SeedOpt = 0,
+        settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
     ) -> None:
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, make_twin
+        from flexmpc.cli._common import (
+            check_outputs,
+            load_model,
+            load_reference,
+            make_twin,
+            reachable_force_N,
+        )
         from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
         from flexmpc.runtime.checks import MeasurementLimits
         from flexmpc.runtime.machine import SimulatedMachine
-        from flexmpc.runtime.model_io import load_model
         from flexmpc.runtime.session import make_fallback, run_session
         from flexmpc.runtime.supervisor import SupervisorConfig
-        from flexmpc.sim import make_reference
 
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(log, "--log", (".parquet",))
-        if duration_s is not None and not duration_s > 0:
-            raise InputError(f"--duration-s must be positive, got {duration_s}")
-        if not settle_s >= 0:
-            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
-        if not timeout_s > 0:
-            raise InputError(f"--timeout-s must be positive, got {timeout_s}")
-        ref = make_reference(reference, level_N=level_n)
-        net = load_model(model) if model is not None else None
+        # every option and file is checked here, before anything connects
+        profile = Path(reference) if reference.lower().endswith(".csv") else None
+        check_outputs(
+            {"--model": model, "--plant": plant, "--reference": profile, "--cert": cert,
+             "--key": key, "--server-cert": server_cert, "--password-file": password_file},
+            {"--json": (json_out, (".json",)), "--log": (log, (".parquet",))},
+        )
         if controller not in CONTROLLER_NAMES:
             raise InputError(f"--controller {controller!r} is not one of {', '.join(CONTROLLER_NAMES)}")
         if fallback != "none" and fallback not in CONTROLLER_NAMES:
             raise InputError(f"--fallback {fallback!r} is not none or one of {', '.join(CONTROLLER_NAMES)}")
+        limits = MeasurementLimits()
+        twin = make_twin(plant, seed=seed) if machine == "twin" else None
+        # the twin's reach is known; a machine's is bounded by what its load cells may read
+        reach = reachable_force_N(twin) if twin is not None else limits.range_N[1]
+        ref = load_reference(reference, level_n, reach)
+        net = load_model(model)
+        make_controller(controller, model=net, u_V=u_v)  # refused now, not after connecting
         config = SupervisorConfig(
-            measurement=MeasurementLimits(), max_rate_V_per_s=max_rate, retract_V=retract_v,
+            measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v,
             hold_periods=hold_periods,
         )
-        if machine == "twin":
-            target = SimulatedMachine(make_twin(plant, seed=seed), seed=seed)
+        if twin is not None:
+            target = SimulatedMachine(twin, seed=seed)
         else:
             from flexmpc.runtime.opcua_client import OpcUaMachine, check_machine_url
             from flexmpc.runtime.security import ClientSecurity, read_password
 
             check_machine_url(machine)
+            if insecure and (user is not None or password_file is not None):
+                raise InputError(
+                    "--insecure would send the password in clear text: it takes no --user or "
+                    "--password-file"
+                )
             password = read_password(password_file) if user is not None else None
             security = ClientSecurity(
                 cert_path=cert, key_path=key, server_cert_path=server_cert, user=user,
@@ -125,6 +143,11 @@ def register(app: typer.Typer) -> None:
             raise SystemExit(1) from None
         opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
         try:
+            if duration_s is not None and duration_s < target.control_period_s:
+                raise InputError(
+                    f"--duration-s {duration_s!r} is shorter than one control period of the "
+                    f"machine ({target.control_period_s} s)"
+                )
             ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
             fb = make_fallback(fallback, net, **opts)
         except BaseException:

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import MAX_RUN_S, PlantOpt, RetractOpt, SeedOpt, duration_opt
 from flexmpc.errors import InputError
 
 HELP = """The twin as an OPC UA machine (secure by default).
@@ -27,18 +28,17 @@ def register(app: typer.Typer) -> None:
     @app.command("serve-twin", help=HELP)
     def serve_twin(
         host: Annotated[str, typer.Option(help="bind address")] = "127.0.0.1",
-        port: Annotated[int, typer.Option(help="TCP port")] = 4840,
-        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
-        seed: Annotated[int, typer.Option(help="seed of the twin's noise and runout")] = 0,
+        port: Annotated[int, typer.Option(help="TCP port", min=1, max=65535)] = 4840,
+        plant: PlantOpt = None,
+        seed: SeedOpt = 0,
         lock_step: Annotated[
             bool, typer.Option("--lock-step", help="step once per command (tests), not in real time")
         ] = False,
         watchdog_periods: Annotated[
-            int, typer.Option(help="periods without a command before the twin retracts itself")
+            int, typer.Option(help="periods without a command before the twin retracts itself",
+                              min=1, max=100_000)
         ] = 20,
-        retract_v: Annotated[
-            tuple[float, float], typer.Option("--retract-V", help="watchdog retract command, V")
-        ] = (0.0, -2.0),
+        retract_v: RetractOpt = (0.0, -2.0),
         cert: Annotated[Path | None, typer.Option(help="server certificate (DER or PEM)")] = None,
         key: Annotated[Path | None, typer.Option(help="server private key (PEM)")] = None,
         trust: Annotated[
@@ -49,21 +49,30 @@ def register(app: typer.Typer) -> None:
             Path | None, typer.Option(help="file whose first line is the password")
         ] = None,
         insecure: Annotated[
-            bool, typer.Option("--insecure", help="security policy None (loopback tests only)")
+            bool, typer.Option("--insecure", help="security policy None, anonymous (loopback tests only)")
         ] = False,
-        duration_s: Annotated[
-            float | None, typer.Option("--duration-s", help="stop after this long, s")
-        ] = None,
+        duration_s: duration_opt("stop after this long, s", MAX_RUN_S) = None,
     ) -> None:
         from flexmpc.cli._common import make_twin
         from flexmpc.runtime.opcua_server import TwinServer
         from flexmpc.runtime.opcua_server import serve_twin as serve
-        from flexmpc.runtime.security import PASSWORD_ENV, ServerSecurity, read_password
+        from flexmpc.runtime.security import (
+            PASSWORD_ENV,
+            ServerSecurity,
+            check_host_name,
+            read_password,
+        )
 
-        if duration_s is not None and not duration_s > 0:
-            raise InputError(f"--duration-s must be positive, got {duration_s}")
+        check_host_name(host, "--host")
         users = None
+        if insecure and (user is not None or password_file is not None):
+            raise InputError(
+                "--insecure would let clients send the password in clear text: it takes no "
+                "--user or --password-file"
+            )
         if user is not None:
+            if not user or len(user) > 256 or not user.isprintable():
+                raise InputError(f"--user must be 1 to 256 printable characters, got {user!r}")
             pw = read_password(password_file)
             if not pw:
                 raise InputError(f"--user {user!r} needs a password in ${PASSWORD_ENV} or --password-file")
@@ -82,7 +91,12 @@ def register(app: typer.Typer) -> None:
         )
         mode = "lock-step" if lock_step else "real time"
         sec = "security None (insecure)" if insecure else "Basic256Sha256 Sign&Encrypt"
-        serve(
-            server, duration_s,
-            announce=lambda line: typer.echo(f"{line} ({mode}, {sec}); Ctrl-C stops", err=True),
-        )
+        try:
+            serve(
+                server, duration_s,
+                announce=lambda line: typer.echo(f"{line} ({mode}, {sec}); Ctrl-C stops", err=True),
+            )
+        except OSError as exc:  # the address is taken or cannot be bound
+            typer.echo(f"flexmpc: serve-twin failed: {server.endpoint}: {exc.strerror or exc}",
+                       err=True)
+            raise SystemExit(1) from None

@@ -7,6 +7,19 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import (
+    MAX_SIMULATE_S,
+    ConfigOpt,
+    ControllerOpt,
+    LevelOpt,
+    ModelOpt,
+    PlantOpt,
+    ReferenceOpt,
+    SeedOpt,
+    UOpt,
+    duration_opt,
+    settle_opt,
+)
 from flexmpc.errors import InputError
 
 HELP = """One closed-loop (or open-loop) run on the twin; writes metrics as JSON and the trace.
@@ -28,93 +41,58 @@ iterations = 50, warm_start = true); unknown keys are refused.
 """
 
 
-def load_controller_config(path: Path | None) -> dict:
-    """The ``[controller]`` table of ``--config C.toml`` (empty if ``None``)."""
-    if path is None:
-        return {}
-    import tomllib
-
-    if not path.exists():
-        raise InputError(f"--config {str(path)!r} does not exist")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"--config {str(path)!r} is not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"controller"})
-    if unknown:
-        raise InputError(f"--config {str(path)!r}: unknown table(s) {', '.join(unknown)}; "
-                         "only [controller] is read")
-    table = data.get("controller", {})
-    if not isinstance(table, dict):
-        raise InputError(f"--config {str(path)!r}: [controller] must be a table")
-    return table
-
-
-def load_model(path: Path | None):
-    """The model of ``--model M.npz`` (``None`` if not given)."""
-    if path is None:
-        return None
-    from flexmpc.ident import NarxNet
-
-    if not path.exists():
-        raise InputError(f"--model {str(path)!r} does not exist")
-    return NarxNet.load(path)
-
-
 def register(app: typer.Typer) -> None:
     @app.command("simulate", help=HELP)
     def simulate(
-        controller: Annotated[
-            str, typer.Option(help="controller name: adaptive, nnmpc, pid, constant, ...")
-        ] = "constant",
-        model: Annotated[
-            Path | None, typer.Option(help="identified model, .npz (MPC controllers)")
-        ] = None,
-        u_v: Annotated[
-            tuple[float, float] | None,
-            typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)"),
-        ] = None,
-        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
-        config: Annotated[
-            Path | None, typer.Option(help="controller settings, TOML [controller]")
-        ] = None,
-        reference: Annotated[
-            str, typer.Option(help="step, ramp, sine, constant or a CSV profile")
-        ] = "constant",
-        level_n: Annotated[
-            float, typer.Option("--level-N", help="force of --reference constant, N")
-        ] = 12.0,
-        duration_s: Annotated[
-            float | None,
-            typer.Option("--duration-s", help="simulated time, s (default: the reference's)"),
-        ] = None,
-        settle_s: Annotated[
-            float,
-            typer.Option("--settle-s", help="unrecorded settling on the first reference value, s"),
-        ] = 0.0,
-        seed: Annotated[int, typer.Option(help="seed of the twin's noise and runout")] = 0,
+        controller: ControllerOpt = "constant",
+        model: ModelOpt = None,
+        u_v: UOpt = None,
+        plant: PlantOpt = None,
+        config: ConfigOpt = None,
+        reference: ReferenceOpt = "constant",
+        level_n: LevelOpt = 12.0,
+        duration_s: duration_opt("simulated time, s (default: the reference's)",
+                                 MAX_SIMULATE_S) = None,
+        settle_s: settle_opt("unrecorded settling on the first reference value, s") = 0.0,
+        seed: SeedOpt = 0,
         json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="trace, .parquet or .csv")] = None,
     ) -> None:
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, make_twin
+        from flexmpc.cli._common import (
+            check_outputs,
+            load_controller_config,
+            load_model,
+            load_reference,
+            make_twin,
+            reachable_force_N,
+        )
         from flexmpc.control.registry import make_controller
-        from flexmpc.sim import make_reference, simulate_closed_loop
+        from flexmpc.sim import simulate_closed_loop
         from flexmpc.sim.metrics import mean_force_N, peak_to_peak_force_N, summary
         from flexmpc.sim.trace_io import write_trace
 
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(log, "--log", (".parquet", ".csv"))
-        if duration_s is not None and not duration_s > 0:
-            raise InputError(f"--duration-s must be positive, got {duration_s}")
-        if not settle_s >= 0:
-            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
+        profile = Path(reference) if reference.lower().endswith(".csv") else None
+        check_outputs(
+            {"--model": model, "--plant": plant, "--config": config, "--reference": profile},
+            {"--json": (json_out, (".json",)), "--log": (log, (".parquet", ".csv"))},
+        )
         twin = make_twin(plant, seed=seed)
+        ref = load_reference(reference, level_n, reachable_force_N(twin))
         ctrl = make_controller(
             controller, model=load_model(model), config=load_controller_config(config), u_V=u_v,
             input_limits_V=twin.input_limits_V, control_period_s=twin.control_period_s,
         )
-        ref = make_reference(reference, level_N=level_n)
+        if duration_s is None and ref.duration_s > MAX_SIMULATE_S:
+            raise InputError(
+                f"--reference {reference!r} lasts {ref.duration_s:g} s; give --duration-s (at "
+                f"most {MAX_SIMULATE_S:g} s)"
+            )
+        if duration_s is not None and duration_s < twin.control_period_s:
+            raise InputError(
+                f"--duration-s {duration_s!r} is shorter than one control period "
+                f"({twin.control_period_s} s)"
+            )
         result = simulate_closed_loop(twin, ctrl, ref, duration_s, seed=seed, settle_s=settle_s)
         out = {
             "controller": controller,

@@ -847,7 +847,7 @@ def write_c(controller: NNMPC, out_dir: str | Path, *, model_name: str = "a flex
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out {str(out)!r} exists and is not a directory")
+        raise InputError(f"out_dir {str(out)!r} exists and is not a directory", param="out_dir")
     src = generate_c(controller, model_name=model_name)
     paths = []
     for fname, text in ((CSource.HEADER_NAME, src.header), (CSource.SOURCE_NAME, src.source),

@@ -89,7 +89,7 @@ class NarxWeights:
         if isinstance(model, NarxWeights):
             return model
         if model is None:
-            raise InputError("this controller needs a model: pass --model M.npz")
+            raise InputError("this controller needs model, an identified network", param="model")
         missing = [a for a in ("w1_", "b1_", "w2_", "b2_", "scaler_") if not hasattr(model, a)]
         if missing:
             raise InputError(

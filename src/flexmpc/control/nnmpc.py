@@ -35,6 +35,11 @@ def terminal_constraint_horizon(n_y: int, n_u: int, m: int, p: int) -> int:
     return max(n_y + 1, n_u + 1 + m - p)
 
 
+#: Largest iterations x P x M (x terminal outer iterations) of one step: ten times the largest
+#: point of the paper's Table VI grid (N = 100, P = 20, M = 10), so a step's time is bounded.
+MAX_STEP_WORK = 200_000
+
+
 @dataclass(frozen=True)
 class NNMPCConfig:
     """Settings of :class:`NNMPC` (all variants); validated at construction.
@@ -151,6 +156,14 @@ class NNMPCConfig:
         if self.terminal_penalty <= 0:
             raise InputError("terminal_penalty must be positive")
         _int("terminal_outer_iterations", 1, 1000)
+        work = (self.iterations * self.prediction_horizon_steps * self.control_horizon_steps
+                * (self.terminal_outer_iterations if self.terminal else 1))
+        if work > MAX_STEP_WORK:
+            raise InputError(
+                f"iterations x prediction_horizon_steps x control_horizon_steps"
+                f"{' x terminal_outer_iterations' if self.terminal else ''} = {work} exceeds "
+                f"{MAX_STEP_WORK}: one step could take far longer than a control period"
+            )
         _float("robust_bias_N", 0.0, 100.0)
         _float("online_rate", 0.0, 10.0)
         lim = np.asarray(self.input_limits_V, dtype=float)

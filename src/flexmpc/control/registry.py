@@ -77,6 +77,23 @@ def default_config(name: str) -> NNMPCConfig | PIDConfig:
     raise InputError(f"controller {name!r} has no config; one of {', '.join(CONTROLLER_NAMES)}")
 
 
+def _limits_pairs(value: Any, name: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``value`` as two (low, high) pairs of finite voltages with low < high, else InputError."""
+    import numpy as np
+
+    try:
+        lim = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        lim = None
+    if (lim is None or lim.shape != (2, 2) or not np.all(np.isfinite(lim))
+            or np.any(lim[:, 0] >= lim[:, 1])):
+        raise InputError(
+            f"{name} must be two pairs [[inner_min, inner_max], [outer_min, outer_max]] of "
+            f"finite voltages with min < max, V; got {value!r}", param=name
+        )
+    return tuple(tuple(float(v) for v in row) for row in lim)  # type: ignore[return-value]
+
+
 def make_controller(name: str, *, model: Any = None, config: dict | None = None, **options: Any):
     """Build the controller called ``name``.
 
@@ -97,13 +114,16 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
     config = dict(config or {})
     limits = options.get("input_limits_V")
     if limits is not None:
-        limits = tuple(map(tuple, [[float(v) for v in row] for row in limits]))
+        limits = _limits_pairs(limits, "input_limits_V")
+    if "input_limits_V" in config:
+        config["input_limits_V"] = _limits_pairs(config["input_limits_V"], "input_limits_V")
     if name == "constant":
         u_V = options.get("u_V")
         if u_V is None:
-            raise InputError("--controller constant needs --u-V INNER OUTER")
+            raise InputError("controller 'constant' needs u_V, the command (inner, outer), V",
+                             param="u_V")
         if config:
-            raise InputError("--controller constant takes no --config settings")
+            raise InputError("controller 'constant' takes no config settings", param="config")
         return ConstantController(u_V)
     if name == "pid":
         base = PID_DEFAULT
@@ -114,11 +134,11 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         return PIDController(PIDConfig.from_mapping(config, base), name=name)
     if name in _NNMPC_DEFAULTS:
         if model is None:
-            raise InputError(f"--controller {name} needs an identified model: pass --model M.npz")
+            raise InputError(f"controller {name!r} needs model, an identified network (.npz file)",
+                             param="model")
         base = _NNMPC_DEFAULTS[name]
         if limits is not None:
             base = replace(base, input_limits_V=limits)
-        if "input_limits_V" in config:
-            config["input_limits_V"] = tuple(map(tuple, config["input_limits_V"]))
         return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name)
-    raise InputError(f"--controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}")
+    raise InputError(f"controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}",
+                     param="controller")

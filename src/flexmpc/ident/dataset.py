@@ -29,6 +29,10 @@ __all__ = [
     "write_dataset",
     "validate_frame",
     "data_sha256",
+    "check_excitation",
+    "MAX_SAMPLES",
+    "U_RANGE_V",
+    "Y_RANGE_N",
 ]
 
 #: Columns of a dataset file, in order.
@@ -37,6 +41,65 @@ COLUMNS = ("time_s", "u_inner_V", "u_outer_V", "force_inner_N", "force_outer_N")
 MIN_SAMPLES = 200
 #: Allowed relative deviation of a time step from the sample period.
 PERIOD_RTOL = 0.01
+#: Most samples a dataset file may have (10,000 s at 10 ms): bounds the fit's memory and time.
+MAX_SAMPLES = 1_000_000
+#: Commands a record may hold, V: any amplifier flexmpc models lies within +-10 V.
+U_RANGE_V = (-10.0, 10.0)
+#: Forces a record may hold, N: the module's load cells read tens of newtons; +-1000 N is far
+#: beyond any and still catches a file in the wrong unit (mN) or a corrupt column.
+Y_RANGE_N = (-1000.0, 1000.0)
+#: Largest condition number of the (standardised) NARX regression a fit accepts.
+MAX_CONDITION = 1e8
+#: Smallest standard deviation of each command and force over a record, in its unit.
+MIN_STD = {"u_inner_V": 1e-3, "u_outer_V": 1e-3, "force_inner_N": 1e-3, "force_outer_N": 1e-3}
+
+
+def check_excitation(u: np.ndarray, y: np.ndarray, n_y: int = 2, n_u: int = 2,
+                     *, name: str = "data") -> float:
+    """Refuse a record that cannot identify anything: a constant signal or a degenerate regression.
+
+    The NARX regression of the one-step fit has the lagged forces and commands as its columns;
+    each command and force must vary (standard deviation at least :data:`MIN_STD`) and the
+    standardised regression matrix must be well conditioned (condition number at most
+    :data:`MAX_CONDITION`), else its weights are not determined by the data.
+
+    Parameters
+    ----------
+    u, y : ndarray, shape (n, 2)
+        Commands, V, and forces, N.
+    n_y, n_u : int
+        Lags of the network.
+    name : str
+
+    Returns
+    -------
+    float
+        The condition number.
+    """
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    for arr, cols in ((u, ("u_inner_V", "u_outer_V")), (y, ("force_inner_N", "force_outer_N"))):
+        for k, col in enumerate(cols):
+            sd = float(np.std(arr[:, k]))
+            if not sd >= MIN_STD[col]:
+                raise InputError(
+                    f"{name}: column {col!r} does not vary (standard deviation {sd:.3g}, at least "
+                    f"{MIN_STD[col]:g} is needed): without excitation nothing can be identified"
+                )
+    lag = max(n_y, n_u)
+    n = u.shape[0]
+    cols = [y[lag - i : n - i] for i in range(1, n_y + 1)] + [u[lag - i : n - i] for i in range(1, n_u + 1)]
+    x = np.hstack(cols)
+    x = (x - x.mean(axis=0)) / x.std(axis=0)
+    sv = np.linalg.svd(x, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    if not cond <= MAX_CONDITION:
+        raise InputError(
+            f"{name}: the regression of the lagged forces and commands is degenerate (condition "
+            f"number {cond:.3g} > {MAX_CONDITION:g}): the commands do not excite the forces "
+            "independently; record a pulse train (flexmpc identify without --data does)"
+        )
+    return cond
 
 
 def data_sha256(u: np.ndarray, y: np.ndarray) -> str:
@@ -227,6 +290,16 @@ def validate_frame(
                 f"{name}: row {row}, column {col!r}: {raw.iloc[row]!r} is not a finite number"
             )
         values[:, j] = num
+    for j, (col, (lo, hi)) in enumerate(zip(COLUMNS[1:], (U_RANGE_V, U_RANGE_V, Y_RANGE_N, Y_RANGE_N),
+                                            strict=True), start=1):
+        out = (values[:, j] < lo) | (values[:, j] > hi)
+        if out.any():
+            row = int(np.argmax(out))
+            unit = "V" if col.endswith("_V") else "N"
+            raise InputError(
+                f"{name}: row {row}, column {col!r}: {values[row, j]:.6g} {unit} is outside the "
+                f"physical range [{lo:g}, {hi:g}] {unit}"
+            )
     t = values[:, 0]
     dt = np.diff(t)
     nonmono = dt <= 0
@@ -251,7 +324,8 @@ def validate_frame(
 
 
 def read_dataset(
-    path: str | Path, *, period_s: float | None = None, min_samples: int = MIN_SAMPLES
+    path: str | Path, *, period_s: float | None = None, min_samples: int = MIN_SAMPLES,
+    max_samples: int = MAX_SAMPLES,
 ) -> IdentData:
     """Read and validate a Parquet or CSV dataset (see :func:`validate_frame`).
 
@@ -260,7 +334,8 @@ def read_dataset(
     path : path ending in ``.parquet`` or ``.csv``
     period_s : float, optional
         Expected sample period, s (e.g. the plant's control period).
-    min_samples : int
+    min_samples, max_samples : int
+        Fewest and most rows accepted (the rows are counted before the table is read).
     """
     import pandas as pd
 
@@ -271,7 +346,19 @@ def read_dataset(
     if not path.is_file():
         raise InputError(f"dataset {str(path)!r} does not exist")
     try:
-        frame = pd.read_parquet(path) if suffix == ".parquet" else pd.read_csv(path)
+        if suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            rows = pq.ParquetFile(path).metadata.num_rows
+            if rows > max_samples:
+                raise InputError(f"dataset {str(path)!r} has {rows} rows; at most {max_samples}")
+            frame = pd.read_parquet(path)
+        else:
+            frame = pd.read_csv(path, nrows=max_samples + 1)
+            if len(frame) > max_samples:
+                raise InputError(f"dataset {str(path)!r} has more than {max_samples} rows")
+    except InputError:
+        raise
     except Exception as exc:  # pyarrow and the CSV parser raise many kinds
         raise InputError(f"dataset {str(path)!r} is unreadable: {type(exc).__name__}: {exc}") from None
     data = validate_frame(frame, period_s=period_s, min_samples=min_samples, name=path.name)

@@ -9,7 +9,7 @@ from typing import Any
 
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
-from flexmpc.ident.dataset import IdentData, collect
+from flexmpc.ident.dataset import IdentData, check_excitation, collect
 from flexmpc.ident.evaluation import evaluate_narx
 from flexmpc.ident.excitation import PAPER_RANGES_V, pulse_train
 from flexmpc.ident.narx import FitCallback, NarxNet
@@ -94,6 +94,8 @@ def identify_on_data(
     config = config or NarxConfig()
     if not isinstance(config, NarxConfig):
         raise InputError(f"config must be a NarxConfig, got {type(config).__name__}")
+    check_excitation(data.u, data.y, config.n_y, config.n_u,
+                     name=str(data.source.get("file", "data")))
     train, test = data.split(test_fraction)
     if test.n_samples <= config.max_lag + config.horizon_steps:
         raise InputError(

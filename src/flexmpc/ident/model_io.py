@@ -25,7 +25,8 @@ from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.scaling import MinMaxScaler
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "to_jsonable"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "sniff_file_kind",
+           "to_jsonable"]
 
 FORMAT = "flexmpc-narx"
 FORMAT_VERSION = 1
@@ -118,6 +119,19 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
     return path
 
 
+def sniff_file_kind(data: bytes) -> str:
+    """What the first bytes of a file say it is: ``zip``, ``npy``, ``pickle``, ``empty`` or ``other``."""
+    if not data:
+        return "empty"
+    if data[:4] in (b"PK\x03\x04", b"PK\x05\x06"):
+        return "zip"
+    if data[:6] == b"\x93NUMPY":
+        return "npy"
+    if len(data) >= 2 and data[0] == 0x80 and 2 <= data[1] <= 5 and data.rstrip()[-1:] == b".":
+        return "pickle"
+    return "other"
+
+
 def _bad(path: Path, why: str) -> InputError:
     return InputError(f"model file {str(path)!r} refused: {why}")
 
@@ -145,8 +159,14 @@ def load_narx(path: str | Path):
     if not path.is_file():
         raise InputError(f"model file {str(path)!r} does not exist")
     arrays: dict[str, np.ndarray] = {}
+    data = path.read_bytes()
+    kind = sniff_file_kind(data)
+    if kind != "zip":
+        raise _bad(path, {"pickle": "it is a Python pickle, which is never loaded",
+                          "npy": "it is a single .npy array, not an .npz model archive",
+                          "empty": "it is empty"}.get(kind, "it is not an .npz (zip) archive"))
     try:
-        raw = io.BytesIO(path.read_bytes())
+        raw = io.BytesIO(data)
         with np.load(raw, allow_pickle=False) as npz:
             if not hasattr(npz, "files"):
                 raise _bad(path, "not an .npz archive")

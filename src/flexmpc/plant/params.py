@@ -254,6 +254,12 @@ class PlantParams:
                 doc = tomllib.load(fh)
         except FileNotFoundError:
             raise PlantParamsError(f"plant file {str(path)!r} does not exist") from None
+        except UnicodeDecodeError:
+            raise PlantParamsError(f"plant file {str(path)!r} is not UTF-8 text") from None
+        except OSError as exc:  # a directory, no permission, ...
+            raise PlantParamsError(
+                f"plant file {str(path)!r} cannot be read: {exc.strerror or exc}"
+            ) from None
         except tomllib.TOMLDecodeError as exc:
             raise PlantParamsError(f"plant file {str(path)!r} is not valid TOML: {exc}") from None
         unknown_tables = sorted(set(doc) - {"plant"})

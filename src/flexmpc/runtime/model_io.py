@@ -46,6 +46,21 @@ def check_npz(path: str | Path, option: str = "--model") -> list[str]:
         raise InputError(f"{option} {str(p)!r} must be a .npz model file")
     if not p.is_file():
         raise InputError(f"{option} {str(p)!r} does not exist")
+    from flexmpc.ident.model_io import sniff_file_kind
+
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(1 << 16)
+    except OSError as exc:
+        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    kind = sniff_file_kind(head)
+    if kind == "pickle":
+        raise InputError(f"{option} {str(p)!r} is a Python pickle; model files never hold pickles")
+    if kind == "npy":
+        raise InputError(f"{option} {str(p)!r} is a single array, not a .npz model archive")
+    if kind != "zip":
+        raise InputError(f"{option} {str(p)!r} is not a .npz (zip) archive"
+                         + (" (it is empty)" if kind == "empty" else ""))
     try:
         with open(p, "rb") as fh:
             data = np.load(fh, allow_pickle=False)

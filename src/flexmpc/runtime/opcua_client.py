@@ -20,24 +20,40 @@ import numpy as np
 from flexmpc.errors import InputError
 from flexmpc.runtime.machine import MachineConnectionError
 from flexmpc.runtime.opcua_server import NAMESPACE_URI, OBJECT_NAME
-from flexmpc.runtime.security import ClientSecurity, application_uri_of
+from flexmpc.runtime.security import (
+    ClientSecurity,
+    application_uri_of,
+    cert_der,
+    cert_fingerprint,
+    check_host_name,
+)
 
-__all__ = ["OpcUaMachine", "check_machine_url"]
+__all__ = ["MachineSecurityError", "OpcUaMachine", "check_machine_url"]
 
 _log = logging.getLogger("flexmpc.runtime.client")
 
 
+class MachineSecurityError(MachineConnectionError):
+    """The machine is not the one this client trusts (a wrong server certificate)."""
+
+
 def check_machine_url(url: str) -> str:
     """Refuse anything but ``opc.tcp://HOST:PORT``."""
-    p = urlparse(url)
-    if p.scheme != "opc.tcp" or not p.hostname:
+    try:
+        p = urlparse(url)
+        hostname = p.hostname
+    except ValueError:
+        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}") from None
+    if p.scheme != "opc.tcp" or not hostname or p.path not in ("", "/") or p.query or p.username:
         raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}")
+        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}")
+    check_host_name(hostname, "--machine")
     try:
         port = p.port
     except ValueError:
         port = None
-    if port is None:
-        raise InputError(f"--machine {url!r} needs a port, e.g. opc.tcp://127.0.0.1:4840")
+    if not port:
+        raise InputError(f"--machine {url!r} needs a port in [1, 65535], e.g. opc.tcp://127.0.0.1:4840")
     return url
 
 
@@ -99,6 +115,7 @@ class OpcUaMachine:
         sec = self.security
         client = Client(self.url, timeout=self.timeout_s)
         if not sec.insecure:
+            await self._check_server_pin()
             client.application_uri = application_uri_of(sec.cert_path)
             await client.set_security(
                 SecurityPolicyBasic256Sha256,
@@ -134,6 +151,37 @@ class OpcUaMachine:
         self._seq = max(self._seq, int(seq))
         self._applied = np.asarray(applied, dtype=float)
         return self._applied.copy()
+
+    async def _check_server_pin(self) -> None:
+        """Refuse a server whose certificate is not the pinned one, before any login is sent.
+
+        The endpoint list (readable without security, as OPC UA allows) carries the server's
+        certificate; comparing it with the pin turns a wrong pin into a clear error instead of
+        a secure channel that never answers.
+        """
+        from asyncua import Client, ua
+        from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+
+        pinned = cert_der(self.security.server_cert_path)
+        probe = Client(self.url, timeout=self.timeout_s)
+        endpoints = await probe.connect_and_get_server_endpoints()
+        offered = [
+            ep for ep in endpoints
+            if ep.SecurityPolicyUri == SecurityPolicyBasic256Sha256.URI
+            and ep.SecurityMode == ua.MessageSecurityMode.SignAndEncrypt
+        ]
+        if not offered:
+            raise MachineSecurityError(
+                f"{self.url}: the server offers no Basic256Sha256 Sign&Encrypt endpoint"
+            )
+        presented = bytes(offered[0].ServerCertificate or b"")
+        if not presented.startswith(pinned):
+            raise MachineSecurityError(
+                f"{self.url}: the server presents certificate SHA-256 "
+                f"{cert_fingerprint(presented[: len(pinned)] or presented)}, not the pinned "
+                f"--server-cert {str(self.security.server_cert_path)!r} (SHA-256 "
+                f"{cert_fingerprint(pinned)}); refusing to log in"
+            )
 
     async def _disconnect(self) -> None:
         client, self._client = self._client, None

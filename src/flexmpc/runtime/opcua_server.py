@@ -35,7 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexmpc.errors import InputError
-from flexmpc.runtime.security import ServerSecurity, application_uri_of, cert_der
+from flexmpc.runtime.security import (
+    ServerSecurity,
+    application_uri_of,
+    cert_der,
+    check_host_name,
+    uris_of,
+)
 from flexmpc.runtime.supervisor import DEFAULT_RETRACT_V
 
 __all__ = ["NAMESPACE_URI", "OBJECT_NAME", "TwinServer", "serve_twin"]
@@ -47,9 +53,8 @@ _log = logging.getLogger("flexmpc.runtime.server")
 
 
 def _check_host_port(host: str, port: int) -> None:
-    if not host or any(c in host for c in "/ "):
-        raise InputError(f"--host must be a host name or address, got {host!r}")
-    if not (isinstance(port, int) and 0 < port < 65536):
+    check_host_name(host, "--host")
+    if isinstance(port, bool) or not (isinstance(port, int) and 0 < port < 65536):
         raise InputError(f"--port must be in [1, 65535], got {port!r}")
 
 
@@ -70,6 +75,30 @@ class _Users:
         if hmac.compare_digest(given, str(self._users[username]).encode()):
             return User(role=UserRole.User, name=username)
         return None
+
+
+def _client_validator(sec: ServerSecurity):
+    """The check of each client certificate: trusted (if a list is given) and its URI its own.
+
+    OPC UA Part 4 (CreateSession) asks a server to refuse a client whose ApplicationUri is not
+    the URI in its certificate's subject alternative name.
+    """
+    trusted = {cert_der(p) for p in sec.trusted_client_certs}
+
+    async def validate(cert, app_description) -> None:
+        from asyncua import ua
+        from asyncua.common.utils import ServiceError
+        from cryptography.hazmat.primitives import serialization
+
+        if trusted and cert.public_bytes(serialization.Encoding.DER) not in trusted:
+            _log.warning("refused a client certificate that is not trusted")
+            raise ServiceError(ua.StatusCodes.BadCertificateUntrusted)
+        uri = getattr(app_description, "ApplicationUri", None)
+        if not uri or uri not in uris_of(cert):
+            _log.warning("refused a client whose application URI %r is not its certificate's", uri)
+            raise ServiceError(ua.StatusCodes.BadCertificateUriInvalid)
+
+    return validate
 
 
 @dataclass
@@ -174,17 +203,7 @@ class TwinServer:
             await server.set_application_uri(application_uri_of(sec.cert_path))
             server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
             tokens = [ua.UserNameIdentityToken]
-            if sec.trusted_client_certs:
-                trusted = {cert_der(p) for p in sec.trusted_client_certs}
-
-                async def validate(cert, app_description) -> None:
-                    from asyncua.common.utils import ServiceError
-                    from cryptography.hazmat.primitives import serialization
-
-                    if cert.public_bytes(serialization.Encoding.DER) not in trusted:
-                        raise ServiceError(ua.StatusCodes.BadCertificateUntrusted)
-
-                server.set_certificate_validator(validate)
+            server.set_certificate_validator(_client_validator(sec))
         server.set_identity_tokens(tokens)
         idx = await server.register_namespace(NAMESPACE_URI)
         obj = await server.nodes.objects.add_object(idx, OBJECT_NAME)

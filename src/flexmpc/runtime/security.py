@@ -11,10 +11,12 @@ from __future__ import annotations
 import datetime as _dt
 import ipaddress
 import os
+import re
 import socket
 from dataclasses import dataclass
 from pathlib import Path
 
+from flexmpc._io import ensure_dir, write_bytes
 from flexmpc.errors import InputError
 
 __all__ = [
@@ -22,12 +24,43 @@ __all__ = [
     "ClientSecurity",
     "ServerSecurity",
     "application_uri_of",
+    "cert_fingerprint",
+    "check_host_name",
+    "check_key_matches",
     "make_self_signed",
     "read_password",
+    "uris_of",
 ]
 
 #: Environment variable holding the OPC UA user's password.
 PASSWORD_ENV = "FLEXMPC_OPCUA_PASSWORD"
+
+#: Largest certificate, key or password file read, bytes.
+MAX_CREDENTIAL_BYTES = 1 << 20
+
+_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+
+
+def _is_host_name(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+        return True
+    except ValueError:
+        pass
+    if not isinstance(host, str) or not host.isascii() or not 1 <= len(host) <= 253:
+        return False
+    labels = host[:-1].split(".") if host.endswith(".") else host.split(".")
+    return all(_LABEL.match(lab) for lab in labels)
+
+
+def check_host_name(host: str, option: str = "--host") -> str:
+    """``host`` if it is an IP address or a DNS name (RFC 1123 labels), else :class:`InputError`."""
+    if not _is_host_name(host):
+        raise InputError(
+            f"{option} {host!r} is neither an IP address nor a host name (labels of letters, "
+            "digits and '-', at most 63 characters each, 253 in all)"
+        )
+    return host
 
 
 def make_self_signed(
@@ -65,18 +98,21 @@ def make_self_signed(
     from cryptography.hazmat.primitives.asymmetric import rsa
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-    if not name or not all(c.isalnum() or c in "-_" for c in name):
-        raise InputError(f"--name must be letters, digits, '-' or '_', got {name!r}")
-    if not 1 <= days <= 3650:
-        raise InputError(f"--days must be in [1, 3650], got {days}")
+    if not name or len(name) > 64 or not all(c.isascii() and (c.isalnum() or c in "-_") for c in name):
+        raise InputError(f"--name must be 1 to 64 ASCII letters, digits, '-' or '_', got {name!r}")
+    if isinstance(days, bool) or not isinstance(days, int) or not 1 <= days <= 3650:
+        raise InputError(f"--days must be an integer in [1, 3650], got {days!r}")
     if key_bits not in (2048, 3072, 4096):
         raise InputError(f"key_bits must be 2048, 3072 or 4096, got {key_bits}")
+    hosts = tuple(check_host_name(h) for h in hosts)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     cert_path, key_path = out / f"{name}_cert.der", out / f"{name}_key.pem"
     for p in (cert_path, key_path):
-        if p.exists() and not overwrite:
+        if (p.exists() or p.is_symlink()) and not overwrite:
             raise InputError(f"{str(p)!r} exists (pass --force to replace it)")
+        if p.is_dir():
+            raise InputError(f"{str(p)!r} is a directory")
+    ensure_dir(out, secret=True)
     key = rsa.generate_private_key(public_exponent=65537, key_size=key_bits)
     uri = f"urn:flexmpc:{name}"
     subject = x509.Name([
@@ -84,7 +120,8 @@ def make_self_signed(
         x509.NameAttribute(NameOID.ORGANIZATION_NAME, "flexmpc"),
     ])
     alt: list[x509.GeneralName] = [x509.UniformResourceIdentifier(uri)]
-    names = list(dict.fromkeys((*hosts, socket.gethostname())))
+    own = socket.gethostname()
+    names = list(dict.fromkeys((*hosts, *((own,) if _is_host_name(own) else ()))))
     for h in names:
         try:
             alt.append(x509.IPAddress(ipaddress.ip_address(h)))
@@ -120,43 +157,93 @@ def make_self_signed(
         serialization.Encoding.PEM, serialization.PrivateFormat.TraditionalOpenSSL,
         serialization.NoEncryption(),
     )
-    tmp_key = key_path.with_name(f".{key_path.name}.tmp")
-    fd = os.open(tmp_key, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(key_bytes)
-    os.replace(tmp_key, key_path)
-    tmp_cert = cert_path.with_name(f".{cert_path.name}.tmp")
-    tmp_cert.write_bytes(cert.public_bytes(serialization.Encoding.DER))
-    os.replace(tmp_cert, cert_path)
+    write_bytes(key_path, key_bytes, secret=True)
+    write_bytes(cert_path, cert.public_bytes(serialization.Encoding.DER))
     return cert_path, key_path
 
 
-def _load_cert(path: str | Path):
+def _read_credential(path: str | Path, option: str) -> bytes:
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{option} {str(p)!r} does not exist (make one with `flexmpc certs`)")
+    if not p.is_file():
+        raise InputError(f"{option} {str(p)!r} is not a regular file")
+    try:
+        size = p.stat().st_size
+        if size > MAX_CREDENTIAL_BYTES:
+            raise InputError(f"{option} {str(p)!r} is {size} bytes; at most {MAX_CREDENTIAL_BYTES}")
+        return p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+
+
+def _load_cert(path: str | Path, option: str = "certificate"):
     from cryptography import x509
 
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"certificate {str(p)!r} does not exist")
-    data = p.read_bytes()
+    data = _read_credential(path, option)
     try:
         return x509.load_der_x509_certificate(data)
     except ValueError:
         try:
             return x509.load_pem_x509_certificate(data)
         except ValueError:
-            raise InputError(f"{str(p)!r} is not a DER or PEM certificate") from None
+            raise InputError(f"{option} {str(path)!r} is not a DER or PEM certificate") from None
+
+
+def _load_key(path: str | Path, option: str = "--key"):
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric import rsa
+
+    data = _read_credential(path, option)
+    try:
+        key = serialization.load_pem_private_key(data, password=None)
+    except (ValueError, TypeError) as exc:
+        why = "it is encrypted" if isinstance(exc, TypeError) else "it is not a PEM private key"
+        raise InputError(f"{option} {str(path)!r} cannot be used: {why}") from None
+    except Exception as exc:  # noqa: BLE001 - the parser's unsupported-algorithm errors
+        raise InputError(f"{option} {str(path)!r} is not a usable private key: {exc}") from None
+    if not isinstance(key, rsa.RSAPrivateKey):
+        raise InputError(f"{option} {str(path)!r} is not an RSA key (Basic256Sha256 needs RSA)")
+    return key
+
+
+def cert_fingerprint(der: bytes) -> str:
+    """SHA-256 fingerprint of a DER certificate, as colon-separated hex."""
+    import hashlib
+
+    h = hashlib.sha256(der).hexdigest().upper()
+    return ":".join(h[i : i + 2] for i in range(0, len(h), 2))
+
+
+def check_key_matches(cert_path: str | Path, key_path: str | Path, cert_option: str = "--cert",
+                      key_option: str = "--key") -> None:
+    """Refuse a private key that is not the key of the certificate."""
+    from cryptography.hazmat.primitives import serialization
+
+    cert = _load_cert(cert_path, cert_option)
+    key = _load_key(key_path, key_option)
+    fmt = (serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo)
+    if cert.public_key().public_bytes(*fmt) != key.public_key().public_bytes(*fmt):
+        raise InputError(
+            f"{key_option} {str(key_path)!r} is not the private key of {cert_option} "
+            f"{str(cert_path)!r} (their public keys differ)"
+        )
+
+
+def uris_of(cert) -> list[str]:
+    """The URIs in a certificate's subject alternative name."""
+    from cryptography import x509
+
+    try:
+        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName)
+        return list(san.value.get_values_for_type(x509.UniformResourceIdentifier))
+    except x509.ExtensionNotFound:
+        return []
 
 
 def application_uri_of(cert_path: str | Path) -> str:
     """The first URI in the certificate's subject alternative name."""
-    from cryptography import x509
-
-    cert = _load_cert(cert_path)
-    try:
-        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName)
-        uris = san.value.get_values_for_type(x509.UniformResourceIdentifier)
-    except x509.ExtensionNotFound:
-        uris = []
+    uris = uris_of(_load_cert(cert_path))
     if not uris:
         raise InputError(f"certificate {str(cert_path)!r} names no application URI")
     return uris[0]
@@ -170,19 +257,29 @@ def cert_der(path: str | Path) -> bytes:
 
 
 def read_password(password_file: str | Path | None = None) -> str | None:
-    """The password from ``password_file`` (first line) or from :data:`PASSWORD_ENV`."""
+    """The password from ``password_file`` (first line) or from :data:`PASSWORD_ENV`.
+
+    Raises
+    ------
+    InputError
+        A missing, unreadable, oversized or non-UTF-8 file, or an empty password.
+    """
     if password_file is not None:
-        p = Path(password_file)
-        if not p.is_file():
-            raise InputError(f"--password-file {str(p)!r} does not exist")
-        lines = p.read_text(encoding="utf-8").splitlines()
-        return lines[0] if lines else ""
-    return os.environ.get(PASSWORD_ENV)
+        data = _read_credential(password_file, "--password-file")
+        try:
+            lines = data.decode("utf-8").splitlines()
+        except UnicodeDecodeError:
+            raise InputError(f"--password-file {str(password_file)!r} is not UTF-8 text") from None
+        if not lines or not lines[0]:
+            raise InputError(f"--password-file {str(password_file)!r}: its first line is empty")
+        return lines[0]
+    pw = os.environ.get(PASSWORD_ENV)
+    return pw if pw else None
 
 
 def _check_file(path: Path | None, option: str) -> None:
-    if path is not None and not Path(path).is_file():
-        raise InputError(f"{option} {str(path)!r} does not exist (make one with `flexmpc certs`)")
+    if path is not None:
+        _read_credential(path, option)
 
 
 @dataclass(frozen=True)
@@ -216,15 +313,21 @@ class ServerSecurity:
                     "a secure server needs --cert and --key (make them with `flexmpc certs`); "
                     "--insecure runs without security"
                 )
-            _check_file(self.cert_path, "--cert")
-            _check_file(self.key_path, "--key")
+            _load_cert(self.cert_path, "--cert")
+            application_uri_of(self.cert_path)
+            check_key_matches(self.cert_path, self.key_path)
             if not self.users:
                 raise InputError(
                     f"a secure server needs a user: --user NAME with the password in ${PASSWORD_ENV} "
                     "or --password-file"
                 )
+        elif self.users:
+            raise InputError(
+                "--insecure sends user names and passwords in clear text; it takes no --user "
+                "(anonymous access, loopback tests only)"
+            )
         for p in self.trusted_client_certs:
-            _check_file(p, "--trust")
+            _load_cert(p, "--trust")
 
 
 @dataclass(frozen=True)
@@ -236,7 +339,8 @@ class ClientSecurity:
     cert_path, key_path : Path or None
         The client's certificate and key; required unless ``insecure``.
     server_cert_path : Path or None
-        The server certificate to pin (``None``: taken from the server's endpoint list).
+        The server certificate to pin; required unless ``insecure`` (a server presenting
+        another certificate is refused before any login is sent).
     user, password : str or None
     insecure : bool
         Security policy None.
@@ -256,8 +360,20 @@ class ClientSecurity:
                     "a secure connection needs --cert and --key (make them with `flexmpc certs`); "
                     "--insecure connects without security"
                 )
-            _check_file(self.cert_path, "--cert")
-            _check_file(self.key_path, "--key")
-            _check_file(self.server_cert_path, "--server-cert")
+            _load_cert(self.cert_path, "--cert")
+            application_uri_of(self.cert_path)
+            check_key_matches(self.cert_path, self.key_path)
+            if self.server_cert_path is None:
+                raise InputError(
+                    "a secure connection needs the server's certificate to pin: --server-cert "
+                    "FILE (the file serve-twin's --cert names, copied from the server); without "
+                    "it any server could answer and receive the login"
+                )
+            _load_cert(self.server_cert_path, "--server-cert")
+        elif self.user is not None or self.password is not None:
+            raise InputError(
+                "--insecure would send the password in clear text; it takes no --user or "
+                "password (anonymous access, loopback tests only)"
+            )
         if self.user is not None and self.password is None:
             raise InputError(f"--user {self.user!r} needs a password in ${PASSWORD_ENV} or --password-file")

@@ -17,10 +17,22 @@ __all__ = [
     "SineReference",
     "ProfileReference",
     "make_reference",
+    "check_reference_forces",
+    "MAX_FORCE_N",
+    "MAX_PROFILE_TIME_S",
+    "MAX_PROFILE_ROWS",
     "REFERENCE_NAMES",
 ]
 
 REFERENCE_NAMES = ("step", "ramp", "sine", "constant")
+
+#: Largest reference force any profile may ask for, N (the module's contact forces are tens of
+#: newtons; a machine's own reach, see :func:`check_reference_forces`, is usually lower).
+MAX_FORCE_N = 100.0
+#: Latest time a reference profile may name, s (one day).
+MAX_PROFILE_TIME_S = 86_400.0
+#: Most rows a reference profile file may hold.
+MAX_PROFILE_ROWS = 1_000_000
 
 
 class Reference:
@@ -38,6 +50,14 @@ class Reference:
     def preview(self, t_s: float, steps: int, period_s: float) -> np.ndarray:
         """The ``steps`` future samples ``r(t+T), ..., r(t+steps*T)``, shape (steps, 2), N."""
         return self.values_N(t_s + period_s * np.arange(1, steps + 1))
+
+    def force_range_N(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest and largest force the reference asks for, per end, shapes (2,), N.
+
+        The default samples the natural duration at 10,001 points; subclasses give it exactly.
+        """
+        v = self.values_N(np.linspace(0.0, float(self.duration_s), 10_001))
+        return v.min(axis=0), v.max(axis=0)
 
 
 def _pair(value, name: str) -> np.ndarray:
@@ -57,6 +77,10 @@ class ConstantReference(Reference):
     def values_N(self, t_s):
         lv = _pair(self.level_N, "level_N")
         return np.tile(lv, (np.size(t_s), 1))
+
+    def force_range_N(self):
+        lv = _pair(self.level_N, "level_N")
+        return lv.copy(), lv.copy()
 
 
 @dataclass(frozen=True)
@@ -78,6 +102,11 @@ class StepReference(Reference):
         lv = np.column_stack([lv, lv]) if lv.ndim == 1 else lv
         idx = np.clip((np.asarray(t_s, dtype=float) // self.hold_s).astype(int), 0, len(lv) - 1)
         return lv[idx]
+
+    def force_range_N(self):
+        lv = np.asarray(self.levels_N, dtype=float)
+        lv = np.column_stack([lv, lv]) if lv.ndim == 1 else lv
+        return lv.min(axis=0), lv.max(axis=0)
 
 
 @dataclass(frozen=True)
@@ -101,6 +130,10 @@ class RampReference(Reference):
         v = np.interp(t, knots_t, knots_v)
         return np.column_stack([v, v])
 
+    def force_range_N(self):
+        lo, hi = min(self.low_N, self.high_N), max(self.low_N, self.high_N)
+        return np.full(2, float(lo)), np.full(2, float(hi))
+
 
 @dataclass(frozen=True)
 class SineReference(Reference):
@@ -115,6 +148,10 @@ class SineReference(Reference):
         t = np.asarray(t_s, dtype=float)
         v = self.mean_N + self.amplitude_N * np.sin(2 * np.pi * self.frequency_Hz * t)
         return np.column_stack([v, v])
+
+    def force_range_N(self):
+        a = abs(float(self.amplitude_N))
+        return np.full(2, self.mean_N - a), np.full(2, self.mean_N + a)
 
 
 class ProfileReference(Reference):
@@ -142,8 +179,24 @@ class ProfileReference(Reference):
                 f"reference profile: row {dec[0] + 2}, column 'time_s' ({t[dec[0] + 1]}) is not "
                 "after the row before it"
             )
+        if t[0] < 0 or t[-1] > MAX_PROFILE_TIME_S:
+            row = 1 if t[0] < 0 else t.size
+            raise InputError(
+                f"reference profile: row {row}, column 'time_s' ({t[row - 1]} s) is outside "
+                f"[0, {MAX_PROFILE_TIME_S:.0f}] s"
+            )
+        for k, col in enumerate(("ref_inner_N", "ref_outer_N")):
+            bad = np.where((v[:, k] < 0.0) | (v[:, k] > MAX_FORCE_N))[0]
+            if bad.size:
+                raise InputError(
+                    f"reference profile: row {bad[0] + 1}, column {col!r} ({v[bad[0], k]} N) is "
+                    f"outside [0, {MAX_FORCE_N:.0f}] N"
+                )
         self._t, self._v = t, v
         self.duration_s = float(t[-1] + (t[-1] - t[-2] if t.size > 1 else 1.0))
+
+    def force_range_N(self):
+        return self._v.min(axis=0), self._v.max(axis=0)
 
     @classmethod
     def from_csv(cls, path: str | Path) -> ProfileReference:
@@ -153,8 +206,16 @@ class ProfileReference(Reference):
         path = Path(path)
         if not path.exists():
             raise InputError(f"reference file {str(path)!r} does not exist")
+        if not path.is_file():
+            raise InputError(f"reference file {str(path)!r} is not a regular file")
         try:
-            df = pd.read_csv(path)
+            df = pd.read_csv(path, nrows=MAX_PROFILE_ROWS + 1)
+            if len(df) > MAX_PROFILE_ROWS:
+                raise InputError(
+                    f"reference file {str(path)!r} has more than {MAX_PROFILE_ROWS} rows"
+                )
+        except InputError:
+            raise
         except Exception as exc:  # noqa: BLE001 - any parse failure is the user's file
             raise InputError(f"reference file {str(path)!r} is not a readable CSV: {exc}") from None
         for col in ("time_s", "ref_inner_N", "ref_outer_N"):
@@ -176,18 +237,66 @@ class ProfileReference(Reference):
         return self._v[idx]
 
 
-def make_reference(name: str, *, level_N: float = 12.0) -> Reference:
-    """The named reference (``step``, ``ramp``, ``sine``, ``constant``) or a CSV profile path."""
+def check_reference_forces(ref: Reference, max_force_N, *, name: str = "reference",
+                           param: str = "reference") -> None:
+    """Refuse a reference that asks for a negative force or more than the machine can reach.
+
+    Parameters
+    ----------
+    ref : Reference
+    max_force_N : float or array_like, shape (2,)
+        Largest force the machine reaches at each end, N (e.g. the twin's force at its largest
+        command).
+    name : str
+        How to call the reference in the message.
+    """
+    lo, hi = ref.force_range_N()
+    top = np.broadcast_to(np.asarray(max_force_N, dtype=float), (2,))
+    for k, end in enumerate(("inner", "outer")):
+        if not (np.isfinite(lo[k]) and np.isfinite(hi[k])) or lo[k] < 0.0:
+            raise InputError(
+                f"{name} asks for {lo[k]:.6g} N at the {end} end; forces must be in "
+                f"[0, {top[k]:.4g}] N", param=param
+            )
+        if hi[k] > top[k]:
+            raise InputError(
+                f"{name} asks for {hi[k]:.6g} N at the {end} end; the machine reaches at most "
+                f"{top[k]:.4g} N there (at its largest command)", param=param
+            )
+
+
+def make_reference(name: str, *, level_N: float = 12.0, max_force_N=MAX_FORCE_N) -> Reference:
+    """The named reference (``step``, ``ramp``, ``sine``, ``constant``) or a CSV profile path.
+
+    Parameters
+    ----------
+    name : str
+    level_N : float
+        Level of ``constant``, N.
+    max_force_N : float or array_like, shape (2,)
+        Largest force the machine reaches per end, N; a reference asking for more (or for a
+        negative force) is refused (:func:`check_reference_forces`).
+    """
+    ref: Reference | None = None
     if name == "step":
-        return StepReference()
-    if name == "ramp":
-        return RampReference()
-    if name == "sine":
-        return SineReference()
-    if name == "constant":
-        return ConstantReference(level_N=level_N)
-    if name.lower().endswith(".csv"):
-        return ProfileReference.from_csv(name)
+        ref = StepReference()
+    elif name == "ramp":
+        ref = RampReference()
+    elif name == "sine":
+        ref = SineReference()
+    elif name == "constant":
+        lv = np.asarray(level_N, dtype=float)
+        if not np.all(np.isfinite(lv)):
+            raise InputError(f"level_N must be a finite force, N, got {level_N!r}", param="level_N")
+        ref = ConstantReference(level_N=level_N)
+    elif name.lower().endswith(".csv"):
+        ref = ProfileReference.from_csv(name)
+    if ref is not None:
+        label = f"reference {name!r}" + (f" at level_N = {level_N}" if name == "constant" else "")
+        check_reference_forces(ref, max_force_N, name=label,
+                               param="level_N" if name == "constant" else "reference")
+        return ref
     raise InputError(
-        f"--reference {name!r} is not one of {', '.join(REFERENCE_NAMES)} or a .csv profile"
+        f"reference {name!r} is not one of {', '.join(REFERENCE_NAMES)} or a .csv profile",
+        param="reference",
     )
