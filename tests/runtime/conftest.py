@@ -74,7 +74,15 @@ class Harness:
 
     @property
     def states(self):
-        return self.result.states
+        """The states of the run's periods (the lift-off after it left out)."""
+        s = self.result.summary
+        return self.result.states[: s["periods"] - s["liftoff_periods"]]
+
+    @property
+    def run_y_N(self):
+        """The readings of the run's periods (the lift-off after it left out)."""
+        s = self.result.summary
+        return self.result.y_N[: s["periods"] - s["liftoff_periods"]]
 
     def transitions(self):
         return [(t.from_state.value, t.to_state.value, t.cause) for t in self.result.transitions]

@@ -71,7 +71,7 @@ def test_certs_serve_twin_and_run_close_the_loop_secure(tmp_path, port):
         assert key in s
     assert set(s["period_ms"]) == {"p50", "p99", "max"}
     assert 0.0 <= s["missed_deadline_share"] <= 1.0
-    assert s["final_state"] == "SAFE" and s["stop_cause"] == "run finished"
+    assert s["final_state"] == "DISARMED" and s["stop_cause"] == "run finished"
     df = read_run_log(log)
     u = df[["u_inner_V", "u_outer_V"]].to_numpy()
     assert np.all(np.isfinite(u)) and np.array_equal(u[-1], [0.0, -2.0])

@@ -60,12 +60,13 @@ def test_secure_loop_closes_with_sign_and_encrypt(pki, port, server_thread, chec
     check_commands(sent, u_start=rec.initial_command_V)
     s = res.summary
     assert s["disconnected_periods"] == 0 and s["reconnects"] == 0
-    assert s["periods"] + s["skipped_periods"] == 150
+    assert s["periods"] - s["liftoff_periods"] + s["skipped_periods"] == 150
     assert s["periods"] >= 50  # one shared core may lose periods; none may be doubled
     # no fault took the loop to FALLBACK or SAFE before the end of the run (a DEGRADED period
     # from a stalled process on a loaded box is tolerated)
     stops = [t for t in res.transitions if t.to_state in (State.SAFE, State.FALLBACK)]
-    assert [(t.to_state, t.cause) for t in stops] == [(State.SAFE, "run finished")]
+    assert stops == []
+    assert (res.transitions[-1].to_state, res.transitions[-1].cause) == (State.DISARMED, "run finished")
     assert s["mean_force_N"][0] == pytest.approx(12.0, abs=1.0)
 
 

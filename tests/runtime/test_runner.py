@@ -45,7 +45,7 @@ def test_wall_clock_loop_keeps_the_period(check_commands):
     res = Runner(rec, sup, ConstantReference(12.0), clock=WallClock()).run(0.5)
     s = res.summary
     check_commands(rec.commands_V)
-    assert s["periods"] + s["skipped_periods"] == 50
+    assert s["periods"] - s["liftoff_periods"] + s["skipped_periods"] == 50
     assert 9.0 < s["period_ms"]["p50"] < 11.0
     # absolute deadlines: the writes keep the 10 ms grid on average (no drift)
     t = np.asarray(rec.write_times_s[: s["periods"]])
@@ -62,7 +62,7 @@ def test_stop_request_ramps_and_writes_retract_last(check_commands):
     res = runner.run(5.0)
     check_commands(rec.commands_V)
     assert res.summary["stop_cause"] == "test stop"
-    assert res.summary["periods"] == 51
+    assert res.summary["periods"] - res.summary["liftoff_periods"] == 51
     assert np.array_equal(rec.commands_V[-1], RETRACT)
     assert res.transitions[-1].cause == "test stop"
 
@@ -85,15 +85,13 @@ def test_run_log_is_rotated_and_complete(tmp_path):
 
 
 def test_slow_disk_never_blocks_the_loop(tmp_path, monkeypatch):
-    import pyarrow.parquet as pq
+    real = RunLogWriter._write
 
-    real = pq.ParquetWriter.write_table
-
-    def slow(self, table, *a, **k):
+    def slow(*a, **k):
         time.sleep(0.2)
-        return real(self, table, *a, **k)
+        return real(*a, **k)
 
-    monkeypatch.setattr(pq.ParquetWriter, "write_table", slow)
+    monkeypatch.setattr(RunLogWriter, "_write", staticmethod(slow))
     clock = SimulatedClock()
     rec, sup = _setup(clock)
     log = RunLogWriter(tmp_path / "run.parquet", batch_rows=10, queue_rows=50)
@@ -137,7 +135,8 @@ def test_sigterm_stops_cleanly_with_retract_last(tmp_path):
     assert proc.returncode == 0, stderr
     summary = json.loads(out.read_text())
     assert summary["stop_cause"] == "signal SIGTERM"
-    assert summary["transitions"][-1]["to"] == "SAFE"
+    assert summary["transitions"][-1]["to"] == "DISARMED" == summary["final_state"]
+    assert len(read_run_log(log)) == summary["periods"] == summary["log_rows"]
     df = read_run_log(log)
     u = df[["u_inner_V", "u_outer_V"]].to_numpy()
     assert np.all(np.isfinite(u))

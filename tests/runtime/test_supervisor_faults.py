@@ -35,7 +35,7 @@ def test_transient_nonfinite_on_one_cell_holds_then_recovers(make_harness, check
     assert h.states[99] == "RUNNING" and set(h.states[100:103]) == {"DEGRADED"}
     assert _held(h, 100, 3)
     assert h.states[-1] == "RUNNING"
-    assert tr[-1] == ("RUNNING", "SAFE", "run finished")
+    assert tr[-1] == ("RUNNING", "DISARMED", "run finished")
 
 
 @pytest.mark.parametrize("kind", ["nan", "inf"])
@@ -122,7 +122,7 @@ def test_solver_nan_persistent_goes_to_fallback_and_stays(make_harness, check_co
     assert fallback.resets == 1
     # the primary works again after period 150, but only an operator can arm it
     assert _states_after(h, k) == {"FALLBACK"}
-    y = h.result.y_N[-50:]
+    y = h.run_y_N[-50:]
     assert np.all(np.abs(y.mean(axis=0) - 12.0) < 1.0), "the fallback does not hold the force"
 
 
@@ -166,9 +166,9 @@ def test_deadline_overrun_in_simulated_time(make_harness, check_commands, make_p
     s = h.result.summary
     # the late period is counted; the loop skips the periods it lost instead of bursting
     assert s["missed_deadlines"] == 1 and s["skipped_periods"] == 2
-    n = s["periods"]
+    n = s["periods"] - s["liftoff_periods"]
     ramp = int(np.ceil(np.max(np.abs(u[n - 1] - RETRACT)) / 0.2 - 1e-9))
-    assert len(u) == n + ramp + 1
+    assert len(u) == n + ramp + 1 and s["liftoff_periods"] == ramp
 
 
 def test_deadline_overrun_threaded_sends_a_command_every_period(check_commands, make_pi):
@@ -185,10 +185,10 @@ def test_deadline_overrun_threaded_sends_a_command_every_period(check_commands, 
     res = Runner(rec, sup, ConstantReference(12.0), clock=WallClock()).run(1.0)
     check_commands(rec.commands_V)
     s = res.summary
-    n = s["periods"]
+    n = s["periods"] - s["liftoff_periods"]
     ramp = int(np.ceil(np.max(np.abs(rec.commands_V[n - 1] - RETRACT)) / 0.2 - 1e-9))
     assert len(rec.commands_V) == n + ramp + 1
-    assert s["periods"] + s["skipped_periods"] == 100
+    assert n + s["skipped_periods"] == 100
     assert s["skipped_periods"] <= 30  # a loaded 2-core box may lose periods, not the run
     kinds = [t.to_state for t in res.transitions]
     assert State.FALLBACK in kinds and State.SAFE not in kinds[:-1]
@@ -229,7 +229,7 @@ def test_registry_pid_as_fallback_holds_the_force(make_harness, check_commands, 
     check_commands(h.recorder.commands_V, n_periods=400)
     assert [t[1] for t in h.transitions()[1:3]] == ["DEGRADED", "FALLBACK"]
     assert h.states[-1] == "FALLBACK"
-    assert np.all(np.abs(h.result.y_N[-100:].mean(axis=0) - 12.0) < 0.5)
+    assert np.all(np.abs(h.run_y_N[-100:].mean(axis=0) - 12.0) < 0.5)
 
 
 def test_a_controller_that_cannot_reset_is_never_armed(make_harness, check_commands):

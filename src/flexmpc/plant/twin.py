@@ -218,6 +218,8 @@ class FlexurePrinterTwin:
         on = 1.0 if self.params.disturbances else 0.0
         self._torque_dist = on * self.params.rewind_torque_noise_N_m * float(rng.standard_normal())
         self._faults = []
+        self._c[L.C_VREF] = self.params.web_speed_mm_per_s / 1000.0
+        self._c[L.C_TREF] = self.params.web_tension_N
         _, r1, r2 = reference.derivative(
             self._s, 1e3, u0, self._s[[L.I1, L.I2]], self._c, self._xs, np.zeros(L.N_DIST)
         )
@@ -327,6 +329,44 @@ class FlexurePrinterTwin:
         with np.errstate(divide="ignore", invalid="ignore"):
             p = np.where(dpos > 0.0, force / (self._strip_width_mm * length), 0.0)
         return p
+
+    def set_web_setpoints(
+        self, speed_mm_per_s: float | None = None, tension_N: float | None = None
+    ) -> None:
+        """Move the web transport's set points (speed and tension loops) from the next step on.
+
+        :meth:`reset` restores ``params.web_speed_mm_per_s`` and ``params.web_tension_N``.  The
+        load cells stay tared at ``params.web_tension_N``: a tension away from it shows as a
+        wrap load in the reading (``docs/twin.md``).
+
+        Parameters
+        ----------
+        speed_mm_per_s : float, optional
+            Web speed set point, mm/s, in [0, 100] (0: standstill).
+        tension_N : float, optional
+            Web tension set point, N, in (0, 200].
+        """
+        if speed_mm_per_s is not None:
+            v = float(speed_mm_per_s)
+            if not (math.isfinite(v) and 0.0 <= v <= 100.0):
+                raise ValueError(f"speed_mm_per_s must be in [0, 100] mm/s, got {speed_mm_per_s!r}")
+            self._c[L.C_VREF] = v / 1000.0
+        if tension_N is not None:
+            f = float(tension_N)
+            if not (math.isfinite(f) and 0.0 < f <= 200.0):
+                raise ValueError(f"tension_N must be in (0, 200] N, got {tension_N!r}")
+            self._c[L.C_TREF] = f
+
+    @property
+    def web_speed_mm_per_s(self) -> float:
+        """The web's speed now (unwind surface speed), mm/s."""
+        w = L.Q0 + self.params.n_strips
+        return float(self._c[L.C_RW] * self._s[w + L.OMEGA_U] * 1000.0)
+
+    @property
+    def web_tension_N(self) -> float:
+        """The web span tension now, N."""
+        return float(self._s[L.Q0 + self.params.n_strips + L.TENSION])
 
     @property
     def initial_command_V(self) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
+from flexmpc.runtime.machine import machine_extras
 
 __all__ = [
     "Fault",
@@ -116,6 +117,10 @@ class FaultyMachine:
     def write(self, u_V: np.ndarray) -> None:
         """Pass the command on, V."""
         self.machine.write(u_V)
+
+    def extras(self) -> dict:
+        """What the wrapped machine reports beside the forces."""
+        return machine_extras(self.machine)
 
     def close(self) -> None:
         """Close the wrapped machine."""
@@ -245,6 +250,10 @@ class RecordingMachine:
         self.commands_V.append(np.array(u_V, dtype=float, copy=True))
         self.write_times_s.append(self.timer())
         self.machine.write(u_V)
+
+    def extras(self) -> dict:
+        """What the wrapped machine reports beside the forces."""
+        return machine_extras(self.machine)
 
     def close(self) -> None:
         """Close the wrapped machine."""

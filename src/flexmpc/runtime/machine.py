@@ -13,7 +13,7 @@ import numpy as np
 
 from flexmpc.plant.protocol import Plant
 
-__all__ = ["Machine", "MachineConnectionError", "SimulatedMachine"]
+__all__ = ["Machine", "MachineConnectionError", "SimulatedMachine", "machine_extras"]
 
 
 class MachineConnectionError(ConnectionError):
@@ -112,5 +112,22 @@ class SimulatedMachine:
         """Nothing to re-open; the command applied now, V."""
         return self._u.copy()
 
+    def extras(self) -> dict:
+        """The plant's faults (``"stroke_limit"``) and, for the twin, the web's speed and
+        tension."""
+        out = {"fault": ", ".join(getattr(self.plant, "faults", ()))}
+        for name in ("web_speed_mm_per_s", "web_tension_N"):
+            v = getattr(self.plant, name, None)
+            if v is not None:
+                out[name] = float(v)
+        return out
+
     def close(self) -> None:
         """Nothing to close."""
+
+
+def machine_extras(machine) -> dict:
+    """What a machine reports beside the forces, from its last read: ``fault`` (``""`` when
+    none), ``web_speed_mm_per_s``, ``web_tension_N`` (absent where it does not report them)."""
+    extras = getattr(machine, "extras", None)
+    return extras() if extras is not None else {}

@@ -1,10 +1,16 @@
-"""The run log: Parquet written by a writer thread, off the control loop, rotated by size.
+"""The run log: written by a thread off the control loop, at most a second behind, never stale.
 
 The loop only puts a row into a bounded queue (it never blocks: when the disk falls behind and the
-queue is full, rows are dropped and counted).  The writer thread gathers rows into batches and
-appends them to the current file; after ``rows_per_file`` rows it starts the next part.  Part 0 is
-the path given (``run.parquet``), part ``i`` is ``run.i.parquet``; each part is written under a
-temporary name and renamed when it is complete, so no half-written part is ever left.
+queue is full, rows are dropped and counted).  The writer thread appends the rows to an Arrow IPC
+stream (``run.0.arrows`` for part 0) at least once a second, so that a run killed at any moment
+(SIGKILL, power to the process cut) leaves its log up to its last second; a stream is read back
+by :func:`read_run_log` as it is.  A part that is complete (``rows_per_file`` rows, or the run's
+end) is compacted into Parquet (part 0 is the path given, ``run.parquet``; part ``i`` is
+``run.i.parquet``), written under a temporary name and renamed, and its stream removed.
+
+Every part carries the run's id in its schema metadata; a part of another run is never read as part
+of this one, and a new log refuses to start where parts of an older one lie
+(:func:`check_new_run_log`).
 """
 
 from __future__ import annotations
@@ -12,6 +18,8 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
+import uuid
 from pathlib import Path
 
 import pyarrow as pa
@@ -19,7 +27,13 @@ import pyarrow.parquet as pq
 
 from flexmpc.errors import InputError
 
-__all__ = ["RUN_LOG_COLUMNS", "RunLogWriter", "read_run_log", "run_log_parts"]
+__all__ = [
+    "RUN_LOG_COLUMNS",
+    "RunLogWriter",
+    "check_new_run_log",
+    "read_run_log",
+    "run_log_parts",
+]
 
 #: Columns of a run log, in order (the trace columns first), with their Arrow types.
 RUN_LOG_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
@@ -30,9 +44,12 @@ RUN_LOG_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("force_outer_N", pa.float64()),
     ("ref_inner_N", pa.float64()),
     ("ref_outer_N", pa.float64()),
+    ("setpoint_inner_N", pa.float64()),
+    ("setpoint_outer_N", pa.float64()),
     ("state", pa.string()),
     ("source", pa.string()),
     ("fault", pa.string()),
+    ("status", pa.string()),
     ("transition", pa.string()),
     ("period_ms", pa.float64()),
     ("lateness_ms", pa.float64()),
@@ -40,48 +57,121 @@ RUN_LOG_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("solve_time_us", pa.float64()),
     ("output_bias_inner", pa.float64()),
     ("output_bias_outer", pa.float64()),
+    ("web_speed_mm_per_s", pa.float64()),
+    ("web_tension_N", pa.float64()),
     ("missed_deadline", pa.bool_()),
 )
-_SCHEMA = pa.schema(list(RUN_LOG_COLUMNS))
 _N_COLS = len(RUN_LOG_COLUMNS)
+_RUN_ID_KEY = b"flexmpc.run_id"
+
+
+def _schema(run_id: str) -> pa.Schema:
+    return pa.schema(list(RUN_LOG_COLUMNS), metadata={_RUN_ID_KEY: run_id.encode()})
+
+
+def _parquet_part(path: Path, index: int) -> Path:
+    return path if index == 0 else path.with_name(f"{path.stem}.{index}{path.suffix}")
+
+
+def _stream_part(path: Path, index: int) -> Path:
+    return path.with_name(f"{path.stem}.{index}.arrows")
+
+
+def _run_id_of(part: Path) -> str | None:
+    try:
+        if part.suffix == ".arrows":
+            with pa.OSFile(str(part), "rb") as f:
+                meta = pa.ipc.open_stream(f).schema.metadata or {}
+        else:
+            meta = pq.read_schema(part).metadata or {}
+    except (OSError, pa.ArrowInvalid):
+        return None
+    v = meta.get(_RUN_ID_KEY)
+    return v.decode() if v is not None else None
 
 
 def run_log_parts(path: str | Path) -> list[Path]:
-    """The parts of the run log ``path`` that exist, in order."""
+    """The parts of the run log ``path`` of one run, in order: Parquet where compacted, the
+    Arrow stream where the run did not finish the part; parts of another run are left out."""
     path = Path(path)
-    parts = [path] if path.exists() else []
-    i = 1
+    parts: list[Path] = []
+    run_id = None
+    i = 0
     while True:
-        p = path.with_name(f"{path.stem}.{i}{path.suffix}")
-        if not p.exists():
+        pq_part, st_part = _parquet_part(path, i), _stream_part(path, i)
+        part = pq_part if pq_part.exists() else st_part if st_part.exists() else None
+        if part is None:
             return parts
-        parts.append(p)
+        rid = _run_id_of(part)
+        if i == 0:
+            run_id = rid
+        elif rid != run_id:
+            return parts
+        parts.append(part)
         i += 1
 
 
+def _read_stream(part: Path) -> pa.Table:
+    """The complete record batches of a stream (a torn last batch of a killed run is dropped)."""
+    batches = []
+    with pa.OSFile(str(part), "rb") as f:
+        try:
+            reader = pa.ipc.open_stream(f)
+        except pa.ArrowInvalid:
+            return pa.Table.from_batches([], schema=pa.schema(list(RUN_LOG_COLUMNS)))
+        schema = reader.schema
+        while True:
+            try:
+                batches.append(reader.read_next_batch())
+            except (StopIteration, pa.ArrowInvalid, OSError):
+                break
+    return pa.Table.from_batches(batches, schema=schema)
+
+
 def read_run_log(path: str | Path):
-    """All parts of the run log ``path`` as one pandas DataFrame."""
+    """All parts of the run log ``path`` (one run) as one pandas DataFrame."""
     import pandas as pd
 
     parts = run_log_parts(path)
     if not parts:
         raise InputError(f"run log {str(path)!r} does not exist")
-    return pd.concat([pq.read_table(p).to_pandas() for p in parts], ignore_index=True)
+    frames = [(_read_stream(p) if p.suffix == ".arrows" else pq.read_table(p)).to_pandas()
+              for p in parts]
+    return pd.concat(frames, ignore_index=True)
+
+
+def check_new_run_log(path: str | Path, option: str = "--log") -> Path:
+    """Refuse a log path where a file of an older run log of that name lies."""
+    path = Path(path)
+    if path.suffix.lower() != ".parquet":
+        raise InputError(f"{option} {str(path)!r} must end in .parquet")
+    old = sorted(str(p) for p in path.parent.glob(f"{path.stem}*")
+                 if p.name == path.name or p.name.startswith(f"{path.stem}.")
+                 and p.suffix in (".parquet", ".arrows"))
+    if old:
+        raise InputError(
+            f"{option} {str(path)!r}: an older run log lies there ({', '.join(old[:3])}); "
+            "choose a new name or move the old one away"
+        )
+    return path
 
 
 class RunLogWriter:
-    """Write log rows to Parquet from a background thread.
+    """Write log rows from a background thread: an Arrow stream flushed every ``flush_s``,
+    compacted into Parquet per part.
 
     Parameters
     ----------
     path : str or Path
-        ``.parquet`` file of part 0.
+        ``.parquet`` file of part 0 (no file of an older log of that name may exist).
     rows_per_file : int
-        Rotation size, rows (default 360,000: an hour at 10 ms).
+        Rows per part (default 360,000: an hour at 10 ms).
     batch_rows : int
-        Rows per written row group.
+        Most rows per written batch.
     queue_rows : int
         Capacity of the queue between loop and writer, rows.
+    flush_s : float
+        Longest time a queued row waits before it is in the file, s.
     """
 
     def __init__(
@@ -91,20 +181,25 @@ class RunLogWriter:
         rows_per_file: int = 360_000,
         batch_rows: int = 2000,
         queue_rows: int = 100_000,
+        flush_s: float = 1.0,
     ) -> None:
         path = Path(path)
         if path.suffix.lower() != ".parquet":
             raise InputError(f"run log {str(path)!r} must end in .parquet")
-        if rows_per_file < 1 or batch_rows < 1 or queue_rows < 1:
-            raise InputError("rows_per_file, batch_rows and queue_rows must be positive")
+        if rows_per_file < 1 or batch_rows < 1 or queue_rows < 1 or not flush_s > 0:
+            raise InputError("rows_per_file, batch_rows, queue_rows and flush_s must be positive")
         path.parent.mkdir(parents=True, exist_ok=True)
+        check_new_run_log(path, "run log")
         self.path = path
+        self.run_id = uuid.uuid4().hex
         self.rows_per_file = int(rows_per_file)
         self.batch_rows = int(batch_rows)
+        self.flush_s = float(flush_s)
         self.dropped_rows = 0
         self.written_rows = 0
         self.error: BaseException | None = None
         self.parts: list[Path] = []
+        self._schema = _schema(self.run_id)
         self._q: queue.Queue = queue.Queue(maxsize=int(queue_rows))
         self._thread = threading.Thread(target=self._run, name="flexmpc-runlog", daemon=True)
         self._thread.start()
@@ -117,7 +212,7 @@ class RunLogWriter:
             self.dropped_rows += 1
 
     def close(self, timeout_s: float = 30.0) -> None:
-        """Write what is queued, finish the current part and stop the thread."""
+        """Write what is queued, compact the current part and stop the thread."""
         while True:
             try:
                 self._q.put(None, timeout=0.1)
@@ -130,53 +225,59 @@ class RunLogWriter:
             raise OSError(f"run log {str(self.path)!r}: {self.error}") from self.error
 
     # ------------------------------------------------------------------------------ thread
-    def _part_path(self, index: int) -> Path:
-        if index == 0:
-            return self.path
-        return self.path.with_name(f"{self.path.stem}.{index}{self.path.suffix}")
+    @staticmethod
+    def _write(writer, sink, batch) -> None:
+        """Append one batch to the stream and hand it to the OS (it then survives a SIGKILL)."""
+        writer.write_batch(batch)
+        sink.flush()
 
     def _run(self) -> None:
-        writer = None
-        tmp: Path | None = None
+        sink = writer = None
         index = 0
-        rows_in_file = 0
+        rows_in_part = 0
         batch: list[tuple] = []
         stop = False
+        next_flush = time.monotonic() + self.flush_s
 
         def flush() -> None:
-            nonlocal writer, tmp, rows_in_file, index
+            nonlocal sink, writer, rows_in_part
             while batch:
                 if writer is None:
-                    final = self._part_path(index)
-                    tmp = final.with_name(f".{final.name}.tmp")
-                    writer = pq.ParquetWriter(tmp, _SCHEMA)
-                take = min(len(batch), self.rows_per_file - rows_in_file)
+                    sink = pa.OSFile(str(_stream_part(self.path, index)), "wb")
+                    writer = pa.ipc.new_stream(sink, self._schema)
+                take = min(len(batch), self.rows_per_file - rows_in_part)
                 chunk = batch[:take]
                 del batch[:take]
                 cols = list(zip(*chunk, strict=True))
                 arrays = [pa.array(cols[i], type=RUN_LOG_COLUMNS[i][1]) for i in range(_N_COLS)]
-                writer.write_table(pa.Table.from_arrays(arrays, schema=_SCHEMA))
-                rows_in_file += take
+                self._write(writer, sink, pa.RecordBatch.from_arrays(arrays, schema=self._schema))
+                rows_in_part += take
                 self.written_rows += take
-                if rows_in_file >= self.rows_per_file:
-                    finish()
+                if rows_in_part >= self.rows_per_file:
+                    compact()
 
-        def finish() -> None:
-            nonlocal writer, tmp, rows_in_file, index
+        def compact() -> None:
+            nonlocal sink, writer, rows_in_part, index
             if writer is None:
                 return
             writer.close()
-            final = self._part_path(index)
+            sink.close()
+            writer = sink = None
+            stream = _stream_part(self.path, index)
+            final = _parquet_part(self.path, index)
+            tmp = final.with_name(f".{final.name}.tmp")
+            pq.write_table(_read_stream(stream), tmp)
             os.replace(tmp, final)
+            stream.unlink()
             self.parts.append(final)
-            writer, tmp = None, None
-            rows_in_file = 0
+            rows_in_part = 0
             index += 1
 
         try:
             while not stop:
+                wait = max(0.0, next_flush - time.monotonic())
                 try:
-                    item = self._q.get(timeout=0.5)
+                    item = self._q.get(timeout=wait) if wait > 0 else self._q.get_nowait()
                 except queue.Empty:
                     item = ()
                 if item is None:
@@ -192,18 +293,20 @@ class RunLogWriter:
                             stop = True
                             break
                         batch.append(item)
-                if len(batch) >= self.batch_rows or (stop and batch) or (item == () and batch):
+                now = time.monotonic()
+                if batch and (len(batch) >= self.batch_rows or stop or now >= next_flush):
                     flush()
-            finish()
+                if now >= next_flush:
+                    next_flush = now + self.flush_s
+            compact()
         except BaseException as exc:  # noqa: BLE001 - reported by close()
             self.error = exc
-            if writer is not None:
-                try:
-                    writer.close()
-                except Exception:  # noqa: BLE001
-                    pass
-            if tmp is not None and tmp.exists():
-                tmp.unlink()
+            for obj in (writer, sink):
+                if obj is not None:
+                    try:
+                        obj.close()
+                    except Exception:  # noqa: BLE001
+                        pass
             # keep draining so the loop's puts never fill up
             while True:
                 try:

@@ -4,9 +4,12 @@ Each period ``k`` (deadline ``t0 + k T``): wait for the deadline; read ``y(k)``;
 checks it and chooses ``u(k)``; write ``u(k)``; queue a log row.  A loop that wakes more than a
 period late skips the periods it lost (it never sends a burst to catch up) and counts them as
 missed.  On a stop request (SIGINT/SIGTERM, :meth:`Runner.request_stop`) or at the end of the run
-the supervisor ramps to the retract command, which is written last.  A lost link disarms the
-supervisor; the runner reconnects with a bounded exponential back-off and stays disarmed until
-:meth:`Runner.request_arm` (SIGUSR1 from the command line).
+the supervisor lifts off (with engagement settings: the set point down, then) and ramps to the
+retract command, which is written last; the run ends ``DISARMED``.  A lost link disarms the
+supervisor (``SAFE``); the runner reconnects with a bounded exponential back-off, within the run's
+duration, and stays disarmed until :meth:`Runner.request_arm` (SIGUSR1 from the command line).
+The summary is built on every exit path, and its figures come from
+:func:`~flexmpc.runtime.run_metrics.run_metrics`.
 """
 
 from __future__ import annotations
@@ -22,15 +25,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexmpc.errors import InputError
-from flexmpc.runtime.machine import Machine, MachineConnectionError
+from flexmpc.runtime.machine import Machine, MachineConnectionError, machine_extras
+from flexmpc.runtime.run_metrics import run_metrics
 from flexmpc.runtime.runlog import RunLogWriter
-from flexmpc.runtime.supervisor import Supervisor, Transition
-from flexmpc.runtime.timing import LoopStats, SimulatedClock, WallClock
+from flexmpc.runtime.supervisor import State, Supervisor, Transition
+from flexmpc.runtime.timing import GrowingBuffer, LoopStats, SimulatedClock, WallClock
 from flexmpc.sim.references import Reference
 
 __all__ = ["Backoff", "RunResult", "Runner", "RunAborted", "stop_on_signals"]
 
 _log = logging.getLogger("flexmpc.runtime")
+
+_TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
+#: States in which a period counts as engaged (once the set point has reached the reference).
+_ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
 
 
 class RunAborted(RuntimeError):
@@ -71,48 +79,6 @@ class Backoff:
             d = min(2.0 * d, self.max_s)
 
 
-class _RunningMetrics:
-    """Mean, peak-to-peak and RMSE of the force per end, without keeping the trace; also the
-    RMSE after ``settle_s``."""
-
-    def __init__(self, settle_s: float = 0.0) -> None:
-        self.settle_s = float(settle_s)
-        self.n_settled = 0
-        self.e2_settled = np.zeros(2)
-        self.n = np.zeros(2)
-        self.s = np.zeros(2)
-        self.e2 = np.zeros(2)
-        self.lo = np.full(2, np.inf)
-        self.hi = np.full(2, -np.inf)
-
-    def add(self, y: np.ndarray, r: np.ndarray, t_s: float) -> None:
-        ok = np.isfinite(y)
-        if ok.all():
-            e2 = (r - y) ** 2
-            self.n += 1
-            self.s += y
-            self.e2 += e2
-            if t_s >= self.settle_s:
-                self.n_settled += 1
-                self.e2_settled += e2
-            np.minimum(self.lo, y, out=self.lo)
-            np.maximum(self.hi, y, out=self.hi)
-
-    def summary(self) -> dict:
-        n = np.maximum(self.n, 1)
-        have = self.n > 0
-        mean = np.where(have, self.s / n, np.nan)
-        ptp = np.where(have, self.hi - self.lo, np.nan)
-        rmse = np.where(have, np.sqrt(self.e2 / n), np.nan)
-        def clean(a):
-            return [float(v) if math.isfinite(v) else None for v in a]
-        settled = (
-            np.sqrt(self.e2_settled / self.n_settled) if self.n_settled else np.full(2, np.nan)
-        )
-        return {"mean_force_N": clean(mean), "peak_to_peak_force_N": clean(ptp), "rmse_N": clean(rmse),
-                "settle_s": self.settle_s, "rmse_settled_N": clean(settled)}
-
-
 @dataclass(frozen=True)
 class RunResult:
     """What a run did.
@@ -120,9 +86,12 @@ class RunResult:
     Attributes
     ----------
     summary : dict
-        ``duration_s``, ``mean_force_N``, ``peak_to_peak_force_N``, ``rmse_N`` (as
-        ``flexmpc simulate``), ``period_ms`` {p50, p99, max}, ``missed_deadline_share`` and more
-        loop figures, ``final_state``, ``transitions``, ``fault_counts``, ``stop_cause``.
+        ``duration_s``, the figures of :func:`~flexmpc.runtime.run_metrics.run_metrics`
+        (``rmse_N`` of the whole run, ``rmse_engaged_N`` after engagement, ...), ``period_ms``
+        {p50, p99, max}, ``missed_deadline_share`` and more loop figures, ``final_state``,
+        ``stop_cause``, ``aborted``, ``transitions``, ``fault_counts``, ``status_counts``,
+        ``engagement`` (arming, contact, hand-over and engaged times, touchdown overshoot),
+        ``warnings``.
     transitions : tuple of Transition
     time_s, y_N, u_V, reference_N : ndarray or None
         The trace (``None`` when the runner did not keep it), shapes (n,), (n, 2), (n, 2), (n, 2).
@@ -158,6 +127,9 @@ class Runner:
         Called after each period as ``on_period(runner, t_s)`` (e.g. an operator model that arms).
     settle_s : float
         ``rmse_settled_N`` in the summary counts the periods from this run time on, s.
+    arm_at_start : bool
+        Arm in the first period (default) or start ``DISARMED`` and wait for
+        :meth:`request_arm`.
     """
 
     def __init__(
@@ -172,8 +144,13 @@ class Runner:
         backoff: Backoff | None = None,
         on_period=None,
         settle_s: float = 2.0,
+        arm_at_start: bool = True,
     ) -> None:
         self.on_period = on_period
+        self.arm_at_start = bool(arm_at_start)
+        self.warnings: list[dict] = []
+        self._u_trace: list[np.ndarray] = []
+        self._n_rows = 0
         self.settle_s = float(settle_s)
         self.machine = machine
         self.supervisor = supervisor
@@ -190,7 +167,7 @@ class Runner:
 
     # ----------------------------------------------------------------------- requests (any thread)
     def request_stop(self, cause: str = "stop requested") -> None:
-        """Ask the loop to stop: it ramps to the retract command, writes it last and returns."""
+        """Ask the loop to stop: it lifts off, writes the retract command last and returns."""
         if not self._stop.is_set():
             self._stop_cause = cause
             self._stop.set()
@@ -201,12 +178,17 @@ class Runner:
 
     # ---------------------------------------------------------------------------------- run
     def run(self, duration_s: float | None = None) -> RunResult:
-        """Run for ``duration_s`` (or until a stop request).
+        """Run for ``duration_s`` (or until a stop request), reconnects included.
+
+        Whatever happens (the machine lost for good, an exception), the summary is built; a run
+        that could not go on has ``aborted`` true and its cause in ``stop_cause`` (a
+        :class:`RunAborted` from :meth:`run` only where the first connect failed).
 
         Parameters
         ----------
         duration_s : float, optional
-            Run time, s; ``None``: until :meth:`request_stop`.
+            Run time, s, from the first period to the start of the lift-off; ``None``: until
+            :meth:`request_stop`.
 
         Returns
         -------
@@ -219,17 +201,20 @@ class Runner:
         n = None if duration_s is None else int(round(duration_s / T))
         sup = self.supervisor
         clock = self.clock
-        stats = LoopStats(T, capacity=(n or 60_000) + 16)
-        metrics = _RunningMetrics(self.settle_s)
-        trace: dict[str, list] = {"t": [], "y": [], "u": [], "r": [], "s": []}
+        self._stats = stats = LoopStats(T, capacity=(n or 60_000) + 16)
+        self._trace = {key: GrowingBuffer((n or 60_000) + 16) for key in _TRACE_KEYS}
+        self._states: list[str] = []
         y0, last_seq = self.machine.read()
-        sup.start(y0, u0)
+        sup.start(y0, u0, armed=self.arm_at_start)
         preview = sup.preview_steps
         stale = 0
         k = 0
         t0 = clock.now()
-        prev_wake = None
+        self._t_end = None if duration_s is None else t0 + duration_s
+        self._prev_wake = None
         self._n_logged = 0
+        self._aborted = ""
+        self._liftoff_from = 0
         try:
             while not self._stop.is_set() and (n is None or k < n):
                 deadline = t0 + k * T
@@ -248,46 +233,85 @@ class Runner:
                     sup.arm(t_run, "operator armed")
                 try:
                     y, seq = self.machine.read()
+                    extras = machine_extras(self.machine)
                     stale = stale + 1 if seq == last_seq else 0
                     last_seq = seq
                     rr = self.reference.preview(t_run - T, preview + 1, T)
-                    u = sup.step(t_run, y, rr[1:], stale_periods=stale)
+                    u = sup.step(t_run, y, rr[1:], stale_periods=stale,
+                                 machine_fault=extras.get("fault", ""))
                     self.machine.write(u)
                 except MachineConnectionError as exc:
                     k, t0, last_seq = self._reconnect(k, t_run, exc, stats)
                     stale = 0
+                    if self._aborted:
+                        break
                     continue
-                done = clock.now()
-                missed = done > deadline + T
-                stats.record(wake, deadline, done, missed=missed)
-                r_now = rr[0]
-                metrics.add(y, r_now, t_run)
-                if self.keep_trace:
-                    trace["t"].append(t_run)
-                    trace["y"].append(np.asarray(y, dtype=float).reshape(-1)[:2].copy())
-                    trace["u"].append(u)
-                    trace["r"].append(r_now)
-                    trace["s"].append(sup.state.value)
-                if self.log is not None:
-                    self._log_row(t_run, y, u, r_now, wake, prev_wake, deadline, done, missed)
-                prev_wake = wake
+                self._record(k, t_run, y, u, rr[0], wake, deadline, extras)
                 k += 1
                 if self.on_period is not None:
                     self.on_period(self, t_run)
         except KeyboardInterrupt:
             self._stop_cause = self._stop_cause or "KeyboardInterrupt"
-        except BaseException:
-            sup.close()
-            raise
-        stop_cause = self._stop_cause or "run finished"
+        except BaseException as exc:
+            self._aborted = f"{type(exc).__name__}: {exc}"
+            _log.exception("run aborted")
+        stop_cause = self._aborted or self._stop_cause or "run finished"
         try:
-            self._retract(stop_cause, k, t0, stats)
+            if not self._aborted:
+                self._lift_off(stop_cause, k, t0)
+            else:
+                self._liftoff_from = stats.n_periods
+                sup.disarm(k * T, stop_cause)
         finally:
             sup.close()
+        return self._result(stop_cause)
+
+    # ------------------------------------------------------------------------------ helpers
+    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras) -> None:
+        """Count and log one period (every logged row is a counted period)."""
+        done = self.clock.now()
+        missed = done > deadline + self.period_s
+        self._stats.record(wake, deadline, done, missed=missed)
+        y = np.asarray(y, dtype=float).reshape(-1)[:2]
+        sup = self.supervisor
+        sp = sup.last_setpoint_N
+        tr = self._trace
+        state = sup.state.value
+        speed = float(extras.get("web_speed_mm_per_s", math.nan))
+        tension = float(extras.get("web_tension_N", math.nan))
+        engaged = "engaged_s" in sup.engagement_record if sup.engagement is not None else \
+            state == "RUNNING"
+        engaged = engaged and state in _ENGAGED_STATES
+        for key, v in (("t", t_run), ("y0", y[0]), ("y1", y[1]), ("r0", r_now[0]),
+                       ("r1", r_now[1]), ("engaged", float(engaged)), ("speed", speed),
+                       ("tension", tension)):
+            tr[key].append(v)
+        self._states.append(state)
+        if self.keep_trace:
+            self._u_trace.append(np.asarray(u, dtype=float).copy())
+        if self.log is not None:
+            self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension)
+        self._prev_wake = wake
+
+    def _result(self, stop_cause: str) -> RunResult:
+        sup = self.supervisor
+        stats = self._stats
+        T = self.period_s
+        tr = {key: buf.values() for key, buf in self._trace.items()}
+        y = np.column_stack([tr["y0"], tr["y1"]]) if tr["t"].size else np.zeros((0, 2))
+        r = np.column_stack([tr["r0"], tr["r1"]]) if tr["t"].size else np.zeros((0, 2))
+        m = self._liftoff_from  # the figures cover the run up to the lift-off
+        speed, tension = tr["speed"][:m], tr["tension"][:m]
+        metrics = run_metrics(
+            tr["t"][:m], y[:m], r[:m], engaged=tr["engaged"][:m] > 0.5, settle_s=self.settle_s,
+            period_s=T, web_speed_mm_per_s=speed if np.any(np.isfinite(speed)) else None,
+            web_tension_N=tension if np.any(np.isfinite(tension)) else None,
+        )
         loop = stats.summary()
+        eng = dict(sup.engagement_record)
         summary = {
             "duration_s": float(stats.n_periods * T),
-            **metrics.summary(),
+            **metrics,
             "period_ms": loop["period_ms"],
             "missed_deadline_share": loop["missed_deadline_share"],
             "lateness_ms": loop["lateness_ms"],
@@ -296,40 +320,48 @@ class Runner:
             "missed_deadlines": loop["missed_deadlines"],
             "skipped_periods": loop["skipped_periods"],
             "disconnected_periods": loop["disconnected_periods"],
+            "liftoff_periods": stats.n_periods - self._liftoff_from,
             "reconnects": self.reconnects,
             "final_state": sup.state.value,
             "stop_cause": stop_cause,
+            "aborted": bool(self._aborted),
             "fault_counts": dict(sup.fault_counts),
+            "status_counts": dict(sup.status_counts),
+            "engagement": eng,
+            "warnings": list(self.warnings),
             "transitions": [
-                {"time_s": tr.time_s, "from": tr.from_state.value, "to": tr.to_state.value,
-                 "cause": tr.cause}
-                for tr in sup.transitions
+                {"time_s": tr_.time_s, "from": tr_.from_state.value, "to": tr_.to_state.value,
+                 "cause": tr_.cause}
+                for tr_ in sup.transitions
             ],
         }
         if self.log is not None:
+            summary["log_rows"] = self._n_rows
             summary["log_dropped_rows"] = self.log.dropped_rows
-        if self.keep_trace and trace["t"]:
+        if self.keep_trace and tr["t"].size:
             return RunResult(
-                summary, tuple(sup.transitions), np.array(trace["t"]), np.array(trace["y"]),
-                np.array(trace["u"]), np.array(trace["r"]), tuple(trace["s"]),
+                summary, tuple(sup.transitions), tr["t"], y, np.array(self._u_trace), r,
+                tuple(self._states),
             )
         return RunResult(summary, tuple(sup.transitions))
 
-    # ------------------------------------------------------------------------------ helpers
-    def _log_row(self, t_run, y, u, r, wake, prev_wake, deadline, done, missed) -> None:
+    def _log_row(self, t_run, y, u, r, sp, wake, deadline, done, missed, speed, tension) -> None:
         sup = self.supervisor
         new = sup.transitions[self._n_logged :]
         self._n_logged = len(sup.transitions)
         info = sup.last_info
         bias = info.output_bias if info is not None else (math.nan, math.nan)
-        y = np.asarray(y, dtype=float).reshape(-1)
+        status = str(info.status) if info is not None else ""
+        prev_wake = self._prev_wake
+        self._n_rows += 1
         self.log.append((
             float(t_run), float(u[0]), float(u[1]), float(y[0]), float(y[1]),
-            float(r[0]), float(r[1]), sup.state.value, sup.last_source, sup.last_fault,
+            float(r[0]), float(r[1]), float(sp[0]), float(sp[1]), sup.state.value,
+            sup.last_source, sup.last_fault, status,
             "; ".join(f"{tr.from_state}->{tr.to_state}: {tr.cause}" for tr in new),
             (wake - prev_wake) * 1e3 if prev_wake is not None else math.nan,
             (wake - deadline) * 1e3, (done - wake) * 1e3, sup.last_solve_time_s * 1e6,
-            float(bias[0]), float(bias[1]), bool(missed),
+            float(bias[0]), float(bias[1]), speed, tension, bool(missed),
         ))
 
     def _wait(self, dt_s: float) -> None:
@@ -338,33 +370,51 @@ class Runner:
         else:
             self._stop.wait(dt_s)
 
+    def _remaining_s(self) -> float:
+        return math.inf if self._t_end is None else self._t_end - self.clock.now()
+
     def _reconnect(self, k: int, t_run: float, exc: Exception, stats: LoopStats):
+        """Reconnect with back-off, within the run's time; sets ``_aborted`` when it gives up."""
         sup = self.supervisor
         sup.disarm(t_run, f"connection lost: {exc}")
         stats.break_sequence()
+        self._prev_wake = None
         began = self.clock.now()
         u_applied = None
-        for attempt, delay in enumerate(self.backoff.delays_s(), start=1):
+        attempts = 0
+        for delay in self.backoff.delays_s():
             if self._stop.is_set():
                 break
+            if self._remaining_s() <= delay:
+                self._aborted = f"connection lost ({exc}); not back within the run's duration"
+                break
             self._wait(delay)
+            attempts += 1
             try:
-                u_applied = self.machine.reconnect()
+                within = getattr(self.machine, "reconnect_within", None)
+                remaining = self._remaining_s()
+                if within is not None and math.isfinite(remaining):
+                    u_applied = within(max(remaining, 0.05))
+                else:
+                    u_applied = self.machine.reconnect()
             except MachineConnectionError as again:
-                _log.warning("reconnect attempt %d failed: %s", attempt, again)
+                _log.warning("reconnect attempt %d failed: %s", attempts, again)
                 continue
             break
         else:
-            raise RunAborted(
-                f"machine unreachable after {self.backoff.max_attempts} reconnect attempts"
-            ) from exc
+            self._aborted = (
+                f"machine unreachable after {self.backoff.max_attempts} reconnect attempts ({exc})"
+            )
+        lost = int(math.ceil((self.clock.now() - began) / self.period_s))
+        stats.disconnected_periods += lost
+        k += lost
+        if self._aborted:
+            sup.note(k * self.period_s, self._aborted)
+            return k, self.clock.now() - k * self.period_s, -1
         if u_applied is None:  # a stop request came while reconnecting
             return k, self.clock.now() - k * self.period_s, -1
         self.reconnects += 1
         sup.resync(u_applied)
-        lost = int(math.ceil((self.clock.now() - began) / self.period_s))
-        stats.disconnected_periods += lost
-        k += lost
         sup.note(k * self.period_s, "reconnected; disarmed until armed")
         t0 = self.clock.now() - k * self.period_s
         try:
@@ -373,32 +423,42 @@ class Runner:
             seq = -1
         return k, t0, seq
 
-    def _retract(self, cause: str, k: int, t0: float, stats: LoopStats) -> None:
-        """Ramp to the retract command, paced, and write it last."""
+    def _lift_off(self, cause: str, k: int, t0: float) -> None:
+        """Commanded stop: lift off (set point down, then the retract ramp), paced; the retract
+        command is written last.  Every period is counted and logged like the others."""
         sup = self.supervisor
         T = self.period_s
-        sup.disarm(k * T, cause)
-        span = float(np.max(np.abs(sup.last_command_V - sup.retract_V)))
-        max_periods = int(math.ceil(span / max(sup.retract_step_V[0], 1e-12))) + 2
+        sup.lift_off(k * T, cause)
+        self._liftoff_from = self._stats.n_periods
+        eng = sup.engagement
+        sp = sup.last_setpoint_N
+        span_N = float(np.nanmax(np.abs(sp))) if np.any(np.isfinite(sp)) else 0.0
+        ramp_N = span_N / eng.setpoint_rate_N_per_s / T if eng is not None else 0.0
+        span_V = float(np.max(np.abs(sup.limits_V[:, 1] - sup.limits_V[:, 0])))
+        max_periods = int(math.ceil(ramp_N + span_V / max(sup.retract_step_V[0], 1e-12))) + 200
+        preview = sup.preview_steps
         try:
             for _ in range(max_periods):
-                if sup.at_retract:
+                if sup.state in (State.SAFE, State.DISARMED) and sup.at_retract:
                     break
                 deadline = t0 + k * T
                 self.clock.sleep_until(deadline)
                 wake = self.clock.now()
+                t_run = k * T
                 y, _ = self.machine.read()
-                u = sup.step(k * T, y, self.reference.preview(k * T, sup.preview_steps, T))
+                extras = machine_extras(self.machine)
+                rr = self.reference.preview(t_run - T, preview + 1, T)
+                u = sup.step(t_run, y, rr[1:], machine_fault=extras.get("fault", ""))
                 self.machine.write(u)
-                if self.log is not None:
-                    r_now = self.reference.values_N(np.array([k * T]))[0]
-                    done = self.clock.now()
-                    self._log_row(k * T, y, u, r_now, wake, None, deadline, done, False)
+                self._record(k, t_run, y, u, rr[0], wake, deadline, extras)
                 k += 1
+            if not (sup.state in (State.SAFE, State.DISARMED) and sup.at_retract):
+                sup.disarm(k * T, "lift-off did not finish; retracting", fault=True)
             self.clock.sleep_until(t0 + k * T)
             self.machine.write(sup.retract_V.copy())
         except MachineConnectionError as exc:
             _log.error("could not write the retract command: %s", exc)
+            sup.disarm(k * T, f"connection lost during lift-off: {exc}")
 
 
 @contextlib.contextmanager

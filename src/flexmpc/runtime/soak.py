@@ -206,7 +206,7 @@ def run_soak(
     return {
         "controller": controller_name,
         "simulated_s": duration_s,
-        "periods": result.summary["periods"],
+        "periods": result.summary["periods"] - result.summary["liftoff_periods"],
         "skipped_periods": result.summary["skipped_periods"],
         "missed_deadlines": result.summary["missed_deadlines"],
         "wall_s": wall,

@@ -8,10 +8,25 @@ command and sends one command, always finite, within the limits and within the r
   deadline overrun); the last good command is held.  Back to ``RUNNING`` after
   ``recover_periods`` good periods; after ``hold_periods`` bad periods in a row, a controller fault
   leads to ``FALLBACK`` (or ``SAFE`` without a fallback) and a measurement fault to ``SAFE``.
+  Persistent tracking loss (|error| above ``tracking_error_N`` at an end for ``tracking_time_s``,
+  counted only while the set point has not moved for ``tracking_quiet_s``) goes through
+  ``DEGRADED`` straight to ``FALLBACK``.
 * ``FALLBACK``: the fallback controller (a PID) drives; it stays there until an operator arms;
   ``hold_periods`` bad periods in a row lead to ``SAFE``.
-* ``SAFE``: a ramp at ``retract_rate_V_per_s`` to the retract command, which lifts the roller off
-  the web.  Only :meth:`Supervisor.arm` leaves it: the supervisor never re-arms by itself.
+* ``SAFE``: after a fault, a ramp at ``retract_rate_V_per_s`` to the retract command, which lifts
+  the roller off the web.  Only :meth:`Supervisor.arm` leaves it: the supervisor never re-arms by
+  itself.
+* ``DISARMED``: the same ramp to the retract command, after a commanded stop (no fault).
+
+With an :class:`~flexmpc.runtime.engagement.EngagementConfig`, arming goes through ``APPROACH``
+(touchdown of each end, then a bumpless hand-over) to ``RUNNING`` with a rate-limited set point,
+and a commanded stop through ``LIFTOFF`` (the force ramped down) to ``DISARMED``; a loss of
+contact while in contact, or a fault the machine reports (``stroke_limit``), is ``SAFE``.
+
+The history given to a controller's ``reset`` holds one row per period, the reading and the
+command sent in that period side by side; arming needs ``history`` good readings in a row.  When
+the driving controller was not stepped during a measurement fault, it is reset from that history
+before it drives again, so its lags do not slip.
 
 Every transition is recorded (:attr:`Supervisor.transitions`) and logged with its cause.
 """
@@ -33,6 +48,7 @@ import numpy as np
 from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import MeasurementLimits, check_measurement, limit_command
+from flexmpc.runtime.engagement import Approach, EngagementConfig, SetpointShaper
 
 __all__ = [
     "State",
@@ -57,6 +73,15 @@ class State(enum.StrEnum):
     DEGRADED = "DEGRADED"
     FALLBACK = "FALLBACK"
     SAFE = "SAFE"
+    DISARMED = "DISARMED"
+    APPROACH = "APPROACH"
+    LIFTOFF = "LIFTOFF"
+
+
+#: States whose command is the ramp to the retract command.
+_RETRACTING = frozenset({State.SAFE, State.DISARMED})
+#: States in which the roller is commanded in contact (a loss of contact is a web break).
+_IN_CONTACT = frozenset({State.RUNNING, State.DEGRADED, State.FALLBACK, State.LIFTOFF})
 
 
 @dataclass(frozen=True)
@@ -102,6 +127,19 @@ class SupervisorConfig:
         Share of the period a controller step may take; a later result is discarded.
     history : int
         Rows of past data given to a controller's ``reset``.
+    tracking_error_N : float
+        Tracking loss: |set point - force| above this at an end, N (0.5 N: four times the
+        0.12 N a printed line tolerates in the paper's Table II spread, far above the noise).
+    tracking_time_s : float
+        ... for longer than this, s (1 s: a hundred periods, longer than any settling of a
+        working controller after a disturbance, short enough to save the print run).
+    tracking_quiet_s : float
+        Tracking loss is only counted once the set point has not moved for this long, s (and
+        never during ``APPROACH`` and ``LIFTOFF``), so a move is not taken for a loss.
+    tracking_loss : bool
+        Whether tracking loss is a fault at all (off for benchmarks that must see it).
+    engagement : EngagementConfig, optional
+        Touchdown, hand-over and lift-off (``None``: arming hands over at once, as before).
     """
 
     measurement: MeasurementLimits = field(default_factory=MeasurementLimits)
@@ -112,8 +150,17 @@ class SupervisorConfig:
     recover_periods: int = 10
     compute_budget_fraction: float = 0.8
     history: int = 4
+    tracking_error_N: float = 0.5
+    tracking_time_s: float = 1.0
+    tracking_quiet_s: float = 1.0
+    tracking_loss: bool = True
+    engagement: EngagementConfig | None = None
 
     def __post_init__(self) -> None:
+        for name in ("tracking_error_N", "tracking_time_s", "tracking_quiet_s"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"{name} must be positive and finite, got {v!r}")
         for name in ("max_rate_V_per_s", "retract_rate_V_per_s"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
@@ -208,6 +255,9 @@ class ThreadedCall:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
+#: Controller statuses that are faults (the command is not used).  ``extrapolating`` and
+#: ``saturated`` are not: the controller still controls; they are counted in ``status_counts``,
+#: and where they cost tracking, the tracking-loss rule acts.
 _FAULT_STATUSES = frozenset({"nonfinite", "error", "failed"})
 
 
@@ -270,19 +320,26 @@ class Supervisor:
             2, min(self.config.retract_rate_V_per_s, self.config.max_rate_V_per_s) * self.period_s
         )
         self.budget_s = self.config.compute_budget_fraction * self.period_s
+        self.engagement = self.config.engagement
         self._call = call or InlineCall()
         self._fallback_call = InlineCall(timer)
         self.state = State.SAFE
         self.transitions: list[Transition] = []
         self.fault_counts: dict[str, int] = {}
+        self.status_counts: dict[str, int] = {}
         self.period = -1
         self.last_fault = ""
         self.last_source = "retract"
         self.last_info: ControllerInfo | None = None
         self.last_solve_time_s = 0.0
+        self.last_setpoint_N = np.full(2, np.nan)
         self.arm_refusal = ""
-        self._y_hist: deque[np.ndarray] = deque(maxlen=self.config.history)
-        self._u_hist: deque[np.ndarray] = deque(maxlen=self.config.history)
+        self.engagement_record: dict = {}
+        h = self.config.history
+        self._y_hist: deque[np.ndarray] = deque(maxlen=h)
+        self._u_hist: deque[np.ndarray] = deque(maxlen=h)
+        self._good_run = 0
+        self._slipped = False
         self._last_sent = retract.copy()
         self._last_good_u = retract.copy()
         self._last_good_y: np.ndarray | None = None
@@ -291,7 +348,13 @@ class Supervisor:
         self._unchanged = np.zeros(2, dtype=int)
         self._bad = 0
         self._good = 0
-        self._bad_is_measurement = False
+        self._approach: Approach | None = None
+        self._shaper: SetpointShaper | None = None
+        self._liftoff_cause = ""
+        self._last_move_s = 0.0
+        self._last_target: np.ndarray | None = None
+        self._track_periods = np.zeros(2, dtype=int)
+        self._lost_periods = 0
 
     # ------------------------------------------------------------------------------ lifecycle
     def start(self, y0_N: np.ndarray, u0_V: np.ndarray, *, armed: bool = True) -> None:
@@ -304,7 +367,7 @@ class Supervisor:
         u0_V : ndarray, shape (2,)
             The command the machine applies now, V (clipped to the limits).
         armed : bool
-            Start in ``RUNNING`` (default) or in ``SAFE``.
+            Arm at once (default) or start ``DISARMED``.
         """
         u0 = np.asarray(u0_V, dtype=float)
         if u0.shape != (2,) or not np.all(np.isfinite(u0)):
@@ -315,52 +378,97 @@ class Supervisor:
         y0 = np.asarray(y0_N, dtype=float)
         self._y_hist.clear()
         self._u_hist.clear()
+        self._good_run = 0
         if y0.shape == (2,) and not check_measurement(y0, None, self.config.measurement):
             self._last_good_y = y0.copy()
             self._last_good_k = self.period
             for _ in range(self.config.history):
-                self._y_hist.append(y0.copy())
-                self._u_hist.append(u0.copy())
+                self._push_history(y0, u0, good=True)
         self._last_raw = y0.copy() if y0.shape == (2,) else np.full(2, np.nan)
         self._unchanged[:] = 0
         if armed:
             if not self.arm(0.0, "run started"):
                 self._set_state(0.0, State.SAFE, f"not armed at start: {self.arm_refusal}")
         else:
-            self._set_state(0.0, State.SAFE, "started disarmed")
+            self._set_state(0.0, State.DISARMED, "started disarmed")
 
     def arm(self, t_s: float, cause: str = "operator armed") -> bool:
-        """Hand control (back) to the primary controller: ``RUNNING``.
+        """Hand control (back) to the primary controller.
+
+        Without engagement settings this is ``RUNNING`` at once; with them, from ``SAFE`` or
+        ``DISARMED`` it is ``APPROACH`` (touchdown first), and from a state in contact
+        ``RUNNING``.
 
         Returns
         -------
         bool
-            ``False`` (and no change) when there is no good measurement history to reset the
-            controller with, the controller is still busy with a late step, or its ``reset``
-            raised.
+            ``False`` (and no change) when there are not ``history`` good readings in a row to
+            reset the controller with, the controller is still busy with a late step, or its
+            ``reset`` raised.
         """
         refusal = ""
-        if len(self._y_hist) < self.config.history:
-            refusal = "no good measurement yet"
+        if self._good_run < self.config.history:
+            refusal = (
+                "no good measurement yet" if self._last_good_y is None else
+                f"only {self._good_run} good readings in a row, {self.config.history} needed"
+            )
         elif getattr(self._call, "busy", False):
             refusal = "the controller is still busy with a late step"
+        elif self.engagement is not None and self.state in (*_RETRACTING, State.APPROACH):
+            self._bad = self._good = 0
+            self._approach = Approach(self.engagement, self.period_s, self._last_sent, t_s)
+            self._shaper = None
+            self.engagement_record = {"armed_s": float(t_s)}
+            self._set_state(t_s, State.APPROACH, cause)
+            return True
         else:
-            try:
-                self.primary.reset(np.array(self._y_hist), np.array(self._u_hist))
-            except Exception as exc:  # noqa: BLE001 - a controller that cannot start is not armed
-                refusal = f"controller reset failed: {type(exc).__name__}: {exc}"
+            refusal = self._reset_primary()
         if refusal:
             self.arm_refusal = refusal
             _log.warning("arm refused at %.3f s: %s", t_s, refusal)
             return False
         self._bad = self._good = 0
+        self._track_periods[:] = 0
+        self._last_move_s = float(t_s)
         self._set_state(t_s, State.RUNNING, cause)
         return True
 
-    def disarm(self, t_s: float, cause: str) -> None:
-        """Go to ``SAFE`` (the ramp to the retract command) for ``cause``."""
-        if self.state is not State.SAFE:
-            self._set_state(t_s, State.SAFE, cause)
+    def _reset_primary(self) -> str:
+        """Reset the primary from the history; the refusal, or ``""``."""
+        try:
+            self.primary.reset(np.array(self._y_hist), np.array(self._u_hist))
+        except Exception as exc:  # noqa: BLE001 - a controller that cannot start is not armed
+            return f"controller reset failed: {type(exc).__name__}: {exc}"
+        self._slipped = False
+        return ""
+
+    def disarm(self, t_s: float, cause: str, *, fault: bool = True) -> None:
+        """Ramp to the retract command: ``SAFE`` for a fault, ``DISARMED`` for a commanded stop."""
+        new = State.SAFE if fault else State.DISARMED
+        if self.state is not new and not (self.state is State.SAFE and not fault):
+            self._set_state(t_s, new, cause)
+
+    def lift_off(self, t_s: float, cause: str) -> bool:
+        """Begin a commanded lift-off: the set point ramps down, then the retract ramp.
+
+        Returns
+        -------
+        bool
+            ``True`` when a lift-off began (engagement settings, a controller driving); otherwise
+            the supervisor disarms at once and it is ``False``.
+        """
+        if self.engagement is None or self.state not in (
+            State.RUNNING, State.DEGRADED, State.FALLBACK
+        ):
+            self.disarm(t_s, cause, fault=False)
+            return False
+        if self._shaper is None:
+            start = self._last_good_y if self._last_good_y is not None else np.zeros(2)
+            self._shaper = SetpointShaper(self.engagement.setpoint_rate_N_per_s, self.period_s,
+                                          start)
+        self._liftoff_cause = cause
+        self._set_state(t_s, State.LIFTOFF, cause)
+        return True
 
     def resync(self, u_applied_V: np.ndarray | None) -> None:
         """After a reconnect: the machine now applies ``u_applied_V``; ramp on from there."""
@@ -397,9 +505,15 @@ class Supervisor:
         """Whether the last command sent is the retract command."""
         return bool(np.all(self._last_sent == self.retract_V))
 
+    @property
+    def history(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rows a controller would be reset with: readings (h, 2) N and commands (h, 2) V."""
+        return np.array(self._y_hist), np.array(self._u_hist)
+
     # ---------------------------------------------------------------------------------- step
     def step(
-        self, t_s: float, y_N: np.ndarray, reference_future_N: np.ndarray, *, stale_periods: int = 0
+        self, t_s: float, y_N: np.ndarray, reference_future_N: np.ndarray, *,
+        stale_periods: int = 0, machine_fault: str = "",
     ) -> np.ndarray:
         """One period: check ``y_N``, choose and check the command.
 
@@ -413,6 +527,8 @@ class Supervisor:
             Reference preview, N.
         stale_periods : int
             Periods the machine's measurement counter has not advanced.
+        machine_fault : str
+            A fault the machine reports (e.g. ``"stroke_limit"``); ``""`` when none.
 
         Returns
         -------
@@ -435,47 +551,203 @@ class Supervisor:
         if not fault:
             self._last_good_y = y.copy()
             self._last_good_k = self.period
-            self._y_hist.append(y.copy())
         self.last_fault = f"measurement: {fault}" if fault else ""
         self.last_info = None
         self.last_solve_time_s = 0.0
         step_V = self.max_step_V
-        if self.state is State.SAFE:
-            want, self.last_source, step_V = self.retract_V, "retract", self.retract_step_V
+        if machine_fault and self.state is not State.SAFE:
+            self.fault_counts["machine"] = self.fault_counts.get("machine", 0) + 1
+            self._set_state(t_s, State.SAFE, f"machine fault: {machine_fault}")
+        if not fault and self.state in _IN_CONTACT:
+            self._check_contact(t_s, y)
+        if self.state in _RETRACTING:
+            want = self._retract_ramp()
+            step_V = self.retract_step_V
         elif fault:
+            if self.state in (State.RUNNING, State.DEGRADED, State.FALLBACK, State.LIFTOFF):
+                self._slipped = True
             want = self._on_bad(t_s, self.last_fault, measurement=True)
+        elif self.state is State.APPROACH:
+            want = self._approach_step(t_s, y)
+        elif self._slipped and not self._resync_driver(t_s):
+            want, self.last_source = self._last_good_u, "hold"
         else:
-            ctrl = self.primary if self.state is not State.FALLBACK else self.fallback
-            call = self._call if self.state is not State.FALLBACK else self._fallback_call
-            preview = max(1, int(getattr(ctrl, "preview_steps", 1)))
-            r = np.asarray(reference_future_N, dtype=float)[:preview]
-            u, cause, elapsed = call(ctrl, y, r, self.budget_s)
-            self.last_solve_time_s = elapsed
-            self.last_info = getattr(ctrl, "last_info", None)
-            if not cause:
-                u = np.asarray(u, dtype=float)
-                if u.shape != (2,) or not np.all(np.isfinite(u)):
-                    cause = "controller returned a non-finite or wrongly shaped command"
-                elif self.last_info is not None and self.last_info.status in _FAULT_STATUSES:
-                    cause = f"controller status {self.last_info.status!r}"
-            if cause:
-                self.last_fault = cause
-                want = self._on_bad(t_s, cause, measurement=False)
-            else:
-                want = u
-                self._on_good(t_s)
-                self.last_source = "primary" if ctrl is self.primary else "fallback"
-                self._last_good_u = limit_command(
-                    want, self._last_sent, self.limits_V, self.max_step_V
-                )
-            if self.state is State.SAFE:
-                want, self.last_source, step_V = self.retract_V, "retract", self.retract_step_V
+            want = self._control_step(t_s, y, reference_future_N)
+        if self.state in _RETRACTING:
+            want = self._retract_ramp()
+            step_V = self.retract_step_V
         u_out = limit_command(np.asarray(want, dtype=float), self._last_sent, self.limits_V, step_V)
         if not np.all(np.isfinite(u_out)):  # cannot happen; the last line of defence
             u_out = self._last_sent.copy()
         self._last_sent = u_out
-        self._u_hist.append(u_out.copy())
+        self._push_history(y if not fault else self._last_good_y, u_out, good=not fault)
         return u_out.copy()
+
+    # ------------------------------------------------------------------------------- pieces
+    def _retract_ramp(self) -> np.ndarray:
+        self.last_source = "retract"
+        self.last_setpoint_N = np.full(2, np.nan)
+        return self.retract_V
+
+    def _push_history(self, y: np.ndarray | None, u: np.ndarray, *, good: bool) -> None:
+        """One row per period: the reading used (the last good one on a bad period) and the
+        command sent, side by side."""
+        yy = np.full(2, np.nan) if y is None else np.asarray(y, dtype=float).copy()
+        self._y_hist.append(yy)
+        self._u_hist.append(np.asarray(u, dtype=float).copy())
+        self._good_run = self._good_run + 1 if good else 0
+
+    def _resync_driver(self, t_s: float) -> bool:
+        """After a measurement fault: reset the driving controller from the aligned history once
+        it holds ``history`` good readings; ``False`` while it does not yet."""
+        if self._good_run < self.config.history:
+            return False
+        ctrl = self.fallback if self.state is State.FALLBACK else self.primary
+        try:
+            ctrl.reset(np.array(self._y_hist), np.array(self._u_hist))
+        except Exception as exc:  # noqa: BLE001
+            self._set_state(t_s, State.SAFE, f"controller reset after a measurement fault: {exc}")
+            return False
+        self._slipped = False
+        return True
+
+    def _check_contact(self, t_s: float, y: np.ndarray) -> None:
+        eng = self.engagement
+        if eng is None:
+            return
+        self._lost_periods = self._lost_periods + 1 if np.all(y < eng.loss_N) else 0
+        if self._lost_periods >= eng.loss_periods:
+            self.fault_counts["loss_of_contact"] = self.fault_counts.get("loss_of_contact", 0) + 1
+            self._set_state(
+                t_s, State.SAFE,
+                f"loss of contact (web break?): both forces below {eng.loss_N} N for "
+                f"{self._lost_periods} periods while in contact ({y[0]:.2f} / {y[1]:.2f} N)",
+            )
+            self._lost_periods = 0
+
+    def _approach_step(self, t_s: float, y: np.ndarray) -> np.ndarray:
+        ap = self._approach
+        assert ap is not None and self.engagement is not None
+        self.last_source = "approach"
+        if t_s - ap.t_start_s > self.engagement.approach_timeout_s:
+            self._set_state(t_s, State.SAFE, (
+                f"no hand-over within {self.engagement.approach_timeout_s} s of arming "
+                f"(touched: {ap.touched.tolist()}, force {y[0]:.2f} / {y[1]:.2f} N)"
+            ))
+            return self.retract_V
+        u = ap.step(t_s, y)
+        self._last_good_u = u
+        self.last_setpoint_N = np.full(2, ap.target_N)
+        rec = self.engagement_record
+        rec["contact_s"] = [None if math.isnan(v) else float(v) for v in ap.contact_s]
+        rec["touchdown_overshoot_N"] = [
+            None if math.isnan(v) else float(v) for v in ap.overshoot_N
+        ]
+        if not ap.done:
+            return u
+        y_hist, u_hist = np.array(self._y_hist), np.array(self._u_hist)
+        y_hist[-1], u_hist[-1] = y, u  # this period's reading and command, side by side
+        try:
+            self.primary.reset(y_hist, u_hist)
+        except Exception as exc:  # noqa: BLE001
+            self._set_state(t_s, State.SAFE, f"hand-over refused: controller reset failed: {exc}")
+            return self.retract_V
+        self._slipped = False
+        self._shaper = SetpointShaper(self.engagement.setpoint_rate_N_per_s, self.period_s, y)
+        rec["handover_s"] = float(t_s)
+        rec["handover_force_N"] = [float(v) for v in y]
+        self._bad = self._good = 0
+        self._track_periods[:] = 0
+        self._last_move_s = float(t_s)
+        self._set_state(t_s, State.RUNNING, (
+            f"hand-over at {y[0]:.2f} / {y[1]:.2f} N (contact at "
+            f"{ap.contact_s[0]:.2f} / {ap.contact_s[1]:.2f} s)"
+        ))
+        self._approach = None
+        return u
+
+    def _setpoint(self, t_s: float, reference_future_N: np.ndarray) -> np.ndarray:
+        """The set point preview the controller gets: the reference, or its shaped form."""
+        r = np.asarray(reference_future_N, dtype=float)
+        eng = self.engagement
+        if self._shaper is not None and eng is not None:
+            if self.state is State.LIFTOFF:
+                r = np.full_like(r, eng.liftoff_N)
+            rs = self._shaper.shape(r)
+            moved = self._shaper.moved
+            if "engaged_s" not in self.engagement_record and "handover_s" in self.engagement_record \
+                    and self._shaper.reached(r[0]) and self.state is not State.LIFTOFF:
+                rec = self.engagement_record
+                rec["engaged_s"] = float(t_s)
+                rec["engagement_time_s"] = float(t_s - rec["armed_s"])
+        else:
+            rs = r
+            moved = self._last_target is None or bool(np.any(np.abs(r[0] - self._last_target) > 1e-12))
+        self._last_target = r[0].copy()
+        if moved:
+            self._last_move_s = float(t_s)
+        self.last_setpoint_N = rs[0].copy()
+        return rs
+
+    def _control_step(self, t_s: float, y: np.ndarray, reference_future_N: np.ndarray):
+        ctrl = self.primary if self.state is not State.FALLBACK else self.fallback
+        call = self._call if self.state is not State.FALLBACK else self._fallback_call
+        target_now = self.last_setpoint_N.copy()  # the set point this reading answers
+        rs = self._setpoint(t_s, reference_future_N)
+        preview = max(1, int(getattr(ctrl, "preview_steps", 1)))
+        u, cause, elapsed = call(ctrl, y, rs[:preview], self.budget_s)
+        self.last_solve_time_s = elapsed
+        self.last_info = getattr(ctrl, "last_info", None)
+        if self.last_info is not None:
+            st = str(self.last_info.status)
+            self.status_counts[st] = self.status_counts.get(st, 0) + 1
+        if not cause:
+            u = np.asarray(u, dtype=float)
+            if u.shape != (2,) or not np.all(np.isfinite(u)):
+                cause = "controller returned a non-finite or wrongly shaped command"
+            elif self.last_info is not None and self.last_info.status in _FAULT_STATUSES:
+                cause = f"controller status {self.last_info.status!r}"
+        if cause:
+            self.last_fault = cause
+            return self._on_bad(t_s, cause, measurement=False)
+        self._on_good(t_s)
+        self.last_source = "primary" if ctrl is self.primary else "fallback"
+        self._last_good_u = limit_command(u, self._last_sent, self.limits_V, self.max_step_V)
+        if self.state is State.RUNNING:
+            self._check_tracking(t_s, y, target_now)
+        elif self.state is State.LIFTOFF:
+            eng = self.engagement
+            assert eng is not None and self._shaper is not None
+            if self._shaper.reached(np.full(2, eng.liftoff_N)) and np.all(
+                y <= eng.liftoff_N + eng.handover_tolerance_N
+            ):
+                self._set_state(t_s, State.DISARMED, f"lifted off: {self._liftoff_cause}")
+        return u
+
+    def _check_tracking(self, t_s: float, y: np.ndarray, target_N: np.ndarray) -> None:
+        cfg = self.config
+        if not cfg.tracking_loss or not np.all(np.isfinite(target_N)):
+            return
+        if t_s - self._last_move_s < cfg.tracking_quiet_s:
+            self._track_periods[:] = 0
+            return
+        err = target_N - y
+        self._track_periods = np.where(np.abs(err) > cfg.tracking_error_N,
+                                       self._track_periods + 1, 0)
+        n = int(round(cfg.tracking_time_s / self.period_s))
+        if np.any(self._track_periods >= n):
+            self.fault_counts["tracking_loss"] = self.fault_counts.get("tracking_loss", 0) + 1
+            cause = (
+                f"tracking loss: |error| {abs(err[0]):.2f} / {abs(err[1]):.2f} N above "
+                f"{cfg.tracking_error_N} N for {cfg.tracking_time_s} s"
+            )
+            self.last_fault = cause
+            self._track_periods[:] = 0
+            self._set_state(t_s, State.DEGRADED, cause)
+            if self.fallback is not None:
+                self._enter_fallback(t_s, cause)
+            else:
+                self._set_state(t_s, State.SAFE, f"{cause}; no fallback")
 
     def _on_good(self, t_s: float) -> None:
         self._bad = 0
@@ -502,19 +774,23 @@ class Supervisor:
     def _enter_fallback(self, t_s: float, cause: str) -> None:
         assert self.fallback is not None
         try:
-            if len(self._y_hist) >= self.config.history:
-                self.fallback.reset(np.array(self._y_hist), np.array(self._u_hist))
+            if self._good_run >= 1 and len(self._y_hist) >= self.config.history:
+                y_hist = np.array(self._y_hist)
+                if not np.all(np.isfinite(y_hist)):
+                    raise RuntimeError("no full measurement history")
+                self.fallback.reset(y_hist, np.array(self._u_hist))
             else:
                 raise RuntimeError("no measurement history")
         except Exception as exc:  # noqa: BLE001
             self._set_state(t_s, State.SAFE, f"{cause}; fallback reset failed: {exc}")
             return
         self._bad = self._good = 0
+        self._slipped = False
         self._set_state(t_s, State.FALLBACK, cause)
 
     def _set_state(self, t_s: float, new: State, cause: str) -> None:
         old = self.state
         self.transitions.append(Transition(float(t_s), self.period, old, new, cause))
-        level = logging.INFO if new is State.RUNNING else logging.WARNING
+        level = logging.INFO if new in (State.RUNNING, State.APPROACH, State.DISARMED) else logging.WARNING
         _log.log(level, "%.3f s: %s -> %s: %s", t_s, old, new, cause)
         self.state = new
