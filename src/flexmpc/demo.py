@@ -9,8 +9,13 @@ import numpy as np
 
 from flexmpc._io import write_json
 from flexmpc._json import jsonable
+from flexmpc.demo_control import run_control_comparison
+from flexmpc.ident import NarxConfig, identify_on_plant
 from flexmpc.ident.excitation import pulse_train
 from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.report.figures import plot_pulse_train
+from flexmpc.report.figures_ident import plot_identification
+from flexmpc.report.writer import render_report
 
 __all__ = ["run_demo"]
 
@@ -19,8 +24,6 @@ def run_demo(
     out: Path, *, quick: bool = False, seed: int = 0, echo: Callable[[str], None] = print
 ) -> dict:
     """Run the demo, write its PNGs and ``summary.json`` under ``out``; return the summary."""
-    from flexmpc.report.figures import plot_pulse_train
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     twin = FlexurePrinterTwin(seed=seed)
@@ -43,7 +46,6 @@ def run_demo(
     echo(f"pulse train: {n} samples, forces {y.min():.2f}..{y.max():.2f} N -> {png}")
     summary["identification"], model = _identify(out, quick=quick, seed=seed, echo=echo)
     # the controllers against each other (Table IV, Figs. 9-11) on the identified model
-    from flexmpc.demo_control import run_control_comparison
 
     summary["control"] = run_control_comparison(
         out, model=model, quick=quick, seed=seed, echo=echo
@@ -56,8 +58,6 @@ def run_demo(
 
 def _write_report(out: Path, summary: dict) -> dict[str, Path]:
     """``report.md`` and a self-contained ``report.html`` of the demo's results."""
-    from flexmpc.report.writer import render_report
-
     ident = summary["identification"]
     table4 = summary["control"]["table4"]
     refs = ("step", "ramp", "sine")
@@ -96,9 +96,6 @@ def _identify(
 ) -> tuple[dict, object]:
     """The paper's identification on the twin (``quick``: 8000 samples, one LM restart; else
     50,000 samples, three restarts); writes ``model.npz`` and ``fig7_identification.png``."""
-    from flexmpc.ident import NarxConfig, identify_on_plant
-    from flexmpc.report.figures_ident import plot_identification
-
     n = 8000 if quick else 50_000
     config = NarxConfig(seed=seed, restarts=1 if quick else 3)
     res = identify_on_plant(FlexurePrinterTwin(seed=seed), n_samples=n, seed=seed, config=config)

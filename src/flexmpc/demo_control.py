@@ -6,6 +6,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from flexmpc._io import atomic_open, write_json
+from flexmpc.ident import NarxConfig, identify_on_plant
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.report.tracking import plot_tracking
+from flexmpc.sim.compare import compare_controllers, format_table4
+
 __all__ = ["run_control_comparison"]
 
 
@@ -32,16 +38,9 @@ def run_control_comparison(
         Seed of the identification (when run here) and of every twin.
     echo : callable
     """
-    from flexmpc._io import atomic_open, write_json
-    from flexmpc.report.tracking import plot_tracking
-    from flexmpc.sim.compare import compare_controllers, format_table4
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if model is None:
-        from flexmpc.ident import NarxConfig, identify_on_plant
-        from flexmpc.plant import FlexurePrinterTwin
-
         n = 8000 if quick else 50_000
         res = identify_on_plant(FlexurePrinterTwin(seed=seed), n_samples=n, seed=seed,
                                 config=NarxConfig(restarts=1 if quick else 3, seed=seed))

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from flexmpc.control import PIDConfig, PIDController
-from flexmpc.control.pid_tuning import StepModel, simc_config, step_test
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.tuning.pid import StepModel, simc_config, step_test
 
 
 def loop(ctrl, gain_N_per_V, r_N, n, u0=1.0, y0=0.0):

@@ -7,7 +7,7 @@ import pytest
 
 from flexmpc.cli import main
 from flexmpc.errors import InputError
-from flexmpc.runtime.model_io import check_npz, load_model
+from flexmpc.runtime.model_file import check_npz, load_model
 
 MARKER_NAME = "pickle-was-executed"
 

@@ -7,6 +7,7 @@ import numpy as np
 from flexmpc.checks._require import ConformanceError, require
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
+from flexmpc.plant import FlexurePrinterTwin
 
 __all__ = ["check_controller"]
 
@@ -40,8 +41,6 @@ def check_controller(controller, *, plant=None, n_steps: int = 40, seed: int = 0
         Naming the first property that does not hold.
     """
     if plant is None:
-        from flexmpc.plant import FlexurePrinterTwin
-
         plant = FlexurePrinterTwin(seed=seed)
     for attr in ("preview_steps", "last_info", "reset", "step"):
         require(hasattr(controller, attr), f"controller has no attribute {attr!r}")

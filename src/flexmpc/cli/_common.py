@@ -123,7 +123,7 @@ def load_model(path: Path | None, option: str = "--model") -> Any:
     """The model of ``--model M.npz`` (``None`` if not given), checked and never unpickled."""
     if path is None:
         return None
-    from flexmpc.runtime.model_io import load_model as _load
+    from flexmpc.runtime.model_file import load_model as _load
 
     check_input_file(path, option, MAX_MODEL_BYTES)
     return _load(path, option)

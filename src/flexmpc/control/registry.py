@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from flexmpc.control.constant import ConstantController
 from flexmpc.control.nnmpc import NNMPC, NNMPCConfig
 from flexmpc.control.pid import PIDConfig, PIDController
@@ -52,7 +54,7 @@ _NNMPC_DEFAULTS: dict[str, NNMPCConfig] = {
     "robust": NNMPCConfig(bias_gain=0.0, robust_bias_N=0.3, iterations=100),
 }
 
-#: PID gains from ``flexmpc.control.pid_tuning.tune_pid()`` on the nominal twin, seed 0
+#: PID gains from ``flexmpc.tuning.pid.tune_pid()`` on the nominal twin, seed 0
 #: (SIMC with tau_c = 10 ms on a 4.30 / 4.45 N/V step model: an integral controller).
 PID_DEFAULT = PIDConfig(kp_V_per_N=(0.0, 0.0), ki_V_per_N_s=(9.29, 8.99),
                         kd_V_s_per_N=(0.0, 0.0))
@@ -79,8 +81,6 @@ def default_config(name: str) -> NNMPCConfig | PIDConfig:
 
 def _limits_pairs(value: Any, name: str) -> tuple[tuple[float, float], tuple[float, float]]:
     """``value`` as two (low, high) pairs of finite voltages with low < high, else InputError."""
-    import numpy as np
-
     try:
         lim = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

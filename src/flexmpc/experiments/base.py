@@ -20,6 +20,8 @@ from flexmpc._json import jsonable
 from flexmpc.experiments.common import ModelSpec, narx_config, round_list
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import SweepRunner, TaskOutcome
+from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
+from flexmpc.plant import FlexurePrinterTwin
 
 __all__ = ["Context", "prepare", "run_module", "task_error", "outcome_value"]
 
@@ -39,7 +41,6 @@ class Context:
         ahead), downsampled.
     prepare_time_s : float
     """
-
     model: Any
     ident_metrics: dict[str, Any]
     fig7: dict[str, Any] = field(default_factory=dict)
@@ -64,9 +65,6 @@ def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
     fig7_seconds : float
         Length of the test-set excerpt kept for Fig. 7, s.
     """
-    from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
-    from flexmpc.plant import FlexurePrinterTwin
-
     t0 = time.perf_counter()
     res = identify_on_plant(
         FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,

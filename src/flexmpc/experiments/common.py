@@ -17,8 +17,19 @@ from typing import Any
 import numpy as np
 
 from flexmpc._json import jsonable
+from flexmpc.control import registry
+from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.ident import MinMaxScaler, NarxConfig, NarxNet
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.sim import (
+    ConstantReference,
+    RampReference,
+    SineReference,
+    StepReference,
+    simulate_closed_loop,
+)
 from flexmpc.sim.metrics import STEADY_STATE_WINDOW_S, summary
 
 __all__ = [
@@ -94,7 +105,6 @@ class ModelSpec:
     u_min_V, u_max_V, y_min_N, y_max_N : ndarray, shape (2,)
         The scaling ranges.
     """
-
     config: dict
     w1: np.ndarray
     b1: np.ndarray
@@ -116,8 +126,6 @@ class ModelSpec:
 
     def to_model(self) -> Any:
         """The ``NarxNet`` again."""
-        from flexmpc.ident import MinMaxScaler, NarxConfig, NarxNet
-
         scaler = MinMaxScaler.from_ranges(self.u_min_V, self.u_max_V, self.y_min_N, self.y_max_N)
         return NarxNet.from_weights(NarxConfig(**self.config), (self.w1, self.b1, self.w2, self.b2),
                                     scaler)
@@ -131,9 +139,6 @@ def resolve_model(model: Any) -> Any:
 def narx_config(config: ReproduceConfig) -> Any:
     """The ``NarxConfig`` of the identification: the package defaults, seeded, with the
     restarts and iterations of ``config`` where it sets them."""
-    import dataclasses
-
-    from flexmpc.ident import NarxConfig
 
     changes: dict[str, Any] = {"seed": config.seed}
     if config.ident_restarts is not None:
@@ -146,8 +151,6 @@ def narx_config(config: ReproduceConfig) -> Any:
 # ------------------------------------------------------------------------------------- plant
 def make_plant(overrides: dict[str, Any] | None = None, seed: int = 0) -> Any:
     """The twin with ``PlantParams`` keys ``overrides`` changed from the nominal values."""
-    from flexmpc.plant import FlexurePrinterTwin, PlantParams
-
     params = PlantParams.from_mapping(dict(overrides or {}))
     return FlexurePrinterTwin(params, seed=seed)
 
@@ -170,7 +173,6 @@ class PressureRecorder:
     web_mm : list of float
         Printed length at each record (integral of the web speed), mm.
     """
-
     def __init__(self, twin: Any, every_steps: int) -> None:
         self.twin = twin
         self.every_steps = int(every_steps)
@@ -226,8 +228,6 @@ def reference_specs(config: ReproduceConfig) -> dict[str, dict[str, Any]]:
 
 def make_reference_from_spec(spec: dict[str, Any]) -> Any:
     """A :mod:`flexmpc.sim` reference from its JSON spec (``{"kind": ..., parameters}``)."""
-    from flexmpc.sim import ConstantReference, RampReference, SineReference, StepReference
-
     kinds = {"step": StepReference, "ramp": RampReference, "sine": SineReference,
              "constant": ConstantReference}
     kind = spec.get("kind")
@@ -244,8 +244,6 @@ def make_reference_from_spec(spec: dict[str, Any]) -> Any:
 # ------------------------------------------------------------------------------- controllers
 def available_controllers() -> tuple[str, ...]:
     """Names the controller registry offers now."""
-    from flexmpc.control import registry
-
     return tuple(getattr(registry, "CONTROLLER_NAMES", ()))
 
 
@@ -284,8 +282,6 @@ def build_controller(name: str, model: Any, settings: dict[str, Any] | None = No
     InputError
         If ``name`` is not registered (the message lists those that are).
     """
-    from flexmpc.control.registry import make_controller
-
     if not controller_available(name):
         raise InputError(
             f"controller {name!r} is not registered; available: {', '.join(available_controllers())}"
@@ -349,8 +345,6 @@ def closed_loop(
         pressure_MPa) when asked for; ``diverged`` with the reason if the run stopped on a
         non-finite value.
     """
-    from flexmpc.sim import simulate_closed_loop
-
     t0 = time.perf_counter()
     twin = make_plant(plant, seed=seed)
     target: Any = PressureRecorder(twin, pressure_every_steps) if pressure_every_steps else twin

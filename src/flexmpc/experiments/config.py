@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,8 +17,6 @@ _PRINT_ROLLER_RADIUS_MM = 27.0
 
 def one_revolution_s(web_speed_mm_per_s: float = 1.0) -> float:
     """Time of one print-roller revolution at ``web_speed_mm_per_s``, s (169.6 s at 1 mm/s)."""
-    import math
-
     return 2.0 * math.pi * _PRINT_ROLLER_RADIUS_MM / web_speed_mm_per_s
 
 
@@ -107,7 +106,6 @@ class ReproduceConfig:
     skip_s : float
         Start-up seconds left out of the constant-force RMSEs.
     """
-
     name: str = "full"
     seed: int = 0
     ident_samples: int = 50_000

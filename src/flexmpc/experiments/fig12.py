@@ -7,9 +7,10 @@ runs record the pressure across the width for Fig. 13.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.common import closed_loop, controller_available, paper_values
 from flexmpc.experiments.config import ReproduceConfig, one_revolution_s
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
@@ -69,8 +70,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 12 on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

@@ -13,12 +13,13 @@ mismatch of Fig. 8 (``config.fig8_plant``: stiffer flexure, softer stamp), with 
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 
 from flexmpc.experiments import fig12
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.common import closed_loop, controller_available, paper_values
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
@@ -109,8 +110,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 13 on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

@@ -12,9 +12,10 @@ Each law is judged by the instability criterion of Table II
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.common import (
     SIMULATION_PLANT,
     closed_loop,
@@ -23,6 +24,7 @@ from flexmpc.experiments.common import (
 )
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.experiments.table2 import instability_reasons
 
 __all__ = ["KEY", "tasks", "assemble", "run", "LAWS"]
 
@@ -67,8 +69,6 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             laws[law] = {"controller": ctrl, "status": "error",
                          "reason": task_error(outcomes.get(key))}
         else:
-            from flexmpc.experiments.table2 import instability_reasons
-
             reasons = instability_reasons(v)
             laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons}
     return {
@@ -83,8 +83,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 8 on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

@@ -59,7 +59,6 @@ class Task:
         Rough expected run time, s; a distributed run submits the longest tasks first so that
         the workers finish together (results never depend on it).
     """
-
     key: str
     func: Callable[..., Any]
     kwargs: dict[str, Any] = field(default_factory=dict)
@@ -80,7 +79,6 @@ class TaskOutcome:
     elapsed_s : float
         Wall time of the call in the process that ran it, s.
     """
-
     key: str
     value: Any
     error: str | None
@@ -124,7 +122,6 @@ class SweepRunner:
     >>> with SweepRunner(workers=1) as runner:                     # doctest: +SKIP
     ...     out = runner.run([Task("a", abs, {"x": -1})], label="demo")
     """
-
     def __init__(
         self,
         workers: int = 1,
@@ -161,7 +158,11 @@ class SweepRunner:
     def __enter__(self) -> SweepRunner:
         if self.mode == "serial":
             return self
-        from distributed import Client, LocalCluster
+        # lazy: distributed is slow to import; only the Dask sweep needs it
+        from distributed import (
+            Client,
+            LocalCluster,
+        )
 
         if self.mode == "scheduler":
             self._client = Client(self.scheduler, set_as_default=False)
@@ -215,6 +216,7 @@ class SweepRunner:
                 if self.progress is not None:
                     self.progress(label, i + 1, total)
         else:
+            # lazy: distributed is slow to import; only the Dask sweep needs it
             from distributed import as_completed
 
             order = sorted(tasks, key=lambda t: -t.cost_s)

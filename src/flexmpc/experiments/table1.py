@@ -7,15 +7,19 @@ offers) on the same pulse-train record, lags, scaling and test split, each in it
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Any
 
 from flexmpc._json import jsonable
 from flexmpc.errors import InputError
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import paper_values, unavailable
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.common import paper_values
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome
+from flexmpc.ident import comparison_models as cm
+from flexmpc.ident import excitation_data, rmse_summary
+from flexmpc.plant import FlexurePrinterTwin
 
 __all__ = ["KEY", "tasks", "assemble", "run", "compare_model"]
 
@@ -28,11 +32,7 @@ LABELS = {"arx": "linear ARX(2,2)", "gp": "GP", "gmr": "GMR (GMM)", "msvr": "MSV
 
 
 def _make_model(name: str, seed: int, kernel_subset: int, gmr_subset: int | None) -> Any:
-    """The comparison model ``name`` of :mod:`flexmpc.ident.comparison_models`, or None."""
-    try:
-        from flexmpc.ident import comparison_models as cm
-    except ImportError:
-        return None
+    """The comparison model ``name`` of :mod:`flexmpc.ident.comparison_models`."""
     makers = {
         "arx": lambda: cm.ArxModel(),
         "gp": lambda: cm.GpModel(subset=kernel_subset, tune_subset=min(600, kernel_subset),
@@ -62,10 +62,6 @@ def compare_model(name: str, n_samples: int, seed: int, gp_subset: int,
         ``unavailable`` record.
     """
     model = _make_model(name, seed, gp_subset, gmr_subset)
-    if model is None:
-        return unavailable("flexmpc.ident offers no comparison models")
-    from flexmpc.ident import excitation_data, rmse_summary
-    from flexmpc.plant import FlexurePrinterTwin
 
     data = excitation_data(FlexurePrinterTwin(seed=seed), n_samples=n_samples, seed=seed)
     train, test = data.split(0.2)
@@ -132,8 +128,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table I on its own (identifies the model if no context is given)."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

@@ -8,11 +8,12 @@ were simulations).  A cell is marked unstable by :func:`instability_reasons`.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.common import (
     SIMULATION_PLANT,
     closed_loop,
@@ -162,8 +163,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table II on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

@@ -9,11 +9,12 @@ each end, then averaged over the two ends.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.common import (
     SIMULATION_PLANT,
     closed_loop,
@@ -100,8 +101,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table III on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

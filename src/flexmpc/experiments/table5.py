@@ -1,7 +1,6 @@
 """Table V: printed line width at the inner and outer portion, from the twin's pressure.
 
 Pressure-to-line-width model (documented in ``docs/reproduce.md``)::
-
     w = w0 + S (p - p0)
 
 * ``w0 = 45 um``: the stamp's line width, printed at the nominal pressure ``p0``;
@@ -21,14 +20,16 @@ each strip along the printed length feeds the model.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.common import closed_loop, controller_available, paper_values
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
 
 __all__ = [
     "KEY", "tasks", "assemble", "run", "line_width_model", "nominal_pressure_MPa", "CONTROLLERS",
@@ -66,8 +67,6 @@ def nominal_pressure_MPa(force_N: float = FORCE_N, iterations: int = 12) -> dict
     dict
         ``p0_MPa``, ``command_V``, ``force_N`` (reached), ``profile_MPa`` (per strip).
     """
-    from flexmpc.plant import FlexurePrinterTwin, PlantParams
-
     twin = FlexurePrinterTwin(PlantParams(disturbances=False, loadcell_resolution_N=0.0), seed=0)
     target = np.array([force_N, force_N])
 
@@ -168,8 +167,5 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table V on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)

@@ -19,12 +19,14 @@ step's median time less both (scaling, bias update, bookkeeping, Python call ove
 from __future__ import annotations
 
 import functools
+import sys
 import time
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
+from flexmpc.control import kernels as K
+from flexmpc.experiments.base import Context, outcome_value, prepare, run_module, task_error
 from flexmpc.experiments.common import (
     build_controller,
     closed_loop,
@@ -35,7 +37,8 @@ from flexmpc.experiments.common import (
     unavailable,
 )
 from flexmpc.experiments.config import ReproduceConfig
-from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.experiments.sweep import SweepRunner, Task, TaskOutcome, task_seed
+from flexmpc.sim import ConstantReference, simulate_closed_loop
 
 __all__ = ["KEY", "KEY_TABLE7", "tasks", "assemble", "assemble_table7", "run", "run_table7",
            "ITERATIONS", "CONTROLLER"]
@@ -71,9 +74,8 @@ def time_cell(model: Any, M: int, P: int, steps: int, seed: int) -> dict[str, An
 def _compiled_loops() -> tuple[Any, Any, Any]:
     """Compiled loops that call the kernels ``n`` times from native code, so that the timing
     holds no Python-to-numba call overhead (the solver calls them natively too)."""
+    # lazy: compiles loops on first use only
     import numba as nb
-
-    from flexmpc.control import kernels as K
 
     @nb.njit(cache=False)
     def loop_rollout(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
@@ -117,9 +119,6 @@ def _per_call_s(loop: Any, args: tuple, calls: int = 20_000, repeats: int = 5) -
 
 def routine_shares(model: Any, steps: int, seed: int, M: int = 2, P: int = 7) -> dict[str, Any]:
     """Table VII (a task): shares of the step in gradient, prediction and the rest."""
-    from flexmpc.control import kernels as K
-    from flexmpc.sim import ConstantReference, simulate_closed_loop
-
     twin = make_plant(None, seed=seed)
     name, fixed = _timed_controller()
     ctrl = build_controller(name, model,
@@ -258,9 +257,6 @@ def assemble_table7(config: ReproduceConfig, context: Context,
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table VI on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
 
     return run_module(sys.modules[__name__], config, context, runner)
 
@@ -268,9 +264,6 @@ def run(config: ReproduceConfig, context: Context | None = None, runner: Any = N
 def run_table7(config: ReproduceConfig, context: Context | None = None, runner: Any = None
                ) -> dict[str, Any]:
     """Table VII on its own."""
-    from flexmpc.experiments.base import prepare
-    from flexmpc.experiments.sweep import SweepRunner
-
     context = context or prepare(config)
     ts = [t for t in tasks(config, context) if t.key == "table7"]
     if runner is None:

@@ -23,7 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc.experiments.common import build_controller, resolve_model
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.ident.region import find_command_region
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.sim import metrics, simulate_closed_loop
+from flexmpc.sim.references import ConstantReference, ProfileReference
 
 __all__ = [
     "EQUAL_SET_POINTS_N",
@@ -96,7 +101,6 @@ class WorkingSpaceConfig:
     actuator_margin : float
         Share of the amplifier's range a reachable set point leaves in reserve.
     """
-
     set_points_N: tuple[tuple[float, float], ...] = EQUAL_SET_POINTS_N + UNEQUAL_SET_POINTS_N
     plants: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(PLANTS))
     controllers: tuple[str, ...] = ("adaptive", "nnmpc", "pid")
@@ -109,8 +113,6 @@ class WorkingSpaceConfig:
 
 
 def _plant(overrides: dict[str, Any], seed: int) -> Any:
-    from flexmpc.plant import FlexurePrinterTwin, PlantParams
-
     return FlexurePrinterTwin(PlantParams.from_mapping(dict(overrides)), seed=seed)
 
 
@@ -118,8 +120,6 @@ def reachable_set_points(overrides: dict[str, Any], set_points_N, *,
                          actuator_margin: float = 0.10, seed: int = 0) -> list[bool]:
     """Whether each set point's static command on this plant lies within its amplifier's range
     shrunk by ``actuator_margin`` (from the plant's own static sweep)."""
-    from flexmpc.ident.region import find_command_region
-
     twin = _plant(overrides, seed)
     pts = np.asarray(set_points_N, dtype=float)
     lo, hi = float(pts.min()), float(pts.max())
@@ -147,8 +147,6 @@ def moving_mean(x: np.ndarray, n: int) -> np.ndarray:
 
 
 def _summary(res: Any, settle_s: float, window_s: float) -> dict[str, Any]:
-    from flexmpc.sim import metrics
-
     sse = metrics.steady_state_error_N(res, window_s)
     t_end = res.time_s[-1]
     w = res.time_s >= t_end - window_s + 1e-9
@@ -175,10 +173,6 @@ def run_cell(controller: str, model: Any, set_point_N: tuple[float, float], plan
         ``rmse_N`` (settled, from ``settle_s``), ``steady_state_error_N`` (mean over the last
         ``window_s``), the same of the true contact force, ``status_counts``, the final command.
     """
-    from flexmpc.experiments.common import build_controller, resolve_model
-    from flexmpc.sim import simulate_closed_loop
-    from flexmpc.sim.references import ConstantReference
-
     twin = _plant(plant, seed)
     ctrl = build_controller(controller, resolve_model(model), None, plant=twin)
     ref = ConstantReference(level_N=tuple(float(v) for v in set_point_N), duration_s=duration_s)
@@ -200,10 +194,6 @@ def run_profile(controller: str, model: Any, kind: str, plant: dict | None = Non
         the unreachable set point), ``max_abs_command_V``, ``trace`` (decimated).  Staircase: per
         step the steady-state error over its last 2 s, and ``max_abs_step_error_N``.
     """
-    from flexmpc.experiments.common import build_controller, resolve_model
-    from flexmpc.sim import simulate_closed_loop
-    from flexmpc.sim.references import ProfileReference
-
     twin = _plant(plant or {}, seed)
     ctrl = build_controller(controller, resolve_model(model), None, plant=twin)
     dt = float(twin.control_period_s)

@@ -18,7 +18,8 @@ from flexmpc.ident.comparison_models import (
 )
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.dataset import IdentData
-from flexmpc.ident.evaluation import rmse_summary
+from flexmpc.ident.evaluation import evaluate_narx, rmse_summary
+from flexmpc.ident.narx import NarxNet
 
 __all__ = ["MODEL_NAMES", "TABLE1_MODELS", "make_model", "fit_and_evaluate", "compare_models"]
 
@@ -53,12 +54,8 @@ def make_model(name: str, *, seed: int = 0, gp_subset: int = 2000,
         Samples of MSVR and SVR.
     """
     if name == "nn":
-        from flexmpc.ident.narx import NarxNet
-
         return NarxNet(NarxConfig(seed=seed))
     if name == "nn_multi_step":
-        from flexmpc.ident.narx import NarxNet
-
         return NarxNet(NarxConfig(seed=seed, training="multi_step"))
     models: dict[str, Any] = {
         "arx": lambda: ArxModel(),
@@ -123,8 +120,6 @@ def fit_and_evaluate(
     if isinstance(model, LaggedModel):
         out["info"] = dict(model.info_)
     else:
-        from flexmpc.ident.evaluation import evaluate_narx
-
         ev = evaluate_narx(model, test.u, test.y, horizon_steps=model.config.horizon_steps)
         out["multi_step_rmse_N"] = ev["multi_step_rmse_N"]["mean"]
         out["free_run_rmse_N"] = ev["free_run_rmse_N"]["mean"]

@@ -50,7 +50,6 @@ class LaggedModel:
     n_y, n_u : int
         Output and input lags (paper: 2, 2).
     """
-
     name = "base"
 
     def __init__(self, n_y: int = 2, n_u: int = 2) -> None:
@@ -93,7 +92,6 @@ class LaggedModel:
 
 class ArxModel(LaggedModel):
     """Linear ARX(n_y, n_u) with an offset, by least squares on all training samples."""
-
     name = "arx"
 
     def _fit_scaled(self, x: np.ndarray, t: np.ndarray) -> None:
@@ -119,7 +117,6 @@ class GpModel(LaggedModel):
         Samples of the hyperparameter search.
     seed : int
     """
-
     name = "gp"
 
     def __init__(self, n_y: int = 2, n_u: int = 2, *, subset: int = 2000, tune_subset: int = 600,
@@ -130,9 +127,14 @@ class GpModel(LaggedModel):
         self.subset, self.tune_subset, self.seed = int(subset), int(tune_subset), int(seed)
 
     def _fit_scaled(self, x: np.ndarray, t: np.ndarray) -> None:
+        # lazy: scikit-learn is slow to import; only this comparison model needs it
         from sklearn.exceptions import ConvergenceWarning
         from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+        from sklearn.gaussian_process.kernels import (
+            RBF,
+            ConstantKernel,
+            WhiteKernel,
+        )
 
         kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(
             np.ones(x.shape[1]), (1e-2, 1e3)
@@ -168,7 +170,6 @@ class GmrModel(LaggedModel):
         Training samples for EM (None: all).
     seed : int
     """
-
     name = "gmr"
 
     def __init__(self, n_y: int = 2, n_u: int = 2, *, n_components: int = 12,
@@ -179,6 +180,7 @@ class GmrModel(LaggedModel):
         self.n_components, self.subset, self.seed = int(n_components), subset, int(seed)
 
     def _fit_scaled(self, x: np.ndarray, t: np.ndarray) -> None:
+        # lazy: gmr imports scikit-learn; only this comparison model needs it
         from gmr import GMM
 
         idx = random_subset(x.shape[0], self.subset or x.shape[0], self.seed)
@@ -210,7 +212,6 @@ class MsvrModel(LaggedModel):
     seed : int
         Seed of the subset.
     """
-
     name = "msvr"
 
     def __init__(self, n_y: int = 2, n_u: int = 2, *, subset: int = 2000, c: float = 1e4,
@@ -237,7 +238,6 @@ class MsvrModel(LaggedModel):
 
 class SvrModel(LaggedModel):
     """scikit-learn's epsilon-SVR, one per output (not a multi-output loss), RBF kernel."""
-
     name = "svr"
 
     def __init__(self, n_y: int = 2, n_u: int = 2, *, subset: int = 2000, c: float = 1e4,
@@ -247,6 +247,7 @@ class SvrModel(LaggedModel):
         self.seed = int(seed)
 
     def _fit_scaled(self, x: np.ndarray, t: np.ndarray) -> None:
+        # lazy: scikit-learn is slow to import; only this comparison model needs it
         from sklearn.svm import SVR
 
         idx = random_subset(x.shape[0], self.subset, self.seed)

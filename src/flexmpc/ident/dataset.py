@@ -129,7 +129,6 @@ class IdentData:
     source : dict
         Where it came from (``{"plant_params": ...}`` for the twin, ``{"file": ...}``).
     """
-
     time_s: np.ndarray
     u: np.ndarray
     y: np.ndarray
@@ -187,6 +186,7 @@ class IdentData:
 
     def to_frame(self):
         """The record as a pandas DataFrame with the columns :data:`COLUMNS`."""
+        # lazy: pandas is slow to import; only tables and files need it
         import pandas as pd
 
         return pd.DataFrame(
@@ -269,6 +269,7 @@ def validate_frame(
     -------
     IdentData
     """
+    # lazy: pandas is slow to import; only tables and files need it
     import pandas as pd
 
     missing = [c for c in COLUMNS if c not in frame.columns]
@@ -341,6 +342,7 @@ def read_dataset(
     -------
     IdentData
     """
+    # lazy: pandas is slow to import; only tables and files need it
     import pandas as pd
 
     path = Path(path)
@@ -351,6 +353,7 @@ def read_dataset(
         raise InputError(f"dataset {str(path)!r} does not exist")
     try:
         if suffix == ".parquet":
+            # lazy: pyarrow is slow to import; only Parquet files need it
             import pyarrow.parquet as pq
 
             rows = pq.ParquetFile(path).metadata.num_rows

@@ -15,6 +15,7 @@ from flexmpc.ident.dataset import IdentData, check_excitation, collect
 from flexmpc.ident.evaluation import evaluate_narx, rmse_by_force_band
 from flexmpc.ident.excitation import PAPER_RANGES_V, pulse_train
 from flexmpc.ident.narx import FitCallback, NarxNet
+from flexmpc.ident.progress import lm_progress
 from flexmpc.ident.region import (
     DEFAULT_FORCE_RANGE_N,
     DEFAULT_MAX_SPLIT_N,
@@ -47,7 +48,6 @@ class IdentResult:
         Test metrics (:func:`~flexmpc.ident.evaluation.evaluate_narx`) plus ``fit_time_s``,
         ``collect_time_s`` and sample counts.
     """
-
     data: IdentData
     train: IdentData
     test: IdentData
@@ -146,8 +146,6 @@ def identify_on_data(
     net = NarxNet(config)
     t0 = time.perf_counter()
     if progress:
-        from flexmpc.ident.progress import lm_progress
-
         with lm_progress(config) as cb:
             net.fit(train.u, train.y, callback=_chain(cb, callback))
     else:

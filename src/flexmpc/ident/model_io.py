@@ -15,7 +15,7 @@ import hashlib
 import io
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.region import CommandRegion, model_region
 from flexmpc.ident.scaling import MinMaxScaler
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "sniff_file_kind"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "NarxFile", "save_narx", "read_narx", "arrays_sha256", "sniff_file_kind"]
 
 FORMAT = "flexmpc-narx"
 #: Version 2 adds ``region`` (the command box and the force range it covers, see
@@ -124,8 +124,18 @@ def _bad(path: Path, why: str) -> InputError:
     return InputError(f"model file {str(path)!r} refused: {why}")
 
 
-def load_narx(path: str | Path):
-    """Read and validate a model file written by :func:`save_narx`.
+class NarxFile(NamedTuple):
+    """The validated contents of a model file, from which ``NarxNet.from_weights`` builds the
+    network (this module does not import the network class, which imports this module)."""
+    config: NarxConfig
+    weights: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    scaler: MinMaxScaler
+    metadata: dict[str, Any]
+
+
+def read_narx(path: str | Path) -> NarxFile:
+    """Read and validate a model file written by :func:`save_narx`
+    (:meth:`flexmpc.ident.NarxNet.load` builds the network from it).
 
     Checks: a readable zip of exactly the expected arrays, no pickled objects, float64 arrays of
     the shapes implied by the lags and hidden size, finite values, scaling ranges with max > min,
@@ -134,15 +144,13 @@ def load_narx(path: str | Path):
 
     Returns
     -------
-    NarxNet
+    NarxFile
 
     Raises
     ------
     InputError
         Naming the file and the first failed check.
     """
-    from flexmpc.ident.narx import NarxNet
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"model file {str(path)!r} does not exist")
@@ -239,4 +247,4 @@ def load_narx(path: str | Path):
     if meta.get("scaling") != scaler.to_dict():
         raise _bad(path, "scaling in the metadata disagrees with the arrays")
     weights = (arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"])
-    return NarxNet.from_weights(config, weights, scaler, metadata=meta)
+    return NarxFile(config, weights, scaler, meta)

@@ -15,6 +15,7 @@ from flexmpc.ident import network as nw
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.features import lagged_features
 from flexmpc.ident.lm import LMResult, levenberg_marquardt, normal_equations_from_jacobian
+from flexmpc.ident.model_io import read_narx, save_narx
 from flexmpc.ident.scaling import MinMaxScaler, as_signal
 
 __all__ = ["NarxNet"]
@@ -54,7 +55,6 @@ class NarxNet:
     >>> net = NarxNet(NarxConfig(max_iter=20, restarts=1)).fit(u_V, y_N)   # doctest: +SKIP
     >>> y_next = net.predict(u_V, y_N)                                      # doctest: +SKIP
     """
-
     def __init__(self, config: NarxConfig | None = None) -> None:
         if config is None:
             config = NarxConfig()
@@ -498,8 +498,6 @@ class NarxNet:
         -------
         Path
         """
-        from flexmpc.ident.model_io import save_narx
-
         return save_narx(self, path, metadata=metadata)
 
     @classmethod
@@ -512,9 +510,8 @@ class NarxNet:
             If the file is missing, truncated, tampered with, holds pickled objects or arrays of
             the wrong shape, dtype or version.
         """
-        from flexmpc.ident.model_io import load_narx
-
-        return load_narx(path)
+        config, weights, scaler, metadata = read_narx(path)
+        return cls.from_weights(config, weights, scaler, metadata=metadata)
 
     @classmethod
     def from_weights(

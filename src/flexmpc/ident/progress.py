@@ -17,8 +17,15 @@ def lm_progress(config: NarxConfig) -> Iterator[FitCallback]:
 
     A restart that stops early jumps the bar to the start of the next one.
     """
+    # lazy: rich only for progress display, which is optional
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
 
     per = config.max_iter
     total = config.restarts * per

@@ -11,7 +11,6 @@ keeping only pulses whose predicted static forces lie in the working space
 
 The sweep moves between neighbouring grid points by short ramps (a serpentine order), holds
 each point and averages the load cells over the end of the hold:
-
 1. a 3 x 3 grid over a start box (default the paper's) gives an affine static map;
 2. the affine map's inverse at the vertices of the working space gives a first box, swept on a
    5 x 5 grid (points whose affine prediction is far outside the force range are skipped);
@@ -23,6 +22,7 @@ each point and averages the load cells over the end of the hold:
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,7 +73,6 @@ class StaticMap:
     coef : ndarray, shape (k, 2)
         Fit ``y = phi(u) @ coef`` with ``phi`` affine (k = 3) or quadratic (k = 6) in ``u``.
     """
-
     u_V: np.ndarray
     y_N: np.ndarray
     coef: np.ndarray
@@ -186,7 +185,6 @@ class CommandRegion:
     source : str
         ``"static_sweep"``, ``"explicit_box"`` or ``"data"``.
     """
-
     box_V: np.ndarray
     force_range_N: tuple[float, float]
     max_split_N: float
@@ -283,8 +281,6 @@ def sweep_static_map(plant: Any, commands_V: np.ndarray, *, hold_s: float = 0.4,
     u_V, y_N : ndarray, shape (n, 2)
         The commands and their mean forces, N.
     """
-    import inspect
-
     cmds = np.asarray(commands_V, dtype=float)
     if cmds.ndim != 2 or cmds.shape[1] != 2 or not np.all(np.isfinite(cmds)):
         raise InputError(f"commands_V must be finite (n, 2) volts, got shape {cmds.shape}")

@@ -8,6 +8,7 @@ serve-twin --web-profile CSV`` applies one to the twin at every period
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +35,6 @@ class WebProfile:
     tension_N : ndarray, shape (n,)
         Tension set points, N, in (0, 200].
     """
-
     time_s: np.ndarray
     speed_mm_per_s: np.ndarray
     tension_N: np.ndarray
@@ -67,8 +67,6 @@ class WebProfile:
     @classmethod
     def from_csv(cls, path: str | Path, option: str = "--web-profile") -> WebProfile:
         """Read a CSV with the header :data:`WEB_PROFILE_COLUMNS`."""
-        import csv
-
         p = Path(path)
         if not p.is_file():
             raise InputError(f"{option} {str(p)!r} does not exist")

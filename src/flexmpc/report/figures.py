@@ -16,9 +16,11 @@ END_COLORS = ("#1f77b4", "#d62728")
 
 def new_figure(nrows: int, ncols: int, *, width_in: float = 10.0, height_in: float = 6.0):
     """A figure on the Agg backend with a consistent style."""
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib
 
     matplotlib.use("Agg", force=False)
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(nrows, ncols, figsize=(width_in, height_in), squeeze=False)
@@ -29,6 +31,7 @@ def new_figure(nrows: int, ncols: int, *, width_in: float = 10.0, height_in: flo
 
 def save_figure(fig, path: str | Path, dpi: int = 130) -> Path:
     """Save ``fig`` as PNG atomically and close it."""
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     path = Path(path)

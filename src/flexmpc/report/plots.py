@@ -14,6 +14,7 @@ import numpy as np
 
 from flexmpc._io import atomic_path
 from flexmpc.report.figures import END_COLORS, END_NAMES, new_figure, save_figure
+from flexmpc.report.figures_ident import plot_identification
 
 __all__ = [
     "plot_fig7",
@@ -67,8 +68,6 @@ def _ok(section: Any) -> bool:
 
 def plot_fig7(table1: dict[str, Any], path: str | Path) -> Path | None:
     """Fig. 7: actual and one-step predicted force on the test data, and the error, both ends."""
-    from flexmpc.report.figures_ident import plot_identification
-
     f7 = table1.get("fig7") if _ok(table1) else None
     if not f7 or not f7.get("time_s"):
         return None
@@ -90,6 +89,7 @@ def _heat(ax: Any, grid: np.ndarray, ms: list[int], ps: list[int], title: str, *
           unstable: np.ndarray | None = None, vmin: float | None = None,
           vmax: float | None = None, fmt: str = "{:.2f}", cmap: str = "viridis",
           cbar_label: str = "") -> None:
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     ax.grid(False)
@@ -347,6 +347,7 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
                 panels.append((cond, c, v))
     if not panels:
         return None
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     lo, hi = fig13.get("film_range_MPa", FILM_RANGE_MPA)
@@ -442,7 +443,12 @@ def plot_monte_carlo(mc: dict[str, Any], path: str | Path) -> Path | None:
     ax.set_xticks(range(1, len(ctrls) + 1), [_label(c) for c in ctrls], fontsize=8)
     ax.axhline(mc.get("bound_N", 0.075), color="k", ls="--", lw=0.8, label="0.075 N")
     ax.set_yscale("log")
-    from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
+    # lazy: matplotlib is slow to import (and the backend is set first)
+    from matplotlib.ticker import (
+        FixedLocator,
+        FormatStrFormatter,
+        NullFormatter,
+    )
 
     allv = np.concatenate(data)
     ticks = [t for t in (0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20)

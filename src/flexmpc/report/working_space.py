@@ -31,6 +31,7 @@ def plot_working_space(results: dict[str, Any], path: str | Path) -> Path:
     """Two rows (worse end's |steady-state error|, worse end's settled RMSE) by one column per
     controller; rows of each panel are the machines, columns the set points; unreachable cells
     (static sweep, actuator margin) are crossed out.  Log colour scale from 1 mN to 3 N."""
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 

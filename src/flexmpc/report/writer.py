@@ -605,6 +605,7 @@ def write_report(results: dict[str, Any], out_dir: str | Path) -> dict[str, Path
             path = fn(section, out / name, *args)
         except (KeyError, TypeError, IndexError, AttributeError, ValueError):
             # an incomplete section draws nothing; its text says so
+            # lazy: matplotlib is slow to import (and the backend is set first)
             import matplotlib.pyplot as plt
 
             plt.close("all")

@@ -74,7 +74,6 @@ class OpcUaMachine:
     :meth:`connect`.  As a ``Plant`` (``reset``/``step``) it suits lock-step servers, where each
     write steps the machine once.
     """
-
     input_names = ("u_inner_V", "u_outer_V")
     output_names = ("force_inner_N", "force_outer_N")
 
@@ -109,7 +108,11 @@ class OpcUaMachine:
             raise MachineConnectionError(f"{self.url}: {type(exc).__name__}: {exc}") from exc
 
     async def _connect(self) -> np.ndarray:
-        from asyncua import Client, ua
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import (
+            Client,
+            ua,
+        )
         from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
         sec = self.security
@@ -159,7 +162,11 @@ class OpcUaMachine:
         certificate; comparing it with the pin turns a wrong pin into a clear error instead of
         a secure channel that never answers.
         """
-        from asyncua import Client, ua
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import (
+            Client,
+            ua,
+        )
         from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
         pinned = cert_der(self.security.server_cert_path)
@@ -202,6 +209,7 @@ class OpcUaMachine:
         return np.asarray(y, dtype=float), int(mseq)
 
     async def _write(self, u: np.ndarray, seq: int) -> None:
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
         from asyncua import ua
 
         if self._client is None:

@@ -1,7 +1,6 @@
 """``flexmpc serve-twin``: the digital twin published as an OPC UA machine.
 
 Address space (namespace ``urn:flexmpc:machine``), under ``Objects/FlexurePrinter``:
-
 =====================  ==========  ======  ===================================================
 node                   type        access  meaning
 =====================  ==========  ======  ===================================================
@@ -29,6 +28,7 @@ import asyncio
 import hmac
 import logging
 import math
+import signal
 import time
 from dataclasses import dataclass
 
@@ -60,12 +60,15 @@ def _check_host_port(host: str, port: int) -> None:
 
 class _Users:
     """asyncua user manager: only the configured users (or anyone, where none are)."""
-
     def __init__(self, users: dict | None) -> None:
         self._users = dict(users or {})
 
     def get_user(self, iserver, username=None, password=None, certificate=None):
-        from asyncua.crypto.permission_rules import User, UserRole
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua.crypto.permission_rules import (
+            User,
+            UserRole,
+        )
 
         if not self._users:
             return User(role=UserRole.User)
@@ -86,7 +89,10 @@ def _client_validator(sec: ServerSecurity):
     trusted = {cert_der(p) for p in sec.trusted_client_certs}
 
     async def validate(cert, app_description) -> None:
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
         from asyncua import ua
+
+        # lazy: cryptography is slow to import; only certificates need it
         from asyncua.common.utils import ServiceError
         from cryptography.hazmat.primitives import serialization
 
@@ -140,7 +146,6 @@ class TwinServer:
     commands_received : list of ndarray
         The commands accepted, as the client sent them (before clipping), V.
     """
-
     def __init__(
         self,
         twin,
@@ -187,7 +192,11 @@ class TwinServer:
 
     async def start(self) -> None:
         """Build the address space and listen."""
-        from asyncua import Server, ua
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import (
+            Server,
+            ua,
+        )
 
         sec = self.security
         server = Server(user_manager=_Users(sec.users))
@@ -263,6 +272,7 @@ class TwinServer:
 
     # ------------------------------------------------------------------------------ internals
     async def _write(self, node, value, vtype) -> None:
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
         from asyncua import ua
 
         await self._server.write_attribute_value(node.nodeid, ua.DataValue(ua.Variant(value, vtype)))
@@ -287,6 +297,7 @@ class TwinServer:
         return True
 
     async def _publish(self) -> None:
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
         from asyncua import ua
 
         n = self._nodes
@@ -358,8 +369,6 @@ def serve_twin(server: TwinServer, duration_s: float | None = None, announce=Non
     announce : callable, optional
         Called with one line once the server listens.
     """
-    import signal
-
     async def main() -> None:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()

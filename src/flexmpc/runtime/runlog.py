@@ -140,6 +140,7 @@ def read_run_log(path: str | Path):
     pandas.DataFrame
         The columns of :data:`RUN_LOG_COLUMNS`, units in their names, one row per period.
     """
+    # lazy: pandas is slow to import; only tables and files need it
     import pandas as pd
 
     parts = run_log_parts(path)
@@ -183,7 +184,6 @@ class RunLogWriter:
     flush_s : float
         Longest time a queued row waits before it is in the file, s.
     """
-
     def __init__(
         self,
         path: str | Path,

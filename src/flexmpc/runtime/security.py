@@ -9,6 +9,7 @@ command line: they come from an environment variable or a file.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import ipaddress
 import os
 import re
@@ -93,10 +94,17 @@ def make_self_signed(
     (Path, Path)
         The certificate and the key.
     """
+    # lazy: cryptography is slow to import; only certificates need it
     from cryptography import x509
-    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives import (
+        hashes,
+        serialization,
+    )
     from cryptography.hazmat.primitives.asymmetric import rsa
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+    from cryptography.x509.oid import (
+        ExtendedKeyUsageOID,
+        NameOID,
+    )
 
     if not name or len(name) > 64 or not all(c.isascii() and (c.isalnum() or c in "-_") for c in name):
         raise InputError(f"--name must be 1 to 64 ASCII letters, digits, '-' or '_', got {name!r}")
@@ -178,6 +186,7 @@ def _read_credential(path: str | Path, option: str) -> bytes:
 
 
 def _load_cert(path: str | Path, option: str = "certificate"):
+    # lazy: cryptography is slow to import; only certificates need it
     from cryptography import x509
 
     data = _read_credential(path, option)
@@ -191,6 +200,7 @@ def _load_cert(path: str | Path, option: str = "certificate"):
 
 
 def _load_key(path: str | Path, option: str = "--key"):
+    # lazy: cryptography is slow to import; only certificates need it
     from cryptography.hazmat.primitives import serialization
     from cryptography.hazmat.primitives.asymmetric import rsa
 
@@ -209,8 +219,6 @@ def _load_key(path: str | Path, option: str = "--key"):
 
 def cert_fingerprint(der: bytes) -> str:
     """SHA-256 fingerprint of a DER certificate, as colon-separated hex."""
-    import hashlib
-
     h = hashlib.sha256(der).hexdigest().upper()
     return ":".join(h[i : i + 2] for i in range(0, len(h), 2))
 
@@ -218,6 +226,7 @@ def cert_fingerprint(der: bytes) -> str:
 def check_key_matches(cert_path: str | Path, key_path: str | Path, cert_option: str = "--cert",
                       key_option: str = "--key") -> None:
     """Refuse a private key that is not the key of the certificate."""
+    # lazy: cryptography is slow to import; only certificates need it
     from cryptography.hazmat.primitives import serialization
 
     cert = _load_cert(cert_path, cert_option)
@@ -232,6 +241,7 @@ def check_key_matches(cert_path: str | Path, key_path: str | Path, cert_option: 
 
 def uris_of(cert) -> list[str]:
     """The URIs in a certificate's subject alternative name."""
+    # lazy: cryptography is slow to import; only certificates need it
     from cryptography import x509
 
     try:
@@ -251,6 +261,7 @@ def application_uri_of(cert_path: str | Path) -> str:
 
 def cert_der(path: str | Path) -> bytes:
     """The certificate at ``path`` as DER bytes."""
+    # lazy: cryptography is slow to import; only certificates need it
     from cryptography.hazmat.primitives import serialization
 
     return _load_cert(path).public_bytes(serialization.Encoding.DER)
@@ -299,7 +310,6 @@ class ServerSecurity:
     insecure : bool
         Security policy None (no signing, no encryption): loopback tests only.
     """
-
     cert_path: Path | None = None
     key_path: Path | None = None
     trusted_client_certs: tuple[Path, ...] = ()
@@ -345,7 +355,6 @@ class ClientSecurity:
     insecure : bool
         Security policy None.
     """
-
     cert_path: Path | None = None
     key_path: Path | None = None
     server_cert_path: Path | None = None

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+from flexmpc.errors import InputError
 from flexmpc.runtime.machine import Machine
 from flexmpc.runtime.runlog import RunLogWriter
 from flexmpc.runtime.runner import Backoff, Runner, stop_on_signals
@@ -29,8 +31,6 @@ def make_fallback(name: str | None, model: Any = None, **options: Any):
     """
     if name is None or name == "none":
         return None
-    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
-    from flexmpc.errors import InputError
 
     if name not in CONTROLLER_NAMES:
         _log.warning("fallback %r is not available; a controller fault goes straight to SAFE", name)

@@ -17,8 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from flexmpc.control.protocol import ControllerInfo
+from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.runtime.faults import FaultyController, FaultyMachine, random_faults
 from flexmpc.runtime.machine import SimulatedMachine
+from flexmpc.runtime.model_file import load_model
 from flexmpc.runtime.runner import Runner
 from flexmpc.runtime.supervisor import InlineCall, State, Supervisor
 from flexmpc.runtime.timing import SimulatedClock
@@ -40,7 +43,6 @@ class PIForceController:
     limits_V : array_like, shape (2, 2)
         Integrator clamp, V.
     """
-
     preview_steps = 1
 
     def __init__(self, u0_V, kp_V_per_N=0.02, ki_V_per_N_s=2.0, period_s=0.01,
@@ -105,8 +107,6 @@ def run_soak(
         ``rate_violations``, ``max_abs_output_bias``, ``state_share``, ``faults_injected``,
         ``transitions``, ``rss_growth_MB``, ``controller``, ``rmse_N`` (over periods in RUNNING).
     """
-    from flexmpc.plant import FlexurePrinterTwin
-
     twin = FlexurePrinterTwin(seed=seed)
     T = twin.control_period_s
     n = int(round(duration_s / T))
@@ -116,9 +116,6 @@ def run_soak(
     controller_name = "pi"
     primary = None
     if model_path is not None:
-        from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
-        from flexmpc.runtime.model_io import load_model
-
         if "adaptive" in CONTROLLER_NAMES:
             primary = make_controller("adaptive", model=load_model(model_path))
             controller_name = "adaptive"
@@ -139,7 +136,6 @@ def run_soak(
 
     class _Watch:
         """Checks every command written, without keeping them."""
-
         def __init__(self, m):
             self.m = m
             self.control_period_s = m.control_period_s

@@ -11,6 +11,8 @@ import numpy as np
 from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.plant.protocol import Plant
+from flexmpc.report.figures import save_figure
+from flexmpc.report.tracking import draw_tracking
 from flexmpc.sim.references import (
     ConstantReference,
     ProfileReference,
@@ -51,7 +53,6 @@ class SimResult:
     info : tuple of ControllerInfo, length n
     controller_name : str
     """
-
     time_s: np.ndarray
     y_N: np.ndarray
     u_V: np.ndarray
@@ -84,6 +85,7 @@ class SimResult:
         -------
         pandas.DataFrame
         """
+        # lazy: pandas is slow to import; only tables and files need it
         import pandas as pd
 
         data = {
@@ -126,9 +128,6 @@ class SimResult:
         Path or matplotlib.figure.Figure
             ``path`` if given, else the open figure (e.g. to show in a notebook).
         """
-        from flexmpc.report.figures import save_figure
-        from flexmpc.report.tracking import draw_tracking
-
         if path is not None and Path(path).suffix.lower() != ".png":
             raise InputError(f"figure path {str(path)!r} must end in .png")
         name = self.controller_name or "run"
@@ -204,6 +203,7 @@ def simulate_closed_loop(
     infos: list[ControllerInfo] = []
     bar = None
     if progress:
+        # lazy: rich only for progress display, which is optional
         from rich.progress import Progress
 
         bar = Progress(transient=True)

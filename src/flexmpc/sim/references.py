@@ -45,7 +45,6 @@ class Reference:
     duration_s : float
         The profile's natural length, s.
     """
-
     duration_s: float = 10.0
 
     def values_N(self, t_s: np.ndarray) -> np.ndarray:
@@ -83,7 +82,6 @@ class ConstantReference(Reference):
     duration_s : float
         Length, s.
     """
-
     level_N: float | tuple[float, float] = 12.0
     duration_s: float = 20.0
 
@@ -107,7 +105,6 @@ class StepReference(Reference):
     hold_s : float
         Time each level is held, s.
     """
-
     levels_N: tuple = (12.0, 14.0, 11.0, 13.0, 12.0)
     hold_s: float = 2.0
 
@@ -140,7 +137,6 @@ class RampReference(Reference):
     ramp_s : float
         Length of each ramp, s.
     """
-
     low_N: float = 11.0
     high_N: float = 14.0
     hold_s: float = 1.5
@@ -175,7 +171,6 @@ class SineReference(Reference):
     duration_s : float
         Length, s.
     """
-
     mean_N: float = 12.5
     amplitude_N: float = 1.5
     frequency_Hz: float = 0.2
@@ -200,7 +195,6 @@ class ProfileReference(Reference):
         Strictly increasing, starting at 0 or later.
     values_N : ndarray, shape (n, 2)
     """
-
     def __init__(self, time_s: np.ndarray, values_N: np.ndarray) -> None:
         t = np.asarray(time_s, dtype=float)
         v = np.asarray(values_N, dtype=float)
@@ -238,6 +232,7 @@ class ProfileReference(Reference):
     @classmethod
     def from_csv(cls, path: str | Path) -> ProfileReference:
         """Read a CSV with columns ``time_s``, ``ref_inner_N``, ``ref_outer_N``."""
+        # lazy: pandas is slow to import; only tables and files need it
         import pandas as pd
 
         path = Path(path)
@@ -313,6 +308,10 @@ def make_reference(name: str, *, level_N: float = 12.0, max_force_N=MAX_FORCE_N)
     max_force_N : float or array_like, shape (2,)
         Largest force the machine reaches per end, N; a reference asking for more (or for a
         negative force) is refused (:func:`check_reference_forces`).
+
+    Returns
+    -------
+    Reference
     """
     ref: Reference | None = None
     if name == "step":

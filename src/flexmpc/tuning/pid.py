@@ -10,6 +10,9 @@ import numpy as np
 
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.sim import make_reference, simulate_closed_loop
+from flexmpc.sim.metrics import rmse_N
 
 __all__ = ["StepModel", "PIDTuning", "step_test", "simc_config", "tune_pid"]
 
@@ -30,7 +33,6 @@ class StepModel:
     dead_time_s : ndarray, shape (2,)
         One control period (a command acts on the next measurement) plus half a period.
     """
-
     gain_N_per_V: np.ndarray
     time_constant_s: np.ndarray
     dead_time_s: np.ndarray
@@ -39,7 +41,6 @@ class StepModel:
 @dataclass(frozen=True)
 class PIDTuning:
     """Outcome of :func:`tune_pid`: the config, the step model, and the search table."""
-
     config: PIDConfig
     model: StepModel
     tau_c_s: float
@@ -119,11 +120,7 @@ def tune_pid(make_plant: Any = None, *, seed: int = 0, tau_c_grid_s=TAU_C_GRID_S
         Closed-loop settling on the reference's first value before each record (as in the
         controller comparison).
     """
-    from flexmpc.sim import make_reference, simulate_closed_loop
-    from flexmpc.sim.metrics import rmse_N
-
     if make_plant is None:
-        from flexmpc.plant import FlexurePrinterTwin
 
         def make_plant():
             return FlexurePrinterTwin(seed=seed)

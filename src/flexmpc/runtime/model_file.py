@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from flexmpc.errors import InputError
+from flexmpc.ident import NarxNet
+from flexmpc.ident.model_io import sniff_file_kind
 
 __all__ = ["check_npz", "load_model"]
 
@@ -46,7 +48,6 @@ def check_npz(path: str | Path, option: str = "--model") -> list[str]:
         raise InputError(f"{option} {str(p)!r} must be a .npz model file")
     if not p.is_file():
         raise InputError(f"{option} {str(p)!r} does not exist")
-    from flexmpc.ident.model_io import sniff_file_kind
 
     try:
         with open(p, "rb") as fh:
@@ -102,15 +103,9 @@ def load_model(path: str | Path, option: str = "--model") -> Any:
     Raises
     ------
     InputError
-        See :func:`check_npz`; also any refusal of the model's loader, or no loader installed.
+        See :func:`check_npz`; also any refusal of the model's loader.
     """
     check_npz(path, option)
-    try:
-        from flexmpc.ident import NarxNet
-    except ImportError:
-        raise InputError(
-            f"{option}: no model loader is installed (flexmpc.ident.NarxNet)"
-        ) from None
     try:
         return NarxNet.load(path)
     except InputError as exc:
