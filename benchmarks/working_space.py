@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from flexmpc._io import write_json
-from flexmpc.experiments.common import ModelSpec
+from flexmpc.experiments.model_spec import ModelSpec
 from flexmpc.experiments.sweep import SweepRunner
 from flexmpc.experiments.working_space import WorkingSpaceConfig, assemble, tasks
 from flexmpc.ident import NarxConfig, NarxNet, identify_on_plant

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._validate import check_int, check_number
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
-from flexmpc.errors import InputError
 
 __all__ = [
     "BenchConfig",
@@ -94,12 +94,8 @@ class BenchConfig:
     def __post_init__(self) -> None:
         for name, lo in (("periods", 20), ("numpy_problems", 1), ("twin_periods", 10),
                          ("table6_problems", 1), ("identify_samples", 2000)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
-        if not (np.isfinite(self.closed_loop_s) and self.closed_loop_s > 0):
-            raise InputError(f"closed_loop_s must be a positive number of seconds, got "
-                             f"{self.closed_loop_s!r}")
+            check_int(name, getattr(self, name), lo)
+        check_number("closed_loop_s", self.closed_loop_s, 0.0, low_open=True)
 
     @classmethod
     def quick(cls) -> BenchConfig:

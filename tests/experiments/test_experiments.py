@@ -20,8 +20,8 @@ from flexmpc.experiments import (
     table5,
     table6_7,
 )
-from flexmpc.experiments.common import paper_values
 from flexmpc.experiments.config import ReproduceConfig, full_config, quick_config
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.reproduce import RESULT_KEYS, run_reproduction
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from flexmpc.cli import COMMAND_MODULES, main
 from flexmpc.errors import InputError
-from flexmpc.experiments.common import paper_values
+from flexmpc.experiments.paper import paper_values
 from flexmpc.report.writer import REQUIRED_KEYS, load_results, write_report
 
 SECTION_TITLES = ("Table I and Fig. 7", "Table II", "Table III", "Fig. 8", "Table IV",

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from flexmpc.errors import InputError
-from flexmpc.experiments.common import closed_loop
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.sweep import SweepRunner, Task, task_seed
 
 

@@ -16,9 +16,10 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 PKG = SRC / "flexmpc"
 DESIGN = SRC.parent / "docs" / "design.md"
 
-#: The base every layer may import: errors, atomic files, the JSON sanitiser, and the package
-#: root (for ``__version__``; its other names load lazily from their own layers).
-BASE = frozenset({"errors", "_io", "_json", "flexmpc"})
+#: The base every layer may import: errors, atomic files, the JSON sanitiser, the range checks,
+#: the machine's command limits, and the package root (for ``__version__``; its other names load
+#: lazily from their own layers).
+BASE = frozenset({"errors", "_io", "_json", "_validate", "_limits", "flexmpc"})
 
 #: Which flexmpc layers each layer may import (besides itself and the base).  A layer is a
 #: subpackage (``flexmpc.sim``) or a top-level module (``flexmpc.bench``).  This is the table
@@ -27,6 +28,8 @@ ALLOWED: dict[str, frozenset[str]] = {
     "errors": frozenset(),
     "_io": frozenset(),
     "_json": frozenset(),
+    "_validate": frozenset(),
+    "_limits": frozenset(),
     "plant": frozenset(),
     "ident": frozenset(),
     "control": frozenset(),

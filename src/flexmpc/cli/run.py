@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc._limits import RETRACT_V
 from flexmpc.cli._options import (
     MAX_RUN_S,
     ControllerOpt,
@@ -47,7 +48,7 @@ def register(app: typer.Typer) -> None:
         reference: ReferenceOpt = "constant",
         level_n: LevelOpt = 12.0,
         duration_s: duration_opt("run time, s (default: until Ctrl-C)", MAX_RUN_S) = None,
-        retract_v: RetractOpt = (0.0, -2.0),
+        retract_v: RetractOpt = RETRACT_V,
         hold_periods: Annotated[
             int, typer.Option(help="bad periods held over before fallback or safe state",
                               min=1, max=1000)

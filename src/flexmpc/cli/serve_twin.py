@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc._limits import RETRACT_V
 from flexmpc.cli._options import MAX_RUN_S, PlantOpt, RetractOpt, SeedOpt, duration_opt
 from flexmpc.errors import InputError
 
@@ -38,7 +39,7 @@ def register(app: typer.Typer) -> None:
             int, typer.Option(help="periods without a command before the twin retracts itself",
                               min=1, max=100_000)
         ] = 20,
-        retract_v: RetractOpt = (0.0, -2.0),
+        retract_v: RetractOpt = RETRACT_V,
         cert: Annotated[Path | None, typer.Option(help="server certificate (DER or PEM)")] = None,
         key: Annotated[Path | None, typer.Option(help="server private key (PEM)")] = None,
         trust: Annotated[

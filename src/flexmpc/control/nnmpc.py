@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc import _limits
 from flexmpc.control import kernels as K
 from flexmpc.control.model import NarxWeights
 from flexmpc.control.protocol import ControllerInfo
@@ -24,7 +25,7 @@ __all__ = [
 ]
 
 #: The amplifier's safe command range per channel (inner, outer), V: the twin's defaults.
-DEFAULT_INPUT_LIMITS_V = ((0.0, 7.0), (-3.0, 4.0))
+DEFAULT_INPUT_LIMITS_V = _limits.DEFAULT_INPUT_LIMITS_V
 
 SOLVERS = ("gd", "gn")
 DISTURBANCE_MODELS = ("output", "input")

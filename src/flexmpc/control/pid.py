@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._limits import DEFAULT_INPUT_LIMITS_V
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
 
@@ -47,7 +48,7 @@ class PIDConfig:
     derivative_filter_s: float = 0.02
     tracking_time_s: float = 0.05
     control_period_s: float = 0.01
-    input_limits_V: tuple = field(default=((0.0, 7.0), (-3.0, 4.0)))
+    input_limits_V: tuple = field(default=DEFAULT_INPUT_LIMITS_V)
 
     def __post_init__(self) -> None:
         for name in ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N"):

@@ -18,7 +18,6 @@ from flexmpc.errors import InputError
 
 __all__ = [
     "CONTROLLER_NAMES",
-    "MODEL_CONTROLLERS",
     "TABLE4_CONTROLLERS",
     "make_controller",
     "default_config",
@@ -60,8 +59,6 @@ PID_DEFAULT = PIDConfig(kp_V_per_N=(0.0, 0.0), ki_V_per_N_s=(9.29, 8.99),
                         kd_V_s_per_N=(0.0, 0.0))
 
 CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "constant")
-#: Controllers that need an identified model.
-MODEL_CONTROLLERS: tuple[str, ...] = tuple(_NNMPC_DEFAULTS)
 #: The rows of Table IV in ``flexmpc compare``: gradient descent against Gauss-Newton for the
 #: standard (``nnmpc`` / ``nnmpc-gn``) and the adaptive (``adaptive-gd`` / ``adaptive``) NN-MPC.
 TABLE4_CONTROLLERS: tuple[str, ...] = (

@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from flexmpc._json import jsonable
-from flexmpc.experiments.common import ModelSpec, narx_config, round_list
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.model_spec import ModelSpec, narx_config
+from flexmpc.experiments.records import round_list
 from flexmpc.experiments.sweep import SweepRunner, TaskOutcome
 from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
 from flexmpc.plant import FlexurePrinterTwin

@@ -16,13 +16,11 @@ import sys
 from typing import Any
 
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
-from flexmpc.experiments.common import (
-    SIMULATION_PLANT,
-    closed_loop,
-    controller_available,
-    paper_values,
-)
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import SIMULATION_PLANT
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.experiments.table2 import instability_reasons
 

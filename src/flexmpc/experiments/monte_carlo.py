@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
-from flexmpc.experiments.common import closed_loop, controller_available, paper_values
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "draw_variant", "RANGES", "BOUND_N"]

@@ -25,8 +25,9 @@ from flexmpc.experiments import (
     table6_7,
 )
 from flexmpc.experiments.base import Context, prepare
-from flexmpc.experiments.common import available_controllers, paper_values
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import available_controllers
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import ProgressCallback, SweepRunner, Task
 
 __all__ = ["RESULT_KEYS", "run_reproduction", "SIMULATION_MODULES"]

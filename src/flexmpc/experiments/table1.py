@@ -14,8 +14,8 @@ from typing import Any
 from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
-from flexmpc.experiments.common import paper_values
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import Task, TaskOutcome
 from flexmpc.ident import comparison_models as cm
 from flexmpc.ident import excitation_data, rmse_summary

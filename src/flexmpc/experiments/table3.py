@@ -15,15 +15,12 @@ from typing import Any
 import numpy as np
 
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
-from flexmpc.experiments.common import (
-    SIMULATION_PLANT,
-    closed_loop,
-    controller_available,
-    mpc_settings,
-    paper_values,
-    unavailable,
-)
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available, mpc_settings
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import SIMULATION_PLANT
+from flexmpc.experiments.records import unavailable
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "CONTROLLER"]

@@ -11,13 +11,11 @@ import sys
 from typing import Any
 
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
-from flexmpc.experiments.common import (
-    closed_loop,
-    controller_available,
-    paper_values,
-    reference_specs,
-)
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "TRACED"]

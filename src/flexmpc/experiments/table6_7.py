@@ -27,16 +27,12 @@ import numpy as np
 
 from flexmpc.control import kernels as K
 from flexmpc.experiments.base import Context, outcome_value, prepare, run_module, task_error
-from flexmpc.experiments.common import (
-    build_controller,
-    closed_loop,
-    controller_available,
-    make_plant,
-    mpc_settings,
-    paper_values,
-    unavailable,
-)
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import build_controller, controller_available, mpc_settings
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import make_plant
+from flexmpc.experiments.records import unavailable
 from flexmpc.experiments.sweep import SweepRunner, Task, TaskOutcome, task_seed
 from flexmpc.sim import ConstantReference, simulate_closed_loop
 

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.common import build_controller, resolve_model
+from flexmpc.experiments.controllers import build_controller
+from flexmpc.experiments.model_spec import resolve_model
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.ident.region import find_command_region
 from flexmpc.plant import FlexurePrinterTwin, PlantParams

@@ -4,27 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from flexmpc._validate import check_bool, check_int, check_number
 from flexmpc.errors import InputError
 
 __all__ = ["NarxConfig", "TRAINING_MODES"]
 
 #: Training objectives: the paper's one-step error, or the error over ``horizon_steps`` steps.
 TRAINING_MODES = ("one_step", "multi_step")
-
-
-def _check_int(name: str, value: object, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise InputError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
-
-
-def _check_float(name: str, value: object, low: float, high: float, *, open_low: bool) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if ok:
-        v = float(value)
-        ok = (v > low if open_low else v >= low) and v <= high
-    if not ok:
-        bracket = "(" if open_low else "["
-        raise InputError(f"{name} must be a number in {bracket}{low}, {high}], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -94,27 +80,26 @@ class NarxConfig:
     blas_threads: int = 1
 
     def __post_init__(self) -> None:
-        _check_int("n_y", self.n_y, 1, 20)
-        _check_int("n_u", self.n_u, 1, 20)
-        _check_int("hidden", self.hidden, 1, 200)
-        _check_int("max_iter", self.max_iter, 0, 100_000)
-        _check_int("restarts", self.restarts, 1, 100)
-        _check_int("seed", self.seed, 0, 2**63 - 1)
-        _check_float("val_fraction", self.val_fraction, 0.0, 0.5, open_low=False)
-        _check_int("max_fail", self.max_fail, 1, 10_000)
-        _check_float("mu_init", self.mu_init, 0.0, 1e20, open_low=True)
-        _check_float("mu_dec", self.mu_dec, 0.0, 0.999, open_low=True)
-        _check_float("mu_inc", self.mu_inc, 1.001, 1e6, open_low=False)
-        _check_float("mu_max", self.mu_max, 0.0, 1e30, open_low=True)
-        _check_float("min_grad", self.min_grad, 0.0, 1e10, open_low=False)
+        check_int("n_y", self.n_y, 1, 20)
+        check_int("n_u", self.n_u, 1, 20)
+        check_int("hidden", self.hidden, 1, 200)
+        check_int("max_iter", self.max_iter, 0, 100_000)
+        check_int("restarts", self.restarts, 1, 100)
+        check_int("seed", self.seed, 0, 2**63 - 1)
+        check_number("val_fraction", self.val_fraction, 0.0, 0.5, low_open=False)
+        check_int("max_fail", self.max_fail, 1, 10_000)
+        check_number("mu_init", self.mu_init, 0.0, 1e20, low_open=True)
+        check_number("mu_dec", self.mu_dec, 0.0, 0.999, low_open=True)
+        check_number("mu_inc", self.mu_inc, 1.001, 1e6, low_open=False)
+        check_number("mu_max", self.mu_max, 0.0, 1e30, low_open=True)
+        check_number("min_grad", self.min_grad, 0.0, 1e10, low_open=False)
         if self.training not in TRAINING_MODES:
             raise InputError(f"training must be one of {TRAINING_MODES}, got {self.training!r}")
-        _check_int("horizon_steps", self.horizon_steps, 1, 200)
-        _check_int("horizon_stride", self.horizon_stride, 1, 1000)
-        _check_int("multi_step_max_iter", self.multi_step_max_iter, 0, 100_000)
-        _check_int("blas_threads", self.blas_threads, 1, 256)
-        if not isinstance(self.gram_float32, bool):
-            raise InputError(f"gram_float32 must be True or False, got {self.gram_float32!r}")
+        check_int("horizon_steps", self.horizon_steps, 1, 200)
+        check_int("horizon_stride", self.horizon_stride, 1, 1000)
+        check_int("multi_step_max_iter", self.multi_step_max_iter, 0, 100_000)
+        check_int("blas_threads", self.blas_threads, 1, 256)
+        check_bool("gram_float32", self.gram_float32)
 
     @property
     def max_lag(self) -> int:

@@ -8,11 +8,13 @@ from standard formulas and documented in ``docs/twin.md``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from flexmpc._limits import COMMAND_MAX_V, COMMAND_MIN_V
+from flexmpc._validate import check_bool, check_int, check_number
 
 __all__ = ["PlantParams", "PlantParamsError", "PUBLIC_KEYS"]
 
@@ -162,8 +164,8 @@ class PlantParams:
     vca_coil_factor: Pair = (1.0, 1.0)
     vca_stroke_loss_per_mm2: float = 0.02 / 9.0
     magnet_temp_coeff_per_K: float = -1e-3
-    command_min_V: Pair = (0.0, -3.0)
-    command_max_V: Pair = (7.0, 4.0)
+    command_min_V: Pair = COMMAND_MIN_V
+    command_max_V: Pair = COMMAND_MAX_V
     initial_command_V: Pair = (4.75, 1.0)
     # --- flexures and roller ----------------------------------------------------------------
     flexure_stiffening_length_mm: float = 8.0
@@ -306,41 +308,21 @@ class PlantParams:
         return "\n".join(lines) + "\n"
 
 
-def _check_range(name: str, value: float) -> None:
-    lo, hi, lo_inc, hi_inc = _RANGES[name]
-    ok_lo = value >= lo if lo_inc else value > lo
-    ok_hi = value <= hi if hi_inc else value < hi
-    if not (ok_lo and ok_hi and math.isfinite(value)):
-        lb = "[" if lo_inc else "("
-        rb = "]" if hi_inc else ")"
-        raise PlantParamsError(f"plant parameter {name!r} = {value!r} is out of range {lb}{lo}, {hi}{rb}")
-
-
 def _validated(name: str, value: Any) -> Any:
+    label = f"plant parameter {name!r}"
     if name in _BOOL_KEYS:
-        if not isinstance(value, bool):
-            raise PlantParamsError(f"plant parameter {name!r} must be true or false, got {value!r}")
-        return value
+        return check_bool(name, value, label=label, error=PlantParamsError)
     if name in _INT_KEYS:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise PlantParamsError(f"plant parameter {name!r} must be an integer, got {value!r}")
-        _check_range(name, value)
+        lo, hi, _, _ = _RANGES[name]
+        check_int(name, value, lo, hi, label=label, error=PlantParamsError)
         return value
+    lo, hi, lo_inc, hi_inc = _RANGES[name]
+    bounds = {"low": lo, "high": hi, "low_open": not lo_inc, "high_open": not hi_inc,
+              "label": label, "error": PlantParamsError}
     if name in _PAIR_KEYS:
         if not isinstance(value, (tuple, list)) or len(value) != 2:
             raise PlantParamsError(
                 f"plant parameter {name!r} must be a pair [inner, outer] of numbers, got {value!r}"
             )
-        pair = tuple(_as_float(name, v) for v in value)
-        for v in pair:
-            _check_range(name, v)
-        return pair
-    v = _as_float(name, value)
-    _check_range(name, v)
-    return v
-
-
-def _as_float(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PlantParamsError(f"plant parameter {name!r} must be a number, got {value!r}")
-    return float(value)
+        return tuple(check_number(name, v, **bounds) for v in value)
+    return check_number(name, value, **bounds)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexmpc._limits import DEFAULT_INPUT_LIMITS_V
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
 from flexmpc.plant import FlexurePrinterTwin
@@ -46,7 +47,7 @@ class PIForceController:
     preview_steps = 1
 
     def __init__(self, u0_V, kp_V_per_N=0.02, ki_V_per_N_s=2.0, period_s=0.01,
-                 limits_V=((0.0, 7.0), (-3.0, 4.0))) -> None:
+                 limits_V=DEFAULT_INPUT_LIMITS_V) -> None:
         self.u0 = np.asarray(u0_V, dtype=float)
         self.kp, self.ki, self.dt = float(kp_V_per_N), float(ki_V_per_N_s), float(period_s)
         self.lim = np.asarray(limits_V, dtype=float)

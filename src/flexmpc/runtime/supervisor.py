@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexmpc._limits import RETRACT_V
+from flexmpc._validate import check_int, check_number
 from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import MeasurementLimits, check_measurement, limit_command
@@ -63,7 +65,7 @@ __all__ = [
 _log = logging.getLogger("flexmpc.runtime")
 
 #: The twin's retract command (inner, outer), V: lifts the print roller off the web.
-DEFAULT_RETRACT_V: tuple[float, float] = (0.0, -2.0)
+DEFAULT_RETRACT_V: tuple[float, float] = RETRACT_V
 
 
 class State(enum.StrEnum):
@@ -157,24 +159,16 @@ class SupervisorConfig:
     engagement: EngagementConfig | None = None
 
     def __post_init__(self) -> None:
-        for name in ("tracking_error_N", "tracking_time_s", "tracking_quiet_s"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be positive and finite, got {v!r}")
-        for name in ("max_rate_V_per_s", "retract_rate_V_per_s"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be a positive finite slew, V/s, got {v!r}")
+        for name in ("tracking_error_N", "tracking_time_s", "tracking_quiet_s",
+                     "max_rate_V_per_s", "retract_rate_V_per_s"):
+            check_number(name, getattr(self, name), 0.0, low_open=True)
         r = np.asarray(self.retract_V, dtype=float)
         if r.shape != (2,) or not np.all(np.isfinite(r)):
             raise InputError(f"retract_V must be two finite voltages (inner, outer), got {self.retract_V!r}")
         for name in ("hold_periods", "recover_periods", "history"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise InputError(f"{name} must be an integer >= 1, got {v!r}")
-        f = float(self.compute_budget_fraction)
-        if not (0.0 < f <= 1.0):
-            raise InputError(f"compute_budget_fraction must be in (0, 1], got {f!r}")
+            check_int(name, getattr(self, name), 1)
+        check_number("compute_budget_fraction", self.compute_budget_fraction, 0.0, 1.0,
+                     low_open=True)
 
 
 CallResult = tuple["np.ndarray | None", str, float]

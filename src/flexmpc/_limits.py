@@ -1,0 +1,20 @@
+"""The amplifier's command range and the retract command of the printing module, written once.
+
+:class:`~flexmpc.plant.PlantParams` takes its defaults from here, and so do the layers that may
+not import the plant: the controllers' default input limits and the supervisor's safe state.
+"""
+
+from __future__ import annotations
+
+__all__ = ["COMMAND_MIN_V", "COMMAND_MAX_V", "DEFAULT_INPUT_LIMITS_V", "RETRACT_V"]
+
+#: Lowest command of the (inner, outer) amplifier, V.
+COMMAND_MIN_V: tuple[float, float] = (0.0, -3.0)
+#: Highest command of the (inner, outer) amplifier, V.
+COMMAND_MAX_V: tuple[float, float] = (7.0, 4.0)
+#: The same as ((inner min, inner max), (outer min, outer max)), V.
+DEFAULT_INPUT_LIMITS_V: tuple[tuple[float, float], tuple[float, float]] = tuple(
+    zip(COMMAND_MIN_V, COMMAND_MAX_V, strict=True))  # type: ignore[assignment]
+#: The command that lifts the print roller off the web (inner, outer), V: on the twin both
+#: forces read 0 N.
+RETRACT_V: tuple[float, float] = (0.0, -2.0)

@@ -1,0 +1,78 @@
+"""The twins of the experiments: the nominal one with changed parameters, the simulation twin of
+the paper, and a recorder of the pressure across the width."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+
+__all__ = ["SIMULATION_PLANT", "make_plant", "PressureRecorder"]
+
+#: The twin of the paper's simulations (Tables II-III, Fig. 8): no runout, tension ripple,
+#: drift or noise, and no quantisation.
+SIMULATION_PLANT: dict[str, Any] = {"disturbances": False, "loadcell_resolution_N": 0.0}
+
+
+def make_plant(overrides: dict[str, Any] | None = None, seed: int = 0) -> Any:
+    """The twin with ``PlantParams`` keys ``overrides`` changed from the nominal values."""
+    params = PlantParams.from_mapping(dict(overrides or {}))
+    return FlexurePrinterTwin(params, seed=seed)
+
+
+class PressureRecorder:
+    """A ``Plant`` that passes everything to a twin and records its pressure across the width.
+
+    Parameters
+    ----------
+    twin : FlexurePrinterTwin
+    every_steps : int
+        Record after every this many periods (and at reset).
+
+    Attributes
+    ----------
+    time_s : list of float
+        Times of the records, s.
+    pressure_MPa : list of ndarray, shape (n_strips,)
+        Pressure of each strip from the inner to the outer edge, MPa.
+    web_mm : list of float
+        Printed length at each record (integral of the web speed), mm.
+    """
+    def __init__(self, twin: Any, every_steps: int) -> None:
+        self.twin = twin
+        self.every_steps = int(every_steps)
+        self.control_period_s = twin.control_period_s
+        self.input_names = twin.input_names
+        self.output_names = twin.output_names
+        self.input_limits_V = twin.input_limits_V
+        self._k = 0
+        self.time_s: list[float] = []
+        self.pressure_MPa: list[np.ndarray] = []
+
+    @property
+    def initial_command_V(self) -> np.ndarray:
+        return self.twin.initial_command_V
+
+    @property
+    def true_contact_force_N(self) -> np.ndarray:
+        return self.twin.true_contact_force_N
+
+    def _record(self) -> None:
+        self.time_s.append(self._k * self.control_period_s)
+        self.pressure_MPa.append(self.twin.pressure_profile_MPa())
+
+    def reset(self, *, seed: int | None = None) -> np.ndarray:
+        y = self.twin.reset(seed=seed)
+        self._k = 0
+        self.time_s, self.pressure_MPa = [], []
+        self._record()
+        return y
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        y = self.twin.step(u)
+        self._k += 1
+        if self._k % self.every_steps == 0:
+            self._record()
+        return y
