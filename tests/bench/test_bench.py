@@ -199,11 +199,20 @@ print(out)
 """
 
 
-def test_every_kernel_allocates_nothing_per_call():
-    env = dict(os.environ, NUMBA_NRT_STATS="1")
+@pytest.fixture(scope="module")
+def kernel_calls(tmp_path_factory):
+    """Every kernel called from native code in a fresh process with allocation statistics on
+    and an empty numba cache directory: (the process, the cache directory)."""
+    cache = tmp_path_factory.mktemp("numba_cache")
+    env = dict(os.environ, NUMBA_NRT_STATS="1", NUMBA_CACHE_DIR=str(cache))
     proc = subprocess.run([sys.executable, "-c", ALLOC_SCRIPT], capture_output=True, text=True,
                           env=env, check=False, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    return proc, cache
+
+
+def test_every_kernel_allocates_nothing_per_call(kernel_calls):
+    proc, _ = kernel_calls
     lines = proc.stdout.strip().splitlines()
     assert lines[-2] == "missing []", f"kernels without an allocation check: {lines[-2]}"
     allocs = ast.literal_eval(lines[-1])
@@ -211,14 +220,16 @@ def test_every_kernel_allocates_nothing_per_call():
     assert allocs == dict.fromkeys(allocs, 0), allocs
 
 
-def test_every_kernel_is_compiled_with_cache():
+def test_every_kernel_leaves_its_compiled_code_in_the_cache(kernel_calls):
+    """A kernel compiled with ``cache=True`` writes its index and machine code to the cache
+    directory, so the next process loads it instead of compiling again."""
     from flexmpc.control import kernels as K
 
-    for name in K.__all__:
-        obj = getattr(K, name)
-        if name == "Workspace":
-            continue
-        assert obj._cache.__class__.__name__ != "NullCache", name
+    _, cache = kernel_calls
+    names = [n for n in K.__all__ if n != "Workspace"]
+    missing = [n for n in names
+               if not (list(cache.rglob(f"*.{n}-*.nbi")) and list(cache.rglob(f"*.{n}-*.nbc")))]
+    assert not missing, f"kernels not cached: {missing}"
 
 
 def test_ipopt_needs_casadi_and_says_so(monkeypatch, result):

@@ -86,12 +86,22 @@ def test_instability_criterion_flags_each_part():
     assert table2.instability_reasons({**ok, "saturated_fraction": 0.9})
 
 
-def test_table3_rows(tiny, context):
+def test_table3_a_larger_move_weight_slows_the_rise(tiny, context):
+    """Table III's trade-off with lambda, measured on the twin: the rise time (10-90 %) grows with
+    the move weight at both ends, every step is reached, and no weight overshoots by more than
+    5 % (the overshoot itself is not monotone in lambda, here as in the paper's 0.32 / 0.26 /
+    0.32 %)."""
     r = _json(table3.run(tiny, context))
-    assert [row["lambda"] for row in r["rows"]] == [0.01, 0.1, 1.0]
-    for row in r["rows"]:
-        assert row["overshoot_pct"] >= 0 and row["rise_time_ms"] is not None
-        assert row["paper_rise_time_ms"] in (40, 50, 65)
+    rows = sorted(r["rows"], key=lambda row: row["lambda"])
+    assert [row["lambda"] for row in rows] == [0.01, 0.1, 1.0]
+    for end in (0, 1):
+        rise = [row["rise_time_ms_per_end"][end] for row in rows]
+        over = [row["overshoot_pct_per_end"][end] for row in rows]
+        assert None not in rise, rise
+        assert rise[0] < rise[1] < rise[2], f"end {end}: rise times {rise} ms"
+        assert max(over) < 5.0, f"end {end}: overshoots {over} %"
+    # lambda = 1 is markedly slower: the move penalty dominates the tracking error
+    assert rows[2]["rise_time_ms"] > 2 * rows[0]["rise_time_ms"]
 
 
 def test_fig8_bias_update_removes_the_mismatch_offset(tiny, context):
