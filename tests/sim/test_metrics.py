@@ -14,6 +14,7 @@ from flexmpc.sim import ConstantReference, SimResult, simulate_closed_loop
 from flexmpc.sim.metrics import (
     SOLVE_TIME_WARMUP_STEPS,
     STEADY_STATE_WINDOW_S,
+    error_metrics,
     input_metrics,
     max_abs_error_N,
     mean_force_N,
@@ -76,6 +77,22 @@ def test_each_tracking_metric_on_a_hand_computed_record():
     mt = tracking_metrics(t, y, r, true_force_N=r - 0.1)
     np.testing.assert_allclose(mt["rmse_true_force_N"], [0.1, 0.1])
     json.dumps(m, allow_nan=False)
+
+
+def test_error_metrics_count_only_the_chosen_rows():
+    y = np.array([[12.0, 11.0], [np.nan, 11.0], [11.0, 12.0], [13.0, 12.5]])
+    r = np.full((4, 2), 12.0)
+    rows = np.array([True, False, True, False])
+    m = error_metrics(y, r, rows)
+    assert m["n_samples"] == 2
+    np.testing.assert_allclose(m["rmse_N"], [np.sqrt(0.5), np.sqrt(0.5)])
+    np.testing.assert_allclose(m["max_abs_error_N"], [1.0, 1.0])
+    np.testing.assert_allclose(m["mean_force_N"], [11.5, 11.5])
+    np.testing.assert_allclose(m["peak_to_peak_force_N"], [1.0, 1.0])
+    empty = error_metrics(y, r, np.zeros(4, dtype=bool))
+    assert empty["n_samples"] == 0 and empty["rmse_N"] == [None, None]
+    # every row: the non-finite reading makes the inner figures undefined
+    assert error_metrics(y, r)["rmse_N"][0] is None
 
 
 def test_the_simresult_functions_are_the_array_metrics():

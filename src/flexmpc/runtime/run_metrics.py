@@ -2,27 +2,17 @@
 
 The runner keeps the trace in memory (time, force, reference, 40 bytes a period: 14 MB an hour at
 10 ms) and calls :func:`run_metrics` once at the end, so every run figure is defined here and
-nowhere else in the runtime.
+nowhere else in the runtime; each figure over its periods is :func:`flexmpc.sim.metrics.error_metrics`,
+so a run's RMSE means what a simulation's does.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ["run_metrics", "jsonable_floats"]
+from flexmpc.sim.metrics import error_metrics
 
-
-def jsonable_floats(a) -> list:
-    """A float array as a list with ``None`` for non-finite values (JSON has no NaN)."""
-    return [float(v) if math.isfinite(v) else None for v in np.asarray(a, dtype=float).reshape(-1)]
-
-
-def _rmse(err: np.ndarray) -> np.ndarray:
-    if err.shape[0] == 0:
-        return np.full(2, np.nan)
-    return np.sqrt(np.mean(err**2, axis=0))
+__all__ = ["run_metrics"]
 
 
 def _changing(x: np.ndarray, n: int, threshold: float) -> np.ndarray:
@@ -80,19 +70,17 @@ def run_metrics(
     r = np.asarray(reference_N, dtype=float).reshape(-1, 2)
     ok = np.all(np.isfinite(y), axis=1) & np.all(np.isfinite(r), axis=1)
     eng = ok & (np.asarray(engaged, dtype=bool) if engaged is not None else ok)
-    err = r - y
-    yo = y[ok]
+    whole = error_metrics(y, r, ok)
+    engaged_m = error_metrics(y, r, eng)
     out: dict = {
-        "mean_force_N": jsonable_floats(yo.mean(axis=0) if yo.size else np.full(2, np.nan)),
-        "peak_to_peak_force_N": jsonable_floats(np.ptp(yo, axis=0) if yo.size else np.full(2, np.nan)),
-        "rmse_N": jsonable_floats(_rmse(err[ok])),
+        "mean_force_N": whole["mean_force_N"],
+        "peak_to_peak_force_N": whole["peak_to_peak_force_N"],
+        "rmse_N": whole["rmse_N"],
         "settle_s": float(settle_s),
-        "rmse_settled_N": jsonable_floats(_rmse(err[ok & (t >= settle_s)])),
-        "rmse_engaged_N": jsonable_floats(_rmse(err[eng])),
-        "max_abs_error_engaged_N": jsonable_floats(
-            np.max(np.abs(err[eng]), axis=0) if eng.any() else np.full(2, np.nan)
-        ),
-        "engaged_periods": int(eng.sum()),
+        "rmse_settled_N": error_metrics(y, r, ok & (t >= settle_s))["rmse_N"],
+        "rmse_engaged_N": engaged_m["rmse_N"],
+        "max_abs_error_engaged_N": engaged_m["max_abs_error_N"],
+        "engaged_periods": engaged_m["n_samples"],
     }
     n = max(1, int(round(1.0 / period_s)))
     web = {}
@@ -100,13 +88,8 @@ def run_metrics(
                          ("tension_changing", web_tension_N, 0.5)):
         if x is None:
             continue
-        sel = eng & _changing(np.asarray(x, dtype=float).reshape(-1), n, thr)
-        web[name] = {
-            "periods": int(sel.sum()),
-            "rmse_N": jsonable_floats(_rmse(err[sel])),
-            "max_abs_error_N": jsonable_floats(
-                np.max(np.abs(err[sel]), axis=0) if sel.any() else np.full(2, np.nan)
-            ),
-        }
+        sel = error_metrics(y, r, eng & _changing(np.asarray(x, dtype=float).reshape(-1), n, thr))
+        web[name] = {"periods": sel["n_samples"], "rmse_N": sel["rmse_N"],
+                     "max_abs_error_N": sel["max_abs_error_N"]}
     out["web_transients"] = web
     return out

@@ -48,6 +48,7 @@ __all__ = [
     "STEP_LEAD_S",
     "SOLVE_TIME_WARMUP_STEPS",
     "tracking_metrics",
+    "error_metrics",
     "input_metrics",
     "mean_force_N",
     "peak_to_peak_force_N",
@@ -129,6 +130,32 @@ def _step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
     return out
 
 
+def error_metrics(y_N: np.ndarray, r_N: np.ndarray, rows: Any = None) -> dict[str, Any]:
+    """``rmse_N``, ``max_abs_error_N``, ``mean_force_N`` and ``peak_to_peak_force_N`` per end over
+    the chosen rows, and their count ``n_samples``; JSON-ready, ``None`` where no row is chosen.
+
+    Parameters
+    ----------
+    y_N, r_N : ndarray, shape (n, 2)
+        Measured and reference forces, N.
+    rows : slice or ndarray of bool, shape (n,), optional
+        The rows counted (default: all); the real-time runner leaves out the periods with a
+        non-finite reading and counts only the engaged ones, say.
+    """
+    y = np.asarray(y_N, dtype=float).reshape(-1, 2)
+    r = np.asarray(r_N, dtype=float).reshape(-1, 2)
+    sel = slice(None) if rows is None else rows
+    ys, e = y[sel], (r - y)[sel]
+    if ys.shape[0] == 0:
+        none = np.full(2, np.nan)
+        out = dict.fromkeys(("rmse_N", "max_abs_error_N", "mean_force_N", "peak_to_peak_force_N"),
+                            none)
+    else:
+        out = {"rmse_N": _rms(e), "max_abs_error_N": np.max(np.abs(e), axis=0),
+               "mean_force_N": np.mean(ys, axis=0), "peak_to_peak_force_N": np.ptp(ys, axis=0)}
+    return jsonable({"n_samples": int(ys.shape[0]), **out})
+
+
 def tracking_metrics(
     t_s: np.ndarray,
     y_N: np.ndarray,
@@ -167,17 +194,18 @@ def tracking_metrics(
     r = np.asarray(r_N, dtype=float)
     after, last = _after(t, skip_s), _last(t, window_s)
     e = r - y
+    window = error_metrics(y, r, after)
     rmse = _rms(e[after])
     out: dict[str, Any] = {
         "n_samples": int(t.size),
         "finite": bool(np.all(np.isfinite(y))),
         "rmse_N": rmse,
         "rmse_mean_N": float(np.mean(rmse)),
-        "max_abs_error_N": np.max(np.abs(e[after]), axis=0),
+        "max_abs_error_N": window["max_abs_error_N"],
         "steady_state_error_N": np.mean(e[last], axis=0),
         "late_rms_error_N": _rms(e[last]),
-        "mean_force_N": np.mean(y[after], axis=0),
-        "peak_to_peak_force_N": np.ptp(y[after], axis=0),
+        "mean_force_N": window["mean_force_N"],
+        "peak_to_peak_force_N": window["peak_to_peak_force_N"],
         **_step_response(t, y, r),
     }
     if true_force_N is not None:
