@@ -175,7 +175,6 @@ def _model(model: Any, config: BenchConfig):
 @dataclass
 class Record:
     """A recorded closed loop: per period the problem, the measurement and the previews."""
-
     problems: list[dict]
     y_N: np.ndarray           # (n, 2)
     preview_N: np.ndarray     # (n, P, 2)

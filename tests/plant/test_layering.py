@@ -16,10 +16,11 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 PKG = SRC / "flexmpc"
 DESIGN = SRC.parent / "docs" / "design.md"
 
-#: The base every layer may import: errors, atomic files, the JSON sanitiser, the range checks,
+#: The base every layer may import: errors, atomic files, the JSON sanitiser, the table writer,
+#: the range checks,
 #: the machine's command limits, and the package root (for ``__version__``; its other names load
 #: lazily from their own layers).
-BASE = frozenset({"errors", "_io", "_json", "_validate", "_limits", "flexmpc"})
+BASE = frozenset({"errors", "_io", "_json", "_tables", "_validate", "_limits", "flexmpc"})
 
 #: Which flexmpc layers each layer may import (besides itself and the base).  A layer is a
 #: subpackage (``flexmpc.sim``) or a top-level module (``flexmpc.bench``).  This is the table
@@ -29,6 +30,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "_io": frozenset(),
     "_json": frozenset(),
     "_validate": frozenset(),
+    "_tables": frozenset(),
     "_limits": frozenset(),
     "plant": frozenset(),
     "ident": frozenset(),

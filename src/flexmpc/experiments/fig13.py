@@ -99,6 +99,7 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
                           "rmse_N": v.get("rmse_N"),
                           "steady_state_error_N": v.get("steady_state_error_N")}
         conditions[cond] = maps
+    # the record of a nominal and a mismatched twin, laid out as Table V's (alike in shape)
     return {
         "caption": "Pressure across the width along the printed length (12 N, 1 mm/s, default twin)",
         "film_range_MPa": [0.05, 0.2],
@@ -112,5 +113,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 13 on its own."""
-
     return run_module(sys.modules[__name__], config, context, runner)

@@ -81,5 +81,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 8 on its own."""
-
     return run_module(sys.modules[__name__], config, context, runner)

@@ -18,7 +18,8 @@ from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import Task, TaskOutcome
 from flexmpc.ident import comparison_models as cm
-from flexmpc.ident import excitation_data, rmse_summary
+from flexmpc.ident import excitation_data
+from flexmpc.ident.comparison import fit_and_evaluate
 from flexmpc.plant import FlexurePrinterTwin
 
 __all__ = ["KEY", "tasks", "assemble", "run", "compare_model"]
@@ -68,15 +69,12 @@ def compare_model(name: str, n_samples: int, seed: int, gp_subset: int,
     t0 = time.perf_counter()
     model.fit(train.u, train.y)
     fit_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    pred = model.predict(test.u, test.y)
-    predict_s = time.perf_counter() - t0
-    err = rmse_summary(pred - test.y[model.max_lag:])
+    ev = fit_and_evaluate(name, train, test, model=model)
     return jsonable({
         "label": LABELS.get(name, name.upper()),
-        "rmse_N": err["mean"], "rmse_per_end_N": err["per_output"],
-        "fit_time_s": fit_s, "predict_time_s": predict_s,
-        "info": {k: v for k, v in getattr(model, "info_", {}).items() if k != "warnings"},
+        "rmse_N": ev["rmse_N"], "rmse_per_end_N": ev["rmse_per_end_N"],
+        "fit_time_s": fit_s, "predict_time_s": ev["predict_time_s"],
+        "info": {k: v for k, v in ev["info"].items() if k != "warnings"},
     })
 
 
@@ -128,5 +126,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table I on its own (identifies the model if no context is given)."""
-
     return run_module(sys.modules[__name__], config, context, runner)

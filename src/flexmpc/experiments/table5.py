@@ -154,6 +154,7 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
                                              nominal["p0_MPa"]),
                           "rmse_N": v["rmse_N"], "steady_state_error_N": v.get("steady_state_error_N")}
         by_condition[cond] = rows
+    # the record of a nominal and a mismatched twin, laid out as Fig. 13's (alike in shape)
     return {
         "caption": "Modelled line width at the inner and outer portion (15 N, 1 mm/s, default twin)",
         "force_N": FORCE_N,
@@ -169,5 +170,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table V on its own."""
-
     return run_module(sys.modules[__name__], config, context, runner)

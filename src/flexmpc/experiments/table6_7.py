@@ -253,7 +253,6 @@ def assemble_table7(config: ReproduceConfig, context: Context,
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table VI on its own."""
-
     return run_module(sys.modules[__name__], config, context, runner)
 
 

@@ -196,7 +196,18 @@ class GmrModel(LaggedModel):
         return self.gmm_.predict(np.arange(self.n_in_), x)
 
 
-class MsvrModel(LaggedModel):
+class _RbfSubsetModel(LaggedModel):
+    """The settings MSVR and SVR share: an RBF kernel on a seeded training subset, a loss
+    penalty and an insensitivity radius (each class documents them)."""
+
+    def __init__(self, n_y: int = 2, n_u: int = 2, *, subset: int = 2000, c: float = 1e4,
+                 eps: float = 0.005, sigma: float = 12.0, seed: int = 0) -> None:
+        super().__init__(n_y, n_u)
+        self.subset, self.c, self.eps, self.sigma = int(subset), float(c), float(eps), float(sigma)
+        self.seed = int(seed)
+
+
+class MsvrModel(_RbfSubsetModel):
     """Multi-output SVR (one epsilon-insensitive loss on the error norm, IRLS), RBF kernel.
 
     Parameters
@@ -214,12 +225,6 @@ class MsvrModel(LaggedModel):
     """
     name = "msvr"
 
-    def __init__(self, n_y: int = 2, n_u: int = 2, *, subset: int = 2000, c: float = 1e4,
-                 eps: float = 0.005, sigma: float = 12.0, seed: int = 0) -> None:
-        super().__init__(n_y, n_u)
-        self.subset, self.c, self.eps, self.sigma = int(subset), float(c), float(eps), float(sigma)
-        self.seed = int(seed)
-
     def _fit_scaled(self, x: np.ndarray, t: np.ndarray) -> None:
         idx = random_subset(x.shape[0], self.subset, self.seed)
         self.x_ = x[idx]
@@ -236,15 +241,9 @@ class MsvrModel(LaggedModel):
         return rbf_kernel(x, self.x_, self.sigma) @ self.beta_ + self.offset_
 
 
-class SvrModel(LaggedModel):
+class SvrModel(_RbfSubsetModel):
     """scikit-learn's epsilon-SVR, one per output (not a multi-output loss), RBF kernel."""
     name = "svr"
-
-    def __init__(self, n_y: int = 2, n_u: int = 2, *, subset: int = 2000, c: float = 1e4,
-                 eps: float = 0.005, sigma: float = 12.0, seed: int = 0) -> None:
-        super().__init__(n_y, n_u)
-        self.subset, self.c, self.eps, self.sigma = int(subset), float(c), float(eps), float(sigma)
-        self.seed = int(seed)
 
     def _fit_scaled(self, x: np.ndarray, t: np.ndarray) -> None:
         # lazy: scikit-learn is slow to import; only this comparison model needs it

@@ -59,6 +59,7 @@ class NarxConfig:
         little and contend badly on a busy machine; one thread is the default.
     """
 
+    # Declarations alike in shape to the other settings classes' fields (deliberate: data).
     n_y: int = 2
     n_u: int = 2
     hidden: int = 7

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmpc._io import atomic_path
+from flexmpc._tables import write_frame
 from flexmpc.errors import InputError
 from flexmpc.ident.scaling import as_signal
 
@@ -374,14 +374,4 @@ def read_dataset(
 
 def write_dataset(data: IdentData, path: str | Path) -> Path:
     """Write ``data`` to ``path`` (``.parquet`` or ``.csv``) atomically."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".parquet", ".csv"):
-        raise InputError(f"dataset {str(path)!r} must end in .parquet or .csv")
-    frame = data.to_frame()
-    with atomic_path(path, suffix=suffix) as tmp:
-        if suffix == ".parquet":
-            frame.to_parquet(tmp, index=False)
-        else:
-            frame.to_csv(tmp, index=False)
-    return path
+    return write_frame(data.to_frame(), path, what="dataset")

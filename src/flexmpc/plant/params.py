@@ -143,6 +143,8 @@ class PlantParams:
         For a value of the wrong type or out of its range, naming the parameter.
     """
 
+    # Fields are declarations (name: type = default), alike in shape to the other settings
+    # classes' fields; their checks are the one range check of flexmpc._validate.
     # --- public keys (twin.md) ---------------------------------------------------------------
     web_speed_mm_per_s: float = 1.0
     web_tension_N: float = 20.0

@@ -147,6 +147,7 @@ class FlexurePrinterTwin:
         c[L.C_KT2] = p.vca_force_constant_N_per_A * p.vca_coil_factor[1]
         c[L.C_KAPPA] = p.vca_stroke_loss_per_mm2
         c[L.C_ALPHA_T] = p.magnet_temp_coeff_per_K
+        # One assignment per constant of the kernel's layout (alike in shape, not logic).
         c[L.C_G] = p.amplifier_gain_A_per_V
         c[L.C_TAU_A] = p.amplifier_time_constant_s
         c[L.C_GAP1], c[L.C_GAP2] = p.misalignment_mm

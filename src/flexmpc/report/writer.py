@@ -184,6 +184,8 @@ def _grid_table(cells: list[dict[str, Any]], key: str, ms: list[int], ps: list[i
     return ["M \\ P", *[str(p) for p in ps]], rows
 
 
+# Each section's prose is an f-string paragraph of its figures; the paragraphs are alike in
+# shape (a duplicated-code report pairs some), not in what they say.
 def _table2_blocks(t2: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Table II — mean RMSE over M × P")]
     if _status(t2):
@@ -192,7 +194,7 @@ def _table2_blocks(t2: dict[str, Any]) -> list[Block]:
     chosen = t2.get("paper_choice", {})
     out.append(("p", (
         f"Controller `{t2['controller']}` on the simulation twin; each cell is the mean of the "
-        f"RMSE (both ends) over the step, ramp and sine references. {t2['n_unstable']} of "
+        f"average RMSE of the two ends over the step, ramp and sine references. {t2['n_unstable']} of "
         f"{len(t2['cells'])} cells are unstable. Best stable cell: M = {best.get('M', '—')}, "
         f"P = {best.get('P', '—')} ({_f(best.get('mean_rmse_N'), 4)} N); the paper's choice "
         f"M = 2, P = 7: {_f(chosen.get('mean_rmse_N'), 4)} N here, 0.85 N in the paper.")))

@@ -70,7 +70,6 @@ DEFAULT_RETRACT_V: tuple[float, float] = RETRACT_V
 
 class State(enum.StrEnum):
     """Supervisor states."""
-
     RUNNING = "RUNNING"
     DEGRADED = "DEGRADED"
     FALLBACK = "FALLBACK"

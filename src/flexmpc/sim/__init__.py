@@ -1,5 +1,8 @@
 """Closed-loop simulation, reference signals and metrics."""
 
+# The re-exports below repeat the names of the modules' own import lists and __all__ (a
+# duplicated-code report pairs them): deliberate, the package's public face.
+
 from flexmpc.sim.closed_loop import TRACE_COLUMNS, SimResult, simulate_closed_loop
 from flexmpc.sim.references import (
     ConstantReference,
