@@ -51,7 +51,7 @@ def test_unknown_config_key_is_refused(model):
 
 
 def test_model_controllers_need_a_model():
-    with pytest.raises(InputError, match="--model"):
+    with pytest.raises(InputError, match="needs model"):
         make_controller("adaptive")
 
 

@@ -52,7 +52,7 @@ def test_small_matrix_is_held_offset_free(ws_model, tmp_path):
                 assert np.max(np.abs(a["steady_state_error_N"])) < SSE_BOUND_N, (name, cell)
                 assert np.max(a["rmse_N"]) < 0.06, (name, cell)
             # the true contact force is reported beside the measured one
-            assert len(a["true_force_rmse_N"]) == 2
+            assert len(a["rmse_true_force_N"]) == 2
     png = plot_working_space(out, tmp_path / "ws.png")
     assert png.stat().st_size > 10_000
 

@@ -29,8 +29,7 @@ def register(app: typer.Typer) -> None:
 
         import numpy as np
 
-        from flexmpc.cli._common import check_output_path
-        from flexmpc.cli.simulate import load_model
+        from flexmpc.cli._common import check_output_path, load_model
         from flexmpc.codegen.onnx_narx import export_onnx, narx_windows, onnx_predict
         from flexmpc.errors import InputError
 

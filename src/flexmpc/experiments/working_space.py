@@ -156,7 +156,7 @@ def _summary(res: Any, settle_s: float, window_s: float) -> dict[str, Any]:
     return {
         "rmse_N": metrics.rmse_N(res, settle_s).tolist(),
         "steady_state_error_N": sse.tolist(),
-        "true_force_rmse_N": metrics.rmse_true_N(res, settle_s).tolist(),
+        "rmse_true_force_N": metrics.rmse_true_N(res, settle_s).tolist(),
         "true_force_steady_state_error_N": true_sse.tolist(),
         "status_counts": dict(Counter(i.status for i in res.info)),
         "final_command_V": res.u_V[-1].tolist(),
@@ -306,7 +306,7 @@ def assemble(config: WorkingSpaceConfig, outcomes: dict[str, TaskOutcome]) -> di
                     "n_seeds": len(rows),
                     "rmse_N": _mean(rows, "rmse_N"),
                     "steady_state_error_N": _mean(rows, "steady_state_error_N"),
-                    "true_force_rmse_N": _mean(rows, "true_force_rmse_N"),
+                    "rmse_true_force_N": _mean(rows, "rmse_true_force_N"),
                     "true_force_steady_state_error_N": _mean(rows,
                                                              "true_force_steady_state_error_N"),
                     "status_counts": dict(status),
