@@ -53,23 +53,23 @@ def record_problems(model, n_keep: int = 300, seed: int = 0) -> tuple[list[dict]
 
 
 def _solve(pb: dict, n_iter: int, eta: float) -> float:
-    U = pb["U0"].copy()
-    m, h = U.shape[0], pb["target"].shape[0]
-    ws = K.Workspace(pb["w1"].shape[0], pb["y_hist"].shape[0], pb["u_hist"].shape[0], h, m)
-    cost, _ = K.solve_gd(pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"],
-                         pb["u_fix"], pb["n_fix"], U, pb["target"], pb["weight"], pb["lam"],
-                         pb["u_prev"], pb["u_lo"], pb["u_hi"], n_iter, eta, 0.0, ws.grad, ws.x,
+    U = pb.U0.copy()
+    m, h = U.shape[0], pb.target.shape[0]
+    ws = K.Workspace(pb.w1.shape[0], pb.y_hist.shape[0], pb.u_hist.shape[0], h, m)
+    cost, _ = K.solve_gd(pb.w1, pb.b1, pb.w2, pb.b2, pb.y_hist, pb.u_hist,
+                         pb.u_fix, pb.n_fix, U, pb.target, pb.weight, pb.lam,
+                         pb.u_prev, pb.u_lo, pb.u_hi, n_iter, eta, 0.0, ws.grad, ws.x,
                          ws.hid, ws.gy, ws.ypred)
     return float(cost)
 
 
 def _solve_gn(pb: dict, n_iter: int) -> float:
-    U = pb["U0"].copy()
-    m, h = U.shape[0], pb["target"].shape[0]
-    ws = K.Workspace(pb["w1"].shape[0], pb["y_hist"].shape[0], pb["u_hist"].shape[0], h, m)
-    cost, _ = K.solve_gn(pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"],
-                         pb["u_fix"], pb["n_fix"], U, pb["target"], pb["weight"], pb["lam"],
-                         pb["u_prev"], pb["u_lo"], pb["u_hi"], n_iter, 1e-3, 0.0, ws.x, ws.hid,
+    U = pb.U0.copy()
+    m, h = U.shape[0], pb.target.shape[0]
+    ws = K.Workspace(pb.w1.shape[0], pb.y_hist.shape[0], pb.u_hist.shape[0], h, m)
+    cost, _ = K.solve_gn(pb.w1, pb.b1, pb.w2, pb.b2, pb.y_hist, pb.u_hist,
+                         pb.u_fix, pb.n_fix, U, pb.target, pb.weight, pb.lam,
+                         pb.u_prev, pb.u_lo, pb.u_hi, n_iter, 1e-3, 0.0, ws.x, ws.hid,
                          ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step,
                          ws.trial)
     return float(cost)

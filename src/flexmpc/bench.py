@@ -14,6 +14,7 @@ Gauss-Newton run, found on that problem).  Ratios are only meaningful within one
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import platform
@@ -26,6 +27,7 @@ import numpy as np
 
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
+from flexmpc.control.problem import GN_INITIAL_DAMPING, ProblemSnapshot
 from flexmpc.errors import InputError
 
 __all__ = [
@@ -56,7 +58,7 @@ METHODS = ("numba", "numpy", "gauss_newton", "gradient_descent", "ipopt", "c")
 
 #: Gauss-Newton settings of ``adaptive`` and ``nnmpc-gn`` (iterations, tolerance), and the
 #: initial Levenberg-Marquardt damping of the controller.
-_GN_ITER, _GN_TOL, _GN_MU0 = 10, 1e-6, 1e-3
+_GN_ITER, _GN_TOL, _GN_MU0 = 10, 1e-6, GN_INITIAL_DAMPING
 
 
 @dataclass(frozen=True)
@@ -180,7 +182,7 @@ def _model(model: Any, config: BenchConfig):
 class Record:
     """A recorded closed loop: per period the problem, the measurement and the previews."""
 
-    problems: list[dict]
+    problems: list[ProblemSnapshot]
     y_N: np.ndarray           # (n, 2)
     preview_N: np.ndarray     # (n, P, 2)
     preview20_N: np.ndarray   # (n, 20, 2)
@@ -237,30 +239,29 @@ def record_problems(controller: Any, periods: int, *, seed: int = 0) -> Record:
                   np.asarray(twin.initial_command_V, dtype=float).copy())
 
 
-def _args(pb: dict) -> tuple:
-    return (pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"], pb["u_fix"],
-            pb["n_fix"])
+def _args(pb: ProblemSnapshot) -> tuple:
+    return pb.model_args()
 
 
-def _common(pb: dict) -> tuple:
-    return (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], pb["u_lo"], pb["u_hi"])
+def _common(pb: ProblemSnapshot) -> tuple:
+    return pb.cost_args()
 
 
 # ------------------------------------------------------------------------------------ methods
-def time_numba(problems: list[dict], n_iter: int, eta: float, tol: float
+def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float
                ) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gd`."""
     pb0 = problems[0]
-    ws = K.Workspace(pb0["w1"].shape[0], pb0["y_hist"].shape[0], pb0["u_hist"].shape[0],
-                     pb0["target"].shape[0], pb0["U0"].shape[0])
-    U = np.zeros_like(pb0["U0"])
+    ws = K.Workspace(pb0.w1.shape[0], pb0.y_hist.shape[0], pb0.u_hist.shape[0],
+                     pb0.target.shape[0], pb0.U0.shape[0])
+    U = np.zeros_like(pb0.U0)
     ns = np.zeros(len(problems), dtype=np.int64)
     cost = np.zeros(len(problems))
     solve, clock = K.solve_gd, time.perf_counter_ns
     for warm in (True, False):
         with _NoGC():
             for i, pb in enumerate(problems[:20] if warm else problems):
-                U[:] = pb["U0"]
+                U[:] = pb.U0
                 a, c = _args(pb), _common(pb)
                 t0 = clock()
                 cst, _ = solve(*a, U, *c, n_iter, eta, tol, ws.grad, ws.x, ws.hid, ws.gy,
@@ -271,7 +272,7 @@ def time_numba(problems: list[dict], n_iter: int, eta: float, tol: float
     return ns, cost
 
 
-def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float, *,
+def time_numpy(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float, *,
                solver: str = "gd") -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of the numpy reference: ``solve_gd_ref``, or with
     ``solver = "gn"`` ``solve_gn_ref`` (``eta`` unused)."""
@@ -279,10 +280,10 @@ def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float, *,
     cost = np.zeros(len(problems))
     if solver == "gn":
         def run(pb, n):
-            return R.solve_gn_ref(*_args(pb), pb["U0"], *_common(pb), n, _GN_MU0, tol)
+            return R.solve_gn_ref(*_args(pb), pb.U0, *_common(pb), n, _GN_MU0, tol)
     else:
         def run(pb, n):
-            return R.solve_gd_ref(*_args(pb), pb["U0"], *_common(pb), n, eta, tol)
+            return R.solve_gd_ref(*_args(pb), pb.U0, *_common(pb), n, eta, tol)
     run(problems[0], 2)
     with _NoGC():
         for i, pb in enumerate(problems):
@@ -293,21 +294,21 @@ def time_numpy(problems: list[dict], n_iter: int, eta: float, tol: float, *,
     return ns, cost
 
 
-def time_gauss_newton(problems: list[dict], n_iter: int = _GN_ITER, tol: float = _GN_TOL
+def time_gauss_newton(problems: list[ProblemSnapshot], n_iter: int = _GN_ITER, tol: float = _GN_TOL
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gn`
     (default: the settings of ``adaptive`` and ``nnmpc-gn``)."""
     pb0 = problems[0]
-    ws = K.Workspace(pb0["w1"].shape[0], pb0["y_hist"].shape[0], pb0["u_hist"].shape[0],
-                     pb0["target"].shape[0], pb0["U0"].shape[0])
-    U = np.zeros_like(pb0["U0"])
+    ws = K.Workspace(pb0.w1.shape[0], pb0.y_hist.shape[0], pb0.u_hist.shape[0],
+                     pb0.target.shape[0], pb0.U0.shape[0])
+    U = np.zeros_like(pb0.U0)
     ns = np.zeros(len(problems), dtype=np.int64)
     cost = np.zeros(len(problems))
     solve, clock = K.solve_gn, time.perf_counter_ns
     for warm in (True, False):
         with _NoGC():
             for i, pb in enumerate(problems[:20] if warm else problems):
-                U[:] = pb["U0"]
+                U[:] = pb.U0
                 a, c = _args(pb), _common(pb)
                 t0 = clock()
                 cst, _ = solve(*a, U, *c, n_iter, _GN_MU0, tol, ws.x, ws.hid, ws.ypred, ws.sens,
@@ -318,7 +319,7 @@ def time_gauss_newton(problems: list[dict], n_iter: int = _GN_ITER, tol: float =
     return ns, cost
 
 
-def time_default(problems: list[dict], config: Any, eta: float
+def time_default(problems: list[ProblemSnapshot], config: Any, eta: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of the numba solver ``config`` (an
     :class:`~flexmpc.control.nnmpc.NNMPCConfig`) names, with its iterations and tolerance."""
@@ -327,7 +328,7 @@ def time_default(problems: list[dict], config: Any, eta: float
     return time_numba(problems, config.iterations, eta, config.tolerance)
 
 
-def converged_costs(problems: list[dict], n_iter: int = 60) -> np.ndarray:
+def converged_costs(problems: list[ProblemSnapshot], n_iter: int = 60) -> np.ndarray:
     """Cost of each problem after a long Levenberg-Marquardt run (tolerance 0)."""
     _, cost = time_gauss_newton(problems, n_iter=n_iter, tol=0.0)
     return cost
@@ -349,16 +350,16 @@ class IpoptSolver:
         IPOPT's ``tol``.
     """
 
-    def __init__(self, pb: dict, *, tol: float = 1e-8) -> None:
+    def __init__(self, pb: ProblemSnapshot, *, tol: float = 1e-8) -> None:
         try:
             import casadi as ca
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise ImportError("the IPOPT comparison needs casadi: pip install 'flexmpc[bench]'"
                               ) from exc
         self.ca = ca
-        n_y, n_u = pb["y_hist"].shape[0], pb["u_hist"].shape[0]
-        h, m = pb["target"].shape[0], pb["U0"].shape[0]
-        self.m, self.n_fix = m, int(pb["n_fix"])
+        n_y, n_u = pb.y_hist.shape[0], pb.u_hist.shape[0]
+        h, m = pb.target.shape[0], pb.U0.shape[0]
+        self.m, self.n_fix = m, int(pb.n_fix)
         U = ca.SX.sym("U", m, 2)
         yh = ca.SX.sym("yh", n_y, 2)
         uh = ca.SX.sym("uh", n_u, 2)
@@ -368,7 +369,7 @@ class IpoptSolver:
         up = ca.SX.sym("up", 1, 2)
         b2 = ca.SX.sym("b2", 2, 1)
         lam = ca.SX.sym("lam")
-        w1, b1, w2 = (ca.DM(pb[k]) for k in ("w1", "b1", "w2"))
+        w1, b1, w2 = (ca.DM(getattr(pb, k)) for k in ("w1", "b1", "w2"))
 
         def u_at(i):
             if i < 0:
@@ -403,22 +404,22 @@ class IpoptSolver:
         self._x = None
         self._lam_x = None
 
-    def _par(self, pb: dict) -> np.ndarray:
+    def _par(self, pb: ProblemSnapshot) -> np.ndarray:
         f = lambda a: np.asarray(a, dtype=float).T.ravel()  # noqa: E731 - casadi's column order
-        return np.concatenate([f(pb["y_hist"]), f(pb["u_hist"]), f(pb["u_fix"][:1]),
-                               f(pb["target"]), f(pb["weight"]), f(pb["u_prev"][None, :]),
-                               np.asarray(pb["b2"], dtype=float), [float(pb["lam"])]])
+        return np.concatenate([f(pb.y_hist), f(pb.u_hist), f(pb.u_fix[:1]),
+                               f(pb.target), f(pb.weight), f(pb.u_prev[None, :]),
+                               np.asarray(pb.b2, dtype=float), [float(pb.lam)]])
 
-    def solve(self, pb: dict) -> tuple[int, float, np.ndarray]:
+    def solve(self, pb: ProblemSnapshot) -> tuple[int, float, np.ndarray]:
         """Solve ``pb``; returns (wall time ns, cost, U (M, 2))."""
         m = self.m
-        lo, hi = np.repeat(pb["u_lo"], m), np.repeat(pb["u_hi"], m)
+        lo, hi = np.repeat(pb.u_lo, m), np.repeat(pb.u_hi, m)
         if self._x is None:
-            x0 = pb["U0"].T.ravel()
+            x0 = pb.U0.T.ravel()
             kw: dict = {}
         else:
             prevU = self._x.reshape(2, m).T
-            x0 = np.clip(np.vstack([prevU[1:], prevU[-1:]]), pb["u_lo"], pb["u_hi"]).T.ravel()
+            x0 = np.clip(np.vstack([prevU[1:], prevU[-1:]]), pb.u_lo, pb.u_hi).T.ravel()
             kw = {"lam_x0": self._lam_x}
         p = self._par(pb)
         t0 = time.perf_counter_ns()
@@ -429,7 +430,7 @@ class IpoptSolver:
         return t1 - t0, float(sol["f"]), self._x.reshape(2, m).T.copy()
 
 
-def time_ipopt(problems: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+def time_ipopt(problems: list[ProblemSnapshot]) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of CasADi + IPOPT, in the record's order."""
     warm = IpoptSolver(problems[0])
     for pb in problems[:10]:
@@ -539,7 +540,7 @@ def table6(record: Record, weights: Any, n_problems: int, n_iter: int, eta: floa
                 target = weights.scale_y(record.preview20_N[k, :p])
                 probs.append(replace_problem(pb, target=np.ascontiguousarray(target),
                                              weight=np.ones((p, 2)),
-                                             U0=np.tile(pb["u_prev"], (m, 1))))
+                                             U0=np.tile(pb.u_prev, (m, 1))))
             # three passes, the one with the lowest median: a cell takes milliseconds, so one
             # burst of other work on a shared machine can cover a whole pass
             runs = [_stats_us(time_numba(probs, n_iter, eta, 0.0)[0]) for _ in range(3)]
@@ -552,11 +553,9 @@ def table6(record: Record, weights: Any, n_problems: int, n_iter: int, eta: floa
             "grid": "coarse" if quick else "full", "cells": cells}
 
 
-def replace_problem(pb: dict, **changes: Any) -> dict:
+def replace_problem(pb: ProblemSnapshot, **changes: Any) -> ProblemSnapshot:
     """A copy of a recorded problem with some entries replaced."""
-    out = dict(pb)
-    out.update(changes)
-    return out
+    return dataclasses.replace(pb, **changes)
 
 
 # ---------------------------------------------------------------------------------- the run

@@ -146,7 +146,7 @@ from flexmpc.control import kernels as K
 def repeat(f, n, args):
     for _ in range(n):
         f(*args)
-from flexmpc.control.model import NarxWeights
+from flexmpc.narx import NarxWeights
 rng = np.random.default_rng(0)
 w = NarxWeights.random(rng)
 p, m = 7, 2

@@ -57,3 +57,19 @@ def test_console_script_help_and_usage_error():
         capture_output=True, text=True,
     )
     assert proc.returncode == 2
+
+
+def test_a_model_of_another_sample_period_exits_2_naming_both(tmp_path, capsys):
+    from flexmpc.ident import NarxConfig, identify_on_plant
+    from flexmpc.plant import FlexurePrinterTwin
+
+    res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=600, seed=0,
+                            config=NarxConfig(restarts=1, seed=0, max_iter=5))
+    path = res.model.save(tmp_path / "m.npz")
+    plant = tmp_path / "p.toml"
+    plant.write_text("[plant]\ncontrol_period_s = 0.005\n")
+    rc = main(["simulate", "--model", str(path), "--controller", "adaptive", "--plant",
+               str(plant), "--duration-s", "0.1"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "0.01 s" in err and "0.005 s" in err

@@ -149,12 +149,10 @@ def test_export_c_command(model, tmp_path):
     ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
 ])
 def test_readme_states_the_size_of_the_state(model, name, config):
-    from flexmpc.codegen.c_step import _state_bytes
+    from flexmpc.codegen.c_step import state_bytes
 
     ctrl = make_controller(name, model=model, config=config)
     cs = CompiledStep(ctrl)
     size = int(cs._lib.flexmpc_state_size())
-    c, w = ctrl.config, ctrl.weights
-    assert size == _state_bytes(w.n_y, w.n_u, w.hidden, c.prediction_horizon_steps,
-                                c.control_horizon_steps, gn=c.solver == "gn")
+    assert size == state_bytes(ctrl.snapshot())
     assert f"about {size} bytes" in generate_c(ctrl).readme

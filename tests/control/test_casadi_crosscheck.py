@@ -7,8 +7,8 @@ import pytest
 
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
-from flexmpc.control.model import NarxWeights
 from flexmpc.control.nnmpc import NNMPCConfig, gd_step_size, settled_history
+from flexmpc.narx import NarxWeights
 
 casadi = pytest.importorskip("casadi")
 

@@ -8,7 +8,7 @@ import pytest
 
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
-from flexmpc.control.model import NarxWeights
+from flexmpc.narx import NarxWeights
 
 
 def problem(rng, *, n_y=2, n_u=2, p=7, m=2, n_fix=0, extra_rows=0):

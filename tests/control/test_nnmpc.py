@@ -9,9 +9,9 @@ import pytest
 
 from flexmpc.checks import check_controller
 from flexmpc.control import NNMPC, NNMPCConfig, terminal_constraint_horizon
-from flexmpc.control.model import NarxWeights
 from flexmpc.control.registry import CONTROLLER_NAMES, default_config, make_controller
 from flexmpc.errors import InputError
+from flexmpc.narx import NarxWeights
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
 from flexmpc.sim import ConstantReference, simulate_closed_loop
 from flexmpc.sim.metrics import rmse_N, steady_state_error_N
@@ -50,6 +50,17 @@ def test_unknown_config_key_is_refused(model):
         make_controller("adaptive", model=model, config={"bias_gian": 0.2})
 
 
+def test_a_loop_period_other_than_the_models_is_refused_naming_both(model):
+    assert model.sample_period_s == pytest.approx(0.01)
+    with pytest.raises(InputError, match=r"0\.01 s.*0\.005 s"):
+        make_controller("adaptive", model=model, control_period_s=0.005)
+    ctrl = make_controller("adaptive", model=model, control_period_s=0.01)
+    assert ctrl.sample_period_s == pytest.approx(0.01)
+    fast = FlexurePrinterTwin(dataclasses.replace(PlantParams(), control_period_s=0.005), seed=0)
+    with pytest.raises(InputError, match=r"0\.01 s.*0\.005 s"):
+        simulate_closed_loop(fast, ctrl, ConstantReference(level_N=12.0), 0.1, seed=0)
+
+
 def test_model_controllers_need_a_model():
     with pytest.raises(InputError, match="--model"):
         make_controller("adaptive")
@@ -76,12 +87,21 @@ def test_terminal_constraint_horizon_is_proposition_2():
     assert terminal_constraint_horizon(1, 4, 5, 5) == 5
 
 
-def test_terminal_variant_previews_p_plus_nc_and_reports_its_residual(model):
-    ctrl = make_controller("adaptive-terminal", model=model)
+#: How nearly the terminal constraint (14) must hold in closed loop: |r - y_hat| over the N_c
+#: constrained rows, N (measured about 0.0015 N median, 0.0045 N worst, at 11-14 N).
+TERMINAL_TOLERANCE_N = 0.01
+
+
+@pytest.mark.parametrize("level_N", [11.0, 14.0])
+def test_terminal_variant_meets_constraint_14_in_closed_loop(model, level_N):
+    twin = FlexurePrinterTwin(seed=0)
+    ctrl = make_controller("adaptive-terminal", model=model, input_limits_V=twin.input_limits_V)
     assert ctrl.preview_steps == 7 + 3
-    ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
-    ctrl.step(np.array([12.0, 12.0]), np.full((10, 2), 12.5))
-    assert ctrl.last_info.extra["terminal_residual_N"] >= 0.0
+    res = simulate_closed_loop(twin, ctrl, ConstantReference(level_N=level_N), 1.0, seed=0,
+                               settle_s=1.0)
+    resid = np.array([i.extra["terminal_residual_N"] for i in res.info])
+    assert np.all(np.isfinite(resid))
+    assert np.max(resid) < TERMINAL_TOLERANCE_N
 
 
 def test_delay_one_applies_the_command_decided_one_period_earlier(model):
@@ -90,7 +110,7 @@ def test_delay_one_applies_the_command_decided_one_period_earlier(model):
     ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
     u0 = ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 13.0))
     np.testing.assert_allclose(u0, [4.6, 1.0])  # decided before the first step
-    decided = ctrl.weights.unscale_u(ctrl._U[0])
+    decided = ctrl.plan_V[0]
     u1 = ctrl.step(np.array([12.1, 12.1]), np.full((7, 2), 13.0))
     np.testing.assert_allclose(u1, decided)
 
@@ -99,7 +119,7 @@ def test_delay_zero_plan_starts_with_the_returned_command(model):
     ctrl = make_controller("nnmpc", model=model)
     ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
     u = ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 13.0))
-    np.testing.assert_allclose(u, ctrl.weights.unscale_u(ctrl._U[0]))
+    np.testing.assert_allclose(u, ctrl.plan_V[0])
     assert u[0] > 4.6  # more force wanted: more inner voltage
 
 
@@ -192,6 +212,7 @@ def test_registry_pairs_gradient_descent_with_gauss_newton():
 @pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
 def test_recorded_problem_reproduces_the_step(model, name):
     from flexmpc.control import kernels as K
+    from flexmpc.control.problem import GN_INITIAL_DAMPING
 
     ctrl = make_controller(name, model=model)
     c = ctrl.config
@@ -199,13 +220,11 @@ def test_recorded_problem_reproduces_the_step(model, name):
     ctrl.reset(np.full((4, 2), 12.0), np.tile([4.6, 1.0], (4, 1)))
     ctrl.step(np.array([12.0, 12.0]), np.full((7, 2), 12.5))
     pb = ctrl.last_problem
-    U = pb["U0"].copy()
-    ws = K.Workspace(7, 2, 2, 7, 2)
-    a = (pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"], pb["u_fix"],
-         pb["n_fix"], U, pb["target"], pb["weight"], pb["lam"], pb["u_prev"], pb["u_lo"],
-         pb["u_hi"])
+    U = pb.U0.copy()
+    ws = K.Workspace(*pb.sizes)
+    a = (*pb.model_args(), U, *pb.cost_args())
     if c.solver == "gn":
-        cost, _ = K.solve_gn(*a, c.iterations, 1e-3, c.tolerance, ws.x, ws.hid, ws.ypred,
+        cost, _ = K.solve_gn(*a, c.iterations, GN_INITIAL_DAMPING, c.tolerance, ws.x, ws.hid, ws.ypred,
                              ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
     else:
         cost, _ = K.solve_gd(*a, c.iterations, ctrl.eta, c.tolerance, ws.grad, ws.x, ws.hid,
@@ -241,5 +260,5 @@ def test_model_input_margin_keeps_the_network_inside_its_widened_box(model):
     ctrl.record_problems = True
     res = simulate_closed_loop(twin, ctrl, ConstantReference(level_N=(10.0, 15.0)), 1.0, seed=0)
     pb = ctrl.last_problem
-    assert np.all(pb["u_lo"] >= -1.25 - 1e-12) and np.all(pb["u_hi"] <= 1.25 + 1e-12)
+    assert np.all(pb.u_lo >= -1.25 - 1e-12) and np.all(pb.u_hi <= 1.25 + 1e-12)
     assert np.all(np.isfinite(res.y_N))

@@ -26,6 +26,9 @@ import math
 import numba as nb
 import numpy as np
 
+from flexmpc.narx.rollout import rollout
+from flexmpc.narx.rollout import tanh as _tanh
+
 __all__ = [
     "Workspace",
     "rollout",
@@ -73,75 +76,6 @@ class Workspace:
         self.lagr = np.zeros((h, 2))
         self.target_al = np.zeros((h, 2))
         self.weight_al = np.zeros((h, 2))
-
-
-@nb.njit(cache=True, inline="always")
-def _tanh(x):
-    """``tanh(x)`` within 2 ulp, inlined: a rational function (Cephes) below 0.625, else
-    ``1 - 2 / (exp(2|x|) + 1)``.  About twice as fast as the C library's ``tanh``; the exported
-    C step (:mod:`flexmpc.codegen`) uses the same arithmetic."""
-    a = abs(x)
-    if a < 0.625:
-        z = x * x
-        p = (-9.64399179425052238628e-1 * z - 9.92877231001918586564e1) * z \
-            - 1.61468768441708447952e3
-        q = ((z + 1.12811678491632931402e2) * z + 2.23548839060100448583e3) * z \
-            + 4.84406305325125486048e3
-        return x + x * z * p / q
-    if a > 22.0:
-        r = 1.0
-    else:
-        r = 1.0 - 2.0 / (math.exp(2.0 * a) + 1.0)
-    return r if x > 0 else -r
-
-
-@nb.njit(cache=True, inline="always")
-def _u_at(i, u_hist, u_fix, n_fix, U):
-    """Row index source for input time ``k+i``: returns (array id, row)."""
-    if i < 0:
-        return 0, -i - 1
-    if i < n_fix:
-        return 1, i
-    m = i - n_fix
-    if m > U.shape[0] - 1:
-        m = U.shape[0] - 1
-    return 2, m
-
-
-@nb.njit(cache=True)
-def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
-    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` and hidden ``hid``."""
-    n_y = y_hist.shape[0]
-    n_u = u_hist.shape[0]
-    hn = w1.shape[0]
-    n_in = w1.shape[1]
-    horizon = ypred.shape[0]
-    for j in range(horizon):
-        # y lags: y(k+1+j-l), l = 1..n_y; index into ypred is j-l, into y_hist l-j-1
-        for lag in range(1, n_y + 1):
-            idx = j - lag
-            for c in range(2):
-                x[j, 2 * (lag - 1) + c] = ypred[idx, c] if idx >= 0 else y_hist[-idx - 1, c]
-        for lag in range(1, n_u + 1):
-            which, row = _u_at(j + 1 - lag, u_hist, u_fix, n_fix, U)
-            for c in range(2):
-                if which == 0:
-                    v = u_hist[row, c]
-                elif which == 1:
-                    v = u_fix[row, c]
-                else:
-                    v = U[row, c]
-                x[j, 2 * (n_y + lag - 1) + c] = v
-        for h in range(hn):
-            s = b1[h]
-            for i in range(n_in):
-                s += w1[h, i] * x[j, i]
-            hid[j, h] = _tanh(s)
-        for c in range(2):
-            s = b2[c]
-            for h in range(hn):
-                s += w2[c, h] * hid[j, h]
-            ypred[j, c] = s
 
 
 @nb.njit(cache=True)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexmpc.narx.rollout import input_sequence, rollout_ref
+
 __all__ = [
     "input_sequence",
     "rollout_ref",
@@ -21,29 +23,6 @@ __all__ = [
     "online_weight_step_ref",
     "disturbance_update_ref",
 ]
-
-
-def input_sequence(u_hist, u_fix, n_fix, U, horizon):
-    """Inputs ``u(k-n_u), ..., u(k+horizon-1)`` as rows, shape (n_u + horizon, 2)."""
-    future = [u_fix[i] if i < n_fix else U[min(i - n_fix, U.shape[0] - 1)] for i in range(horizon)]
-    return np.vstack([u_hist[::-1], np.array(future).reshape(horizon, 2)])
-
-
-def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
-    """Predictions ``y(k+1..k+horizon)`` (horizon, 2), features (horizon, n_in), hidden."""
-    n_y, n_u = y_hist.shape[0], u_hist.shape[0]
-    useq = input_sequence(u_hist, u_fix, n_fix, U, horizon)  # row n_u + i is u(k+i)
-    ys = list(y_hist[::-1])  # ys[n_y - 1 + i] is y(k+i)
-    feats, hids = [], []
-    for j in range(horizon):
-        y_lags = [ys[n_y - 1 + j + 1 - lag] for lag in range(1, n_y + 1)]
-        u_lags = [useq[n_u + j + 1 - lag] for lag in range(1, n_u + 1)]
-        x = np.concatenate(y_lags + u_lags)
-        h = np.tanh(w1 @ x + b1)
-        ys.append(w2 @ h + b2)
-        feats.append(x)
-        hids.append(h)
-    return np.array(ys[n_y:]), np.array(feats), np.array(hids)
 
 
 def cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev):

@@ -11,14 +11,34 @@ from typing import Any
 import numpy as np
 
 from flexmpc.control import kernels as K
-from flexmpc.control.model import NarxWeights
+from flexmpc.control.estimator import DisturbanceEstimator
+from flexmpc.control.problem import (
+    SETTLE_STEPS,
+    SETTLED_OUTPUT_BOUND,
+    SINGULAR_GAIN_DETERMINANT,
+    STATIC_GAIN_STEP,
+    MPCProblem,
+    PeriodData,
+    ProblemSnapshot,
+    terminal_constraint_horizon,
+)
 from flexmpc.control.protocol import ControllerInfo
+from flexmpc.control.solvers import (
+    AugmentedLagrangian,
+    GaussNewton,
+    GradientDescent,
+    MinMax,
+    Solver,
+)
 from flexmpc.errors import InputError
+from flexmpc.narx import NarxWeights, check_sample_period
 
 __all__ = [
     "NNMPCConfig",
     "NNMPC",
+    "NNMPCSnapshot",
     "gd_step_size",
+    "static_input_gain",
     "terminal_constraint_horizon",
     "DEFAULT_INPUT_LIMITS_V",
 ]
@@ -28,11 +48,6 @@ DEFAULT_INPUT_LIMITS_V = ((0.0, 7.0), (-3.0, 4.0))
 
 SOLVERS = ("gd", "gn")
 DISTURBANCE_MODELS = ("output", "input")
-
-
-def terminal_constraint_horizon(n_y: int, n_u: int, m: int, p: int) -> int:
-    """``N_c = max(n_y + 1, n_u + 1 + M - P)`` of Proposition 2."""
-    return max(n_y + 1, n_u + 1 + m - p)
 
 
 @dataclass(frozen=True)
@@ -177,9 +192,16 @@ class NNMPCConfig:
         return replace(base or cls(), **values)
 
 
-def _box(weights: NarxWeights, limits_V) -> tuple[np.ndarray, np.ndarray]:
-    lim = np.asarray(limits_V, dtype=float)
-    return weights.scale_u(lim[:, 0]), weights.scale_u(lim[:, 1])
+def problem_from_config(weights: NarxWeights, config: NNMPCConfig) -> MPCProblem:
+    """The :class:`~flexmpc.control.problem.MPCProblem` of ``config`` on ``weights``."""
+    c, w = config, weights
+    p, m = c.prediction_horizon_steps, c.control_horizon_steps
+    n_c = terminal_constraint_horizon(w.n_y, w.n_u, m, p) if c.terminal else 0
+    edge = (1.0 + c.model_input_margin
+            if c.model_input_margin is not None and c.disturbance_model == "input" else None)
+    return MPCProblem(weights=w, prediction_horizon_steps=p, control_horizon_steps=m,
+                      move_weight=c.move_weight, input_limits_V=c.input_limits_V,
+                      delay_steps=c.delay_steps, terminal_steps=n_c, model_box_edge=edge)
 
 
 def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 24,
@@ -188,13 +210,15 @@ def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 2
 
     ``L`` is the largest eigenvalue of the Gauss-Newton Hessian ``2 (J'W J + lambda D'D)`` of the
     cost, taken over the model's own steady states: ``n_points`` constant commands drawn in the
-    scaled box [-1, 1] (plus its centre), each run through the network until it settles.  Below
-    ``2 / L`` gradient descent on a quadratic model of the cost cannot diverge; checking the
-    curvature of each model is what keeps one fixed ``eta`` from diverging on another model.
+    scaled box [-1, 1] (plus its centre), each run through the network for
+    :data:`~flexmpc.control.problem.SETTLE_STEPS` periods (states beyond
+    :data:`~flexmpc.control.problem.SETTLED_OUTPUT_BOUND` are skipped).  Below ``2 / L``
+    gradient descent on a quadratic model of the cost cannot diverge; checking the curvature of
+    each model is what keeps one fixed ``eta`` from diverging on another model.
     """
-    p, m = config.prediction_horizon_steps, config.control_horizon_steps
-    horizon = p + (terminal_constraint_horizon(weights.n_y, weights.n_u, m, p)
-                   if config.terminal else 0)
+    problem = problem_from_config(weights, config)
+    p, m = problem.prediction_horizon_steps, problem.control_horizon_steps
+    horizon = problem.horizon_steps
     ws = K.Workspace(weights.hidden, weights.n_y, weights.n_u, horizon, m)
     rng = np.random.default_rng(seed)
     d_mat = np.eye(2 * m) - np.eye(2 * m, k=-2)
@@ -204,14 +228,8 @@ def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 2
     big = 0.0
     commands = np.vstack([np.zeros((1, 2)), rng.uniform(-1.0, 1.0, (n_points, 2))])
     for u_s in commands:
-        y = np.zeros(2)
-        feat_y = np.zeros((weights.n_y, 2))
-        for _ in range(200):
-            x = np.concatenate([feat_y.ravel(), np.tile(u_s, weights.n_u)])
-            y = weights.predict_scaled(x)
-            feat_y[1:] = feat_y[:-1].copy()
-            feat_y[0] = y
-        if not np.all(np.isfinite(feat_y)) or np.max(np.abs(feat_y)) > 3.0:
+        feat_y = settled_history(weights, u_s)
+        if not np.all(np.isfinite(feat_y)) or np.max(np.abs(feat_y)) > SETTLED_OUTPUT_BOUND:
             continue
         u_hist = np.tile(u_s, (weights.n_u, 1))
         U = np.tile(u_s, (m, 1))
@@ -226,7 +244,7 @@ def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 2
     return 0.9 / big
 
 
-def settled_history(weights: NarxWeights, u_s: np.ndarray, n: int = 200) -> np.ndarray:
+def settled_history(weights: NarxWeights, u_s: np.ndarray, n: int = SETTLE_STEPS) -> np.ndarray:
     """The network's own output history after holding ``u_s`` (scaled) ``n`` steps."""
     feat_y = np.zeros((weights.n_y, 2))
     for _ in range(n):
@@ -239,10 +257,11 @@ def settled_history(weights: NarxWeights, u_s: np.ndarray, n: int = 200) -> np.n
 
 def static_input_gain(weights: NarxWeights, u_s: np.ndarray | None = None) -> np.ndarray:
     """The network's steady-state gain ``d y_s / d u_s`` (2, 2) at command ``u_s`` (scaled,
-    default the centre of the box), by central differences of its settled output."""
+    default the centre of the box), by central differences (step
+    :data:`~flexmpc.control.problem.STATIC_GAIN_STEP`) of its settled output."""
     u0 = np.zeros(2) if u_s is None else np.asarray(u_s, dtype=float)
     g = np.zeros((2, 2))
-    h = 1e-3
+    h = STATIC_GAIN_STEP
     for j in range(2):
         e = np.zeros(2)
         e[j] = h
@@ -251,8 +270,60 @@ def static_input_gain(weights: NarxWeights, u_s: np.ndarray | None = None) -> np
     return g
 
 
+@dataclass(frozen=True)
+class NNMPCSnapshot:
+    """Everything fixed about an :class:`NNMPC`, public (what the C export renders).
+
+    Attributes
+    ----------
+    name : str
+    config : NNMPCConfig
+    problem : MPCProblem
+        The network, its scaling, horizons, move weight, limits and delay.
+    eta : float
+        The gradient-descent rate in use.
+    u_lo_s, u_hi_s : ndarray, shape (2,)
+        The command limits, scaled.
+    gain_inv : ndarray, shape (2, 2)
+        ``G^-1`` of the input-offset update (identity with the output bias).
+    """
+
+    name: str
+    config: NNMPCConfig
+    problem: MPCProblem
+    eta: float
+    u_lo_s: np.ndarray
+    u_hi_s: np.ndarray
+    gain_inv: np.ndarray
+
+    @property
+    def weights(self) -> NarxWeights:
+        """The identified network."""
+        return self.problem.weights
+
+
+def _make_solver(problem: MPCProblem, c: NNMPCConfig, eta: float, weights: NarxWeights
+                 ) -> Solver:
+    if c.terminal:
+        return AugmentedLagrangian(problem, eta=eta, iterations=c.iterations,
+                                   outer_iterations=c.terminal_outer_iterations,
+                                   penalty=c.terminal_penalty)
+    if c.robust_bias_N > 0:
+        corners = np.array([[0.0, 0.0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+        return MinMax(problem, eta=eta, iterations=c.iterations,
+                      corners_s=corners * (c.robust_bias_N * weights.y_gain))
+    if c.solver == "gn":
+        return GaussNewton(problem, iterations=c.iterations, tolerance=c.tolerance)
+    return GradientDescent(problem, eta=eta, iterations=c.iterations, tolerance=c.tolerance)
+
+
 class NNMPC:
     """NN-based MPC of the two end forces, with the variants of the paper and beyond.
+
+    Composed of an :class:`~flexmpc.control.problem.MPCProblem` (what is optimised), a
+    :class:`~flexmpc.control.solvers.Solver` (GD, GN, augmented Lagrangian or min-max) and a
+    :class:`~flexmpc.control.estimator.DisturbanceEstimator` (bias, input offset, online
+    update).
 
     Parameters
     ----------
@@ -262,6 +333,8 @@ class NNMPC:
     config : NNMPCConfig, optional
     name : str
         Reported in results.
+    control_period_s : float, optional
+        The loop's period, s; refused when the model records another sample period.
 
     Notes
     -----
@@ -271,23 +344,30 @@ class NNMPC:
     earlier and the decision starts at ``u(k+1)``.
     """
 
-    def __init__(self, model: Any, config: NNMPCConfig | None = None, *, name: str = "nnmpc"):
+    def __init__(self, model: Any, config: NNMPCConfig | None = None, *, name: str = "nnmpc",
+                 control_period_s: float | None = None):
         self.weights = NarxWeights.from_model(model)
         self.config = config or NNMPCConfig()
         self.name = name
         c, w = self.config, self.weights
-        self.preview_steps = c.prediction_horizon_steps + (
-            terminal_constraint_horizon(w.n_y, w.n_u, c.control_horizon_steps,
-                                        c.prediction_horizon_steps) if c.terminal else 0
-        )
+        check_sample_period(w.sample_period_s, control_period_s)
+        self.problem = problem_from_config(w, c)
+        self.preview_steps = self.problem.horizon_steps
         self.eta = c.learning_rate if c.learning_rate is not None else gd_step_size(w, c)
-        u_lo, u_hi = _box(w, c.input_limits_V)
+        self.solver = _make_solver(self.problem, c, self.eta, w)
+        gain_inv = np.eye(2)
+        if c.disturbance_model == "input" and c.bias_gain > 0:
+            g = static_input_gain(w)
+            if not np.all(np.isfinite(g)) or abs(np.linalg.det(g)) < SINGULAR_GAIN_DETERMINANT:
+                raise InputError("the model's static input gain is singular; use "
+                                 "disturbance_model = 'output'")
+            gain_inv = np.linalg.inv(g)
+        self.estimator = DisturbanceEstimator(
+            w, bias_gain=c.bias_gain, input_model=c.disturbance_model == "input",
+            gain_inv=gain_inv, online_rate=c.online_rate)
         m = c.control_horizon_steps
-        self._ws = K.Workspace(w.hidden, w.n_y, w.n_u, self.preview_steps, m)
-        self._weight = np.ones((self.preview_steps, 2))
-        self._target = np.zeros((self.preview_steps, 2))
+        self._ws = self.solver.workspace
         self._U = np.zeros((m, 2))
-        self._y_hist = np.zeros((w.n_y, 2))
         # the command-side rows in one array, so that adding the input-disturbance estimate to
         # all of them is one operation: u(k-1), ..., u(k-n_u); the fixed u (delay); the last
         # command; the command box (low, high); views of it below
@@ -296,41 +376,23 @@ class NNMPC:
         self._u_hist = self._u_all[:n_u]
         self._u_fix = self._u_all[n_u:n_u + 1]
         self._u_prev = self._u_all[n_u + 1]
-        self._u_lo, self._u_hi = self._u_all[n_u + 2], self._u_all[n_u + 3]
-        self._u_lo[:], self._u_hi[:] = u_lo, u_hi
-        self._pred_s = np.zeros(2)
-        self._x_last = np.zeros(w.w1.shape[1])
-        self._hid1 = np.zeros(w.hidden)
-        if c.robust_bias_N > 0:
-            corners = np.array([[0.0, 0.0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
-            self._corners_s = corners * (c.robust_bias_N * w.y_gain)
-        else:
-            self._corners_s = np.zeros((1, 2))
-        self._b2_set = np.zeros_like(self._corners_s)
-        self._dist_u = np.zeros(2)
-        self._gain_inv = np.eye(2)
-        if c.disturbance_model == "input" and c.bias_gain > 0:
-            g = static_input_gain(w)
-            if not np.all(np.isfinite(g)) or abs(np.linalg.det(g)) < 1e-6:
-                raise InputError("the model's static input gain is singular; use "
-                                 "disturbance_model = 'output'")
-            self._gain_inv = np.linalg.inv(g)
-        # the same rows as the network sees them (plus the input-disturbance estimate)
+        self._u_all[n_u + 2], self._u_all[n_u + 3] = self.problem.u_lo_s, self.problem.u_hi_s
+        # the same rows as the network sees them (plus the input-disturbance estimate): what the
+        # solver reads, with the network in use and the histories
         self._eff_all = np.zeros_like(self._u_all)
-        self._uh_eff = self._eff_all[:n_u]
-        self._uf_eff = self._eff_all[n_u:n_u + 1]
-        self._up_eff = self._eff_all[n_u + 1]
-        self._lo_eff, self._hi_eff = self._eff_all[n_u + 2], self._eff_all[n_u + 3]
+        self._data = PeriodData(self.problem, self.estimator.network, self._eff_all)
+        self._y_hist = self._data.y_hist
+        self._target = self._data.target
+        self._up_eff = self._data.u_prev
         self._box_eff = self._eff_all[n_u + 2:]
+        self._pred_s = np.zeros(2)
         self._d_last = np.zeros(2)
         # constants of every step, computed once: the scaling and the variant's branches
         self._y_min, self._y_gain = np.array(w.y_min_N, dtype=float), np.array(w.y_gain)
         self._u_min, self._u_gain = np.array(w.u_min_V, dtype=float), np.array(w.u_gain)
         self._y_gain_min = float(np.min(self._y_gain))
-        self._input_model = c.disturbance_model == "input"
-        self._adapt = c.bias_gain > 0
-        self._edge = (1.0 + c.model_input_margin
-                      if c.model_input_margin is not None and self._input_model else None)
+        self._input_model = self.estimator.input_model
+        self._edge = self.problem.model_box_edge
         self._p_rows = self.preview_steps
         # the command and the prediction, unscaled together: rows (u_s, y_s), gains, offsets
         self._out_s = np.zeros((2, 2))
@@ -339,21 +401,42 @@ class NNMPC:
         self.last_info = ControllerInfo()
         #: set True to keep each period's optimisation problem in :attr:`last_problem`
         self.record_problems = False
-        self.last_problem: dict | None = None
+        #: the last period's problem (a :class:`~flexmpc.control.problem.ProblemSnapshot`),
+        #: kept while :attr:`record_problems` is set
+        self.last_problem: ProblemSnapshot | None = None
         self.reset(np.zeros((w.n_y, 2)) + w.unscale_y(np.zeros(2)),
                    np.zeros((w.n_u, 2)) + w.unscale_u(np.zeros(2)))
 
     # ------------------------------------------------------------------------------- state
     @property
+    def sample_period_s(self) -> float | None:
+        """The model's sample period, s (``None``: not recorded)."""
+        return self.weights.sample_period_s
+
+    def snapshot(self) -> NNMPCSnapshot:
+        """The controller's fixed part, public (see :class:`NNMPCSnapshot`)."""
+        return NNMPCSnapshot(
+            name=self.name, config=self.config, problem=self.problem, eta=float(self.eta),
+            u_lo_s=self.problem.u_lo_s, u_hi_s=self.problem.u_hi_s,
+            gain_inv=self.estimator.gain_inv.copy(),
+        )
+
+    @property
+    def plan_V(self) -> np.ndarray:
+        """The last plan ``u(k+n_fix), ..., u(k+n_fix+M-1)`` (M, 2), V."""
+        return self.weights.unscale_u(self._U - self.estimator.offset_s)
+
+    @property
     def output_bias(self) -> np.ndarray:
         """The output-layer bias ``b2`` in use (scaled units), shape (2,)."""
-        return self._b2.copy()
+        return self.estimator.b2.copy()
 
     @property
     def current_weights(self) -> NarxWeights:
         """The network as it is now (changed by the online update, and ``b2`` by the bias)."""
-        return replace(self.weights, w1=self._w1.copy(), b1=self._b1.copy(), w2=self._w2.copy(),
-                       b2=self._b2.copy())
+        e = self.estimator
+        return replace(self.weights, w1=e.w1.copy(), b1=e.b1.copy(), w2=e.w2.copy(),
+                       b2=e.b2.copy())
 
     def reset(self, y_past: np.ndarray, u_past: np.ndarray) -> None:
         """Restart from past measurements (h, 2) N and commands (h, 2) V, oldest first.
@@ -364,8 +447,8 @@ class NNMPC:
         w = self.weights
         y = _rows(y_past, "y_past", w.n_y)
         u = _rows(u_past, "u_past", w.n_u)
-        self._w1, self._b1 = w.w1.copy(), w.b1.copy()
-        self._w2, self._b2 = w.w2.copy(), w.b2.copy()
+        self.estimator.reset()
+        self.solver.reset()
         ys, us = w.scale_y(y), w.scale_u(u)
         self._y_hist[:] = ys[::-1][: w.n_y]
         # u_hist holds u(k-1), u(k-2), ... relative to the next step
@@ -374,10 +457,8 @@ class NNMPC:
         self._u_prev[:] = us[-1]
         self._U[:] = us[-1]
         self._have_pred = False
-        self._dist_u[:] = 0.0
         self._d_last[:] = 0.0
-        self._lagr = np.zeros((self.preview_steps, 2))
-        self.last_info = ControllerInfo(output_bias=self._b2.copy())
+        self.last_info = ControllerInfo(output_bias=self.estimator.b2.copy())
 
     # -------------------------------------------------------------------------------- step
     def step(self, y_measured: np.ndarray, reference_future: np.ndarray) -> np.ndarray:
@@ -397,15 +478,11 @@ class NNMPC:
                 f"got shape {r.shape}"
             )
         c = self.config
+        est = self.estimator
         ys = (y - self._y_min) * self._y_gain - 1.0
-        # Algorithm 1 lines 10-12: prediction error of y(k) into the output bias
+        # Algorithm 1 lines 10-12: prediction error of y(k) into the estimate
         if self._have_pred:
-            if c.online_rate > 0:
-                K.online_weight_step(self._w1, self._b1, self._w2, self._b2, self._x_last, ys,
-                                     c.online_rate, self._hid1)
-            if self._adapt:
-                K.disturbance_update(self._b2, self._dist_u, self._gain_inv, ys, self._pred_s,
-                                     c.bias_gain, self._input_model)
+            est.update(ys, self._pred_s)
         # shift the output history: y_hist[0] = y(k)
         yh = self._y_hist
         for i in range(yh.shape[0] - 1, 0, -1):
@@ -416,7 +493,7 @@ class NNMPC:
         np.multiply(target, self._y_gain, out=target)
         np.subtract(target, 1.0, out=target)
         # the inputs as the network sees them (plus the input-disturbance estimate)
-        d = self._dist_u
+        d = est.offset_s
         np.add(self._u_all, d, out=self._eff_all)
         edge = self._edge
         if edge is not None:  # np.clip(box, -edge, edge), without its dispatch
@@ -430,52 +507,10 @@ class NNMPC:
             self._U[:] = self._up_eff
         self._d_last[:] = d
         n_fix = c.delay_steps
-        ws = self._ws
-        args = (self._w1, self._b1, self._w2)
-        hist = (self._y_hist, self._uh_eff, self._uf_eff, n_fix, self._U)
         if self.record_problems:
-            self.last_problem = {
-                "w1": self._w1.copy(), "b1": self._b1.copy(), "w2": self._w2.copy(),
-                "b2": self._b2.copy(), "y_hist": self._y_hist.copy(),
-                "u_hist": self._uh_eff.copy(), "u_fix": self._uf_eff.copy(), "n_fix": n_fix,
-                "U0": self._U.copy(), "target": self._target.copy(),
-                "weight": self._weight.copy(), "lam": c.move_weight,
-                "u_prev": self._up_eff.copy(), "u_lo": self._lo_eff.copy(),
-                "u_hi": self._hi_eff.copy(),
-            }
-        resid = float("nan")
-        if c.terminal:
-            self._lagr[: c.prediction_horizon_steps] = 0.0
-            n_inner = max(1, c.iterations // c.terminal_outer_iterations)
-            cost, resid, iters = K.solve_gd_al(
-                *args, self._b2, *hist,
-                self._target, c.prediction_horizon_steps, c.move_weight, self._up_eff,
-                self._lo_eff, self._hi_eff, c.terminal_outer_iterations, n_inner, self.eta,
-                c.terminal_penalty, self._lagr, ws.target_al, ws.weight_al, ws.grad, ws.x,
-                ws.hid, ws.gy, ws.ypred,
-            )
-            np.clip(self._lagr, -1e3, 1e3, out=self._lagr)
-        elif c.robust_bias_N > 0:
-            self._b2_set[:] = self._b2 + self._corners_s
-            cost, iters = K.solve_minmax_gd(
-                *args, self._b2_set, *hist,
-                self._target, self._weight, c.move_weight, self._up_eff, self._lo_eff, self._hi_eff,
-                c.iterations, self.eta, ws.grad, ws.grad_best, ws.trial, ws.x, ws.hid, ws.gy,
-                ws.ypred,
-            )
-        elif c.solver == "gn":
-            cost, iters = K.solve_gn(
-                *args, self._b2, *hist,
-                self._target, self._weight, c.move_weight, self._up_eff, self._lo_eff, self._hi_eff,
-                c.iterations, 1e-3, c.tolerance, ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a,
-                ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
-            )
-        else:
-            cost, iters = K.solve_gd(
-                *args, self._b2, *hist,
-                self._target, self._weight, c.move_weight, self._up_eff, self._lo_eff, self._hi_eff,
-                c.iterations, self.eta, c.tolerance, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred,
-            )
+            self.last_problem = self._data.snapshot(self._U)
+        cost, iters, resid = self.solver.solve(self.problem, self._data, self._U)
+        ws = self._ws
         status = "ok"
         # U.sum() is nan exactly when some entry is nan or of mixed infinities, inf when one is
         if not (math.isfinite(cost) and math.isfinite(self._U.sum())):
@@ -485,8 +520,7 @@ class NNMPC:
         # the command applied over [k, k+1) and the one-step prediction of y(k+1)
         u_apply = self._u_fix[0].copy() if n_fix == 1 else self._U[0] - d
         self._pred_s[:] = ws.ypred[0]
-        if c.online_rate > 0:
-            self._x_last[:] = ws.x[0]
+        est.record(ws.x[0])
         self._have_pred = True
         uh = self._u_hist
         for i in range(uh.shape[0] - 1, 0, -1):
@@ -509,7 +543,7 @@ class NNMPC:
         u_V = out[0]
         self.last_info = ControllerInfo(
             cost=float(cost), iterations=int(iters), prediction_N=out[1],
-            output_bias=self._b2.copy(), solve_time_s=time.perf_counter() - t0, status=status,
+            output_bias=est.b2.copy(), solve_time_s=time.perf_counter() - t0, status=status,
             extra=extra,
         )
         return u_V

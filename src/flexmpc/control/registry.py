@@ -91,8 +91,9 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         are the fields of :class:`~flexmpc.control.nnmpc.NNMPCConfig` or
         :class:`~flexmpc.control.pid.PIDConfig`.
     **options
-        ``u_V`` for ``constant``; ``input_limits_V`` (the plant's) and ``control_period_s`` for
-        the others.
+        ``u_V`` for ``constant``; ``input_limits_V`` (the plant's) and ``control_period_s`` (the
+        loop's, s) for the others; a model-based controller refuses a ``control_period_s`` other
+        than the model's sample period.
     """
     config = dict(config or {})
     limits = options.get("input_limits_V")
@@ -120,5 +121,7 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
             base = replace(base, input_limits_V=limits)
         if "input_limits_V" in config:
             config["input_limits_V"] = tuple(map(tuple, config["input_limits_V"]))
-        return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name)
+        period = options.get("control_period_s")
+        return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name,
+                     control_period_s=None if period is None else float(period))
     raise InputError(f"--controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}")

@@ -90,6 +90,13 @@ class NarxNet:
         return self.config.n_in
 
     @property
+    def sample_period_s(self) -> float | None:
+        """The sample period of the data the network was identified on, s (from the model file's
+        ``sample_period_s``; ``None`` where it was not recorded)."""
+        v = self.metadata_.get("sample_period_s")
+        return None if v is None else float(v)
+
+    @property
     def weights_(self) -> nw.Weights:
         """``(w1_, b1_, w2_, b2_)``."""
         self._check_fitted()

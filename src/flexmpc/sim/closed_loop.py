@@ -9,6 +9,7 @@ import numpy as np
 
 from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
+from flexmpc.narx import check_sample_period
 from flexmpc.plant.protocol import Plant
 from flexmpc.sim.references import (
     ConstantReference,
@@ -132,6 +133,7 @@ def simulate_closed_loop(
     SimResult
     """
     dt = float(plant.control_period_s)
+    check_sample_period(getattr(controller, "sample_period_s", None), dt)
     duration = reference.duration_s if duration_s is None else float(duration_s)
     if not np.isfinite(duration) or duration <= 0:
         raise InputError(f"duration_s must be a positive number of seconds, got {duration_s!r}")

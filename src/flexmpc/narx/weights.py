@@ -1,7 +1,8 @@
-"""The controller's view of a NARX model: raw weight arrays and the linear scaling to [-1, 1]."""
+"""A NARX network as plain arrays: its weights, the linear scaling to [-1, 1] and its period."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -9,7 +10,32 @@ import numpy as np
 
 from flexmpc.errors import InputError
 
-__all__ = ["NarxWeights"]
+__all__ = ["NarxWeights", "check_sample_period"]
+
+
+def check_sample_period(model_period_s: float | None, control_period_s: float | None) -> None:
+    """Refuse a loop period other than the one the model was identified at.
+
+    Parameters
+    ----------
+    model_period_s : float or None
+        The model's sample period, s (``None``: not recorded, nothing checked).
+    control_period_s : float or None
+        The loop's period, s (``None``: not known, nothing checked).
+
+    Raises
+    ------
+    InputError
+        Naming both periods, when both are known and differ by more than one part in 10^6.
+    """
+    if model_period_s is None or control_period_s is None:
+        return
+    t_model, t = float(model_period_s), float(control_period_s)
+    if not math.isfinite(t) or abs(t - t_model) > 1e-6 * t_model:
+        raise InputError(
+            f"the model was identified at a sample period of {t_model:g} s but the control "
+            f"period is {t:g} s; identify a model at {t:g} s or run the loop at {t_model:g} s"
+        )
 
 
 def _arr(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
@@ -42,6 +68,8 @@ class NarxWeights:
         Command range mapped to [-1, 1], V.
     y_min_N, y_max_N : ndarray, shape (2,)
         Force range mapped to [-1, 1], N.
+    sample_period_s : float or None
+        The sample period the network was identified at, s (``None``: not recorded).
     """
 
     w1: np.ndarray
@@ -54,6 +82,7 @@ class NarxWeights:
     u_max_V: np.ndarray
     y_min_N: np.ndarray
     y_max_N: np.ndarray
+    sample_period_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("n_y", "n_u"):
@@ -74,6 +103,11 @@ class NarxWeights:
             object.__setattr__(self, name, _arr(getattr(self, name), name, (2,)))
         if np.any(self.u_max_V <= self.u_min_V) or np.any(self.y_max_N <= self.y_min_N):
             raise InputError("model scaling ranges must have max > min per channel")
+        if self.sample_period_s is not None:
+            t = self.sample_period_s
+            if isinstance(t, bool) or not isinstance(t, (int, float)) or not 0.0 < t < 10.0:
+                raise InputError(f"model sample_period_s must be in (0, 10) s, got {t!r}")
+            object.__setattr__(self, "sample_period_s", float(t))
 
     # ------------------------------------------------------------------------------ building
     @classmethod
@@ -84,7 +118,8 @@ class NarxWeights:
         ----------
         model : NarxNet or NarxWeights
             Needs ``w1_``, ``b1_``, ``w2_``, ``b2_``, ``scaler_`` (``u_min_``, ``u_max_``,
-            ``y_min_``, ``y_max_``) and ``n_y``, ``n_u`` (or ``config.n_y``, ``config.n_u``).
+            ``y_min_``, ``y_max_``) and ``n_y``, ``n_u`` (or ``config.n_y``, ``config.n_u``);
+            ``sample_period_s`` is taken when present.
         """
         if isinstance(model, NarxWeights):
             return model
@@ -102,6 +137,7 @@ class NarxWeights:
         return cls(
             w1=model.w1_, b1=model.b1_, w2=model.w2_, b2=model.b2_, n_y=int(n_y), n_u=int(n_u),
             u_min_V=sc.u_min_, u_max_V=sc.u_max_, y_min_N=sc.y_min_, y_max_N=sc.y_max_,
+            sample_period_s=getattr(model, "sample_period_s", None),
         )
 
     # ----------------------------------------------------------------------------- scaling

@@ -1,0 +1,189 @@
+"""The NN-MPC optimisation problem: its fixed specification, each period's data, and a snapshot.
+
+:class:`MPCProblem` is what does not change from period to period (the network and its scaling,
+how the network is used beyond its box, the horizons, the move weight, the limits and the
+delay); :class:`PeriodData` holds the arrays a solver reads each period (preallocated, filled in
+place by :class:`~flexmpc.control.nnmpc.NNMPC`); :class:`ProblemSnapshot` is a frozen copy of
+one period's problem with the plan it started from (what ``flexmpc bench`` times, and what the
+tests replay).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexmpc.narx import NarxWeights
+
+__all__ = [
+    "GN_INITIAL_DAMPING",
+    "AL_MULTIPLIER_BOUND",
+    "SETTLE_STEPS",
+    "SETTLED_OUTPUT_BOUND",
+    "STATIC_GAIN_STEP",
+    "SINGULAR_GAIN_DETERMINANT",
+    "MPCProblem",
+    "PeriodData",
+    "ProblemSnapshot",
+    "terminal_constraint_horizon",
+]
+
+#: Initial Levenberg-Marquardt damping ``mu`` of the Gauss-Newton solver, relative to the
+#: diagonal of ``J'J`` (scaled units); it shrinks by 0.3 on each accepted step.
+GN_INITIAL_DAMPING = 1e-3
+#: Bound on each augmented-Lagrangian multiplier between periods (scaled units): a multiplier
+#: that keeps growing means an infeasible terminal constraint, not a useful warm start.
+AL_MULTIPLIER_BOUND = 1e3
+#: Periods the network is run under a constant command to reach its steady state (its static
+#: map); the paper's networks settle within about 20.
+SETTLE_STEPS = 200
+#: Largest |scaled output| of a settled state that the step-size estimate keeps; beyond it the
+#: network has left its range (a scaled output of 3 is twice the identified span away).
+SETTLED_OUTPUT_BOUND = 3.0
+#: Central-difference step of the static input gain, scaled units.
+STATIC_GAIN_STEP = 1e-3
+#: Below this |det G| the static input gain counts as singular.
+SINGULAR_GAIN_DETERMINANT = 1e-6
+
+
+def terminal_constraint_horizon(n_y: int, n_u: int, m: int, p: int) -> int:
+    """``N_c = max(n_y + 1, n_u + 1 + M - P)`` of Proposition 2."""
+    return max(n_y + 1, n_u + 1 + m - p)
+
+
+@dataclass(frozen=True)
+class MPCProblem:
+    """What the NN-MPC optimises, fixed for a controller's life.
+
+    Attributes
+    ----------
+    weights : NarxWeights
+        The identified network, its scaling and sample period.
+    prediction_horizon_steps : int
+        ``P``.
+    control_horizon_steps : int
+        ``M``: inputs held after it.
+    move_weight : float
+        ``lambda`` of cost (4), scaled units.
+    input_limits_V : tuple of (low, high) per channel
+        Command limits, V.
+    delay_steps : {0, 1}
+        Periods between the decision and its application.
+    terminal_steps : int
+        ``N_c`` rows of the terminal constraint (14) after the ``P`` tracked rows (0: none).
+    model_box_edge : float or None
+        How the network is used beyond its identification box [-1, 1] (scaled): ``None``, as it
+        is; ``e``, the commands the network sees are kept within ``[-e, e]``.
+    """
+
+    weights: NarxWeights
+    prediction_horizon_steps: int
+    control_horizon_steps: int
+    move_weight: float
+    input_limits_V: tuple
+    delay_steps: int = 0
+    terminal_steps: int = 0
+    model_box_edge: float | None = None
+
+    @property
+    def horizon_steps(self) -> int:
+        """Rows of the prediction: ``P + N_c``."""
+        return self.prediction_horizon_steps + self.terminal_steps
+
+    @property
+    def u_lo_s(self) -> np.ndarray:
+        """Lower command limits, scaled, shape (2,)."""
+        return self.weights.scale_u(np.asarray(self.input_limits_V, dtype=float)[:, 0])
+
+    @property
+    def u_hi_s(self) -> np.ndarray:
+        """Upper command limits, scaled, shape (2,)."""
+        return self.weights.scale_u(np.asarray(self.input_limits_V, dtype=float)[:, 1])
+
+
+class PeriodData:
+    """One period's problem data as the solvers read it (preallocated; filled in place).
+
+    Attributes
+    ----------
+    w1, b1, w2, b2 : ndarray
+        The network in use (the estimator's arrays: the bias and online update change them).
+    y_hist : ndarray, shape (n_y, 2)
+        ``y(k), y(k-1), ...``, scaled.
+    u_hist : ndarray, shape (n_u, 2)
+        ``u(k-1), u(k-2), ...`` as the network sees them, scaled.
+    u_fix : ndarray, shape (1, 2)
+        The input already decided (``delay_steps = 1``).
+    n_fix : int
+        ``delay_steps``.
+    target, weight : ndarray, shape (H, 2)
+        Tracked references (scaled) and row weights of cost (4).
+    lam : float
+        ``move_weight``.
+    u_prev : ndarray, shape (2,)
+        The input before the plan, as the network sees it.
+    u_lo, u_hi : ndarray, shape (2,)
+        The command box as the network sees it.
+    """
+
+    def __init__(self, problem: MPCProblem, network: tuple, u_rows: np.ndarray):
+        w = problem.weights
+        self.w1, self.b1, self.w2, self.b2 = network
+        self.y_hist = np.zeros((w.n_y, 2))
+        n_u = w.n_u
+        self.u_hist = u_rows[:n_u]
+        self.u_fix = u_rows[n_u:n_u + 1]
+        self.u_prev = u_rows[n_u + 1]
+        self.u_lo, self.u_hi = u_rows[n_u + 2], u_rows[n_u + 3]
+        self.n_fix = int(problem.delay_steps)
+        self.target = np.zeros((problem.horizon_steps, 2))
+        self.weight = np.ones((problem.horizon_steps, 2))
+        self.lam = float(problem.move_weight)
+
+    def snapshot(self, plan: np.ndarray) -> ProblemSnapshot:
+        """A frozen copy of this period's problem, starting from ``plan`` (M, 2)."""
+        return ProblemSnapshot(
+            w1=self.w1.copy(), b1=self.b1.copy(), w2=self.w2.copy(), b2=self.b2.copy(),
+            y_hist=self.y_hist.copy(), u_hist=self.u_hist.copy(), u_fix=self.u_fix.copy(),
+            n_fix=self.n_fix, U0=plan.copy(), target=self.target.copy(),
+            weight=self.weight.copy(), lam=self.lam, u_prev=self.u_prev.copy(),
+            u_lo=self.u_lo.copy(), u_hi=self.u_hi.copy(),
+        )
+
+
+@dataclass(frozen=True)
+class ProblemSnapshot:
+    """One period's optimisation problem, frozen (see :class:`PeriodData` for the fields);
+    ``U0`` (M, 2) is the plan the solver started from."""
+
+    w1: np.ndarray
+    b1: np.ndarray
+    w2: np.ndarray
+    b2: np.ndarray
+    y_hist: np.ndarray
+    u_hist: np.ndarray
+    u_fix: np.ndarray
+    n_fix: int
+    U0: np.ndarray
+    target: np.ndarray
+    weight: np.ndarray
+    lam: float
+    u_prev: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+
+    def model_args(self) -> tuple:
+        """``(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix)``: the kernels' leading arguments."""
+        return (self.w1, self.b1, self.w2, self.b2, self.y_hist, self.u_hist, self.u_fix,
+                self.n_fix)
+
+    def cost_args(self) -> tuple:
+        """``(target, weight, lam, u_prev, u_lo, u_hi)``: the arguments after the plan."""
+        return (self.target, self.weight, self.lam, self.u_prev, self.u_lo, self.u_hi)
+
+    @property
+    def sizes(self) -> tuple[int, int, int, int, int]:
+        """``(hidden, n_y, n_u, H, M)``, the sizes of a :class:`~flexmpc.control.kernels.Workspace`."""
+        return (self.w1.shape[0], self.y_hist.shape[0], self.u_hist.shape[0],
+                self.target.shape[0], self.U0.shape[0])

@@ -1,0 +1,114 @@
+"""The NARX map's multistep rollout: one compiled kernel (numba) and one numpy reference.
+
+Both :mod:`flexmpc.control` (the MPC's prediction (7)) and :mod:`flexmpc.ident`
+(:meth:`~flexmpc.ident.NarxNet.simulate`) use these.  Conventions (C-contiguous float64, scaled
+units):
+
+* ``y_hist`` (n_y, 2): past outputs, most recent first: ``y(k), y(k-1), ...``.
+* ``u_hist`` (n_u, 2): past inputs, most recent first: ``u(k-1), u(k-2), ...``.
+* ``u_fix`` (max(n_fix, 1), 2): inputs ``u(k), ..., u(k+n_fix-1)`` already decided.
+* ``U`` (M, 2): inputs ``u(k+n_fix), ..., u(k+n_fix+M-1)``; later inputs hold ``U[M-1]``.
+* Feature of step ``j`` (predicting ``y(k+1+j)``): ``[y lags 1..n_y, u lags 1..n_u]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = ["tanh", "rollout", "input_sequence", "rollout_ref"]
+
+
+@nb.njit(cache=True, inline="always")
+def tanh(x):
+    """``tanh(x)`` within 2 ulp, inlined: a rational function (Cephes) below 0.625, else
+    ``1 - 2 / (exp(2|x|) + 1)``.  About twice as fast as the C library's ``tanh``; the exported
+    C step (:mod:`flexmpc.codegen`) uses the same arithmetic."""
+    a = abs(x)
+    if a < 0.625:
+        z = x * x
+        p = (-9.64399179425052238628e-1 * z - 9.92877231001918586564e1) * z \
+            - 1.61468768441708447952e3
+        q = ((z + 1.12811678491632931402e2) * z + 2.23548839060100448583e3) * z \
+            + 4.84406305325125486048e3
+        return x + x * z * p / q
+    if a > 22.0:
+        r = 1.0
+    else:
+        r = 1.0 - 2.0 / (math.exp(2.0 * a) + 1.0)
+    return r if x > 0 else -r
+
+
+@nb.njit(cache=True, inline="always")
+def _u_at(i, u_hist, u_fix, n_fix, U):
+    """Row index source for input time ``k+i``: returns (array id, row)."""
+    if i < 0:
+        return 0, -i - 1
+    if i < n_fix:
+        return 1, i
+    m = i - n_fix
+    if m > U.shape[0] - 1:
+        m = U.shape[0] - 1
+    return 2, m
+
+
+@nb.njit(cache=True)
+def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
+    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` and hidden ``hid``."""
+    n_y = y_hist.shape[0]
+    n_u = u_hist.shape[0]
+    hn = w1.shape[0]
+    n_in = w1.shape[1]
+    horizon = ypred.shape[0]
+    for j in range(horizon):
+        # y lags: y(k+1+j-l), l = 1..n_y; index into ypred is j-l, into y_hist l-j-1
+        for lag in range(1, n_y + 1):
+            idx = j - lag
+            for c in range(2):
+                x[j, 2 * (lag - 1) + c] = ypred[idx, c] if idx >= 0 else y_hist[-idx - 1, c]
+        for lag in range(1, n_u + 1):
+            which, row = _u_at(j + 1 - lag, u_hist, u_fix, n_fix, U)
+            for c in range(2):
+                if which == 0:
+                    v = u_hist[row, c]
+                elif which == 1:
+                    v = u_fix[row, c]
+                else:
+                    v = U[row, c]
+                x[j, 2 * (n_y + lag - 1) + c] = v
+        for h in range(hn):
+            s = b1[h]
+            for i in range(n_in):
+                s += w1[h, i] * x[j, i]
+            hid[j, h] = tanh(s)
+        for c in range(2):
+            s = b2[c]
+            for h in range(hn):
+                s += w2[c, h] * hid[j, h]
+            ypred[j, c] = s
+
+
+
+def input_sequence(u_hist, u_fix, n_fix, U, horizon):
+    """Inputs ``u(k-n_u), ..., u(k+horizon-1)`` as rows, shape (n_u + horizon, 2)."""
+    future = [u_fix[i] if i < n_fix else U[min(i - n_fix, U.shape[0] - 1)] for i in range(horizon)]
+    return np.vstack([u_hist[::-1], np.array(future).reshape(horizon, 2)])
+
+
+def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
+    """Predictions ``y(k+1..k+horizon)`` (horizon, 2), features (horizon, n_in), hidden."""
+    n_y, n_u = y_hist.shape[0], u_hist.shape[0]
+    useq = input_sequence(u_hist, u_fix, n_fix, U, horizon)  # row n_u + i is u(k+i)
+    ys = list(y_hist[::-1])  # ys[n_y - 1 + i] is y(k+i)
+    feats, hids = [], []
+    for j in range(horizon):
+        y_lags = [ys[n_y - 1 + j + 1 - lag] for lag in range(1, n_y + 1)]
+        u_lags = [useq[n_u + j + 1 - lag] for lag in range(1, n_u + 1)]
+        x = np.concatenate(y_lags + u_lags)
+        h = np.tanh(w1 @ x + b1)
+        ys.append(w2 @ h + b2)
+        feats.append(x)
+        hids.append(h)
+    return np.array(ys[n_y:]), np.array(feats), np.array(hids)
