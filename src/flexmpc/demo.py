@@ -94,7 +94,8 @@ def _write_report(out: Path, summary: dict) -> dict[str, Path]:
 def _identify(
     out: Path, *, quick: bool, seed: int, echo: Callable[[str], None]
 ) -> tuple[dict, object]:
-    """The paper's identification on the twin (``quick``: 8000 samples, one LM restart; else
+    """Identification on the twin over the default working space (6-20 N, splits up to 4 N;
+    ``quick``: 8000 samples, one LM restart; else
     50,000 samples, three restarts); writes ``model.npz`` and ``fig7_identification.png``."""
     from flexmpc.ident import NarxConfig, identify_on_plant
     from flexmpc.report.figures_ident import plot_identification

@@ -26,24 +26,29 @@ __all__ = ["Context", "prepare", "run_module", "task_error", "outcome_value"]
 
 @dataclass
 class Context:
-    """The identified model and what the experiments need to know about it.
+    """The identified models and what the experiments need to know about them.
 
     Attributes
     ----------
     model : NarxNet
-        The network identified on the nominal twin.
+        The network the controllers use: identified on the nominal twin over the default
+        working space (6-20 N, splits up to 4 N), as ``flexmpc identify`` does.
     ident_metrics : dict
-        Its test metrics (one-step, multi-step, free-run RMSE; fit and predict times).
+        Test metrics (one-step, multi-step, free-run RMSE; fit and predict times) of the
+        network identified in the paper's box (inner 4-5.5 V, outer 0.5-1.5 V): Table I's row.
     fig7 : dict
-        Test-set traces for Fig. 7: ``time_s``, ``y_N`` (actual), ``prediction_N`` (one step
-        ahead), downsampled.
+        Test-set traces of that network for Fig. 7: ``time_s``, ``y_N`` (actual),
+        ``prediction_N`` (one step ahead), downsampled.
     prepare_time_s : float
+    model_metrics : dict
+        Test metrics of :attr:`model` (over the working space).
     """
 
     model: Any
     ident_metrics: dict[str, Any]
     fig7: dict[str, Any] = field(default_factory=dict)
     prepare_time_s: float = 0.0
+    model_metrics: dict[str, Any] = field(default_factory=dict)
 
     @property
     def spec(self) -> ModelSpec:
@@ -54,8 +59,9 @@ class Context:
 
 
 def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
-    """Identify the model on the nominal twin (as ``flexmpc identify`` does) and keep the
-    Fig. 7 traces of its test split.
+    """Identify on the nominal twin: the controllers' model over the working space (as
+    ``flexmpc identify`` does by default), and Table I's in the paper's box, keeping the Fig. 7
+    traces of its test split.
 
     Parameters
     ----------
@@ -68,12 +74,15 @@ def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
     from flexmpc.plant import FlexurePrinterTwin
 
     t0 = time.perf_counter()
-    res = identify_on_plant(
+    paper = identify_on_plant(
         FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,
         config=narx_config(config), ranges_V=PAPER_RANGES_V)
-    fig7 = _fig7_traces(res.model, res.test, fig7_seconds)
-    return Context(model=res.model, ident_metrics=jsonable(res.metrics), fig7=fig7,
-                   prepare_time_s=time.perf_counter() - t0)
+    fig7 = _fig7_traces(paper.model, paper.test, fig7_seconds)
+    ws = identify_on_plant(
+        FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,
+        config=narx_config(config))
+    return Context(model=ws.model, ident_metrics=jsonable(paper.metrics), fig7=fig7,
+                   prepare_time_s=time.perf_counter() - t0, model_metrics=jsonable(ws.metrics))
 
 
 def _fig7_traces(model: Any, test: Any, seconds: float) -> dict[str, Any]:

@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from flexmpc._json import jsonable
 from flexmpc.experiments import (
     fig8,
     fig12,
@@ -120,6 +121,12 @@ def run_reproduction(
                      "processor": platform.processor() or platform.machine(),
                      "system": platform.system()},
         "citation": paper_values()["citation"],
+        "control_model": {
+            "note": "the controllers' model, identified over the working space; Table I and "
+                    "Fig. 7 use the paper's box",
+            "region": jsonable(getattr(context.model, "metadata_", {}).get("region")),
+            "metrics": context.model_metrics,
+        },
     }
     ordered = {k: results[k] for k in RESULT_KEYS}
     ordered["meta"] = results["meta"]
