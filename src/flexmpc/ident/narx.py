@@ -16,6 +16,7 @@ from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.features import lagged_features
 from flexmpc.ident.lm import LMResult, levenberg_marquardt, normal_equations_from_jacobian
 from flexmpc.ident.scaling import MinMaxScaler, as_signal
+from flexmpc.narx.rollout import free_run
 
 __all__ = ["NarxNet"]
 
@@ -277,7 +278,8 @@ class NarxNet:
         return self.unscale_y(yhat)
 
     def simulate(self, u: np.ndarray, y0: np.ndarray) -> np.ndarray:
-        """Free-run simulation: outputs fed back from the first ``max_lag`` measured ones.
+        """Free-run simulation: outputs fed back from the first ``max_lag`` measured ones (the
+        NARX rollout of :mod:`flexmpc.narx`, the one the controllers predict with).
 
         Parameters
         ----------
@@ -296,25 +298,8 @@ class NarxNet:
         y0 = as_signal("y0", y0)
         if y0.shape[0] != self.max_lag:
             raise InputError(f"y0 must have shape ({self.max_lag}, 2), got {y0.shape}")
-        us = self.scale_u(u)
-        n = u.shape[0]
-        ys = np.empty((n, 2))
-        ys[: self.max_lag] = self.scale_y(y0)
-        w1, b1, w2, b2 = self.weights_
-        wy = [w1[:, 2 * i : 2 * i + 2] for i in range(self.n_y)]
-        wu = [w1[:, 2 * self.n_y + 2 * i : 2 * self.n_y + 2 * i + 2] for i in range(self.n_u)]
-        # The input part of the pre-activation needs no feedback: compute it for all samples.
-        pre_u = np.zeros((n, self.hidden)) + b1
-        lag = self.max_lag
-        for i in range(self.n_u):
-            pre_u[lag:] += us[lag - 1 - i : n - 1 - i] @ wu[i].T
-        for k in range(lag, n):
-            a = pre_u[k].copy()
-            for i in range(self.n_y):
-                a += wy[i] @ ys[k - 1 - i]
-            ys[k] = w2 @ np.tanh(a) + b2
-        out = self.unscale_y(ys)
-        out[:lag] = y0
+        ys = free_run(*self.weights_, self.scale_y(y0), self.scale_u(u), self.n_u)
+        out = np.vstack([y0, self.unscale_y(ys)])
         return out
 
     # ---------------------------------------------------------------------------------- fit

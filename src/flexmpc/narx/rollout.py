@@ -18,7 +18,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["tanh", "rollout", "input_sequence", "rollout_ref"]
+__all__ = ["tanh", "rollout", "input_sequence", "rollout_ref", "free_run"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -112,3 +112,44 @@ def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
         feats.append(x)
         hids.append(h)
     return np.array(ys[n_y:]), np.array(feats), np.array(hids)
+
+
+def free_run(w1, b1, w2, b2, y0_s, u_s, n_u):
+    """Free-run simulation by :func:`rollout`: outputs fed back from the first ``lag`` ones.
+
+    Parameters
+    ----------
+    w1, b1, w2, b2 : ndarray
+        The network (scaled units).
+    y0_s : ndarray, shape (lag, 2)
+        Outputs of samples ``0 ... lag - 1``, oldest first, scaled; ``lag >= n_y`` and
+        ``lag >= n_u``.
+    u_s : ndarray, shape (n, 2)
+        Commands, scaled (``u(k)`` is applied after ``y(k)``).
+    n_u : int
+        Input lags.
+
+    Returns
+    -------
+    ndarray, shape (n - lag, 2)
+        Simulated outputs of samples ``lag ... n - 1``, scaled.
+    """
+    y0_s = np.asarray(y0_s, dtype=float)
+    u_s = np.ascontiguousarray(u_s, dtype=float)
+    lag, n = y0_s.shape[0], u_s.shape[0]
+    n_y = (w1.shape[1] - 2 * n_u) // 2
+    k = lag - 1  # the last given output is y(k); u(k), u(k+1), ... are the fixed inputs
+    y_hist = np.ascontiguousarray(y0_s[::-1][:n_y])
+    u_hist = np.zeros((n_u, 2))
+    for i in range(n_u):
+        if k - 1 - i >= 0:
+            u_hist[i] = u_s[k - 1 - i]
+    horizon = n - lag
+    if horizon <= 0:
+        return np.zeros((0, 2))
+    x = np.zeros((horizon, w1.shape[1]))
+    hid = np.zeros((horizon, w1.shape[0]))
+    ypred = np.zeros((horizon, 2))
+    rollout(np.ascontiguousarray(w1), np.ascontiguousarray(b1), np.ascontiguousarray(w2),
+            np.ascontiguousarray(b2), y_hist, u_hist, u_s[k:], n - k, u_s[-1:], x, hid, ypred)
+    return ypred
