@@ -19,7 +19,7 @@ demo: $(STAMP)
 
 ## make test: lint and the full test suite (as CI runs it)
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff check src tests benchmarks scripts examples
 	$(BIN)/python -m pytest -q -m "not slow"
 
 ## make test-all: also the slow tests (long closed loops, full tables)
@@ -27,7 +27,7 @@ test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff check src tests benchmarks scripts examples
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/twin_speed.py

@@ -75,7 +75,8 @@ def test_stroke_limit_terminates_and_a_safe_command_runs_to_truncation():
     assert term and not trunc and "stroke_limit" in info["faults"]
     assert steps < 50
     env.reset(seed=0)
-    hold = (env.params.initial_command_V - env._u_lo) / (env._u_hi - env._u_lo) * 2 - 1
+    hold = env.action_for(env.params.initial_command_V)
+    assert np.allclose(env.command_V(hold), env.params.initial_command_V, atol=1e-6)
     steps = 0
     while True:
         _, _, term, trunc, info = env.step(hold.astype(np.float32))

@@ -218,6 +218,16 @@ class FlexurePrinterEnv(gymnasium.Env):
             return self._u_lo + 0.5 * (a + 1.0) * (self._u_hi - self._u_lo)
         return np.clip(a, self._u_lo, self._u_hi)
 
+    def action_for(self, u_V: np.ndarray) -> np.ndarray:
+        """The action that stands for the command ``u_V`` (V, shape (2,)): the inverse of
+        :meth:`command_V`, float32, in :attr:`action_space`."""
+        u = np.clip(np.asarray(u_V, dtype=float), self._u_lo, self._u_hi)
+        if u.shape != (2,):
+            raise InputError(f"u_V must be 2 commands, V, got shape {u.shape}")
+        if self.action_type == "normalized":
+            u = 2.0 * (u - self._u_lo) / (self._u_hi - self._u_lo) - 1.0
+        return np.clip(u.astype(np.float32), self.action_space.low, self.action_space.high)
+
     @property
     def twin(self) -> FlexurePrinterTwin:
         """The twin underneath (for its true state; stepping it directly breaks the episode)."""

@@ -67,7 +67,9 @@ def draw_tracking(
                     ax.plot(res.time_s, res.reference_N[:, k], color="k", lw=1.2, label="reference")
                     drawn_ref = True
                 color, ls = _STYLE.get(name, (None, "-"))
-                ax.plot(res.time_s, res.y_N[:, k], color=color, ls=ls, lw=0.7, label=name)
+                (line,) = ax.plot(res.time_s, res.y_N[:, k], color=color, ls=ls, lw=0.7,
+                                  label=name)
+                color = line.get_color()  # the cycle's colour for a controller without a style
                 if name in true_force_of and res.true_force_N is not None:
                     ax.plot(res.time_s, res.true_force_N[:, k], color=color, ls="--", lw=0.6,
                             alpha=0.6, label=f"{name}, true contact force")
@@ -76,7 +78,7 @@ def draw_tracking(
                     cax.step(res.time_s, res.u_V[:, k], where="post", color=color, lw=0.8,
                              label=name)
                     cax.set_ylabel("command (V)")
-            ax.set_title(f"{ref}: {END_NAMES[k]} flexure")
+            ax.set_title(f"{ref}: {END_NAMES[k]} flexure" if ref else f"{END_NAMES[k]} flexure")
             ax.set_ylabel("force (N)")
             if i == 0 and k == 0:
                 ax.legend(fontsize=7, loc="best")

@@ -133,7 +133,7 @@ class SimResult:
             raise InputError(f"figure path {str(path)!r} must end in .png")
         name = self.controller_name or "run"
         fig = draw_tracking(
-            {name: {"run": self}}, controllers=(name,), references=("run",),
+            {name: {"": self}}, controllers=(name,), references=("",),
             true_force_of=(name,), show_commands=True,
             title=title if title is not None else f"Closed loop on the twin: {name}",
         )
