@@ -110,7 +110,7 @@ def test_cli_bad_input_exits_2_and_writes_nothing(model_path, tmp_path, capsys):
     ]
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 not a zip")
-    cases.append((["--model", str(bad), "--out", str(keep)], "refused"))
+    cases.append((["--model", str(bad), "--out", str(keep)], "bad.npz"))
     for args, msg in cases:
         assert main(["export-onnx", *args]) == 2, args
         err = capsys.readouterr().err

@@ -29,16 +29,13 @@ def register(app: typer.Typer) -> None:
 
         import numpy as np
 
-        from flexmpc.cli._common import check_output_path
-        from flexmpc.cli.simulate import load_model
+        from flexmpc.cli._common import check_outputs, load_model
         from flexmpc.codegen.onnx_narx import export_onnx, narx_windows, onnx_predict
         from flexmpc.errors import InputError
 
         if model.suffix.lower() != ".npz":
             raise InputError(f"--model {str(model)!r} must end in .npz")
-        check_output_path(out, "--out", (".onnx",))
-        if out.exists() and model.exists() and out.resolve() == model.resolve():
-            raise InputError(f"--out {str(out)!r} is the input model; choose another path")
+        check_outputs({"--model": model}, {"--out": (out, (".onnx",))})
         net = load_model(model)
         if importlib.util.find_spec("onnx") is None:
             raise InputError("export-onnx needs the onnx package: pip install 'flexmpc[onnx]'")

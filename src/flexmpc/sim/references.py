@@ -313,6 +313,10 @@ def make_reference(name: str, *, level_N: float = 12.0, max_force_N=MAX_FORCE_N)
     max_force_N : float or array_like, shape (2,)
         Largest force the machine reaches per end, N; a reference asking for more (or for a
         negative force) is refused (:func:`check_reference_forces`).
+
+    Returns
+    -------
+    Reference
     """
     ref: Reference | None = None
     if name == "step":
