@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "reproduce",
     "bench",
     "export_c",
+    "hmi",
 )
 
 app = typer.Typer(

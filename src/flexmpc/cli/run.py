@@ -72,90 +72,134 @@ def register(app: typer.Typer) -> None:
         ] = 2.0,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
+        hmi: Annotated[
+            str | None,
+            typer.Option(help="serve the operator's web page on [HOST:]PORT (127.0.0.1 unless HOST)"),
+        ] = None,
+        setpoint_range_n: Annotated[
+            tuple[float, float] | None,
+            typer.Option("--setpoint-range-N", help="set points the HMI allows, N (default: the model's force range)"),
+        ] = None,
+        hmi_cert: Annotated[Path | None, typer.Option(help="HMI HTTPS certificate (flexmpc certs)")] = None,
+        hmi_key: Annotated[Path | None, typer.Option(help="HMI HTTPS key (PEM)")] = None,
+        insecure_http: Annotated[
+            bool, typer.Option("--insecure-http", help="HMI over plain HTTP off loopback")
+        ] = False,
     ) -> None:
-        from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, make_twin
-        from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
-        from flexmpc.runtime.checks import MeasurementLimits
-        from flexmpc.runtime.machine import SimulatedMachine
-        from flexmpc.runtime.model_io import load_model
-        from flexmpc.runtime.session import make_fallback, run_session
-        from flexmpc.runtime.supervisor import SupervisorConfig
-        from flexmpc.sim import make_reference
+        host, port = (None, None)
+        if hmi is not None:
+            from flexmpc.hmi.process import parse_bind
 
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(log, "--log", (".parquet",))
-        if duration_s is not None and not duration_s > 0:
-            raise InputError(f"--duration-s must be positive, got {duration_s}")
-        if not settle_s >= 0:
-            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
-        if not timeout_s > 0:
-            raise InputError(f"--timeout-s must be positive, got {timeout_s}")
-        ref = make_reference(reference, level_N=level_n)
-        net = load_model(model) if model is not None else None
-        if controller not in CONTROLLER_NAMES:
-            raise InputError(f"--controller {controller!r} is not one of {', '.join(CONTROLLER_NAMES)}")
-        if fallback != "none" and fallback not in CONTROLLER_NAMES:
-            raise InputError(f"--fallback {fallback!r} is not none or one of {', '.join(CONTROLLER_NAMES)}")
-        config = SupervisorConfig(
-            measurement=MeasurementLimits(), max_rate_V_per_s=max_rate, retract_V=retract_v,
-            hold_periods=hold_periods,
-        )
-        if machine == "twin":
-            target = SimulatedMachine(make_twin(plant, seed=seed), seed=seed)
-        else:
-            from flexmpc.runtime.opcua_client import OpcUaMachine, check_machine_url
-            from flexmpc.runtime.security import ClientSecurity, read_password
+            host, port = parse_bind(hmi)
+        execute(**{k: v for k, v in locals().items() if k not in ("hmi",)})
 
-            check_machine_url(machine)
-            password = read_password(password_file) if user is not None else None
-            security = ClientSecurity(
-                cert_path=cert, key_path=key, server_cert_path=server_cert, user=user,
-                password=password, insecure=insecure,
-            )
-            target = OpcUaMachine(machine, security=security, timeout_s=timeout_s)
-        from flexmpc.runtime.machine import MachineConnectionError
-        from flexmpc.runtime.runner import RunAborted
 
-        try:
-            target.connect()  # the machine's limits and period shape the controllers
-        except MachineConnectionError as exc:
-            target.close()
-            typer.echo(f"flexmpc: run failed: {exc}", err=True)
-            raise SystemExit(1) from None
-        opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
-        try:
-            ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
-            fb = make_fallback(fallback, net, **opts)
-        except BaseException:
-            target.close()
-            raise
-        try:
-            summary = run_session(
-                target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
-                log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
-            )
-        except (MachineConnectionError, RunAborted) as exc:
-            typer.echo(f"flexmpc: run failed: {exc}", err=True)
-            raise SystemExit(1) from None
-        out = {
-            "controller": controller,
-            "reference": reference,
-            "machine": machine,
-            **summary,
-        }
-        if json_out is not None:
-            write_json(json_out, out)
-        pm = out["period_ms"]
-        mean = out["mean_force_N"]
-        typer.echo(
-            f"final state {out['final_state']}; mean force {mean[0]} / {mean[1]} N; period p50 "
-            f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
-            f"{100 * out['missed_deadline_share']:.3f} %"
+def execute(
+    *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
+    hold_periods, max_rate, cert, key, server_cert, user, password_file, insecure, timeout_s,
+    plant, seed, settle_s, json_out, log, host, port, setpoint_range_n, hmi_cert, hmi_key,
+    insecure_http,
+) -> None:
+    """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report."""
+    from flexmpc._io import write_json
+    from flexmpc.cli._common import check_output_path, make_twin
+    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+    from flexmpc.runtime.checks import MeasurementLimits
+    from flexmpc.runtime.machine import SimulatedMachine
+    from flexmpc.runtime.model_io import load_model
+    from flexmpc.runtime.session import make_fallback, run_session
+    from flexmpc.runtime.supervisor import SupervisorConfig
+    from flexmpc.sim import make_reference
+
+    check_output_path(json_out, "--json", (".json",))
+    check_output_path(log, "--log", (".parquet",))
+    if duration_s is not None and not duration_s > 0:
+        raise InputError(f"--duration-s must be positive, got {duration_s}")
+    if not settle_s >= 0:
+        raise InputError(f"--settle-s must be >= 0, got {settle_s}")
+    if not timeout_s > 0:
+        raise InputError(f"--timeout-s must be positive, got {timeout_s}")
+    ref = make_reference(reference, level_N=level_n)
+    net = load_model(model) if model is not None else None
+    if controller not in CONTROLLER_NAMES:
+        raise InputError(f"--controller {controller!r} is not one of {', '.join(CONTROLLER_NAMES)}")
+    if fallback != "none" and fallback not in CONTROLLER_NAMES:
+        raise InputError(f"--fallback {fallback!r} is not none or one of {', '.join(CONTROLLER_NAMES)}")
+    config = SupervisorConfig(
+        measurement=MeasurementLimits(), max_rate_V_per_s=max_rate, retract_V=retract_v,
+        hold_periods=hold_periods,
+    )
+    hmi_options = None
+    if host is not None:
+        from flexmpc.hmi.options import HmiOptions, default_setpoint_range_N, model_info
+
+        hmi_options = HmiOptions(
+            host=host, port=port,
+            setpoint_range_N=setpoint_range_n or default_setpoint_range_N(net),
+            cert=hmi_cert, key=hmi_key, insecure_http=insecure_http,
+            info={"controller": controller, "fallback": fallback, "machine": machine,
+                  "reference": reference, "model": model_info(model, net),
+                  "retract_V": list(retract_v), "log": str(log) if log else None},
         )
-        faulted = any(
-            t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
-            for t in out["transitions"]
+    elif setpoint_range_n is not None or hmi_cert or hmi_key or insecure_http:
+        raise InputError("--setpoint-range-N, --hmi-cert, --hmi-key and --insecure-http need --hmi")
+    if machine == "twin":
+        target = SimulatedMachine(make_twin(plant, seed=seed), seed=seed)
+    else:
+        from flexmpc.runtime.opcua_client import OpcUaMachine, check_machine_url
+        from flexmpc.runtime.security import ClientSecurity, read_password
+
+        check_machine_url(machine)
+        password = read_password(password_file) if user is not None else None
+        security = ClientSecurity(
+            cert_path=cert, key_path=key, server_cert_path=server_cert, user=user,
+            password=password, insecure=insecure,
         )
-        if faulted:
-            raise SystemExit(1)
+        target = OpcUaMachine(machine, security=security, timeout_s=timeout_s)
+    from flexmpc.runtime.machine import MachineConnectionError
+    from flexmpc.runtime.runner import RunAborted
+
+    try:
+        target.connect()  # the machine's limits and period shape the controllers
+    except MachineConnectionError as exc:
+        target.close()
+        typer.echo(f"flexmpc: run failed: {exc}", err=True)
+        raise SystemExit(1) from None
+    opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
+    try:
+        ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
+        fb = make_fallback(fallback, net, **opts)
+    except BaseException:
+        target.close()
+        raise
+    try:
+        summary = run_session(
+            target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
+            log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
+            hmi=hmi_options,
+        )
+    except (MachineConnectionError, RunAborted) as exc:
+        typer.echo(f"flexmpc: run failed: {exc}", err=True)
+        raise SystemExit(1) from None
+    out = {
+        "controller": controller,
+        "reference": reference,
+        "machine": machine,
+        **summary,
+    }
+    if json_out is not None:
+        write_json(json_out, out)
+    pm = out["period_ms"]
+    mean = out["mean_force_N"]
+    typer.echo(
+        f"final state {out['final_state']}; mean force {mean[0]} / {mean[1]} N; period p50 "
+        f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
+        f"{100 * out['missed_deadline_share']:.3f} %"
+    )
+    faulted = any(
+        t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
+        and not t["cause"].startswith("operator ")
+        for t in out["transitions"]
+    )
+    if faulted:
+        raise SystemExit(1)

@@ -158,6 +158,10 @@ class Runner:
         Called after each period as ``on_period(runner, t_s)`` (e.g. an operator model that arms).
     settle_s : float
         ``rmse_settled_N`` in the summary counts the periods from this run time on, s.
+    telemetry : object, optional
+        Called once per period, after the command went out, as ``telemetry.period(runner, k,
+        t_s, y, u, r, wake, prev_wake, deadline, done, missed)``; it must not block (the HMI's
+        :class:`~flexmpc.hmi.link.HmiLink`: a shared-memory record, one operator action).
     """
 
     def __init__(
@@ -172,8 +176,10 @@ class Runner:
         backoff: Backoff | None = None,
         on_period=None,
         settle_s: float = 2.0,
+        telemetry=None,
     ) -> None:
         self.on_period = on_period
+        self.telemetry = telemetry
         self.settle_s = float(settle_s)
         self.machine = machine
         self.supervisor = supervisor
@@ -270,6 +276,10 @@ class Runner:
                     trace["s"].append(sup.state.value)
                 if self.log is not None:
                     self._log_row(t_run, y, u, r_now, wake, prev_wake, deadline, done, missed)
+                if self.telemetry is not None:
+                    self.telemetry.period(
+                        self, k, t_run, y, u, r_now, wake, prev_wake, deadline, done, missed
+                    )
                 prev_wake = wake
                 k += 1
                 if self.on_period is not None:

@@ -56,6 +56,7 @@ def run_session(
     backoff: Backoff | None = None,
     announce=None,
     settle_s: float = 2.0,
+    hmi=None,
 ) -> dict:
     """Connect, run the supervised loop on the wall clock, stop safely; return the summary.
 
@@ -79,6 +80,8 @@ def run_session(
         Called with one line when the loop starts (after the signal handlers are in place).
     settle_s : float
         Start of ``rmse_settled_N``, s.
+    hmi : flexmpc.hmi.HmiOptions, optional
+        Serve the operator's page (its own process) for this run; its address is announced.
 
     Returns
     -------
@@ -94,10 +97,21 @@ def run_session(
         controller, machine.input_limits_V, machine.control_period_s, fallback=fallback,
         config=config, call=ThreadedCall() if threaded else None,
     )
+    link = hmi_proc = None
+    if hmi is not None:
+        try:
+            link, hmi_proc = hmi.start(machine)
+        except BaseException:
+            machine.close()
+            raise
+        if announce is not None:
+            announce(f"HMI at {hmi_proc.url}"
+                     + ("" if not hmi.token_generated else "  (token generated; "
+                        "set $FLEXMPC_HMI_TOKEN to choose one)"))
     log = RunLogWriter(log_path) if log_path is not None else None
     runner = Runner(
         machine, sup, reference, clock=WallClock(), log=log, keep_trace=False, backoff=backoff,
-        settle_s=settle_s,
+        settle_s=settle_s, telemetry=link,
     )
     try:
         if handle_signals:
@@ -113,6 +127,10 @@ def run_session(
         if log is not None:
             log.close()
         machine.close()
+        if link is not None:
+            link.close()
+            hmi_proc.stop()
+            link.unlink()
     summary = dict(result.summary)
     summary["command_limits_V"] = np.asarray(machine.input_limits_V).tolist()
     return summary

@@ -1,0 +1,72 @@
+"""``flexmpc hmi``: the operator's web page for a controller running on the twin in real time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = """The operator's web page (HMI) for a controller running on the twin, in real time.
+
+The loop runs in this process; the page is served by its own process and shows the forces against their set points, the commands, the supervisor's state and transitions, the controller's status counts, the loop's timing and the model. The operator can arm, disarm, retract (one click, no lock, not an emergency stop) and change the set points within --setpoint-range-N. Every request needs the token: $FLEXMPC_HMI_TOKEN, else one is generated and printed with the page's address. Bound to 127.0.0.1 unless --host says otherwise; off loopback it serves HTTPS (--hmi-cert/--hmi-key from `flexmpc certs`) unless --insecure-http.
+
+For a run on a machine: `flexmpc run ... --hmi [HOST:]PORT`.
+
+Examples:
+
+  flexmpc identify --out model.npz && flexmpc hmi --twin --model model.npz
+
+  FLEXMPC_HMI_TOKEN=$(openssl rand -hex 16) flexmpc hmi --twin --model model.npz --port 8051 --duration-s 600
+"""
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("hmi", help=HELP)
+    def hmi(
+        twin: Annotated[bool, typer.Option("--twin", help="run the controller on the embedded twin")] = False,
+        model: Annotated[Path | None, typer.Option(help="identified model, .npz")] = None,
+        controller: Annotated[str, typer.Option(help="controller name")] = "adaptive",
+        fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
+        plant: Annotated[Path | None, typer.Option(help="twin parameters, TOML [plant]")] = None,
+        seed: Annotated[int, typer.Option(help="twin seed")] = 0,
+        reference: Annotated[
+            str, typer.Option(help="step, ramp, sine, constant or a CSV profile (until a set point is given)")
+        ] = "constant",
+        level_n: Annotated[float, typer.Option("--level-N", help="force of --reference constant, N")] = 12.0,
+        host: Annotated[str, typer.Option(help="bind address of the page")] = "127.0.0.1",
+        port: Annotated[int, typer.Option(help="TCP port of the page (0: any free port)")] = 8050,
+        setpoint_range_n: Annotated[
+            tuple[float, float] | None,
+            typer.Option("--setpoint-range-N", help="set points allowed, N (default: the model's force range)"),
+        ] = None,
+        hmi_cert: Annotated[Path | None, typer.Option(help="HTTPS certificate (flexmpc certs)")] = None,
+        hmi_key: Annotated[Path | None, typer.Option(help="HTTPS key (PEM)")] = None,
+        insecure_http: Annotated[
+            bool, typer.Option("--insecure-http", help="plain HTTP off loopback")
+        ] = False,
+        duration_s: Annotated[
+            float | None, typer.Option("--duration-s", help="run time, s (default: until Ctrl-C)")
+        ] = None,
+        json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
+        log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
+    ) -> None:
+        from flexmpc.cli.run import execute
+        from flexmpc.hmi.process import check_port
+
+        if not twin:
+            raise InputError(
+                "flexmpc hmi needs --twin (for a machine: flexmpc run --machine URL ... --hmi PORT)"
+            )
+        check_port(port)
+        execute(
+            machine="twin", controller=controller, model=model, u_v=None, fallback=fallback,
+            reference=reference, level_n=level_n, duration_s=duration_s, retract_v=(0.0, -2.0),
+            hold_periods=5, max_rate=50.0, cert=None, key=None, server_cert=None, user=None,
+            password_file=None, insecure=False, timeout_s=1.0, plant=plant, seed=seed,
+            settle_s=2.0, json_out=json_out, log=log, host=host, port=port,
+            setpoint_range_n=setpoint_range_n, hmi_cert=hmi_cert, hmi_key=hmi_key,
+            insecure_http=insecure_http,
+        )

@@ -1,0 +1,173 @@
+"""The control loop's side of the HMI: publish one record per period, take operator actions.
+
+:class:`HmiLink` is handed to :class:`~flexmpc.runtime.runner.Runner` as ``telemetry``.  Once per
+period, after the command went out, the runner calls :meth:`HmiLink.period`, which writes a
+fixed-size record into a shared-memory ring (never blocks: the oldest record is overwritten),
+publishes new supervisor transitions as events, and takes at most one pending operator action
+from the inbox.  Actions act in the loop's own thread, between two periods; they change the
+command of the next period at the earliest.  The web server runs in another process
+(:mod:`flexmpc.hmi.process`) and reads the rings at its own pace.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+
+import numpy as np
+
+from flexmpc.hmi.protocol import (
+    EVENT_BYTES,
+    EVENT_SLOTS,
+    FIELDS,
+    INBOX_BYTES,
+    INBOX_SLOTS,
+    RECORD_SLOTS,
+    SOURCES,
+    STATES,
+    STATUSES,
+    code_of,
+)
+from flexmpc.hmi.ring import SlotRing
+
+__all__ = ["HmiLink"]
+
+_log = logging.getLogger("flexmpc.hmi")
+
+
+class HmiLink:
+    """Telemetry out, operator actions in, for one run.
+
+    Parameters
+    ----------
+    setpoint_range_N : tuple of float
+        Allowed set points ``(low, high)``, N, both cells (checked here again, after the server).
+    """
+
+    def __init__(self, setpoint_range_N: tuple[float, float]) -> None:
+        self.setpoint_range_N = (float(setpoint_range_N[0]), float(setpoint_range_N[1]))
+        self.records = SlotRing(RECORD_SLOTS, 8 * len(FIELDS))
+        self.events = SlotRing(EVENT_SLOTS, EVENT_BYTES)
+        self.inbox = SlotRing(INBOX_SLOTS, INBOX_BYTES)
+        self._rec = np.zeros(len(FIELDS))
+        self._n_transitions = 0
+        self.actions_applied = 0
+
+    @property
+    def names(self) -> dict[str, str]:
+        """Names of the three rings, for the HMI process to attach to."""
+        return {"records": self.records.name, "events": self.events.name, "inbox": self.inbox.name}
+
+    # ------------------------------------------------------------------ called by the loop
+    def period(self, runner, k, t_run, y, u, r, wake, prev_wake, deadline, done, missed) -> None:
+        """Publish period ``k`` and apply at most one pending operator action.
+
+        Parameters
+        ----------
+        runner : Runner
+        k : int
+            Period index.
+        t_run : float
+            Run time, s.
+        y, u, r : ndarray, shape (2,)
+            Measurement N, command V, reference N of the period.
+        wake, prev_wake, deadline, done : float or None
+            Clock readings of the period, s.
+        missed : bool
+        """
+        sup = runner.supervisor
+        rec = self._rec
+        yy = np.asarray(y, dtype=float).reshape(-1)
+        info = sup.last_info
+        rec[0] = k
+        rec[1] = t_run
+        rec[2], rec[3] = yy[0], yy[1]
+        rec[4], rec[5] = r[0], r[1]
+        rec[6], rec[7] = u[0], u[1]
+        rec[8] = code_of(STATES, sup.state.value)
+        rec[9] = code_of(SOURCES, sup.last_source)
+        rec[10] = -1 if info is None else code_of(STATUSES, info.status, len(STATUSES) - 1)
+        rec[11] = sup.last_solve_time_s * 1e6
+        rec[12] = (wake - prev_wake) * 1e3 if prev_wake is not None else math.nan
+        rec[13] = (wake - deadline) * 1e3
+        rec[14] = (done - wake) * 1e3
+        rec[15] = 1.0 if missed else 0.0
+        self.records.write_floats(rec)
+        if len(sup.transitions) != self._n_transitions:
+            for tr in sup.transitions[self._n_transitions :]:
+                self._event({
+                    "kind": "transition", "time_s": tr.time_s, "from": tr.from_state.value,
+                    "to": tr.to_state.value, "cause": tr.cause,
+                })
+            self._n_transitions = len(sup.transitions)
+        if self.inbox.written != self.inbox.read_count:
+            for raw in self.inbox.read_bytes(limit=1):
+                self._apply(runner, t_run, raw)
+
+    def close(self) -> None:
+        """Tell the HMI the run has ended; keep the memory until :meth:`unlink`."""
+        self.records.close_writer()
+        self.events.close_writer()
+
+    def unlink(self) -> None:
+        """Free the shared memory."""
+        for ring in (self.records, self.events, self.inbox):
+            ring.close()
+            ring.unlink()
+
+    # ----------------------------------------------------------------------------- actions
+    def _event(self, event: dict) -> None:
+        data = json.dumps(event, allow_nan=False, default=str).encode()
+        if len(data) > EVENT_BYTES:
+            event = dict(event)
+            event["cause"] = str(event.get("cause", ""))[:200] + " ..."
+            event.pop("detail", None)
+            data = json.dumps(event, allow_nan=False, default=str).encode()[:EVENT_BYTES]
+        self.events.write_bytes(data)
+
+    def _apply(self, runner, t_run: float, raw: bytes) -> None:
+        try:
+            act = json.loads(raw.decode())
+            name = str(act["action"])
+            source = str(act.get("source", "hmi"))[:120]
+            aid = int(act.get("id", 0))
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+            self._event({"kind": "ack", "id": 0, "ok": False, "action": "?", "time_s": t_run,
+                         "detail": "malformed action", "source": "hmi"})
+            return
+        ok, detail = self._act(runner, t_run, name, act, source)
+        self.actions_applied += 1
+        _log.log(logging.INFO if ok else logging.WARNING, "%.3f s: %s by %s: %s",
+                 t_run, name, source, detail)
+        self._event({"kind": "ack", "id": aid, "ok": ok, "action": name, "time_s": t_run,
+                     "detail": detail, "source": source, "wall_time": time.time()})
+
+    def _act(self, runner, t_run: float, name: str, act: dict, source: str) -> tuple[bool, str]:
+        sup = runner.supervisor
+        if name == "arm":
+            if sup.arm(t_run, f"operator armed ({source})"):
+                return True, "armed: RUNNING"
+            return False, f"arm refused: {sup.arm_refusal}"
+        if name in ("disarm", "retract"):
+            word = "disarmed" if name == "disarm" else "retract"
+            if sup.state.value == "SAFE":
+                sup.note(t_run, f"operator {word} ({source}); already SAFE")
+            else:
+                sup.disarm(t_run, f"operator {word} ({source})")
+            return True, "SAFE: ramping to the retract command"
+        if name == "setpoint":
+            lo, hi = self.setpoint_range_N
+            try:
+                sp = (float(act["inner_N"]), float(act["outer_N"]))
+            except (KeyError, TypeError, ValueError):
+                return False, "set point needs inner_N and outer_N"
+            if not all(math.isfinite(v) and lo <= v <= hi for v in sp):
+                return False, f"set point {sp} N outside [{lo}, {hi}] N"
+            from flexmpc.sim.references import ConstantReference
+
+            runner.reference = ConstantReference(level_N=sp, duration_s=1e12)
+            sup.note(t_run, f"operator set point {sp[0]:g} / {sp[1]:g} N ({source})")
+            return True, f"set point {sp[0]:g} / {sp[1]:g} N"
+        return False, f"unknown action {name!r}"

@@ -1,0 +1,67 @@
+"""What travels between the control loop and the HMI process: one record per period, events,
+operator actions.  One source of truth for the field order and the codes of both sides.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "FIELDS",
+    "FIELD",
+    "STATES",
+    "SOURCES",
+    "STATUSES",
+    "ACTIONS",
+    "LOCKED_ACTIONS",
+    "CONFIRMED_ACTIONS",
+    "RECORD_SLOTS",
+    "EVENT_SLOTS",
+    "EVENT_BYTES",
+    "INBOX_SLOTS",
+    "INBOX_BYTES",
+    "code_of",
+]
+
+#: The float64 fields of one period's record, in order.
+FIELDS: tuple[str, ...] = (
+    "k",  # period index
+    "time_s",
+    "force_inner_N", "force_outer_N",
+    "ref_inner_N", "ref_outer_N",
+    "u_inner_V", "u_outer_V",
+    "state",  # index into STATES
+    "source",  # index into SOURCES
+    "status",  # index into STATUSES (-1: no controller ran)
+    "solve_time_us",
+    "period_ms",  # wake-up to wake-up (nan for the first)
+    "lateness_ms",
+    "compute_ms",
+    "missed",  # 1.0 when the command went out after the next deadline
+)
+FIELD = {name: i for i, name in enumerate(FIELDS)}
+
+STATES: tuple[str, ...] = ("RUNNING", "DEGRADED", "FALLBACK", "SAFE")
+SOURCES: tuple[str, ...] = ("primary", "hold", "fallback", "retract")
+#: Controller statuses counted by the HMI; any other is counted as ``other``.
+STATUSES: tuple[str, ...] = (
+    "ok", "extrapolating", "saturated", "max_iter", "nonfinite", "error", "failed", "other",
+)
+
+#: Operator actions.  ``retract`` needs neither the control lock nor a confirmation.
+ACTIONS: tuple[str, ...] = ("arm", "disarm", "retract", "setpoint")
+LOCKED_ACTIONS = frozenset({"arm", "disarm", "setpoint"})
+CONFIRMED_ACTIONS = frozenset({"arm", "setpoint"})
+
+#: Ring sizes: 8192 periods (82 s at 10 ms) of records; events and actions as JSON text.
+RECORD_SLOTS = 8192
+EVENT_SLOTS = 512
+EVENT_BYTES = 1024
+INBOX_SLOTS = 16
+INBOX_BYTES = 512
+
+
+def code_of(table: tuple[str, ...], value: str, default: int = -1) -> int:
+    """Index of ``value`` in ``table`` (``default`` when absent)."""
+    try:
+        return table.index(value)
+    except ValueError:
+        return default
