@@ -1,0 +1,150 @@
+"""The HMI in a real browser: headless Chromium drives the page of a live `flexmpc hmi --twin`."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.browser, pytest.mark.network]
+
+SHOT = Path(os.environ.get("FLEXMPC_HMI_SCREENSHOT", "")) if os.environ.get(
+    "FLEXMPC_HMI_SCREENSHOT") else None
+
+
+def _text(d, element_id: str) -> str:
+    return d.find_element("id", element_id).text
+
+
+def _wait(pred, timeout_s: float = 15.0, what: str = "condition", hmi=None):
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.1)
+    tail = "" if hmi is None else "; events: " + "; ".join(str(e) for e in hmi.events()[-12:])
+    raise AssertionError(f"timed out waiting for {what}{tail}")
+
+
+def _open(browser, live_hmi, **size):
+    d = browser(**size)
+    d.get(live_hmi.url)
+    _wait(lambda: d.execute_script("return window.hmi && window.hmi.client"), what="the live channel")
+    return d
+
+
+def test_page_is_refused_without_the_token(browser, live_hmi):
+    d = browser()
+    d.get(live_hmi.base + "/")
+    body = d.find_element("tag name", "body").text
+    assert "401" in body
+    assert not d.find_elements("id", "force-inner-N")
+    d.get(live_hmi.base + "/?token=wrong-token-wrong-token")
+    assert "401" in d.find_element("tag name", "body").text
+    d.get(live_hmi.base + "/api/state")
+    assert "401" in d.find_element("tag name", "body").text and "force" not in d.page_source
+
+
+def test_values_update_live_with_the_token(browser, live_hmi, tmp_path):
+    d = _open(browser, live_hmi)
+    assert "token=" not in d.current_url  # the token went into a cookie, out of the address bar
+    ids = ("force-inner-N", "force-outer-N", "setpoint-inner-N", "setpoint-outer-N")
+    _wait(lambda: all(_text(d, i) not in ("", "—") for i in ids), what="first values")
+    first = [float(_text(d, i)) for i in ids]
+    assert all(0.0 <= v < 60.0 for v in first)
+    assert _text(d, "supervisor-state") in ("RUNNING", "DEGRADED", "FALLBACK", "SAFE")
+    t0 = d.execute_script("return window.hmi.last.now.time_s")
+    n0 = d.execute_script("return window.hmi.updates")
+    time.sleep(2.0)
+    t1 = d.execute_script("return window.hmi.last.now.time_s")
+    n1 = d.execute_script("return window.hmi.updates")
+    assert t1 > t0 + 1.0  # the twin runs on: the page's run time moved
+    assert n1 - n0 >= 20  # at least 10 updates per second reached the page
+    forces = set()
+    for _ in range(10):
+        forces.add((_text(d, "force-inner-N"), _text(d, "force-outer-N")))
+        time.sleep(0.1)
+    assert len(forces) > 1  # measured forces change (noise, runout) while the twin runs
+    # the charts hold points, the model and the timing panels are filled in
+    assert d.execute_script("return window.hmi.last.stats.periods") > 100
+    assert "m.npz" in _text(d, "model")
+    shot = tmp_path / "hmi.png"
+    assert d.save_screenshot(str(shot)) and shot.stat().st_size > 20_000
+
+
+def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, live_hmi):
+    d = _open(browser, live_hmi)
+    watcher = _open(browser, live_hmi, width=1000, height=800)
+    # retract: one click, no lock, no confirmation
+    d.find_element("id", "btn-retract").click()
+    _wait(lambda: _text(d, "supervisor-state") == "SAFE", what="SAFE after retract")
+    # arm needs the lock: the buttons are disabled until this page takes it
+    assert not d.find_element("id", "btn-arm").is_enabled()
+    d.find_element("id", "btn-lock").click()
+    _wait(lambda: d.find_element("id", "btn-arm").is_enabled(), what="the lock")
+    # the other page sees who holds control and may not act
+    _wait(lambda: "control: browser" in _text(watcher, "lock-status"), what="lock visible to others")
+    assert not watcher.find_element("id", "btn-arm").is_enabled()
+    code, body = live_hmi.post("/api/action", {"action": "arm", "confirmed": True,
+                                               "client": watcher.execute_script("return window.hmi.client")})
+    assert code == 409 and "lock" in body["error"]
+    # arm asks for a confirmation; cancelling does nothing
+    d.find_element("id", "btn-arm").click()
+    assert d.find_element("id", "confirm").is_displayed()
+    d.find_element("id", "confirm-no").click()
+    time.sleep(0.5)
+    assert _text(d, "supervisor-state") == "SAFE"
+    d.find_element("id", "btn-arm").click()
+    d.find_element("id", "confirm-yes").click()
+    # the loop acknowledges (on a loaded machine the NN-MPC may overrun and hand over to the
+    # fallback right after, which the supervisor may do; the arm itself must have happened)
+    _wait(lambda: any(e.get("kind") == "ack" and e["action"] == "arm" and e["ok"]
+                      for e in live_hmi.events()), what="the arm acknowledged", hmi=live_hmi)
+    assert "operator armed" in _text(d, "transitions")
+    _wait(lambda: _text(d, "supervisor-state") != "SAFE", what="armed on the page", hmi=live_hmi)
+    # a set point outside the allowed range is refused by the server, not only by the page
+    lo, hi = d.execute_script("return [+document.getElementById('sp-inner').min, +document.getElementById('sp-inner').max]")
+    client = d.execute_script("return window.hmi.client")
+    code, body = live_hmi.post("/api/action", {"action": "setpoint", "confirmed": True,
+                                               "client": client, "inner_N": hi + 5, "outer_N": lo})
+    assert code == 400 and "outside" in body["error"]
+    code, body = live_hmi.post("/api/action", {"action": "setpoint", "client": client,
+                                               "inner_N": lo, "outer_N": lo})
+    assert code == 400 and "confirmation" in body["error"]
+    # a set point in range, with the confirmation: the controller follows it
+    target = round(min(hi - 0.5, 14.0), 1)
+    for i in ("sp-inner", "sp-outer"):
+        el = d.find_element("id", i)
+        el.clear()
+        el.send_keys(str(target))
+    d.find_element("id", "btn-setpoint").click()
+    d.find_element("id", "confirm-yes").click()
+    _wait(lambda: abs(float(_text(d, "setpoint-inner-N")) - target) < 1e-6, what="new set point")
+    _wait(lambda: abs(float(_text(d, "force-inner-N")) - target) < 0.6
+          and abs(float(_text(d, "force-outer-N")) - target) < 0.6, timeout_s=20,
+          what="forces at the new set point")
+    assert abs(float(_text(watcher, "setpoint-outer-N")) - target) < 1e-6
+    # retract again, then the log: every action with its time and source
+    d.find_element("id", "btn-retract").click()
+    _wait(lambda: _text(d, "supervisor-state") == "SAFE", what="SAFE after the second retract")
+    acks = [e for e in live_hmi.events() if e.get("kind") == "ack"]
+    done = [(e["action"], e["ok"]) for e in acks]
+    assert ("retract", True) in done and ("arm", True) in done and ("setpoint", True) in done
+    assert all(e["source"].startswith("browser ") and e["wall_time"] > 0 for e in acks)
+    causes = [e["cause"] for e in live_hmi.events() if e.get("kind") == "transition"]
+    assert any(c.startswith("operator armed (browser") for c in causes)
+    assert any(c.startswith(f"operator set point {target:g} / {target:g} N") for c in causes)
+    actions_text = _text(d, "actions")
+    assert "arm by browser" in actions_text and "set point" in actions_text
+    d.find_element("id", "btn-lock").click()  # release
+    _wait(lambda: "control: free" in _text(watcher, "lock-status"), what="the lock released")
+    if SHOT is not None:  # docs/img/hmi.png: re-arm and let the set point settle first
+        d.find_element("id", "btn-lock").click()
+        _wait(lambda: d.find_element("id", "btn-arm").is_enabled(), what="the lock")
+        d.find_element("id", "btn-arm").click()
+        d.find_element("id", "confirm-yes").click()
+        time.sleep(8.0)
+        d.save_screenshot(str(SHOT))
