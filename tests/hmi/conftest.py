@@ -68,7 +68,8 @@ class LiveHmi:
             with urllib.request.urlopen(req, timeout=10) as r:
                 return r.status, r.read()
         except urllib.error.HTTPError as e:
-            return e.code, e.read()
+            with e:
+                return e.code, e.read()
 
     def post(self, path: str, body: dict, token: str | None = TOKEN) -> tuple[int, dict]:
         req = urllib.request.Request(self.base + path, data=json.dumps(body).encode(), method="POST")
@@ -79,7 +80,8 @@ class LiveHmi:
             with urllib.request.urlopen(req, timeout=10) as r:
                 return r.status, json.loads(r.read() or b"{}")
         except urllib.error.HTTPError as e:
-            raw = e.read()
+            with e:
+                raw = e.read()
             try:
                 return e.code, json.loads(raw)
             except ValueError:

@@ -103,7 +103,7 @@ def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, 
     # fallback right after, which the supervisor may do; the arm itself must have happened)
     _wait(lambda: any(e.get("kind") == "ack" and e["action"] == "arm" and e["ok"]
                       for e in live_hmi.events()), what="the arm acknowledged", hmi=live_hmi)
-    assert "operator armed" in _text(d, "transitions")
+    _wait(lambda: "operator armed" in _text(d, "transitions"), what="the arm on the page")
     _wait(lambda: _text(d, "supervisor-state") != "SAFE", what="armed on the page", hmi=live_hmi)
     # a set point outside the allowed range is refused by the server, not only by the page
     lo, hi = d.execute_script("return [+document.getElementById('sp-inner').min, +document.getElementById('sp-inner').max]")

@@ -1,0 +1,101 @@
+"""The loop's side of the HMI: one record per period, transitions as events, operator actions
+applied between periods (simulated time, the runtime tests' harness)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flexmpc.hmi.link import HmiLink
+from flexmpc.hmi.protocol import FIELD, STATES
+from flexmpc.hmi.ring import SlotRing
+from tests.runtime.conftest import PI, Harness
+
+
+@pytest.fixture
+def link():
+    lk = HmiLink((5.0, 20.0))
+    yield lk
+    lk.unlink()
+
+
+def _run(link, duration_s, actions=()):
+    """Run the PI on the twin with ``link``; ``actions`` = [(time_s, dict)] sent to its inbox."""
+    h = Harness(primary=PI())
+    inbox = SlotRing(name=link.inbox.name)
+    todo = sorted(actions, key=lambda a: a[0])
+
+    def on_period(runner, t_s):
+        while todo and todo[0][0] <= t_s + 1e-9:
+            inbox.write_bytes(json.dumps(todo.pop(0)[1]).encode())
+
+    h.runner.telemetry = link
+    h.runner.on_period = on_period
+    res = h.run(duration_s)
+    inbox.close()
+    return h, res
+
+
+def _events(link):
+    reader = SlotRing(name=link.events.name)
+    out = [json.loads(b) for b in reader.read_bytes()]
+    reader.close()
+    return out
+
+
+def test_every_period_is_published_as_the_loop_saw_it(link):
+    _, res = _run(link, 2.0)
+    reader = SlotRing(name=link.records.name)
+    recs = np.array(reader.read_floats())
+    reader.close()
+    n = len(res.time_s)
+    assert recs.shape == (n, len(FIELD)) and reader.lost == 0
+    np.testing.assert_array_equal(recs[:, FIELD["k"]], np.arange(n))
+    np.testing.assert_array_equal(recs[:, FIELD["time_s"]], res.time_s)
+    np.testing.assert_array_equal(recs[:, [FIELD["force_inner_N"], FIELD["force_outer_N"]]], res.y_N)
+    np.testing.assert_array_equal(recs[:, [FIELD["u_inner_V"], FIELD["u_outer_V"]]], res.u_V)
+    np.testing.assert_array_equal(recs[:, [FIELD["ref_inner_N"], FIELD["ref_outer_N"]]], res.reference_N)
+    assert [STATES[int(s)] for s in recs[:, FIELD["state"]]] == list(res.states)
+    ev = _events(link)
+    assert ev[0]["kind"] == "transition" and ev[0]["to"] == "RUNNING"
+
+
+def test_operator_actions_act_between_periods_and_are_acknowledged(link):
+    src = "browser 01ab at 127.0.0.1"
+    acts = [
+        (0.5, {"id": 1, "action": "retract", "source": src}),
+        (1.0, {"id": 2, "action": "arm", "source": src}),
+        (1.5, {"id": 3, "action": "setpoint", "source": src, "inner_N": 14.0, "outer_N": 13.0}),
+        (1.6, {"id": 4, "action": "setpoint", "source": src, "inner_N": 40.0, "outer_N": 13.0}),
+        (1.7, {"id": 5, "action": "setpoint", "source": src, "inner_N": float("nan"), "outer_N": 1}),
+        (1.8, {"id": 6, "action": "launch", "source": src}),
+        (1.9, {"id": 7, "action": "disarm", "source": src}),
+    ]
+    h, res = _run(link, 2.5, acts)
+    t, s = res.time_s, np.array(res.states)
+    assert set(s[(t > 0.52) & (t < 1.0)]) == {"SAFE"}
+    assert set(s[(t > 1.02) & (t < 1.9)]) == {"RUNNING"}
+    assert set(s[t > 1.92]) == {"SAFE"}
+    r = res.reference_N
+    np.testing.assert_array_equal(r[t < 1.5], np.full((np.sum(t < 1.5), 2), 12.0))
+    np.testing.assert_array_equal(r[(t > 1.52)][0], [14.0, 13.0])
+    acks = {e["id"]: e for e in _events(link) if e["kind"] == "ack"}
+    assert [acks[i]["ok"] for i in range(1, 8)] == [True, True, True, False, False, False, True]
+    assert "outside [5.0, 20.0]" in acks[4]["detail"] and "unknown action" in acks[6]["detail"]
+    assert all(a["source"] == src for a in acks.values())
+    causes = [tr.cause for tr in res.transitions]
+    assert f"operator retract ({src})" in causes and f"operator armed ({src})" in causes
+    assert f"operator set point 14 / 13 N ({src})" in causes
+    assert f"operator disarmed ({src})" in causes
+
+
+def test_a_reader_that_never_reads_costs_the_loop_nothing_but_old_records(link):
+    _, res = _run(link, 100.0)  # 10 000 periods into an 8192-slot ring nobody reads
+    assert res.summary["periods"] == 10_000
+    reader = SlotRing(name=link.records.name)
+    recs = reader.read_floats()
+    assert len(recs) == link.records.slots and reader.lost == 10_000 - link.records.slots
+    assert int(recs[-1][FIELD["k"]]) == 9_999
+    reader.close()

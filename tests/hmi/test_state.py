@@ -1,0 +1,68 @@
+"""The HMI's bookkeeping: counts, skipped periods, RMSE since the arm, the control lock."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flexmpc.hmi.protocol import FIELD, FIELDS, STATES, STATUSES
+from flexmpc.hmi.state import ControlLock, RunView
+
+
+def _rec(k, y=(12.0, 12.0), r=(12.0, 12.0), state="RUNNING", status="ok", missed=0.0):
+    rec = np.zeros(len(FIELDS))
+    rec[FIELD["k"]] = k
+    rec[FIELD["time_s"]] = 0.01 * k
+    rec[[FIELD["force_inner_N"], FIELD["force_outer_N"]]] = y
+    rec[[FIELD["ref_inner_N"], FIELD["ref_outer_N"]]] = r
+    rec[FIELD["state"]] = STATES.index(state)
+    rec[FIELD["status"]] = STATUSES.index(status) if status else -1
+    rec[FIELD["period_ms"]] = 10.0
+    rec[FIELD["missed"]] = missed
+    return rec
+
+
+def test_counts_gaps_and_missed_deadlines():
+    v = RunView(history_periods=100)
+    ks = [0, 1, 2, 5, 6, 10]
+    v.add_records([_rec(k, status="saturated" if k == 5 else "ok", missed=float(k == 6)) for k in ks])
+    assert v.periods == 6 and v.skipped == 5 and v.missed == 1
+    assert v.status_counts["ok"] == 5 and v.status_counts["saturated"] == 1
+    s = v.loop_stats()
+    assert s["missed_deadline_share"] == (1 + 5) / 11
+    assert s["period_ms"]["p50"] == 10.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 30), st.floats(0, 30)), min_size=1, max_size=50),
+       st.integers(0, 20))
+def test_rmse_counts_from_the_last_arm(after, n_before):
+    v = RunView(history_periods=200)
+    recs = [_rec(k, y=(20.0, 5.0)) for k in range(n_before)]
+    recs += [_rec(n_before + k, state="SAFE") for k in range(3)]
+    base = n_before + 3
+    recs += [_rec(base + k, y=y, r=(12.0, 12.0)) for k, y in enumerate(after)]
+    v.add_records(recs)
+    y = np.array(after)
+    want = np.sqrt(np.mean((y - 12.0) ** 2, axis=0))
+    np.testing.assert_allclose(v.rmse_N(), want, atol=1e-4)
+
+
+def test_history_is_bounded_and_the_csv_names_the_codes():
+    v = RunView(history_periods=50)
+    v.add_records([_rec(k, state="SAFE" if k % 2 else "RUNNING") for k in range(120)])
+    rec = v.recent(1000)
+    assert rec.shape == (50, len(FIELDS)) and rec[0, FIELD["k"]] == 70
+    lines = v.trace_csv().splitlines()
+    assert lines[0].split(",") == list(FIELDS) and len(lines) == 51
+    assert lines[-1].split(",")[FIELD["state"]] == "SAFE"
+
+
+def test_one_holder_at_a_time():
+    lock = ControlLock()
+    assert lock.take("a", "browser a") and lock.take("a", "browser a")
+    assert not lock.take("b", "browser b")
+    assert not lock.release("b") and lock.holder == "a"
+    assert lock.release("a") and lock.holder is None
+    assert lock.take("b", "browser b") and lock.as_dict()["source"] == "browser b"
