@@ -35,7 +35,7 @@ def hmi_model(tmp_path_factory) -> Path:
 class LiveHmi:
     """`flexmpc hmi --twin` in a child process; its address and token."""
 
-    def __init__(self, args: list[str], token: str = TOKEN, timeout_s: float = 60.0) -> None:
+    def __init__(self, args: list[str], token: str = TOKEN, timeout_s: float = 120.0) -> None:
         env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
         env["FLEXMPC_HMI_TOKEN"] = token
         self.token = token

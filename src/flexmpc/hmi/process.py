@@ -123,7 +123,7 @@ class HmiProcess:
                 p.join(timeout_s)
 
 
-def start_hmi(config, *, timeout_s: float = 30.0) -> HmiProcess:
+def start_hmi(config, *, timeout_s: float = 60.0) -> HmiProcess:
     """Spawn the HMI process for ``config`` (:class:`~flexmpc.hmi.server.HmiConfig`) and wait
     until it listens.
 
