@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "bench",
     "export_c",
     "export_onnx",
+    "hmi",
 )
 
 app = typer.Typer(

@@ -130,6 +130,10 @@ class Runner:
     arm_at_start : bool
         Arm in the first period (default) or start ``DISARMED`` and wait for
         :meth:`request_arm`.
+    telemetry : object, optional
+        Called once per period, after the command went out, as ``telemetry.period(runner, k,
+        t_s, y, u, r, wake, prev_wake, deadline, done, missed)``; it must not block (the HMI's
+        :class:`~flexmpc.hmi.link.HmiLink`: a shared-memory record, one operator action).
     """
 
     def __init__(
@@ -145,8 +149,10 @@ class Runner:
         on_period=None,
         settle_s: float = 2.0,
         arm_at_start: bool = True,
+        telemetry=None,
     ) -> None:
         self.on_period = on_period
+        self.telemetry = telemetry
         self.arm_at_start = bool(arm_at_start)
         self.warnings: list[dict] = []
         self._u_trace: list[np.ndarray] = []
@@ -291,6 +297,9 @@ class Runner:
             self._u_trace.append(np.asarray(u, dtype=float).copy())
         if self.log is not None:
             self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension)
+        if self.telemetry is not None:
+            self.telemetry.period(self, k, t_run, y, u, r_now, wake, self._prev_wake, deadline,
+                                  done, missed)
         self._prev_wake = wake
 
     def _result(self, stop_cause: str) -> RunResult:
