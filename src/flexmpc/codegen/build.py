@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexmpc._io import write_text
 from flexmpc.codegen.c_step import CSource, generate_c
 from flexmpc.control.nnmpc import NNMPC
 from flexmpc.errors import InputError
@@ -107,10 +108,9 @@ def compile_step(source: CSource, build_dir: str | Path, *, compiler: str | None
     if cc is None:
         raise InputError("no C compiler found: set CC or install cc, gcc or clang")
     d = Path(build_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    (d / CSource.HEADER_NAME).write_text(source.header, encoding="utf-8")
-    (d / CSource.SOURCE_NAME).write_text(source.source, encoding="utf-8")
-    (d / "flexmpc_replay.c").write_text(_REPLAY, encoding="utf-8")
+    write_text(d / CSource.HEADER_NAME, source.header)
+    write_text(d / CSource.SOURCE_NAME, source.source)
+    write_text(d / "flexmpc_replay.c", _REPLAY)
     lib = d / "libflexmpc_step.so"
     cmd = [cc, *CFLAGS, "-Wall", "-Wextra", "-pedantic", "-o", str(lib),
            str(d / CSource.SOURCE_NAME), str(d / "flexmpc_replay.c"), "-lm"]

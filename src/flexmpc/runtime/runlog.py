@@ -9,7 +9,6 @@ temporary name and renamed when it is complete, so no half-written part is ever 
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from flexmpc._io import AtomicFile, ensure_dir
 from flexmpc.errors import InputError
 
 __all__ = ["RUN_LOG_COLUMNS", "RunLogWriter", "read_run_log", "run_log_parts"]
@@ -97,7 +97,7 @@ class RunLogWriter:
             raise InputError(f"run log {str(path)!r} must end in .parquet")
         if rows_per_file < 1 or batch_rows < 1 or queue_rows < 1:
             raise InputError("rows_per_file, batch_rows and queue_rows must be positive")
-        path.parent.mkdir(parents=True, exist_ok=True)
+        ensure_dir(path.parent)
         self.path = path
         self.rows_per_file = int(rows_per_file)
         self.batch_rows = int(batch_rows)
@@ -137,7 +137,7 @@ class RunLogWriter:
 
     def _run(self) -> None:
         writer = None
-        tmp: Path | None = None
+        tmp: AtomicFile | None = None
         index = 0
         rows_in_file = 0
         batch: list[tuple] = []
@@ -147,9 +147,8 @@ class RunLogWriter:
             nonlocal writer, tmp, rows_in_file, index
             while batch:
                 if writer is None:
-                    final = self._part_path(index)
-                    tmp = final.with_name(f".{final.name}.tmp")
-                    writer = pq.ParquetWriter(tmp, _SCHEMA)
+                    tmp = AtomicFile(self._part_path(index))
+                    writer = pq.ParquetWriter(tmp.tmp, _SCHEMA)
                 take = min(len(batch), self.rows_per_file - rows_in_file)
                 chunk = batch[:take]
                 del batch[:take]
@@ -166,9 +165,7 @@ class RunLogWriter:
             if writer is None:
                 return
             writer.close()
-            final = self._part_path(index)
-            os.replace(tmp, final)
-            self.parts.append(final)
+            self.parts.append(tmp.commit())
             writer, tmp = None, None
             rows_in_file = 0
             index += 1
@@ -202,8 +199,8 @@ class RunLogWriter:
                     writer.close()
                 except Exception:  # noqa: BLE001
                     pass
-            if tmp is not None and tmp.exists():
-                tmp.unlink()
+            if tmp is not None:
+                tmp.discard()
             # keep draining so the loop's puts never fill up
             while True:
                 try:
