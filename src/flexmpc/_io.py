@@ -110,6 +110,8 @@ def ensure_dir(path: str | Path, *, secret: bool = False) -> bool:
         if q.parent == q:
             break
         q = q.parent
+    if not q.is_dir():
+        raise InputError(f"{str(p)!r} cannot be made: {str(q)!r} is not a directory")
     mode = _dir_mode(secret=secret)
     for d in reversed(missing):
         try:
@@ -118,6 +120,8 @@ def ensure_dir(path: str | Path, *, secret: bool = False) -> bool:
             if not d.is_dir():
                 raise InputError(f"{str(d)!r} exists and is not a directory") from None
             continue
+        except OSError as exc:
+            raise InputError(f"{str(d)!r} cannot be made: {exc.strerror or exc}") from None
         os.chmod(d, mode)  # mkdir's mode is masked by the umask; set it exactly
     return True
 
