@@ -15,10 +15,10 @@ class InputError(ValueError):
     Parameters
     ----------
     message : str
-    param : str, optional
-        The library parameter the message is about, as written in the message.
+    param : str or tuple of str, optional
+        The library parameter(s) the message is about, as written in the message.
     """
 
-    def __init__(self, message: str = "", *, param: str | None = None) -> None:
+    def __init__(self, message: str = "", *, param: str | tuple[str, ...] | None = None) -> None:
         super().__init__(message)
         self.param = param

@@ -175,7 +175,7 @@ def test_server_refuses_to_start_insecure_without_the_flag(pki, tmp_path):
     from flexmpc.cli import main
     from flexmpc.errors import InputError
 
-    with pytest.raises(InputError, match="--cert and --key"):
+    with pytest.raises(InputError, match="cert_path and key_path"):
         ServerSecurity()
     with pytest.raises(InputError, match="needs a user"):
         ServerSecurity(*pki["server"])

@@ -36,10 +36,14 @@ def test_insecure_refuses_a_login_on_both_sides(pki, capsys):
     assert rc == 2 and "clear text" in capsys.readouterr().err
 
 
-def test_a_secure_client_needs_a_pinned_server_certificate(pki):
+def test_a_secure_client_needs_a_pinned_server_certificate(pki, capsys, monkeypatch):
     cert, key = pki["client"]
-    with pytest.raises(InputError, match="--server-cert"):
+    with pytest.raises(InputError, match="server_cert_path"):
         ClientSecurity(cert, key, None, "operator", "correct horse")
+    monkeypatch.setenv("FLEXMPC_OPCUA_PASSWORD", "correct horse")
+    rc = main(["run", "--machine", "opc.tcp://127.0.0.1:9", "--cert", str(cert), "--key",
+               str(key), "--user", "operator", "--controller", "constant", "--u-V", "4.75", "1.0"])
+    assert rc == 2 and "--server-cert" in capsys.readouterr().err
 
 
 def test_a_key_that_is_not_the_certificates_is_refused(pki, capsys, monkeypatch):
@@ -81,7 +85,7 @@ def test_a_wrong_pin_is_named_before_any_login(pki, port, server_thread):
         m = OpcUaMachine(f"opc.tcp://127.0.0.1:{port}", security=sec, timeout_s=1.0)
         try:
             t0 = time.monotonic()
-            with pytest.raises(MachineSecurityError, match="not the pinned --server-cert") as err:
+            with pytest.raises(MachineSecurityError, match="not the pinned server certificate") as err:
                 m.connect()
             assert time.monotonic() - t0 < 10
             assert "no answer" not in str(err.value)
@@ -99,7 +103,7 @@ def test_run_with_a_wrong_pin_fails_with_a_clear_message(pki, port, server_threa
                    "--server-cert", str(pki["intruder"][0]), "--user", "operator",
                    "--controller", "constant", "--u-V", "4.75", "1.0", "--duration-s", "0.5"])
     err = capsys.readouterr().err
-    assert rc == 1 and "not the pinned --server-cert" in err and "SHA-256" in err
+    assert rc == 1 and "not the pinned server certificate" in err and "SHA-256" in err
 
 
 @pytest.mark.network

@@ -50,9 +50,11 @@ def cli_message(exc: InputError) -> str:
     from flexmpc.cli._options import FLAGS
 
     msg = str(exc)
-    flag = FLAGS.get(getattr(exc, "param", None) or "")
-    if flag:
-        msg = re.sub(rf"(?<![\w-]){re.escape(exc.param)}(?![\w-])", flag, msg, count=1)
+    params = getattr(exc, "param", None) or ()
+    for param in (params,) if isinstance(params, str) else params:
+        flag = FLAGS.get(param)
+        if flag:
+            msg = re.sub(rf"(?<![\w-]){re.escape(param)}(?![\w-])", flag, msg, count=1)
     return msg
 
 

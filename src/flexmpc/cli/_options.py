@@ -57,6 +57,21 @@ FLAGS = {
     "settle_s": "--settle-s",
     "out_dir": "--out",
     "input_limits_V": "input_limits_V (in --config)",
+    "cert_path": "--cert",
+    "key_path": "--key",
+    "server_cert_path": "--server-cert",
+    "trusted_client_certs": "--trust",
+    "password_file": "--password-file",
+    "users": "--user",
+    "user": "--user",
+    "insecure": "--insecure",
+    "overwrite": "--force",
+    "name": "--name",
+    "days": "--days",
+    "host": "--host",
+    "port": "--port",
+    "url": "--machine",
+    "watchdog_periods": "--watchdog-periods",
 }
 
 

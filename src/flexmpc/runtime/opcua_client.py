@@ -43,17 +43,18 @@ def check_machine_url(url: str) -> str:
         p = urlparse(url)
         hostname = p.hostname
     except ValueError:
-        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}") from None
+        raise InputError(f"url must be opc.tcp://HOST:PORT, got {url!r}", param="url") from None
     if p.scheme != "opc.tcp" or not hostname or p.path not in ("", "/") or p.query or p.username:
-        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}")
-        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}")
-    check_host_name(hostname, "--machine")
+        raise InputError(f"url must be opc.tcp://HOST:PORT, got {url!r}", param="url")
+        raise InputError(f"url must be opc.tcp://HOST:PORT, got {url!r}", param="url")
+    check_host_name(hostname, "url")
     try:
         port = p.port
     except ValueError:
         port = None
     if not port:
-        raise InputError(f"--machine {url!r} needs a port in [1, 65535], e.g. opc.tcp://127.0.0.1:4840")
+        raise InputError(f"url {url!r} needs a port in [1, 65535], e.g. opc.tcp://127.0.0.1:4840",
+                         param="url")
     return url
 
 
@@ -179,7 +180,7 @@ class OpcUaMachine:
             raise MachineSecurityError(
                 f"{self.url}: the server presents certificate SHA-256 "
                 f"{cert_fingerprint(presented[: len(pinned)] or presented)}, not the pinned "
-                f"--server-cert {str(self.security.server_cert_path)!r} (SHA-256 "
+                f"server certificate {str(self.security.server_cert_path)!r} (SHA-256 "
                 f"{cert_fingerprint(pinned)}); refusing to log in"
             )
 

@@ -53,9 +53,9 @@ _log = logging.getLogger("flexmpc.runtime.server")
 
 
 def _check_host_port(host: str, port: int) -> None:
-    check_host_name(host, "--host")
+    check_host_name(host, "host")
     if isinstance(port, bool) or not (isinstance(port, int) and 0 < port < 65536):
-        raise InputError(f"--port must be in [1, 65535], got {port!r}")
+        raise InputError(f"port must be in [1, 65535], got {port!r}", param="port")
 
 
 class _Users:
@@ -155,7 +155,8 @@ class TwinServer:
     ) -> None:
         _check_host_port(host, port)
         if watchdog_periods < 1:
-            raise InputError(f"--watchdog-periods must be >= 1, got {watchdog_periods}")
+            raise InputError(f"watchdog_periods must be >= 1, got {watchdog_periods}",
+                             param="watchdog_periods")
         self.twin = twin
         self.host, self.port = host, int(port)
         self.security = security

@@ -53,12 +53,12 @@ def _is_host_name(host: str) -> bool:
     return all(_LABEL.match(lab) for lab in labels)
 
 
-def check_host_name(host: str, option: str = "--host") -> str:
+def check_host_name(host: str, option: str = "host") -> str:
     """``host`` if it is an IP address or a DNS name (RFC 1123 labels), else :class:`InputError`."""
     if not _is_host_name(host):
         raise InputError(
             f"{option} {host!r} is neither an IP address nor a host name (labels of letters, "
-            "digits and '-', at most 63 characters each, 253 in all)"
+            "digits and '-', at most 63 characters each, 253 in all)", param=option
         )
     return host
 
@@ -99,9 +99,10 @@ def make_self_signed(
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
     if not name or len(name) > 64 or not all(c.isascii() and (c.isalnum() or c in "-_") for c in name):
-        raise InputError(f"--name must be 1 to 64 ASCII letters, digits, '-' or '_', got {name!r}")
+        raise InputError(f"name must be 1 to 64 ASCII letters, digits, '-' or '_', got {name!r}",
+                         param="name")
     if isinstance(days, bool) or not isinstance(days, int) or not 1 <= days <= 3650:
-        raise InputError(f"--days must be an integer in [1, 3650], got {days!r}")
+        raise InputError(f"days must be an integer in [1, 3650], got {days!r}", param="days")
     if key_bits not in (2048, 3072, 4096):
         raise InputError(f"key_bits must be 2048, 3072 or 4096, got {key_bits}")
     hosts = tuple(check_host_name(h) for h in hosts)
@@ -109,7 +110,7 @@ def make_self_signed(
     cert_path, key_path = out / f"{name}_cert.der", out / f"{name}_key.pem"
     for p in (cert_path, key_path):
         if (p.exists() or p.is_symlink()) and not overwrite:
-            raise InputError(f"{str(p)!r} exists (pass --force to replace it)")
+            raise InputError(f"{str(p)!r} exists (overwrite replaces it)", param="overwrite")
         if p.is_dir():
             raise InputError(f"{str(p)!r} is a directory")
     ensure_dir(out, secret=True)
@@ -165,16 +166,16 @@ def make_self_signed(
 def _read_credential(path: str | Path, option: str) -> bytes:
     p = Path(path)
     if not p.exists():
-        raise InputError(f"{option} {str(p)!r} does not exist (make one with `flexmpc certs`)")
+        raise InputError(f"{option} {str(p)!r} does not exist (make one with `flexmpc certs`)", param=option)
     if not p.is_file():
-        raise InputError(f"{option} {str(p)!r} is not a regular file")
+        raise InputError(f"{option} {str(p)!r} is not a regular file", param=option)
     try:
         size = p.stat().st_size
         if size > MAX_CREDENTIAL_BYTES:
-            raise InputError(f"{option} {str(p)!r} is {size} bytes; at most {MAX_CREDENTIAL_BYTES}")
+            raise InputError(f"{option} {str(p)!r} is {size} bytes; at most {MAX_CREDENTIAL_BYTES}", param=option)
         return p.read_bytes()
     except OSError as exc:
-        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}", param=option) from None
 
 
 def _load_cert(path: str | Path, option: str = "certificate"):
@@ -187,10 +188,10 @@ def _load_cert(path: str | Path, option: str = "certificate"):
         try:
             return x509.load_pem_x509_certificate(data)
         except ValueError:
-            raise InputError(f"{option} {str(path)!r} is not a DER or PEM certificate") from None
+            raise InputError(f"{option} {str(path)!r} is not a DER or PEM certificate", param=option) from None
 
 
-def _load_key(path: str | Path, option: str = "--key"):
+def _load_key(path: str | Path, option: str = "key_path"):
     from cryptography.hazmat.primitives import serialization
     from cryptography.hazmat.primitives.asymmetric import rsa
 
@@ -199,11 +200,11 @@ def _load_key(path: str | Path, option: str = "--key"):
         key = serialization.load_pem_private_key(data, password=None)
     except (ValueError, TypeError) as exc:
         why = "it is encrypted" if isinstance(exc, TypeError) else "it is not a PEM private key"
-        raise InputError(f"{option} {str(path)!r} cannot be used: {why}") from None
+        raise InputError(f"{option} {str(path)!r} cannot be used: {why}", param=option) from None
     except Exception as exc:  # noqa: BLE001 - the parser's unsupported-algorithm errors
-        raise InputError(f"{option} {str(path)!r} is not a usable private key: {exc}") from None
+        raise InputError(f"{option} {str(path)!r} is not a usable private key: {exc}", param=option) from None
     if not isinstance(key, rsa.RSAPrivateKey):
-        raise InputError(f"{option} {str(path)!r} is not an RSA key (Basic256Sha256 needs RSA)")
+        raise InputError(f"{option} {str(path)!r} is not an RSA key (Basic256Sha256 needs RSA)", param=option)
     return key
 
 
@@ -215,8 +216,8 @@ def cert_fingerprint(der: bytes) -> str:
     return ":".join(h[i : i + 2] for i in range(0, len(h), 2))
 
 
-def check_key_matches(cert_path: str | Path, key_path: str | Path, cert_option: str = "--cert",
-                      key_option: str = "--key") -> None:
+def check_key_matches(cert_path: str | Path, key_path: str | Path, cert_option: str = "cert_path",
+                      key_option: str = "key_path") -> None:
     """Refuse a private key that is not the key of the certificate."""
     from cryptography.hazmat.primitives import serialization
 
@@ -226,7 +227,7 @@ def check_key_matches(cert_path: str | Path, key_path: str | Path, cert_option: 
     if cert.public_key().public_bytes(*fmt) != key.public_key().public_bytes(*fmt):
         raise InputError(
             f"{key_option} {str(key_path)!r} is not the private key of {cert_option} "
-            f"{str(cert_path)!r} (their public keys differ)"
+            f"{str(cert_path)!r} (their public keys differ)", param=(key_option, cert_option)
         )
 
 
@@ -265,21 +266,18 @@ def read_password(password_file: str | Path | None = None) -> str | None:
         A missing, unreadable, oversized or non-UTF-8 file, or an empty password.
     """
     if password_file is not None:
-        data = _read_credential(password_file, "--password-file")
+        data = _read_credential(password_file, "password_file")
         try:
             lines = data.decode("utf-8").splitlines()
         except UnicodeDecodeError:
-            raise InputError(f"--password-file {str(password_file)!r} is not UTF-8 text") from None
+            raise InputError(f"password_file {str(password_file)!r} is not UTF-8 text",
+                             param="password_file") from None
         if not lines or not lines[0]:
-            raise InputError(f"--password-file {str(password_file)!r}: its first line is empty")
+            raise InputError(f"password_file {str(password_file)!r}: its first line is empty",
+                             param="password_file")
         return lines[0]
     pw = os.environ.get(PASSWORD_ENV)
     return pw if pw else None
-
-
-def _check_file(path: Path | None, option: str) -> None:
-    if path is not None:
-        _read_credential(path, option)
 
 
 @dataclass(frozen=True)
@@ -310,24 +308,25 @@ class ServerSecurity:
         if not self.insecure:
             if self.cert_path is None or self.key_path is None:
                 raise InputError(
-                    "a secure server needs --cert and --key (make them with `flexmpc certs`); "
-                    "--insecure runs without security"
+                    "a secure server needs cert_path and key_path (make them with `flexmpc "
+                    "certs`); insecure runs without security",
+                    param=("cert_path", "key_path", "insecure"),
                 )
-            _load_cert(self.cert_path, "--cert")
+            _load_cert(self.cert_path, "cert_path")
             application_uri_of(self.cert_path)
             check_key_matches(self.cert_path, self.key_path)
             if not self.users:
                 raise InputError(
-                    f"a secure server needs a user: --user NAME with the password in ${PASSWORD_ENV} "
-                    "or --password-file"
+                    f"a secure server needs a user: users with the password in ${PASSWORD_ENV} "
+                    "or password_file", param=("users", "password_file")
                 )
         elif self.users:
             raise InputError(
-                "--insecure sends user names and passwords in clear text; it takes no --user "
-                "(anonymous access, loopback tests only)"
+                "insecure sends user names and passwords in clear text; it takes no users "
+                "(anonymous access, loopback tests only)", param=("insecure", "users")
             )
         for p in self.trusted_client_certs:
-            _load_cert(p, "--trust")
+            _load_cert(p, "trusted_client_certs")
 
 
 @dataclass(frozen=True)
@@ -357,23 +356,25 @@ class ClientSecurity:
         if not self.insecure:
             if self.cert_path is None or self.key_path is None:
                 raise InputError(
-                    "a secure connection needs --cert and --key (make them with `flexmpc certs`); "
-                    "--insecure connects without security"
+                    "a secure connection needs cert_path and key_path (make them with `flexmpc "
+                    "certs`); insecure connects without security",
+                    param=("cert_path", "key_path", "insecure"),
                 )
-            _load_cert(self.cert_path, "--cert")
+            _load_cert(self.cert_path, "cert_path")
             application_uri_of(self.cert_path)
             check_key_matches(self.cert_path, self.key_path)
             if self.server_cert_path is None:
                 raise InputError(
-                    "a secure connection needs the server's certificate to pin: --server-cert "
-                    "FILE (the file serve-twin's --cert names, copied from the server); without "
-                    "it any server could answer and receive the login"
+                    "a secure connection needs the server's certificate to pin: server_cert_path "
+                    "(the server's certificate file, copied from the server); without it any "
+                    "server could answer and receive the login", param="server_cert_path"
                 )
-            _load_cert(self.server_cert_path, "--server-cert")
+            _load_cert(self.server_cert_path, "server_cert_path")
         elif self.user is not None or self.password is not None:
             raise InputError(
-                "--insecure would send the password in clear text; it takes no --user or "
-                "password (anonymous access, loopback tests only)"
+                "insecure would send the password in clear text; it takes no user or "
+                "password (anonymous access, loopback tests only)", param=("insecure", "user")
             )
         if self.user is not None and self.password is None:
-            raise InputError(f"--user {self.user!r} needs a password in ${PASSWORD_ENV} or --password-file")
+            raise InputError(f"user {self.user!r} needs a password in ${PASSWORD_ENV} or "
+                             "password_file", param=("user", "password_file"))
