@@ -37,7 +37,7 @@ EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", "6"))
 
 FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
-              "--retract-V"}
+              "--retract-V", "--force-range-N", "--max-split-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
             "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
@@ -62,7 +62,10 @@ BASE = {
     "reproduce": ["--out", "{ws}/repro", "--from-results", "{ws}/broken.json", "--workers", "1"],
     "bench": ["--quick"],
     "demo": ["--out", "{ws}/demo", "--quick"],
+    "export-onnx": ["--model", "{ws}/good.npz", "--out", "{ws}/m.onnx"],
 }
+#: Suffix of ``--out`` where it is a file.
+OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx"}
 
 
 class _WorkStarts(Exception):
@@ -191,7 +194,7 @@ def _command_line(draw, command: str, ws: Path, port: int):
                 path = draw(st.sampled_from(sorted(ws.glob("*.*"))))
             values = [str(path)]
         else:  # an output file or directory
-            suffix = OUT_FILES.get(opt, ".npz")
+            suffix = OUT_FILES.get(opt, OUT_SUFFIX.get(command, ".npz"))
             is_dir = opt == "--out" and command in DIR_OUT_COMMANDS
             choice = draw(st.sampled_from(["new", "input", "wrong-suffix", "directory",
                                            "under-a-file", "nested"]))

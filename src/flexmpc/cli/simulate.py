@@ -69,7 +69,7 @@ def register(app: typer.Typer) -> None:
         )
         from flexmpc.control.registry import make_controller
         from flexmpc.sim import simulate_closed_loop
-        from flexmpc.sim.metrics import mean_force_N, peak_to_peak_force_N, summary
+        from flexmpc.sim.metrics import summary
         from flexmpc.sim.trace_io import write_trace
 
         profile = Path(reference) if reference.lower().endswith(".csv") else None
@@ -98,8 +98,6 @@ def register(app: typer.Typer) -> None:
             "controller": controller,
             "reference": reference,
             "duration_s": float(result.time_s.size * twin.control_period_s),
-            "mean_force_N": mean_force_N(result).tolist(),
-            "peak_to_peak_force_N": peak_to_peak_force_N(result).tolist(),
             **summary(result),
         }
         if log is not None:

@@ -336,6 +336,10 @@ def read_dataset(
         Expected sample period, s (e.g. the plant's control period).
     min_samples, max_samples : int
         Fewest and most rows accepted (the rows are counted before the table is read).
+
+    Returns
+    -------
+    IdentData
     """
     import pandas as pd
 
