@@ -46,7 +46,11 @@ class EngagementConfig:
     setpoint_rate_N_per_s : float
         Rate of every set-point move of engagement and lift-off, N/s.
     liftoff_N : float
-        Force the set point is brought down to before the retract ramp, N.
+        Force the set point is brought down to before the retract ramp, N; the retract ramp
+        begins when the force is within ``handover_tolerance_N`` of it, or ``liftoff_wait_s``
+        after the set point got there.
+    liftoff_wait_s : float
+        Longest wait for the force to follow the lift-off set point, s.
     loss_N : float
         Both forces below this while in contact: a loss of contact (web break), N.
     loss_periods : int
@@ -57,19 +61,20 @@ class EngagementConfig:
 
     approach_rate_V_per_s: float = 2.0
     contact_N: float = 1.0
-    contact_periods: int = 5
-    hold_gain_V_per_N_s: float = 1.0
+    contact_periods: int = 3
+    hold_gain_V_per_N_s: float = 4.0
     handover_N: float = 1.0
     handover_tolerance_N: float = 0.3
     setpoint_rate_N_per_s: float = 10.0
     liftoff_N: float = 1.5
+    liftoff_wait_s: float = 1.0
     loss_N: float = 0.3
     loss_periods: int = 5
     approach_timeout_s: float = 20.0
 
     def __post_init__(self) -> None:
         for name in ("approach_rate_V_per_s", "contact_N", "hold_gain_V_per_N_s", "handover_N",
-                     "handover_tolerance_N", "setpoint_rate_N_per_s", "liftoff_N", "loss_N",
+                     "handover_tolerance_N", "setpoint_rate_N_per_s", "liftoff_N", "liftoff_wait_s", "loss_N",
                      "approach_timeout_s"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
@@ -123,7 +128,9 @@ class Approach:
         new = (~self.touched) & (self.above >= c.contact_periods)
         self.contact_s[new] = t_s
         self.touched |= new
-        self.peak_N = np.where(self.touched, np.maximum(self.peak_N, y), self.peak_N)
+        # overshoot: the force above the hold target, from each end's contact on
+        self.peak_N = np.where(self.touched, np.maximum(self.peak_N, y - self.target_N),
+                               self.peak_N)
         ramp = c.approach_rate_V_per_s * T
         if self.touched.all():
             self.target_N = min(c.handover_N, self.target_N + c.setpoint_rate_N_per_s * T)
@@ -136,8 +143,9 @@ class Approach:
 
     @property
     def overshoot_N(self) -> np.ndarray:
-        """Highest force of each end since its contact, above ``contact_N``, N (nan: no contact)."""
-        return np.where(self.touched, self.peak_N - self.config.contact_N, np.nan)
+        """Largest force of each end above its hold target since its contact, N (nan: no
+        contact yet)."""
+        return np.where(self.touched, self.peak_N, np.nan)
 
 
 class SetpointShaper:

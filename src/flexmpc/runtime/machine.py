@@ -64,9 +64,12 @@ class SimulatedMachine:
     plant : Plant
     seed : int, optional
         Passed to ``plant.reset`` on :meth:`connect`.
+    start_V : array_like, shape (2,), optional
+        The command the plant starts at (e.g. the retract command: the roller off the web);
+        default the plant's ``initial_command_V``.
     """
 
-    def __init__(self, plant: Plant, *, seed: int | None = None) -> None:
+    def __init__(self, plant: Plant, *, seed: int | None = None, start_V=None) -> None:
         self.plant = plant
         self.seed = seed
         self.control_period_s = float(plant.control_period_s)
@@ -75,8 +78,10 @@ class SimulatedMachine:
         self._seq = 0
         self._warm = False
         self._u = np.asarray(
+            start_V if start_V is not None else
             getattr(plant, "initial_command_V", self.input_limits_V.mean(axis=1)), dtype=float
         )
+        self._start = None if start_V is None else self._u.copy()
 
     @property
     def initial_command_V(self) -> np.ndarray:
@@ -89,11 +94,12 @@ class SimulatedMachine:
         The first connect also steps the plant once before the reset, so that compiled kernels
         are ready before a real-time loop starts.
         """
+        kw = {} if self._start is None else {"u0_V": self._start}
         if not self._warm:
-            self.plant.reset(seed=self.seed)
+            self.plant.reset(seed=self.seed, **kw)
             self.plant.step(self._u)
             self._warm = True
-        self._y = np.asarray(self.plant.reset(seed=self.seed), dtype=float)
+        self._y = np.asarray(self.plant.reset(seed=self.seed, **kw), dtype=float)
         self._seq = 0
         return self._u.copy()
 

@@ -148,7 +148,6 @@ class Runner:
     ) -> None:
         self.on_period = on_period
         self.arm_at_start = bool(arm_at_start)
-        self.warnings: list[dict] = []
         self._u_trace: list[np.ndarray] = []
         self._n_rows = 0
         self.settle_s = float(settle_s)
@@ -328,7 +327,7 @@ class Runner:
             "fault_counts": dict(sup.fault_counts),
             "status_counts": dict(sup.status_counts),
             "engagement": eng,
-            "warnings": list(self.warnings),
+            "warnings": list(sup.warnings),
             "transitions": [
                 {"time_s": tr_.time_s, "from": tr_.from_state.value, "to": tr_.to_state.value,
                  "cause": tr_.cause}

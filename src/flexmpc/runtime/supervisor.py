@@ -49,6 +49,7 @@ from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import MeasurementLimits, check_measurement, limit_command
 from flexmpc.runtime.engagement import Approach, EngagementConfig, SetpointShaper
+from flexmpc.runtime.model_fit import ModelFitCheck
 
 __all__ = [
     "State",
@@ -138,6 +139,11 @@ class SupervisorConfig:
         never during ``APPROACH`` and ``LIFTOFF``), so a move is not taken for a loss.
     tracking_loss : bool
         Whether tracking loss is a fault at all (off for benchmarks that must see it).
+    reidentify_share : float
+        A "re-identify" warning when the controller's input-disturbance estimate passes this
+        share of an actuator's range (0.25: a quarter of the 7 V span, 1.75 V, is far beyond the
+        temperature drift of a shift, and a stamp that changed that much prints wrong before the
+        controller runs out of authority).
     engagement : EngagementConfig, optional
         Touchdown, hand-over and lift-off (``None``: arming hands over at once, as before).
     """
@@ -154,6 +160,7 @@ class SupervisorConfig:
     tracking_time_s: float = 1.0
     tracking_quiet_s: float = 1.0
     tracking_loss: bool = True
+    reidentify_share: float = 0.25
     engagement: EngagementConfig | None = None
 
     def __post_init__(self) -> None:
@@ -279,6 +286,9 @@ class Supervisor:
         How the primary is run: :class:`InlineCall` (default) or :class:`ThreadedCall`.
     timer : callable, optional
         The clock of the fallback's inline call (default :func:`time.perf_counter`).
+    fit_check : ModelFitCheck, optional
+        With engagement settings: the hand-over waits for the model's one-step fit on the first
+        contact data and is refused (``SAFE``) when the model does not fit.
 
     Examples
     --------
@@ -298,8 +308,11 @@ class Supervisor:
         config: SupervisorConfig | None = None,
         call: Callable[..., CallResult] | None = None,
         timer: Callable[[], float] | None = None,
+        fit_check: ModelFitCheck | None = None,
     ) -> None:
         self.config = config or SupervisorConfig()
+        self.fit_check = fit_check
+        self._fit_rows: list[tuple[np.ndarray, np.ndarray]] = []
         lim = np.asarray(limits_V, dtype=float)
         if lim.shape != (2, 2) or not np.all(np.isfinite(lim)) or not np.all(lim[:, 0] < lim[:, 1]):
             raise InputError(f"limits_V must be [[min, max], [min, max]] in V, got {limits_V!r}")
@@ -355,6 +368,10 @@ class Supervisor:
         self._last_target: np.ndarray | None = None
         self._track_periods = np.zeros(2, dtype=int)
         self._lost_periods = 0
+        self._liftoff_reached_s: float | None = None
+        self._drift_warned = False
+        self._liftoff_fb = False
+        self.warnings: list[dict] = []
 
     # ------------------------------------------------------------------------------ lifecycle
     def start(self, y0_N: np.ndarray, u0_V: np.ndarray, *, armed: bool = True) -> None:
@@ -417,6 +434,7 @@ class Supervisor:
         elif self.engagement is not None and self.state in (*_RETRACTING, State.APPROACH):
             self._bad = self._good = 0
             self._approach = Approach(self.engagement, self.period_s, self._last_sent, t_s)
+            self._fit_rows = []
             self._shaper = None
             self.engagement_record = {"armed_s": float(t_s)}
             self._set_state(t_s, State.APPROACH, cause)
@@ -467,6 +485,8 @@ class Supervisor:
             self._shaper = SetpointShaper(self.engagement.setpoint_rate_N_per_s, self.period_s,
                                           start)
         self._liftoff_cause = cause
+        self._liftoff_reached_s = None
+        self._liftoff_fb = self.state is State.FALLBACK
         self._set_state(t_s, State.LIFTOFF, cause)
         return True
 
@@ -558,8 +578,9 @@ class Supervisor:
         if machine_fault and self.state is not State.SAFE:
             self.fault_counts["machine"] = self.fault_counts.get("machine", 0) + 1
             self._set_state(t_s, State.SAFE, f"machine fault: {machine_fault}")
-        if not fault and self.state in _IN_CONTACT:
-            self._check_contact(t_s, y)
+        lo, hi = cfg.measurement.range_N
+        if self.state in _IN_CONTACT and np.all(np.isfinite(y)) and np.all((y >= lo) & (y <= hi)):
+            self._check_contact(t_s, y)  # a plausible drop to zero is a loss, not a spike
         if self.state in _RETRACTING:
             want = self._retract_ramp()
             step_V = self.retract_step_V
@@ -580,6 +601,11 @@ class Supervisor:
         if not np.all(np.isfinite(u_out)):  # cannot happen; the last line of defence
             u_out = self._last_sent.copy()
         self._last_sent = u_out
+        ap = self._approach
+        if self.state is State.APPROACH and ap is not None and ap.touched.all() and not fault \
+                and self.fit_check is not None:
+            self._fit_rows.append((y.copy(), u_out.copy()))
+            del self._fit_rows[: max(0, len(self._fit_rows) - 20 * self.fit_check.samples)]
         self._push_history(y if not fault else self._last_good_y, u_out, good=not fault)
         return u_out.copy()
 
@@ -602,7 +628,8 @@ class Supervisor:
         it holds ``history`` good readings; ``False`` while it does not yet."""
         if self._good_run < self.config.history:
             return False
-        ctrl = self.fallback if self.state is State.FALLBACK else self.primary
+        fb = self.state is State.FALLBACK or (self.state is State.LIFTOFF and self._liftoff_fb)
+        ctrl = self.fallback if fb else self.primary
         try:
             ctrl.reset(np.array(self._y_hist), np.array(self._u_hist))
         except Exception as exc:  # noqa: BLE001
@@ -645,6 +672,21 @@ class Supervisor:
         ]
         if not ap.done:
             return u
+        if self.fit_check is not None and "model_fit" not in rec:
+            rows = self._fit_rows
+            verdict = self.fit_check.evaluate(np.array([r[0] for r in rows] + [y]),
+                                              np.array([r[1] for r in rows] + [u]))
+            if verdict is None:
+                return u  # hold at the hand-over force until the fit is known
+            rec["model_fit"] = verdict
+            if not verdict["fits"]:
+                self._set_state(t_s, State.SAFE, (
+                    f"model does not fit the machine: one-step RMSE "
+                    f"{verdict['one_step_rmse_N']:.3f} N over {verdict['samples']} readings of "
+                    f"contact, {verdict['recorded_one_step_rmse_N']:.3f} N at identification "
+                    f"(limit {verdict['limit_N']:.3f} N)"
+                ))
+                return self.retract_V
         y_hist, u_hist = np.array(self._y_hist), np.array(self._u_hist)
         y_hist[-1], u_hist[-1] = y, u  # this period's reading and command, side by side
         try:
@@ -690,8 +732,9 @@ class Supervisor:
         return rs
 
     def _control_step(self, t_s: float, y: np.ndarray, reference_future_N: np.ndarray):
-        ctrl = self.primary if self.state is not State.FALLBACK else self.fallback
-        call = self._call if self.state is not State.FALLBACK else self._fallback_call
+        fb = self.state is State.FALLBACK or (self.state is State.LIFTOFF and self._liftoff_fb)
+        ctrl = self.fallback if fb else self.primary
+        call = self._fallback_call if fb else self._call
         target_now = self.last_setpoint_N.copy()  # the set point this reading answers
         rs = self._setpoint(t_s, reference_future_N)
         preview = max(1, int(getattr(ctrl, "preview_steps", 1)))
@@ -716,13 +759,45 @@ class Supervisor:
         if self.state is State.RUNNING:
             self._check_tracking(t_s, y, target_now)
         elif self.state is State.LIFTOFF:
-            eng = self.engagement
-            assert eng is not None and self._shaper is not None
-            if self._shaper.reached(np.full(2, eng.liftoff_N)) and np.all(
-                y <= eng.liftoff_N + eng.handover_tolerance_N
-            ):
-                self._set_state(t_s, State.DISARMED, f"lifted off: {self._liftoff_cause}")
+            self._check_liftoff(t_s, y)
+        self._check_drift(t_s)
         return u
+
+    def _check_liftoff(self, t_s: float, y: np.ndarray) -> None:
+        eng = self.engagement
+        assert eng is not None and self._shaper is not None
+        if not self._shaper.reached(np.full(2, eng.liftoff_N)):
+            return
+        if self._liftoff_reached_s is None:
+            self._liftoff_reached_s = float(t_s)
+        near = np.all(y <= eng.liftoff_N + eng.handover_tolerance_N)
+        if near or t_s - self._liftoff_reached_s >= eng.liftoff_wait_s:
+            self._set_state(t_s, State.DISARMED, f"lifted off: {self._liftoff_cause}" + (
+                "" if near else f" (force {y[0]:.2f} / {y[1]:.2f} N did not follow the set "
+                f"point within {eng.liftoff_wait_s} s)"
+            ))
+
+    def _check_drift(self, t_s: float) -> None:
+        """Warn once when the controller's input-disturbance estimate passes
+        ``reidentify_share`` of the actuator range: the machine has moved off the model."""
+        info = self.last_info
+        if info is None or self._drift_warned:
+            return
+        d = info.extra.get("input_disturbance_V") if isinstance(info.extra, dict) else None
+        if d is None:
+            return
+        d = np.abs(np.asarray(d, dtype=float).reshape(-1)[:2])
+        span = self.limits_V[:, 1] - self.limits_V[:, 0]
+        share = d / span
+        if np.any(share > self.config.reidentify_share):
+            self._drift_warned = True
+            msg = (
+                f"re-identify: the disturbance estimate {d[0]:.2f} / {d[1]:.2f} V is "
+                f"{100 * share.max():.0f} % of the actuator range (warning above "
+                f"{100 * self.config.reidentify_share:.0f} %): a worn or changed stamp?"
+            )
+            self.warnings.append({"time_s": float(t_s), "kind": "re-identify", "message": msg})
+            _log.warning("%.3f s: %s", t_s, msg)
 
     def _check_tracking(self, t_s: float, y: np.ndarray, target_N: np.ndarray) -> None:
         cfg = self.config
