@@ -366,7 +366,28 @@ def read_dataset(
     except Exception as exc:  # pyarrow and the CSV parser raise many kinds
         raise InputError(f"dataset {str(path)!r} is unreadable: {type(exc).__name__}: {exc}") from None
     data = validate_frame(frame, period_s=period_s, min_samples=min_samples, name=path.name)
-    return IdentData(data.time_s, data.u, data.y, data.period_s, {"file": str(path)})
+    return IdentData(data.time_s, data.u, data.y, data.period_s,
+                     {"file": str(path), **_recorded_source(path)})
+
+
+def _recorded_source(path: Path) -> dict:
+    """Where a Parquet dataset came from, as its writer recorded it (a machine dataset's
+    ``flexmpc.source`` metadata: machine, date, tare, command region); ``{}`` if none."""
+    if path.suffix.lower() != ".parquet":
+        return {}
+    import json
+
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(path).metadata or {}
+    raw = meta.get(b"flexmpc.source")
+    if raw is None:
+        return {}
+    try:
+        src = json.loads(raw)
+    except ValueError:
+        return {}
+    return src if isinstance(src, dict) else {}
 
 
 def write_dataset(data: IdentData, path: str | Path) -> Path:

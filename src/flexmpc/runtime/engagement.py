@@ -118,6 +118,7 @@ class Approach:
         self.target_N = float(config.contact_N)
         self.near = 0
         self.done = False
+        self._all = False
 
     def step(self, t_s: float, y_N: np.ndarray) -> np.ndarray:
         """The approach command for this period, V, from the reading ``y_N`` (good, (2,), N)."""
@@ -129,13 +130,19 @@ class Approach:
         self.contact_s[new] = t_s
         self.touched |= new
         # overshoot: the force above the hold target, from each end's contact on
+        all_now = bool(self.touched.all())
+        if all_now and not self._all:  # already pressing harder at arming: start from there
+            self.target_N = float(np.clip(y.min(), c.contact_N, c.handover_N))
+        self._all = all_now
         self.peak_N = np.where(self.touched, np.maximum(self.peak_N, y - self.target_N),
                                self.peak_N)
         ramp = c.approach_rate_V_per_s * T
-        if self.touched.all():
-            self.target_N = min(c.handover_N, self.target_N + c.setpoint_rate_N_per_s * T)
+        if all_now:
+            s = c.setpoint_rate_N_per_s * T
+            self.target_N += float(np.clip(c.handover_N - self.target_N, -s, s))
             ok = np.all(np.abs(y - c.handover_N) <= c.handover_tolerance_N)
-            self.near = self.near + 1 if (ok and self.target_N >= c.handover_N) else 0
+            at = abs(self.target_N - c.handover_N) < 1e-9
+            self.near = self.near + 1 if (ok and at) else 0
             self.done = self.near >= c.contact_periods
         hold = np.clip(c.hold_gain_V_per_N_s * (self.target_N - y) * T, -ramp, ramp)
         self.u_V = self.u_V + np.where(self.touched, hold, ramp)

@@ -32,6 +32,10 @@ __all__ = ["MachineSecurityError", "OpcUaMachine", "check_machine_url"]
 
 _log = logging.getLogger("flexmpc.runtime.client")
 
+#: Nodes read with the forces where the machine publishes them, and their key in :meth:`extras`.
+_OPTIONAL_NODES = {"Faults": "fault", "WebSpeed_mm_per_s": "web_speed_mm_per_s",
+                   "WebTension_N": "web_tension_N"}
+
 
 class MachineSecurityError(MachineConnectionError):
     """The machine is not the one this client trusts (a wrong server certificate)."""
@@ -89,6 +93,9 @@ class OpcUaMachine:
         self._nodes: dict = {}
         self._seq = 0
         self._applied = np.full(2, np.nan)
+        self._read_nodes: list = []
+        self._optional: list[str] = []
+        self._extras: dict = {}
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="flexmpc-opcua", daemon=True)
         self._thread.start()
@@ -136,6 +143,17 @@ class OpcUaMachine:
                 "Heartbeat", "Status", "Mode", "ControlPeriod_s", "InputLimits_V",
             )
             nodes = {n: await obj.get_child([f"{idx}:{n}"]) for n in names}
+            for n in _OPTIONAL_NODES:  # a machine may not publish these
+                try:
+                    node = await obj.get_child([f"{idx}:{n}"])
+                    await node.read_value()
+                except Exception:  # noqa: BLE001 - absent: not read
+                    continue
+                nodes[n] = node
+            self._read_nodes = [nodes["Force_N"], nodes["MeasurementSeq"]] + [
+                nodes[n] for n in _OPTIONAL_NODES if n in nodes
+            ]
+            self._optional = [n for n in _OPTIONAL_NODES if n in nodes]
             period, limits, mode, seq, applied = await client.read_values(
                 [nodes["ControlPeriod_s"], nodes["InputLimits_V"], nodes["Mode"],
                  nodes["CommandSeq"], nodes["AppliedCommand_V"]]
@@ -197,8 +215,12 @@ class OpcUaMachine:
     async def _read(self) -> tuple[np.ndarray, int]:
         if self._client is None:
             raise MachineConnectionError(f"{self.url}: not connected")
-        n = self._nodes
-        y, mseq = await self._client.read_values([n["Force_N"], n["MeasurementSeq"]])
+        values = await self._client.read_values(self._read_nodes)
+        y, mseq = values[0], values[1]
+        extras: dict = {}
+        for name, v in zip(self._optional, values[2:], strict=True):
+            extras[_OPTIONAL_NODES[name]] = str(v) if name == "Faults" else float(v)
+        self._extras = extras
         return np.asarray(y, dtype=float), int(mseq)
 
     async def _write(self, u: np.ndarray, seq: int) -> None:
@@ -241,8 +263,19 @@ class OpcUaMachine:
 
     def reconnect(self) -> np.ndarray:
         """Drop the old session and connect again."""
-        self._run(self._disconnect(), 2 * self.timeout_s + 1.0)
-        return self._run(self._connect(), 4 * self.timeout_s + 5.0)
+        return self.reconnect_within(4 * self.timeout_s + 5.0)
+
+    def reconnect_within(self, timeout_s: float) -> np.ndarray:
+        """Drop the old session and connect again, all within ``timeout_s`` (the run's time
+        left)."""
+        t = max(0.05, float(timeout_s))
+        self._run(self._disconnect(), min(2 * self.timeout_s + 1.0, t))
+        return self._run(self._connect(), min(4 * self.timeout_s + 5.0, t))
+
+    def extras(self) -> dict:
+        """What the machine reported with the last forces: ``fault``, ``web_speed_mm_per_s``,
+        ``web_tension_N`` (those it publishes)."""
+        return dict(self._extras)
 
     def read(self) -> tuple[np.ndarray, int]:
         """Latest forces, N, and the measurement counter."""

@@ -15,7 +15,14 @@ node                   type        access  meaning
 ``Mode``               String      read    ``realtime`` or ``lockstep``
 ``ControlPeriod_s``    Double      read    control period, s
 ``InputLimits_V``      Double[4]   read    inner min, inner max, outer min, outer max, V
+``Faults``             String      read    the machine's faults, comma-separated (``stroke_limit``)
+``WebSpeed_mm_per_s``  Double      read    web speed now, mm/s
+``WebTension_N``       Double      read    web tension now, N
 =====================  ==========  ======  ===================================================
+
+A web profile (:class:`~flexmpc.plant.web_profile.WebProfile`) moves the twin's web speed and
+tension set points with the twin's time; ``start_V`` starts the twin at another command than its
+initial one (the retract command: the roller off the web, as a real machine starts).
 
 In ``realtime`` mode the twin steps every period on absolute deadlines with the latest command;
 when no new command has come for ``watchdog_periods`` periods it ramps to the retract command by
@@ -110,6 +117,9 @@ class _Nodes:
     applied: object
     heartbeat: object
     status: object
+    faults: object
+    web_speed: object
+    web_tension: object
 
 
 class TwinServer:
@@ -130,6 +140,10 @@ class TwinServer:
         The watchdog's retract command, V.
     seed : int, optional
         Seed of the twin's reset.
+    web_profile : WebProfile, optional
+        Web speed and tension set points over the twin's time.
+    start_V : tuple of float, optional
+        The command the twin starts at (default its ``initial_command_V``), V.
 
     Attributes
     ----------
@@ -152,8 +166,11 @@ class TwinServer:
         watchdog_periods: int = 20,
         retract_V: tuple[float, float] = DEFAULT_RETRACT_V,
         seed: int | None = 0,
+        web_profile=None,
+        start_V: tuple[float, float] | None = None,
     ) -> None:
         _check_host_port(host, port)
+        self.web_profile = web_profile
         if watchdog_periods < 1:
             raise InputError(f"--watchdog-periods must be >= 1, got {watchdog_periods}")
         self.twin = twin
@@ -171,7 +188,11 @@ class TwinServer:
         self.record_commands = False
         self._server = None
         self._nodes: _Nodes | None = None
-        self._u = np.asarray(getattr(twin, "initial_command_V", self.limits_V.mean(axis=1)), float)
+        self._u = np.asarray(
+            start_V if start_V is not None else
+            getattr(twin, "initial_command_V", self.limits_V.mean(axis=1)), float
+        )
+        self._reset_kw = {} if start_V is None else {"u0_V": self._u.copy()}
         self._y = np.zeros(2)
         self._seq_seen = 0
         self._mseq = 0
@@ -207,9 +228,9 @@ class TwinServer:
         server.set_identity_tokens(tokens)
         idx = await server.register_namespace(NAMESPACE_URI)
         obj = await server.nodes.objects.add_object(idx, OBJECT_NAME)
-        self.twin.reset(seed=self.seed)
+        self.twin.reset(seed=self.seed, **self._reset_kw)
         self.twin.step(self._u)  # compile the twin's kernel now, not inside a client's write
-        y0 = np.asarray(self.twin.reset(seed=self.seed), dtype=float)
+        y0 = np.asarray(self.twin.reset(seed=self.seed, **self._reset_kw), dtype=float)
         self._y = y0
 
         async def var(name, value, vtype):
@@ -224,6 +245,9 @@ class TwinServer:
             applied=await var("AppliedCommand_V", [float(v) for v in self._u], d),
             heartbeat=await var("Heartbeat", 0, u32),
             status=await var("Status", "ok", s),
+            faults=await var("Faults", "", s),
+            web_speed=await var("WebSpeed_mm_per_s", self._web()[0], d),
+            web_tension=await var("WebTension_N", self._web()[1], d),
         )
         await nodes.command.set_writable()
         await nodes.command_seq.set_writable()
@@ -286,11 +310,28 @@ class TwinServer:
         self._status = "ok"
         return True
 
+    def _web(self) -> tuple[float, float]:
+        tw = self.twin
+        return (float(getattr(tw, "web_speed_mm_per_s", float("nan"))),
+                float(getattr(tw, "web_tension_N", float("nan"))))
+
+    def _step_twin(self) -> None:
+        """One twin period under the current command, the web profile applied first."""
+        if self.web_profile is not None:
+            self.web_profile.apply(self.twin, self.steps * self.period_s)
+        self._y = np.asarray(self.twin.step(self._u), dtype=float)
+        self.steps += 1
+
     async def _publish(self) -> None:
         from asyncua import ua
 
         n = self._nodes
         d = ua.VariantType.Double
+        speed, tension = self._web()
+        await self._write(n.web_speed, speed, d)
+        await self._write(n.web_tension, tension, d)
+        await self._write(n.faults, ", ".join(getattr(self.twin, "faults", ())),
+                          ua.VariantType.String)
         await self._write(n.force, [float(v) for v in self._y], d)
         await self._write(n.applied, [float(v) for v in self._u], d)
         await self._write(n.measurement_seq, self._mseq % 2**32, ua.VariantType.UInt32)
@@ -304,8 +345,7 @@ class TwinServer:
                 return
             self._seq_seen = seq
             if self._accept(self._read(self._nodes.command)):
-                self._y = np.asarray(self.twin.step(self._u), dtype=float)
-                self.steps += 1
+                self._step_twin()
                 self._mseq = seq
                 self._beat += 1
             await self._publish()
@@ -341,8 +381,7 @@ class TwinServer:
                     step = self.max_watchdog_step_V
                     self._u = np.clip(self.retract_V, self._u - step, self._u + step)
                     self._status = "watchdog: retracting"
-            self._y = np.asarray(self.twin.step(self._u), dtype=float)
-            self.steps += 1
+            self._step_twin()
             self._mseq += 1
             self._beat += 1
             await self._publish()

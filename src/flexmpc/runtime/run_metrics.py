@@ -1,40 +1,45 @@
-"""The figures of a run, computed once from its trace: forces, errors, engagement, web transients.
+"""The figures of a run, from its trace, by :func:`flexmpc.sim.metrics.tracking_metrics`.
 
-The runner keeps the trace in memory (time, force, reference, 40 bytes a period: 14 MB an hour at
-10 ms) and calls :func:`run_metrics` once at the end, so every run figure is defined here and
-nowhere else in the runtime.
+The runner keeps the trace in memory (time, force, reference, web: 64 bytes a period, 23 MB an
+hour at 10 ms) and calls :func:`run_metrics` once at the end.  Every tracking figure is the one
+of ``flexmpc simulate`` (same function, same definition) over three windows of the run: the whole
+run (approach included), after the settling time, and while engaged; the web figures are the
+engaged periods within a second of a web speed or tension change.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ["run_metrics", "jsonable_floats"]
+from flexmpc._json import jsonable
+from flexmpc.sim.metrics import tracking_metrics
 
+__all__ = ["run_metrics"]
 
-def jsonable_floats(a) -> list:
-    """A float array as a list with ``None`` for non-finite values (JSON has no NaN)."""
-    return [float(v) if math.isfinite(v) else None for v in np.asarray(a, dtype=float).reshape(-1)]
-
-
-def _rmse(err: np.ndarray) -> np.ndarray:
-    if err.shape[0] == 0:
-        return np.full(2, np.nan)
-    return np.sqrt(np.mean(err**2, axis=0))
+#: A web speed change over this within a second marks a speed transient, mm/s.
+SPEED_CHANGE_MM_PER_S = 1.0
+#: A web tension change over this within a second marks a tension transient, N.
+TENSION_CHANGE_N = 0.5
 
 
 def _changing(x: np.ndarray, n: int, threshold: float) -> np.ndarray:
     """Periods where ``x`` differs by more than ``threshold`` from its value ``n`` periods before
     or after (a moving set point, seen from both sides)."""
     out = np.zeros(x.shape[0], dtype=bool)
-    if x.shape[0] <= n or not np.any(np.isfinite(x)):
+    if x.shape[0] <= n:
         return out
     d = np.abs(x[n:] - x[:-n]) > threshold
     out[n:] |= d
     out[:-n] |= d
     return out
+
+
+def _figures(t: np.ndarray, y: np.ndarray, r: np.ndarray, sel: np.ndarray) -> dict:
+    if not sel.any():
+        return {"periods": 0, "rmse_N": [None, None], "max_abs_error_N": [None, None]}
+    m = tracking_metrics(t[sel], y[sel], r[sel])
+    return {"periods": int(sel.sum()), "rmse_N": m["rmse_N"],
+            "max_abs_error_N": m["max_abs_error_N"]}
 
 
 def run_metrics(
@@ -58,7 +63,7 @@ def run_metrics(
         Measured force and reference, N (periods with a non-finite reading are left out).
     engaged : ndarray of bool, shape (n,), optional
         The periods in which the roller was engaged (set point at the reference, before any
-        lift-off); ``rmse_engaged_N`` and the web figures count only these.
+        lift-off); default all.
     settle_s : float
         ``rmse_settled_N`` counts the periods from this run time on, s.
     period_s : float
@@ -69,44 +74,38 @@ def run_metrics(
     Returns
     -------
     dict
-        ``mean_force_N``, ``peak_to_peak_force_N``, ``rmse_N`` (whole run), ``rmse_settled_N``,
-        ``settle_s``, ``rmse_engaged_N``, ``max_abs_error_engaged_N``, ``engaged_periods`` and
-        ``web_transients`` {``speed_changing``, ``tension_changing``: {``periods``, ``rmse_N``,
-        ``max_abs_error_N``}} (periods within 1 s of a speed change over 1 mm/s or a tension
-        change over 0.5 N, engaged only).
+        ``mean_force_N``, ``peak_to_peak_force_N``, ``rmse_N``, ``max_abs_error_N`` (whole
+        run), ``settle_s``, ``rmse_settled_N``, ``rmse_engaged_N``, ``max_abs_error_engaged_N``,
+        ``engaged_periods``, and ``web_transients`` {``speed_changing``, ``tension_changing``:
+        {``periods``, ``rmse_N``, ``max_abs_error_N``}} (engaged periods within 1 s of a speed
+        change over 1 mm/s or a tension change over 0.5 N).
     """
     t = np.asarray(time_s, dtype=float).reshape(-1)
     y = np.asarray(y_N, dtype=float).reshape(-1, 2)
     r = np.asarray(reference_N, dtype=float).reshape(-1, 2)
     ok = np.all(np.isfinite(y), axis=1) & np.all(np.isfinite(r), axis=1)
-    eng = ok & (np.asarray(engaged, dtype=bool) if engaged is not None else ok)
-    err = r - y
-    yo = y[ok]
+    eng = ok & (np.ones_like(ok) if engaged is None else np.asarray(engaged, dtype=bool))
+    nan2 = [None, None]
+    whole = tracking_metrics(t[ok], y[ok], r[ok]) if ok.any() else {}
+    settled = ok & (t >= settle_s)
+    e = _figures(t, y, r, eng)
     out: dict = {
-        "mean_force_N": jsonable_floats(yo.mean(axis=0) if yo.size else np.full(2, np.nan)),
-        "peak_to_peak_force_N": jsonable_floats(np.ptp(yo, axis=0) if yo.size else np.full(2, np.nan)),
-        "rmse_N": jsonable_floats(_rmse(err[ok])),
+        "mean_force_N": whole.get("mean_force_N", nan2),
+        "peak_to_peak_force_N": whole.get("peak_to_peak_force_N", nan2),
+        "rmse_N": whole.get("rmse_N", nan2),
+        "max_abs_error_N": whole.get("max_abs_error_N", nan2),
         "settle_s": float(settle_s),
-        "rmse_settled_N": jsonable_floats(_rmse(err[ok & (t >= settle_s)])),
-        "rmse_engaged_N": jsonable_floats(_rmse(err[eng])),
-        "max_abs_error_engaged_N": jsonable_floats(
-            np.max(np.abs(err[eng]), axis=0) if eng.any() else np.full(2, np.nan)
-        ),
-        "engaged_periods": int(eng.sum()),
+        "rmse_settled_N": _figures(t, y, r, settled)["rmse_N"],
+        "rmse_engaged_N": e["rmse_N"],
+        "max_abs_error_engaged_N": e["max_abs_error_N"],
+        "engaged_periods": e["periods"],
     }
     n = max(1, int(round(1.0 / period_s)))
     web = {}
-    for name, x, thr in (("speed_changing", web_speed_mm_per_s, 1.0),
-                         ("tension_changing", web_tension_N, 0.5)):
-        if x is None:
-            continue
-        sel = eng & _changing(np.asarray(x, dtype=float).reshape(-1), n, thr)
-        web[name] = {
-            "periods": int(sel.sum()),
-            "rmse_N": jsonable_floats(_rmse(err[sel])),
-            "max_abs_error_N": jsonable_floats(
-                np.max(np.abs(err[sel]), axis=0) if sel.any() else np.full(2, np.nan)
-            ),
-        }
+    for name, x, thr in (("speed_changing", web_speed_mm_per_s, SPEED_CHANGE_MM_PER_S),
+                         ("tension_changing", web_tension_N, TENSION_CHANGE_N)):
+        if x is not None:
+            sel = eng & _changing(np.asarray(x, dtype=float).reshape(-1), n, thr)
+            web[name] = _figures(t, y, r, sel)
     out["web_transients"] = web
-    return out
+    return jsonable(out)

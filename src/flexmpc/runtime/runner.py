@@ -272,6 +272,7 @@ class Runner:
         missed = done > deadline + self.period_s
         self._stats.record(wake, deadline, done, missed=missed)
         y = np.asarray(y, dtype=float).reshape(-1)[:2]
+        self._last_y = y
         sup = self.supervisor
         sp = sup.last_setpoint_N
         tr = self._trace
