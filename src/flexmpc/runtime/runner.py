@@ -154,7 +154,6 @@ class Runner:
         self.on_period = on_period
         self.telemetry = telemetry
         self.arm_at_start = bool(arm_at_start)
-        self.warnings: list[dict] = []
         self._u_trace: list[np.ndarray] = []
         self._n_rows = 0
         self.settle_s = float(settle_s)
@@ -279,6 +278,7 @@ class Runner:
         missed = done > deadline + self.period_s
         self._stats.record(wake, deadline, done, missed=missed)
         y = np.asarray(y, dtype=float).reshape(-1)[:2]
+        self._last_y = y
         sup = self.supervisor
         sp = sup.last_setpoint_N
         tr = self._trace
@@ -337,7 +337,7 @@ class Runner:
             "fault_counts": dict(sup.fault_counts),
             "status_counts": dict(sup.status_counts),
             "engagement": eng,
-            "warnings": list(self.warnings),
+            "warnings": list(sup.warnings),
             "transitions": [
                 {"time_s": tr_.time_s, "from": tr_.from_state.value, "to": tr_.to_state.value,
                  "cause": tr_.cause}
