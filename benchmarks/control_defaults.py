@@ -57,9 +57,9 @@ def _solve(pb: dict, n_iter: int, eta: float) -> float:
     m, h = U.shape[0], pb.target.shape[0]
     ws = K.Workspace(pb.w1.shape[0], pb.y_hist.shape[0], pb.u_hist.shape[0], h, m)
     cost, _ = K.solve_gd(pb.w1, pb.b1, pb.w2, pb.b2, pb.y_hist, pb.u_hist,
-                         pb.u_fix, pb.n_fix, U, pb.target, pb.weight, pb.lam,
+                         pb.u_fix, pb.n_fix, pb.edge, U, pb.target, pb.weight, pb.lam,
                          pb.u_prev, pb.u_lo, pb.u_hi, n_iter, eta, 0.0, ws.grad, ws.x,
-                         ws.hid, ws.gy, ws.ypred)
+                         ws.hid, ws.dlt, ws.gy, ws.ypred)
     return float(cost)
 
 
@@ -68,9 +68,9 @@ def _solve_gn(pb: dict, n_iter: int) -> float:
     m, h = U.shape[0], pb.target.shape[0]
     ws = K.Workspace(pb.w1.shape[0], pb.y_hist.shape[0], pb.u_hist.shape[0], h, m)
     cost, _ = K.solve_gn(pb.w1, pb.b1, pb.w2, pb.b2, pb.y_hist, pb.u_hist,
-                         pb.u_fix, pb.n_fix, U, pb.target, pb.weight, pb.lam,
+                         pb.u_fix, pb.n_fix, pb.edge, U, pb.target, pb.weight, pb.lam,
                          pb.u_prev, pb.u_lo, pb.u_hi, n_iter, 1e-3, 0.0, ws.x, ws.hid,
-                         ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step,
+                         ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step,
                          ws.trial)
     return float(cost)
 

@@ -264,8 +264,8 @@ def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: fl
                 U[:] = pb.U0
                 a, c = _args(pb), _common(pb)
                 t0 = clock()
-                cst, _ = solve(*a, U, *c, n_iter, eta, tol, ws.grad, ws.x, ws.hid, ws.gy,
-                               ws.ypred)
+                cst, _ = solve(*a, U, *c, n_iter, eta, tol, ws.grad, ws.x, ws.hid, ws.dlt,
+                               ws.gy, ws.ypred)
                 t1 = clock()
                 if not warm:
                     ns[i], cost[i] = t1 - t0, cst
@@ -311,8 +311,9 @@ def time_gauss_newton(problems: list[ProblemSnapshot], n_iter: int = _GN_ITER, t
                 U[:] = pb.U0
                 a, c = _args(pb), _common(pb)
                 t0 = clock()
-                cst, _ = solve(*a, U, *c, n_iter, _GN_MU0, tol, ws.x, ws.hid, ws.ypred, ws.sens,
-                               ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+                cst, _ = solve(*a, U, *c, n_iter, _GN_MU0, tol, ws.x, ws.hid, ws.dlt, ws.ypred,
+                               ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step,
+                               ws.trial)
                 t1 = clock()
                 if not warm:
                     ns[i], cost[i] = t1 - t0, cst
@@ -388,7 +389,13 @@ class IpoptSolver:
             for lag in range(1, n_u + 1):
                 feats.append(u_at(j + 1 - lag))
             x = ca.horzcat(*feats).T
-            y = (ca.mtimes(w2, ca.tanh(ca.mtimes(w1, x) + b1)) + b2).T
+            if np.isfinite(pb.edge):  # the first-order extension beyond the box (narx)
+                xc = ca.fmin(ca.fmax(x, -pb.edge), pb.edge)
+                t = ca.tanh(ca.mtimes(w1, xc) + b1)
+                hid = t + (1 - t * t) * ca.mtimes(w1, x - xc)
+            else:
+                hid = ca.tanh(ca.mtimes(w1, x) + b1)
+            y = (ca.mtimes(w2, hid) + b2).T
             ys.append(y)
             e = tg[j, :] - y
             cost += ca.sum2(wt[j, :] * e * e)

@@ -160,29 +160,33 @@ lo, hi = -np.ones(2), np.ones(2)
 b2s = w.b2 + 0.1 * np.ones((5, 2))
 lagr = np.zeros((p + 3, 2))
 x1, hid1 = rng.uniform(-1, 1, 8), np.zeros(w.hidden)
-a = (w.w1, w.b1, w.w2, w.b2, yh, uh, uf, 0)
+# edge 0.5: the random features reach 1, so the first-order extension runs too
+a = (w.w1, w.b1, w.w2, w.b2, yh, uh, uf, 0, 0.5)
 calls = {
-    "rollout": (K.rollout, (*a, U, wsp.x, wsp.hid, wsp.ypred)),
-    "cost_grad": (K.cost_grad, (*a, U, t, wt, 0.1, up, wsp.grad, wsp.x, wsp.hid, wsp.gy,
-                                     wsp.ypred)),
-    "jacobian": (K.jacobian, (*a, U, wsp.x, wsp.hid, wsp.ypred, wsp.sens, wsp.dx, wsp.a)),
+    "rollout": (K.rollout, (*a, U, wsp.x, wsp.hid, wsp.dlt, wsp.ypred)),
+    "cost_grad": (K.cost_grad, (*a, U, t, wt, 0.1, up, wsp.grad, wsp.x, wsp.hid, wsp.dlt,
+                                     wsp.gy, wsp.ypred)),
+    "jacobian": (K.jacobian, (*a, U, wsp.x, wsp.hid, wsp.dlt, wsp.ypred, wsp.sens, wsp.dx,
+                              wsp.a)),
     "solve_gd": (K.solve_gd, (*a, U, t, wt, 0.1, up, lo, hi, 50, 0.05, 0.0, wsp.grad,
-                                   wsp.x, wsp.hid, wsp.gy, wsp.ypred)),
+                                   wsp.x, wsp.hid, wsp.dlt, wsp.gy, wsp.ypred)),
     "solve_gn": (K.solve_gn, (*a, U, t, wt, 0.1, up, lo, hi, 10, 1e-3, 0.0, wsp.x,
-                                   wsp.hid, wsp.ypred, wsp.sens, wsp.dx, wsp.a, wsp.jtj,
-                                   wsp.jtj_d, wsp.jtr, wsp.step, wsp.trial)),
+                                   wsp.hid, wsp.dlt, wsp.ypred, wsp.sens, wsp.dx, wsp.a,
+                                   wsp.jtj, wsp.jtj_d, wsp.jtr, wsp.step, wsp.trial)),
     "solve_gd_al": (K.solve_gd_al, (*a, U, t_al, p, 0.1, up, lo, hi, 3, 20, 0.05, 10.0,
                                          lagr, ws.target_al, ws.weight_al, ws.grad, ws.x,
-                                         ws.hid, ws.gy, ws.ypred)),
-    "solve_minmax_gd": (K.solve_minmax_gd, (w.w1, w.b1, w.w2, b2s, yh, uh, uf, 0, U, t,
+                                         ws.hid, ws.dlt, ws.gy, ws.ypred)),
+    "solve_minmax_gd": (K.solve_minmax_gd, (w.w1, w.b1, w.w2, b2s, yh, uh, uf, 0, 0.5, U, t,
                                                  wt, 0.1, up, lo, hi, 20, 0.05, wsp.grad,
                                                  wsp.grad_best, wsp.trial, wsp.x, wsp.hid,
-                                                 wsp.gy, wsp.ypred)),
+                                                 wsp.dlt, wsp.gy, wsp.ypred)),
     "online_weight_step": (K.online_weight_step, (w.w1.copy(), w.b1.copy(),
                                                        w.w2.copy(), w.b2.copy(), x1,
                                                        np.zeros(2), 0.01, hid1)),
     "disturbance_update": (K.disturbance_update, (w.b2.copy(), np.zeros(2), np.eye(2),
-                                                  np.ones(2), np.zeros(2), 0.3, True)),
+                                                  np.ones(2), np.zeros(2), 0.3, True,
+                                                  np.array([1.0, 0.0]), w.b2.copy(),
+                                                  np.full(2, 2.0))),
 }
 missing = sorted(set(K.__all__) - {"Workspace"} - set(calls))
 print("missing", missing)

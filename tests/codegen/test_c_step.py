@@ -21,7 +21,14 @@ needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on 
 LONG_STEPS = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0) * 4, hold_s=5.0)
 
 
-def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: int = 0):
+#: Beyond the paper-box model's identification box: 7 and 19 N, an unreachable 40 N (commands at
+#: their limits: the anti-windup), unequal ends, and back to 12 N; 3 s each.
+BEYOND_THE_BOX = StepReference(
+    levels_N=((7.0, 7.0), (19.0, 19.0), (40.0, 40.0), (10.0, 15.0), (12.0, 12.0)), hold_s=3.0)
+
+
+def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: int = 0,
+                 reference=LONG_STEPS):
     """The Python controller and the C step, each in its own closed loop on a twin of the same
     seed; yields per period (u_python, u_c, bias python, bias c)."""
     tw_py, tw_c = FlexurePrinterTwin(seed=seed), FlexurePrinterTwin(seed=seed)
@@ -34,7 +41,7 @@ def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: 
     dt = tw_py.control_period_s
     p = py.preview_steps
     for k in range(n):
-        r = LONG_STEPS.preview(k * dt, p, dt)
+        r = reference.preview(k * dt, p, dt)
         u_py = py.step(y_py, r)
         u_c = cs.step(y_c, r)
         assert cs.status == 0
@@ -62,6 +69,23 @@ def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model, nam
     assert worst_u <= 1e-9, f"commands differ by up to {worst_u:.3e} V"
     assert worst_b <= 1e-9, f"adaptation states differ by up to {worst_b:.3e}"
     assert worst_cost <= 1e-6, f"costs differ by up to {worst_cost:.3e} (relative)"
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
+def test_c_step_equals_python_beyond_the_box_and_at_the_limits(model, name):
+    """The first-order extension, the anti-windup and the feasible plans, in C as in Python."""
+    worst_u = worst_b = 0.0
+    at_limit = 0
+    for u_py, u_c, (b_py, d_py), (b_c, d_c), _, _cs in closed_loops(
+            model, name, 1500, reference=BEYOND_THE_BOX):
+        worst_u = max(worst_u, float(np.max(np.abs(u_py - u_c))))
+        worst_b = max(worst_b, float(np.max(np.abs(b_py - b_c))),
+                      float(np.max(np.abs(d_py - d_c))))
+        at_limit += int(np.any(u_py >= np.array([7.0, 4.0]) - 1e-9))
+    assert at_limit > 100  # the unreachable level did saturate the commands
+    assert worst_u <= 1e-9, f"commands differ by up to {worst_u:.3e} V"
+    assert worst_b <= 1e-9, f"adaptation states differ by up to {worst_b:.3e}"
 
 
 @needs_cc

@@ -68,12 +68,13 @@ def test_gd_and_gn_reach_the_ipopt_optimum_on_100_random_problems(model):
         U0 = np.tile(u_prev, (m, 1))
         common = (target, np.ones((p, 2)), lam, u_prev, lo, hi)
         U = U0.copy()
-        gd, _ = K.solve_gd(w.w1, w.b1, w.w2, w.b2, y_hist, u_hist, u_hist[:1], 0, U, *common,
-                           20000, eta, 1e-12, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred)
+        gd, _ = K.solve_gd(w.w1, w.b1, w.w2, w.b2, y_hist, u_hist, u_hist[:1], 0, np.inf, U,
+                           *common, 20000, eta, 1e-12, ws.grad, ws.x, ws.hid, ws.dlt, ws.gy,
+                           ws.ypred)
         U = U0.copy()
-        gn, _ = K.solve_gn(w.w1, w.b1, w.w2, w.b2, y_hist, u_hist, u_hist[:1], 0, U, *common,
-                           50, 1e-3, 1e-12, ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj,
-                           ws.jtj_d, ws.jtr, ws.step, ws.trial)
+        gn, _ = K.solve_gn(w.w1, w.b1, w.w2, w.b2, y_hist, u_hist, u_hist[:1], 0, np.inf, U,
+                           *common, 50, 1e-3, 1e-12, ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens,
+                           ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
         ip, _ = ipopt_cost(w, y_hist, u_hist, U0, target, lam, u_prev, lo, hi)
         excess_gd.append((gd - ip) / max(ip, 1e-12))
         excess_gn.append((gn - ip) / max(ip, 1e-12))
@@ -87,6 +88,6 @@ def test_casadi_formulation_is_the_kernel_cost(model):
     for y_hist, u_hist, target, u_prev in random_problems(w, 3, seed=1):
         U = np.tile(u_prev, (2, 1)) + 0.1
         _, f = ipopt_cost(w, y_hist, u_hist, U, target, 0.1, u_prev, lo, hi)
-        ref = R.cost_ref(w.w1, w.b1, w.w2, w.b2, y_hist, u_hist, u_hist[:1], 0, U, target,
+        ref = R.cost_ref(w.w1, w.b1, w.w2, w.b2, y_hist, u_hist, u_hist[:1], 0, np.inf, U, target,
                          np.ones((7, 2)), 0.1, u_prev)
         assert float(f(U.T.ravel())) == pytest.approx(ref, rel=1e-12)

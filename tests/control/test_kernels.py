@@ -11,13 +11,13 @@ from flexmpc.control import kernels_ref as R
 from flexmpc.narx import NarxWeights
 
 
-def problem(rng, *, n_y=2, n_u=2, p=7, m=2, n_fix=0, extra_rows=0):
+def problem(rng, *, n_y=2, n_u=2, p=7, m=2, n_fix=0, extra_rows=0, edge=np.inf):
     w = NarxWeights.random(rng, n_y=n_y, n_u=n_u)
     h = p + extra_rows
     pb = {
         "w1": w.w1, "b1": w.b1, "w2": w.w2, "b2": w.b2,
         "y_hist": rng.uniform(-1, 1, (n_y, 2)), "u_hist": rng.uniform(-1, 1, (n_u, 2)),
-        "u_fix": rng.uniform(-1, 1, (1, 2)), "n_fix": n_fix,
+        "u_fix": rng.uniform(-1, 1, (1, 2)), "n_fix": n_fix, "edge": edge,
         "U": rng.uniform(-0.8, 0.8, (m, 2)), "target": rng.uniform(-1, 1, (h, 2)),
         "weight": np.ones((h, 2)), "lam": 0.1,
     }
@@ -28,18 +28,21 @@ def problem(rng, *, n_y=2, n_u=2, p=7, m=2, n_fix=0, extra_rows=0):
 
 def args(pb, U=None):
     return (pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], pb["u_hist"], pb["u_fix"],
-            pb["n_fix"], pb["U"] if U is None else U)
+            pb["n_fix"], pb["edge"], pb["U"] if U is None else U)
 
 
+#: Problem shapes; the last three put features beyond the box edge 0.5 (the random states and
+#: plans reach 1), so the first-order extension is exercised.
 SHAPES = [dict(), dict(n_fix=1), dict(n_y=3, n_u=1, p=5, m=3), dict(n_y=1, n_u=3, p=2, m=1),
-          dict(p=12, m=4, n_fix=1)]
+          dict(p=12, m=4, n_fix=1), dict(edge=0.5), dict(n_fix=1, edge=0.5),
+          dict(n_y=3, n_u=1, p=5, m=3, edge=0.7)]
 
 
 @pytest.mark.parametrize("shape", SHAPES)
 def test_rollout_cost_and_gradient_equal_reference(rng, shape):
     pb, ws = problem(rng, **shape)
     cost = K.cost_grad(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"], ws.grad,
-                       ws.x, ws.hid, ws.gy, ws.ypred)
+                       ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
     y_ref, _, _ = R.rollout_ref(*args(pb), pb["target"].shape[0])
     c_ref, g_ref = R.cost_grad_ref(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"])
     np.testing.assert_allclose(ws.ypred, y_ref, rtol=0, atol=1e-13)
@@ -51,7 +54,7 @@ def test_rollout_cost_and_gradient_equal_reference(rng, shape):
 def test_gradient_matches_central_differences(rng, shape):
     pb, ws = problem(rng, **shape)
     K.cost_grad(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"], ws.grad, ws.x,
-                ws.hid, ws.gy, ws.ypred)
+                ws.hid, ws.dlt, ws.gy, ws.ypred)
     h = 1e-6
     fd = np.zeros_like(pb["U"])
     for idx in np.ndindex(*pb["U"].shape):
@@ -68,7 +71,7 @@ def test_gradient_matches_central_differences(rng, shape):
 @pytest.mark.parametrize("shape", SHAPES)
 def test_jacobian_equals_reference_and_differences(rng, shape):
     pb, ws = problem(rng, **shape)
-    K.jacobian(*args(pb), ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a)
+    K.jacobian(*args(pb), ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a)
     horizon = pb["target"].shape[0]
     np.testing.assert_allclose(ws.sens, R.jacobian_ref(*args(pb), horizon), atol=1e-13)
     h = 1e-6
@@ -80,35 +83,37 @@ def test_jacobian_equals_reference_and_differences(rng, shape):
         np.testing.assert_allclose(ws.sens[:, :, q], (yp - ym) / (2 * h), atol=1e-7)
 
 
-@pytest.mark.parametrize("shape", SHAPES[:3])
+@pytest.mark.parametrize("shape", SHAPES[:3] + SHAPES[5:])
 def test_solvers_equal_reference(rng, shape):
     pb, ws = problem(rng, **shape)
     lo, hi = -np.ones(2), np.ones(2)
     common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
     U = pb["U"].copy()
-    cost, it = K.solve_gd(*args(pb, U), *common, 50, 0.05, 0.0, ws.grad, ws.x, ws.hid, ws.gy,
-                          ws.ypred)
+    cost, it = K.solve_gd(*args(pb, U), *common, 50, 0.05, 0.0, ws.grad, ws.x, ws.hid, ws.dlt,
+                          ws.gy, ws.ypred)
     U_ref, c_ref, it_ref = R.solve_gd_ref(*args(pb), *common, 50, 0.05, 0.0)
     np.testing.assert_allclose(U, U_ref, atol=1e-12)
     assert (cost, it) == (pytest.approx(c_ref, rel=1e-12), it_ref)
 
     U = pb["U"].copy()
-    cost, it = K.solve_gn(*args(pb, U), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.ypred,
-                          ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+    cost, it = K.solve_gn(*args(pb, U), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.dlt,
+                          ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step,
+                          ws.trial)
     U_ref, c_ref, it_ref = R.solve_gn_ref(*args(pb), *common, 10, 1e-3, 1e-12)
     np.testing.assert_allclose(U, U_ref, atol=1e-10)
     assert cost == pytest.approx(c_ref, rel=1e-10)
     assert it == it_ref
 
 
-def test_augmented_lagrangian_equals_reference(rng):
-    pb, ws = problem(rng, extra_rows=3)
+@pytest.mark.parametrize("edge", [np.inf, 0.5])
+def test_augmented_lagrangian_equals_reference(rng, edge):
+    pb, ws = problem(rng, extra_rows=3, edge=edge)
     lo, hi = -np.ones(2), np.ones(2)
     lagr = np.zeros_like(pb["target"])
     U = pb["U"].copy()
     cost, resid, _ = K.solve_gd_al(*args(pb, U), pb["target"], 7, pb["lam"], pb["u_prev"], lo,
                                    hi, 3, 40, 0.05, 10.0, lagr, ws.target_al, ws.weight_al,
-                                   ws.grad, ws.x, ws.hid, ws.gy, ws.ypred)
+                                   ws.grad, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
     U_ref, c_ref, r_ref, l_ref = R.solve_gd_al_ref(*args(pb), pb["target"], 7, pb["lam"],
                                                    pb["u_prev"], lo, hi, 3, 40, 0.05, 10.0,
                                                    np.zeros_like(pb["target"]))
@@ -118,17 +123,18 @@ def test_augmented_lagrangian_equals_reference(rng):
     assert resid == pytest.approx(r_ref, rel=1e-12)
 
 
-def test_minmax_equals_reference_and_bounds_every_scenario(rng):
-    pb, ws = problem(rng)
+@pytest.mark.parametrize("edge", [np.inf, 0.5])
+def test_minmax_equals_reference_and_bounds_every_scenario(rng, edge):
+    pb, ws = problem(rng, edge=edge)
     lo, hi = -np.ones(2), np.ones(2)
     b2_set = pb["b2"] + 0.1 * np.array([[0, 0], [1, 1], [1, -1], [-1, 1], [-1, -1]])
     U = pb["U"].copy()
     worst, _ = K.solve_minmax_gd(pb["w1"], pb["b1"], pb["w2"], b2_set, *args(pb, U)[4:],
                                  pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi, 40,
-                                 0.05, ws.grad, ws.grad_best, ws.trial, ws.x, ws.hid, ws.gy,
-                                 ws.ypred)
+                                 0.05, ws.grad, ws.grad_best, ws.trial, ws.x, ws.hid, ws.dlt,
+                                 ws.gy, ws.ypred)
     U_ref, w_ref = R.solve_minmax_gd_ref(pb["w1"], pb["b1"], pb["w2"], b2_set,
-                                         *args(pb)[4:8], pb["U"], pb["target"], pb["weight"],
+                                         *args(pb)[4:9], pb["U"], pb["target"], pb["weight"],
                                          pb["lam"], pb["u_prev"], lo, hi, 40, 0.05)
     np.testing.assert_allclose(U, U_ref, atol=1e-12)
     assert worst == pytest.approx(w_ref, rel=1e-12)
@@ -156,16 +162,28 @@ def test_gd_respects_the_box_and_lowers_the_cost(rng):
     U = np.clip(pb["U"], lo, hi)
     c0 = R.cost_ref(*args(pb, U), pb["target"], pb["weight"], pb["lam"], pb["u_prev"])
     cost, _ = K.solve_gd(*args(pb, U), pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo,
-                         hi, 200, 0.05, 0.0, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred)
+                         hi, 200, 0.05, 0.0, ws.grad, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
     assert np.all(U >= lo) and np.all(U <= hi)
     assert cost <= c0
 
 
 @pytest.mark.parametrize("input_model", [False, True])
-def test_disturbance_update_equals_reference(rng, input_model):
-    b2, d_u = rng.normal(size=2), rng.normal(size=2)
-    gain_inv, y_s, pred = rng.normal(size=(2, 2)), rng.normal(size=2), rng.normal(size=2)
-    b_ref, d_ref = R.disturbance_update_ref(b2, d_u, gain_inv, y_s, pred, 0.3, input_model)
-    K.disturbance_update(b2, d_u, gain_inv, y_s, pred, 0.3, input_model)
-    np.testing.assert_allclose(b2, b_ref, atol=1e-15)
-    np.testing.assert_allclose(d_u, d_ref, atol=1e-15)
+@pytest.mark.parametrize("at_limit", [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)])
+def test_disturbance_update_equals_reference(rng, input_model, at_limit):
+    for _ in range(20):
+        b2, d_u = rng.normal(size=2), rng.normal(size=2)
+        gain_inv, y_s, pred = rng.normal(size=(2, 2)), rng.normal(size=2), rng.normal(size=2)
+        b2_ref, bound, at = rng.normal(size=2), np.array([1.5, 0.8]), np.array(at_limit)
+        d_u = np.clip(d_u, -bound, bound)
+        b_ref, d_ref = R.disturbance_update_ref(b2, d_u, gain_inv, y_s, pred, 0.3, input_model,
+                                                at, b2_ref, bound)
+        b_old, d_old = b2.copy(), d_u.copy()
+        K.disturbance_update(b2, d_u, gain_inv, y_s, pred, 0.3, input_model, at, b2_ref, bound)
+        np.testing.assert_allclose(b2, b_ref, atol=1e-15)
+        np.testing.assert_allclose(d_u, d_ref, atol=1e-15)
+        # anti-windup: a channel at its limit never grows; the offset stays within its bound
+        for c in range(2):
+            if at[c]:
+                assert abs(d_u[c]) <= abs(d_old[c]) + 1e-15
+                assert abs(b2[c] - b2_ref[c]) <= abs(b_old[c] - b2_ref[c]) + 1e-15
+        assert np.all(np.abs(d_u) <= bound)

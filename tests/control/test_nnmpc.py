@@ -224,11 +224,11 @@ def test_recorded_problem_reproduces_the_step(model, name):
     ws = K.Workspace(*pb.sizes)
     a = (*pb.model_args(), U, *pb.cost_args())
     if c.solver == "gn":
-        cost, _ = K.solve_gn(*a, c.iterations, GN_INITIAL_DAMPING, c.tolerance, ws.x, ws.hid, ws.ypred,
-                             ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+        cost, _ = K.solve_gn(*a, c.iterations, GN_INITIAL_DAMPING, c.tolerance, ws.x, ws.hid,
+                             ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
     else:
         cost, _ = K.solve_gd(*a, c.iterations, ctrl.eta, c.tolerance, ws.grad, ws.x, ws.hid,
-                             ws.gy, ws.ypred)
+                             ws.dlt, ws.gy, ws.ypred)
     assert cost == pytest.approx(ctrl.last_info.cost, rel=1e-12)
 
 
@@ -252,13 +252,3 @@ def test_input_disturbance_estimate_converges_to_the_mismatch(model):
     d_mid = np.array(res.info[-200].extra["input_disturbance_V"])
     np.testing.assert_allclose(d_end, d_mid, atol=0.02)  # settled
     assert np.max(np.abs(d_end)) > 0.1  # the mismatch is about 0.4 V on the inner end
-
-
-def test_model_input_margin_keeps_the_network_inside_its_widened_box(model):
-    twin = FlexurePrinterTwin(seed=0)
-    ctrl = make_controller("adaptive", model=model, input_limits_V=twin.input_limits_V)
-    ctrl.record_problems = True
-    res = simulate_closed_loop(twin, ctrl, ConstantReference(level_N=(10.0, 15.0)), 1.0, seed=0)
-    pb = ctrl.last_problem
-    assert np.all(pb.u_lo >= -1.25 - 1e-12) and np.all(pb.u_hi <= 1.25 + 1e-12)
-    assert np.all(np.isfinite(res.y_N))

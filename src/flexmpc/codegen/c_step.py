@@ -20,7 +20,7 @@ from string import Template
 
 import numpy as np
 
-from flexmpc.control.nnmpc import NNMPC, NNMPCSnapshot
+from flexmpc.control.nnmpc import LIMIT_TOLERANCE, NNMPC, NNMPCSnapshot
 from flexmpc.control.problem import GN_INITIAL_DAMPING
 from flexmpc.errors import InputError
 
@@ -150,12 +150,14 @@ def state_fields(snapshot: NNMPCSnapshot) -> list[StateField]:
         f("double", "dist_u", (two,), "input-disturbance estimate"),
         f("double", "d_last", (two,)),
         f("double", "pred", (two,), "one-step prediction of the next y"),
+        f("double", "at_limit", (two,), "1 where the last command sat at its limit"),
         f("int", "have_pred"),
         f("double", "cost", (), "cost (4) reached", "diagnostics of the last step"),
         f("int", "iterations"),
         f("int", "status"),
         f("double", "x", (p, nin), "", "workspace"),
         f("double", "hid", (p, hn)),
+        f("double", "dlt", (p, hn)),
         f("double", "gy", (p, two)),
         f("double", "ypred", (p, two)),
         f("double", "grad", (m, two)),
@@ -282,6 +284,10 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
         "STATE_FIELDS": _render_fields(state_fields(snap)),
         "STATE": str(state_bytes(snap)),
         "MU0": _num(GN_INITIAL_DAMPING),
+        "EXTEND": "1" if snap.problem.model_box_edge is not None else "0",
+        "EDGE": _num(snap.problem.model_box_edge if snap.problem.model_box_edge is not None
+                     else 1.0),
+        "LIMIT_TOL": _num(LIMIT_TOLERANCE),
         "LO0": f"{lim[0, 0]:g}", "HI0": f"{lim[0, 1]:g}",
         "LO1": f"{lim[1, 0]:g}", "HI1": f"{lim[1, 1]:g}",
     }

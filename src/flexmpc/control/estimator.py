@@ -27,6 +27,9 @@ class DisturbanceEstimator:
         ``G^-1``, the inverse static input gain (identity for the output bias).
     online_rate : float
         Step of the per-sample gradient update of every weight (0: none).
+    offset_bound_s : ndarray, shape (2,), optional
+        The largest |input offset| per channel, scaled (default: unbounded); the NN-MPC passes
+        the span of the command box, the largest offset the actuators can compensate.
 
     Attributes
     ----------
@@ -37,7 +40,8 @@ class DisturbanceEstimator:
     """
 
     def __init__(self, weights: NarxWeights, *, bias_gain: float, input_model: bool,
-                 gain_inv: np.ndarray, online_rate: float):
+                 gain_inv: np.ndarray, online_rate: float,
+                 offset_bound_s: np.ndarray | None = None):
         self.weights = weights
         self.bias_gain = float(bias_gain)
         self.input_model = bool(input_model)
@@ -46,6 +50,8 @@ class DisturbanceEstimator:
         self.w1, self.b1 = weights.w1.copy(), weights.b1.copy()
         self.w2, self.b2 = weights.w2.copy(), weights.b2.copy()
         self.offset_s = np.zeros(2)
+        self.offset_bound_s = (np.full(2, np.inf) if offset_bound_s is None
+                               else np.array(offset_bound_s, dtype=float))
         self._adapt = self.bias_gain > 0
         self._online = self.online_rate > 0
         self._x_last = np.zeros(weights.w1.shape[1])
@@ -62,14 +68,20 @@ class DisturbanceEstimator:
         self.w1[:], self.b1[:], self.w2[:], self.b2[:] = w.w1, w.b1, w.w2, w.b2
         self.offset_s[:] = 0.0
 
-    def update(self, y_s: np.ndarray, pred_s: np.ndarray) -> None:
-        """Correct by the error of the last one-step prediction ``pred_s`` of ``y_s`` (scaled)."""
+    def update(self, y_s: np.ndarray, pred_s: np.ndarray, at_limit: np.ndarray) -> None:
+        """Correct by the error of the last one-step prediction ``pred_s`` of ``y_s`` (scaled).
+
+        ``at_limit`` (2,) is nonzero for each channel whose command (the one the prediction was
+        made with) sat at a limit: there the estimate does not grow (anti-windup, see
+        :func:`flexmpc.control.kernels.disturbance_update`).
+        """
         if self._online:
             K.online_weight_step(self.w1, self.b1, self.w2, self.b2, self._x_last, y_s,
                                  self.online_rate, self._hid)
         if self._adapt:
             K.disturbance_update(self.b2, self.offset_s, self.gain_inv, y_s, pred_s,
-                                 self.bias_gain, self.input_model)
+                                 self.bias_gain, self.input_model, at_limit, self.weights.b2,
+                                 self.offset_bound_s)
 
     def record(self, x_s: np.ndarray) -> None:
         """Keep the features of the prediction just made (for the online update)."""

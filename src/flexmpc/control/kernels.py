@@ -26,7 +26,7 @@ import math
 import numba as nb
 import numpy as np
 
-from flexmpc.narx.rollout import rollout
+from flexmpc.narx.rollout import hidden_unit, outside, rollout
 from flexmpc.narx.rollout import tanh as _tanh
 
 __all__ = [
@@ -61,6 +61,7 @@ class Workspace:
         h, m = int(horizon), int(control_horizon)
         self.x = np.zeros((h, n_in))
         self.hid = np.zeros((h, hidden))
+        self.dlt = np.zeros((h, hidden))
         self.gy = np.zeros((h, 2))
         self.ypred = np.zeros((h, 2))
         self.grad = np.zeros((m, 2))
@@ -79,17 +80,16 @@ class Workspace:
 
 
 @nb.njit(cache=True)
-def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
-              grad, x, hid, gy, ypred):
+def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+              u_prev, grad, x, hid, dlt, gy, ypred):
     """Cost (4) of ``U`` and its gradient by backpropagation through the rollout.
 
     Returns the cost; ``grad`` (M, 2) receives dJ/dU, ``ypred`` (H, 2) the predictions.
     """
-    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
     n_y = y_hist.shape[0]
     n_u = u_hist.shape[0]
     hn = w1.shape[0]
-    n_in = w1.shape[1]
     horizon = ypred.shape[0]
     m_h = U.shape[0]
     cost = 0.0
@@ -109,12 +109,19 @@ def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, l
     for j in range(horizon - 1, -1, -1):
         for h in range(hn):
             s = w2[0, h] * gy[j, 0] + w2[1, h] * gy[j, 1]
-            d = s * (1.0 - hid[j, h] * hid[j, h])
+            t = hid[j, h]
+            d_out = s * (1.0 - t * t)
+            # inside the box d(unit)/d(pre-activation) is (1 - t^2)(1 - 2 t delta); beyond it the
+            # extension's slope (1 - t^2)
+            d = d_out * (1.0 - 2.0 * t * dlt[j, h])
             for lag in range(1, n_y + 1):
                 idx = j - lag
                 if idx >= 0:
                     for c in range(2):
-                        gy[idx, c] += w1[h, 2 * (lag - 1) + c] * d
+                        col = 2 * (lag - 1) + c
+                        v = x[j, col]
+                        dd = d_out if (v > edge or v < -edge) else d
+                        gy[idx, c] += w1[h, col] * dd
             for lag in range(1, n_u + 1):
                 i = j + 1 - lag
                 if i >= n_fix:
@@ -122,18 +129,21 @@ def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, l
                     if m > m_h - 1:
                         m = m_h - 1
                     for c in range(2):
-                        grad[m, c] += w1[h, 2 * (n_y + lag - 1) + c] * d
-    _ = n_in
+                        col = 2 * (n_y + lag - 1) + c
+                        v = x[j, col]
+                        dd = d_out if (v > edge or v < -edge) else d
+                        grad[m, c] += w1[h, col] * dd
     return cost
 
 
 @nb.njit(cache=True)
-def jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred, sens, dx, a):
+def jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred, sens,
+             dx, a):
     """Forward-mode sensitivities ``sens[j] = d y(k+1+j) / d vec(U)``, shape (H, 2, 2M).
 
     ``vec(U)`` is row-major: column ``2 m + c`` is ``U[m, c]``.  Also fills ``ypred``.
     """
-    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
     n_y = y_hist.shape[0]
     n_u = u_hist.shape[0]
     hn = w1.shape[0]
@@ -159,13 +169,30 @@ def jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred, sen
                     m = m_h - 1
                 for c in range(2):
                     dx[2 * (n_y + lag - 1) + c, 2 * m + c] = 1.0
+        ext = outside(x, j, edge)
         for h in range(hn):
-            g = 1.0 - hid[j, h] * hid[j, h]
-            for q in range(nc):
-                s = 0.0
-                for i in range(n_in):
-                    s += w1[h, i] * dx[i, q]
-                a[h, q] = g * s
+            t = hid[j, h]
+            g = 1.0 - t * t
+            if ext:
+                # first-order extension (see flexmpc.narx.rollout): slope g beyond the box,
+                # g (1 - 2 t delta) inside it
+                gi = g * (1.0 - 2.0 * t * dlt[j, h])
+                for q in range(nc):
+                    s_in = 0.0
+                    s_out = 0.0
+                    for i in range(n_in):
+                        v = x[j, i]
+                        if v > edge or v < -edge:
+                            s_out += w1[h, i] * dx[i, q]
+                        else:
+                            s_in += w1[h, i] * dx[i, q]
+                    a[h, q] = gi * s_in + g * s_out
+            else:
+                for q in range(nc):
+                    s = 0.0
+                    for i in range(n_in):
+                        s += w1[h, i] * dx[i, q]
+                    a[h, q] = g * s
         for c in range(2):
             for q in range(nc):
                 s = 0.0
@@ -185,18 +212,21 @@ def _clip(U, u_lo, u_hi):
 
 
 @nb.njit(cache=True)
-def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
-             u_lo, u_hi, n_iter, eta, tol, grad, x, hid, gy, ypred):
+def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+             u_prev, u_lo, u_hi, n_iter, eta, tol, grad, x, hid, dlt, gy, ypred):
     """Projected gradient descent (5)-(6): ``U <- clip(U - eta dJ/dU)``, ``n_iter`` times.
 
     Stops early when the projected step is below ``tol`` (0: never).  ``U`` is updated in place;
     ``ypred``, ``x`` and ``hid`` hold the rollout of the final ``U`` (``grad`` and ``gy`` are
-    scratch).  Returns ``(cost, iterations)``.
+    scratch).  The plan starts projected onto the box, so every plan returned lies in it.
+    Returns ``(cost, iterations)``.
 
-    The rollout, cost and backpropagation of :func:`rollout` and :func:`cost_grad` are written
-    out here in one function (calling them costs a reference count per array argument per
-    call, which doubled the time of this, the default step); the backpropagation sums over the
-    hidden units before accumulating, which changes only the rounding.  The exported C step
+    A deliberate exception to "one rollout": the rollout, cost and backpropagation of
+    :func:`rollout` and :func:`cost_grad` are written out here in one function (calling them
+    costs a reference count per array argument per call, which doubled the time of this, the
+    default step of ``adaptive-gd``); the backpropagation sums over the hidden units before
+    accumulating, which changes only the rounding.  ``tests/control/test_kernels.py`` holds it
+    equal to the reference inside and beyond the box.  The exported C step
     (:mod:`flexmpc.codegen`) does the same operations in the same order.
     """
     n_y = y_hist.shape[0]
@@ -208,6 +238,7 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
     it = 0
     stop = False
     cost = 0.0
+    _clip(U, u_lo, u_hi)
     for sweep in range(n_iter + 1):
         # rollout (7) of the current U
         for j in range(horizon):
@@ -228,11 +259,24 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
                             m = m_h - 1
                         v = U[m, c]
                     x[j, 2 * (n_y + lag - 1) + c] = v
+            if outside(x, j, edge):  # the first-order extension (flexmpc.narx.rollout)
+                for h in range(hn):
+                    t, dl = hidden_unit(w1, b1, x, j, h, edge)
+                    hid[j, h] = t
+                    dlt[j, h] = dl
+                for c in range(2):
+                    s = b2[c]
+                    for h in range(hn):
+                        t = hid[j, h]
+                        s += w2[c, h] * (t + (1.0 - t * t) * dlt[j, h])
+                    ypred[j, c] = s
+                continue
             for h in range(hn):
                 s = b1[h]
                 for i in range(n_in):
                     s += w1[h, i] * x[j, i]
                 hid[j, h] = _tanh(s)
+                dlt[j, h] = 0.0
             for c in range(2):
                 s = b2[c]
                 for h in range(hn):
@@ -261,17 +305,32 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
         for j in range(horizon - 1, -1, -1):
             g0 = gy[j, 0]
             g1 = gy[j, 1]
-            for h in range(hn):
-                t = hid[j, h]
-                hid[j, h] = (w2[0, h] * g0 + w2[1, h] * g1) * (1.0 - t * t)
+            ext = outside(x, j, edge)
+            if ext:
+                # beyond the box: hid[j] becomes the multiplier of the features inside it,
+                # (1 - t^2)(1 - 2 t delta), dlt[j] that of the features beyond it, (1 - t^2)
+                for h in range(hn):
+                    t = hid[j, h]
+                    gh = (w2[0, h] * g0 + w2[1, h] * g1) * (1.0 - t * t)
+                    hid[j, h] = gh * (1.0 - 2.0 * t * dlt[j, h])
+                    dlt[j, h] = gh
+            else:
+                for h in range(hn):
+                    t = hid[j, h]
+                    hid[j, h] = (w2[0, h] * g0 + w2[1, h] * g1) * (1.0 - t * t)
             for lag in range(1, n_y + 1):
                 idx = j - lag
                 if idx >= 0:
                     for c in range(2):
                         col = 2 * (lag - 1) + c
                         s = 0.0
-                        for h in range(hn):
-                            s += w1[h, col] * hid[j, h]
+                        v = x[j, col]
+                        if ext and (v > edge or v < -edge):
+                            for h in range(hn):
+                                s += w1[h, col] * dlt[j, h]
+                        else:
+                            for h in range(hn):
+                                s += w1[h, col] * hid[j, h]
                         gy[idx, c] += s
             for lag in range(1, n_u + 1):
                 i = j + 1 - lag
@@ -282,8 +341,13 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
                     for c in range(2):
                         col = 2 * (n_y + lag - 1) + c
                         s = 0.0
-                        for h in range(hn):
-                            s += w1[h, col] * hid[j, h]
+                        v = x[j, col]
+                        if ext and (v > edge or v < -edge):
+                            for h in range(hn):
+                                s += w1[h, col] * dlt[j, h]
+                        else:
+                            for h in range(hn):
+                                s += w1[h, col] * hid[j, h]
                         grad[m, c] += s
         # the projected step
         moved = 0.0
@@ -304,9 +368,9 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
 
 
 @nb.njit(cache=True)
-def _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
-               x, hid, ypred):
-    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+def _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+               u_prev, x, hid, dlt, ypred):
+    rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
     cost = 0.0
     for j in range(ypred.shape[0]):
         for c in range(2):
@@ -350,25 +414,28 @@ def _cholesky_solve(a, b, out):
 
 
 @nb.njit(cache=True)
-def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev,
-             u_lo, u_hi, n_iter, mu0, tol, x, hid, ypred, sens, dx, a, jtj, jtj_d, jtr, step,
-             trial):
+def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+             u_prev, u_lo, u_hi, n_iter, mu0, tol, x, hid, dlt, ypred, sens, dx, a, jtj, jtj_d,
+             jtr, step, trial):
     """Projected Levenberg-Marquardt on the sum of squares (4).
 
     Residuals ``sqrt(weight) (target - y)`` and ``sqrt(lam) dU``; the step solves
     ``(J'J + mu I) d = -J'r``, is clipped to the box and accepted when the cost falls (``mu``
-    shrinks), else ``mu`` grows tenfold.  Returns ``(cost, iterations)``.
+    shrinks), else ``mu`` grows tenfold.  The plan starts projected onto the box, so no
+    infeasible plan is kept.  Returns ``(cost, iterations)``.
     """
     m_h = U.shape[0]
     nc = 2 * m_h
     horizon = ypred.shape[0]
     mu = mu0
-    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
-                      u_prev, x, hid, ypred)
+    _clip(U, u_lo, u_hi)
+    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                      lam, u_prev, x, hid, dlt, ypred)
     it = 0
     while it < n_iter:
         it += 1
-        jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred, sens, dx, a)
+        jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred, sens,
+                 dx, a)
         for p in range(nc):
             jtr[p] = 0.0
             for q in range(nc):
@@ -420,8 +487,8 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
                         v = u_hi[c]
                     trial[m, c] = v
                     moved = max(moved, abs(v - U[m, c]))
-            new = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, trial, target,
-                             weight, lam, u_prev, x, hid, ypred)
+            new = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, trial, target,
+                             weight, lam, u_prev, x, hid, dlt, ypred)
             if new <= cost:
                 for m in range(m_h):
                     for c in range(2):
@@ -433,15 +500,15 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, la
             mu *= 10.0
         if not accepted or moved < tol:
             break
-    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
-                      u_prev, x, hid, ypred)
+    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                      lam, u_prev, x, hid, dlt, ypred)
     return cost, it
 
 
 @nb.njit(cache=True)
-def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, n_main, lam, u_prev,
-                u_lo, u_hi, n_outer, n_inner, eta, rho, lagr, target_al, weight_al,
-                grad, x, hid, gy, ypred):
+def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, n_main, lam,
+                u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, lagr, target_al, weight_al,
+                grad, x, hid, dlt, gy, ypred):
     """Terminal-constrained NN-MPC by an augmented Lagrangian around :func:`solve_gd`.
 
     Rows ``0..n_main-1`` of ``target`` are the tracked horizon (weight 1), the rest the equality
@@ -462,8 +529,9 @@ def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, n_main,
                 else:
                     target_al[j, c] = target[j, c] + lagr[j, c] / rho
                     weight_al[j, c] = 0.5 * rho
-        _, it = solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target_al, weight_al,
-                         lam, u_prev, u_lo, u_hi, n_inner, eta_in, 0.0, grad, x, hid, gy, ypred)
+        _, it = solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target_al,
+                         weight_al, lam, u_prev, u_lo, u_hi, n_inner, eta_in, 0.0, grad, x, hid,
+                         dlt, gy, ypred)
         total += it
         # h = r - y at the constrained rows; mu <- mu + rho h
         for j in range(n_main, horizon):
@@ -487,8 +555,9 @@ def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, n_main,
 
 
 @nb.njit(cache=True)
-def solve_minmax_gd(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
-                    u_prev, u_lo, u_hi, n_iter, eta, grad, grad_best, trial, x, hid, gy, ypred):
+def solve_minmax_gd(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                    lam, u_prev, u_lo, u_hi, n_iter, eta, grad, grad_best, trial, x, hid, dlt,
+                    gy, ypred):
     """Min-max NN-MPC: minimise ``max_s J(U; b2_set[s])`` by projected subgradient descent.
 
     ``b2_set`` (S, 2) lists the output biases of the uncertainty set's vertices.  Each iteration
@@ -498,14 +567,15 @@ def solve_minmax_gd(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, U, target,
     """
     n_s = b2_set.shape[0]
     best = np.inf
+    _clip(U, u_lo, u_hi)
     for m in range(U.shape[0]):
         for c in range(2):
             trial[m, c] = U[m, c]
     for it in range(n_iter + 1):
         worst = -np.inf
         for s in range(n_s):
-            cs = cost_grad(w1, b1, w2, b2_set[s], y_hist, u_hist, u_fix, n_fix, trial, target,
-                           weight, lam, u_prev, grad, x, hid, gy, ypred)
+            cs = cost_grad(w1, b1, w2, b2_set[s], y_hist, u_hist, u_fix, n_fix, edge, trial,
+                           target, weight, lam, u_prev, grad, x, hid, dlt, gy, ypred)
             if cs > worst:
                 worst = cs
                 for m in range(U.shape[0]):
@@ -523,7 +593,7 @@ def solve_minmax_gd(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, U, target,
             for c in range(2):
                 trial[m, c] -= step * grad_best[m, c]
         _clip(trial, u_lo, u_hi)
-    rollout(w1, b1, w2, b2_set[0], y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+    rollout(w1, b1, w2, b2_set[0], y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
     return best, n_iter
 
 
@@ -567,15 +637,34 @@ def online_weight_step(w1, b1, w2, b2, x_s, y_s, rate, hid):
 
 
 @nb.njit(cache=True)
-def disturbance_update(b2, d_u, gain_inv, y_s, pred_s, gain, input_model):
-    """Algorithm 1 lines 10-12 with gain ``gain``: the one-step error ``e = y_s - pred_s``
-    into the output bias (``b2 += gain e``) or, with ``input_model``, into the input-offset
-    estimate (``d_u += gain gain_inv e``).  Updates in place."""
+def disturbance_update(b2, d_u, gain_inv, y_s, pred_s, gain, input_model, at_limit, b2_ref,
+                       d_bound):
+    """Algorithm 1 lines 10-12 with gain ``gain``, and anti-windup.
+
+    The one-step error ``e = y_s - pred_s`` goes into the output bias (``b2 += gain e``) or,
+    with ``input_model``, into the input-offset estimate (``d_u += gain gain_inv e``).  While
+    the command of channel ``c`` sits at a limit (``at_limit[c]`` nonzero) that channel's
+    estimate never grows in magnitude (``|d_u[c]|``, or ``|b2[c] - b2_ref[c]|``); ``|d_u[c]|``
+    never exceeds ``d_bound[c]`` (the span of the command box: no larger offset can be
+    compensated).  Updates in place.
+    """
     e0 = y_s[0] - pred_s[0]
     e1 = y_s[1] - pred_s[1]
     if input_model:
-        d_u[0] += gain * (gain_inv[0, 0] * e0 + gain_inv[0, 1] * e1)
-        d_u[1] += gain * (gain_inv[1, 0] * e0 + gain_inv[1, 1] * e1)
+        n0 = d_u[0] + gain * (gain_inv[0, 0] * e0 + gain_inv[0, 1] * e1)
+        n1 = d_u[1] + gain * (gain_inv[1, 0] * e0 + gain_inv[1, 1] * e1)
+        for c in range(2):
+            v = n0 if c == 0 else n1
+            if at_limit[c] != 0.0 and abs(v) > abs(d_u[c]):
+                continue
+            if v > d_bound[c]:
+                v = d_bound[c]
+            elif v < -d_bound[c]:
+                v = -d_bound[c]
+            d_u[c] = v
     else:
-        b2[0] += gain * e0
-        b2[1] += gain * e1
+        for c in range(2):
+            v = b2[c] + gain * (e0 if c == 0 else e1)
+            if at_limit[c] != 0.0 and abs(v - b2_ref[c]) > abs(b2[c] - b2_ref[c]):
+                continue
+            b2[c] = v

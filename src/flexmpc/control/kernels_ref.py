@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexmpc.narx.rollout import input_sequence, rollout_ref
+from flexmpc.narx.rollout import input_sequence, network_ref
+from flexmpc.narx.rollout import rollout_ref as _narx_rollout_ref
 
 __all__ = [
     "input_sequence",
@@ -25,18 +26,25 @@ __all__ = [
 ]
 
 
-def cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev):
+def cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam, u_prev):
     """Cost (4) in the kernels' weighted form."""
-    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target.shape[0])
+    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target.shape[0])
     du = np.diff(np.vstack([u_prev, U]), axis=0)
     return float(np.sum(weight * (target - y) ** 2) + lam * np.sum(du**2))
 
 
-def jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
-    """``d y(k+1+j) / d vec(U)``, shape (horizon, 2, 2M), by forward-mode chain rule."""
+def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, horizon):
+    """:func:`flexmpc.narx.rollout_ref` in the kernels' argument order (``edge`` before ``U``):
+    predictions (horizon, 2), features, ``tanh`` at the clipped features."""
+    return _narx_rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon, edge)
+
+
+def jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, horizon):
+    """``d y(k+1+j) / d vec(U)``, shape (horizon, 2, 2M), by forward-mode chain rule (with the
+    first-order extension beyond ``[-edge, edge]``)."""
     n_y, n_u = y_hist.shape[0], u_hist.shape[0]
     m_h = U.shape[0]
-    _, _, hid = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon)
+    _, feats, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, horizon)
     sens = np.zeros((horizon, 2, 2 * m_h))
     for j in range(horizon):
         blocks = []
@@ -51,15 +59,21 @@ def jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
                 b[:, 2 * m : 2 * m + 2] = np.eye(2)
             blocks.append(b)
         dx = np.vstack(blocks)
-        sens[j] = w2 @ (((1.0 - hid[j] ** 2)[:, None]) * (w1 @ dx))
+        _, t, delta, inside = network_ref(w1, b1, w2, b2, feats[j], edge)
+        g = 1.0 - t**2
+        # d unit / d x: g (1 - 2 t delta) w1 on the features inside the box, g w1 beyond it
+        local = np.where(inside[None, :], (g * (1.0 - 2.0 * t * delta))[:, None] * w1,
+                         g[:, None] * w1)
+        sens[j] = w2 @ (local @ dx)
     return sens
 
 
-def cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev):
+def cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+                  u_prev):
     """Cost (4) and dJ/dU (M, 2), via the chain rule through the sensitivities."""
     horizon = target.shape[0]
-    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon)
-    sens = jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon)
+    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, horizon)
+    sens = jacobian_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, horizon)
     e = target - y
     g = -2.0 * np.einsum("jc,jcq->q", weight * e, sens).reshape(-1, 2)
     du = np.diff(np.vstack([u_prev, U]), axis=0)
@@ -69,13 +83,14 @@ def cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weigh
     return cost, g
 
 
-def solve_gd_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, weight, lam, u_prev,
+def solve_gd_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight, lam,
+                 u_prev,
                  u_lo, u_hi, n_iter, eta, tol):
     """Projected gradient descent; returns ``(U, cost, iterations)``."""
-    U = np.array(U0, dtype=float)
+    U = np.clip(np.array(U0, dtype=float), u_lo, u_hi)
     it = n_iter
     for n in range(n_iter):
-        _, g = cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight,
+        _, g = cost_grad_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
                              lam, u_prev)
         new = np.clip(U - eta * g, u_lo, u_hi)
         moved = np.max(np.abs(new - U))
@@ -83,18 +98,20 @@ def solve_gd_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, weigh
         if moved < tol:
             it = n + 1
             break
-    cost = cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam, u_prev)
+    cost = cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+                    u_prev)
     return U, cost, it
 
 
-def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, weight, lam, u_prev,
+def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight, lam,
+                 u_prev,
                  u_lo, u_hi, n_iter, mu0, tol):
     """Projected Levenberg-Marquardt with ``numpy.linalg.solve``; returns ``(U, cost, iters)``."""
-    U = np.array(U0, dtype=float)
+    U = np.clip(np.array(U0, dtype=float), u_lo, u_hi)
     m_h = U.shape[0]
     horizon = target.shape[0]
     d_mat = np.eye(2 * m_h) - np.eye(2 * m_h, k=-2)  # vec(dU) = D vec(U) - [u_prev, 0...]
-    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix)
+    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)
     cost = cost_ref(*args, U, target, weight, lam, u_prev)
     mu = mu0
     it = 0
@@ -129,7 +146,7 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, weigh
     return U, cost_ref(*args, U, target, weight, lam, u_prev), it
 
 
-def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, n_main, lam,
+def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, n_main, lam,
                     u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, lagr0):
     """Augmented Lagrangian around :func:`solve_gd_ref`; returns ``(U, cost, resid, lagr)``."""
     U = np.array(U0, dtype=float)
@@ -137,7 +154,7 @@ def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, n_
     horizon = target.shape[0]
     main = np.arange(horizon) < n_main
     weight = np.where(main[:, None], 1.0, 0.5 * rho) * np.ones((horizon, 2))
-    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix)
+    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)
     for _ in range(n_outer):
         t_al = np.where(main[:, None], target, target + lagr / rho)
         U, _, _ = solve_gd_ref(*args, U, t_al, weight, lam, u_prev, u_lo, u_hi, n_inner,
@@ -152,12 +169,12 @@ def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U0, target, n_
     return U, cost, resid, lagr
 
 
-def solve_minmax_gd_ref(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, U0, target, weight,
+def solve_minmax_gd_ref(w1, b1, w2, b2_set, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight,
                         lam, u_prev, u_lo, u_hi, n_iter, eta):
     """Projected subgradient descent on the worst scenario; returns ``(U, worst cost)``."""
     args = (w1, b1, w2)
-    rest = (y_hist, u_hist, u_fix, n_fix)
-    trial = np.array(U0, dtype=float)
+    rest = (y_hist, u_hist, u_fix, n_fix, edge)
+    trial = np.clip(np.array(U0, dtype=float), u_lo, u_hi)
     best, best_u = np.inf, trial.copy()
     for it in range(n_iter + 1):
         results = [cost_grad_ref(*args, b, *rest, trial, target, weight, lam, u_prev)
@@ -186,9 +203,17 @@ def online_weight_step_ref(w1, b1, w2, b2, x_s, y_s, rate):
     )
 
 
-def disturbance_update_ref(b2, d_u, gain_inv, y_s, pred_s, gain, input_model):
-    """New ``(b2, d_u)`` after Algorithm 1's update (see the compiled kernel)."""
+def disturbance_update_ref(b2, d_u, gain_inv, y_s, pred_s, gain, input_model, at_limit, b2_ref,
+                           d_bound):
+    """New ``(b2, d_u)`` after Algorithm 1's update with anti-windup (see the compiled
+    kernel)."""
     e = np.asarray(y_s) - np.asarray(pred_s)
+    at = np.asarray(at_limit) != 0
+    b2, d_u = np.array(b2, dtype=float), np.array(d_u, dtype=float)
     if input_model:
-        return np.array(b2, dtype=float), d_u + gain * (gain_inv @ e)
-    return b2 + gain * e, np.array(d_u, dtype=float)
+        new = d_u + gain * (gain_inv @ e)
+        keep = at & (np.abs(new) > np.abs(d_u))
+        return b2, np.where(keep, d_u, np.clip(new, -d_bound, d_bound))
+    new = b2 + gain * e
+    keep = at & (np.abs(new - b2_ref) > np.abs(b2 - b2_ref))
+    return np.where(keep, b2, new), d_u

@@ -22,7 +22,13 @@ from flexmpc.control.problem import (
     ProblemSnapshot,
     terminal_constraint_horizon,
 )
-from flexmpc.control.protocol import ControllerInfo
+from flexmpc.control.protocol import (
+    STATUS_EXTRAPOLATING,
+    STATUS_NONFINITE,
+    STATUS_OK,
+    STATUS_SATURATED,
+    ControllerInfo,
+)
 from flexmpc.control.solvers import (
     AugmentedLagrangian,
     GaussNewton,
@@ -47,6 +53,9 @@ __all__ = [
 DEFAULT_INPUT_LIMITS_V = ((0.0, 7.0), (-3.0, 4.0))
 
 SOLVERS = ("gd", "gn")
+#: A command within this of its limit (scaled units) counts as at the limit; a feature beyond
+#: the identification box [-1, 1] by more than this counts as extrapolating.
+LIMIT_TOLERANCE = 1e-9
 DISTURBANCE_MODELS = ("output", "input")
 
 
@@ -86,10 +95,11 @@ class NNMPCConfig:
         input gain at the centre of its box.  An input offset keeps the network's features on
         the manifold it was trained on; ``docs/control.md`` shows why that matters.
     model_input_margin : float or None
-        With ``disturbance_model = "input"``: keep the commands the network sees within its
-        scaled identification box widened by this margin, ``[-1 - m, 1 + m]`` (the plant's
-        command is that minus the disturbance estimate, within ``input_limits_V``); ``None``:
-        only ``input_limits_V``.  Keeps the network out of regions where it extrapolates.
+        With ``disturbance_model = "input"``: use the network as it is within its scaled
+        identification box widened by this margin, ``[-1 - m, 1 + m]`` in every feature, and
+        beyond it its first-order extension at the boundary (value and gradient continuous,
+        the boundary's slope kept), so that the commands reach ``input_limits_V`` wherever the
+        set point needs them; ``None``: the network as it is everywhere.
     delay_steps : {0, 1}
         Timing: 0 (ours): ``u(k)`` computed from ``y(k)`` is applied over ``[k, k+1)``;
         1 (paper-literal Algorithm 1): it is applied one period later, over ``[k+1, k+2)``.
@@ -235,7 +245,8 @@ def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 2
         U = np.tile(u_s, (m, 1))
         u_fix = u_hist[:1].copy()
         K.jacobian(weights.w1, weights.b1, weights.w2, weights.b2, feat_y, u_hist, u_fix,
-                   config.delay_steps, U, ws.x, ws.hid, ws.ypred, ws.sens, ws.dx, ws.a)
+                   config.delay_steps, problem.edge, U, ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens,
+                   ws.dx, ws.a)
         s = (ws.sens * np.sqrt(w_rows)[:, None, None]).reshape(2 * horizon, 2 * m)
         hess = 2.0 * (s.T @ s + config.move_weight * d_mat.T @ d_mat)
         big = max(big, float(np.linalg.eigvalsh(hess)[-1]))
@@ -364,7 +375,8 @@ class NNMPC:
             gain_inv = np.linalg.inv(g)
         self.estimator = DisturbanceEstimator(
             w, bias_gain=c.bias_gain, input_model=c.disturbance_model == "input",
-            gain_inv=gain_inv, online_rate=c.online_rate)
+            gain_inv=gain_inv, online_rate=c.online_rate,
+            offset_bound_s=self.problem.u_hi_s - self.problem.u_lo_s)
         m = c.control_horizon_steps
         self._ws = self.solver.workspace
         self._U = np.zeros((m, 2))
@@ -384,7 +396,8 @@ class NNMPC:
         self._y_hist = self._data.y_hist
         self._target = self._data.target
         self._up_eff = self._data.u_prev
-        self._box_eff = self._eff_all[n_u + 2:]
+        self._lo_s, self._hi_s = self.problem.u_lo_s, self.problem.u_hi_s
+        self._at_limit = np.zeros(2)
         self._pred_s = np.zeros(2)
         self._d_last = np.zeros(2)
         # constants of every step, computed once: the scaling and the variant's branches
@@ -392,7 +405,6 @@ class NNMPC:
         self._u_min, self._u_gain = np.array(w.u_min_V, dtype=float), np.array(w.u_gain)
         self._y_gain_min = float(np.min(self._y_gain))
         self._input_model = self.estimator.input_model
-        self._edge = self.problem.model_box_edge
         self._p_rows = self.preview_steps
         # the command and the prediction, unscaled together: rows (u_s, y_s), gains, offsets
         self._out_s = np.zeros((2, 2))
@@ -457,6 +469,7 @@ class NNMPC:
         self._u_prev[:] = us[-1]
         self._U[:] = us[-1]
         self._have_pred = False
+        self._at_limit[:] = 0.0
         self._d_last[:] = 0.0
         self.last_info = ControllerInfo(output_bias=self.estimator.b2.copy())
 
@@ -482,7 +495,7 @@ class NNMPC:
         ys = (y - self._y_min) * self._y_gain - 1.0
         # Algorithm 1 lines 10-12: prediction error of y(k) into the estimate
         if self._have_pred:
-            est.update(ys, self._pred_s)
+            est.update(ys, self._pred_s, self._at_limit)
         # shift the output history: y_hist[0] = y(k)
         yh = self._y_hist
         for i in range(yh.shape[0] - 1, 0, -1):
@@ -495,10 +508,6 @@ class NNMPC:
         # the inputs as the network sees them (plus the input-disturbance estimate)
         d = est.offset_s
         np.add(self._u_all, d, out=self._eff_all)
-        edge = self._edge
-        if edge is not None:  # np.clip(box, -edge, edge), without its dispatch
-            box = self._box_eff
-            np.minimum(np.maximum(box, -edge, out=box), edge, out=box)
         # initial plan: Algorithm 1 lines 1-3, or the previous plan shifted
         if c.warm_start and self._have_pred:
             self._U[:-1] = self._U[1:].copy()
@@ -511,14 +520,24 @@ class NNMPC:
             self.last_problem = self._data.snapshot(self._U)
         cost, iters, resid = self.solver.solve(self.problem, self._data, self._U)
         ws = self._ws
-        status = "ok"
+        status = STATUS_OK
         # U.sum() is nan exactly when some entry is nan or of mixed infinities, inf when one is
         if not (math.isfinite(cost) and math.isfinite(self._U.sum())):
-            status = "nonfinite"
+            status = STATUS_NONFINITE
             self._U[:] = self._up_eff
             ws.ypred[0] = self._y_hist[0]
         # the command applied over [k, k+1) and the one-step prediction of y(k+1)
         u_apply = self._u_fix[0].copy() if n_fix == 1 else self._U[0] - d
+        lo, hi, at = self._lo_s, self._hi_s, self._at_limit
+        for ch in range(2):
+            at[ch] = 1.0 if (u_apply[ch] <= lo[ch] + LIMIT_TOLERANCE
+                             or u_apply[ch] >= hi[ch] - LIMIT_TOLERANCE) else 0.0
+        extrapolating = float(np.max(np.abs(ws.x[0]))) > 1.0 + LIMIT_TOLERANCE
+        if status == STATUS_OK:
+            if at[0] or at[1]:
+                status = STATUS_SATURATED
+            elif extrapolating:
+                status = STATUS_EXTRAPOLATING
         self._pred_s[:] = ws.ypred[0]
         est.record(ws.x[0])
         self._have_pred = True
@@ -532,6 +551,8 @@ class NNMPC:
         else:
             self._u_prev[:] = u_apply
         extra = {}
+        if extrapolating:
+            extra["extrapolating"] = True
         if self._input_model:
             extra["input_disturbance_V"] = (d / self._u_gain).tolist()
         if c.terminal:

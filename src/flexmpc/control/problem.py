@@ -74,7 +74,9 @@ class MPCProblem:
         ``N_c`` rows of the terminal constraint (14) after the ``P`` tracked rows (0: none).
     model_box_edge : float or None
         How the network is used beyond its identification box [-1, 1] (scaled): ``None``, as it
-        is; ``e``, the commands the network sees are kept within ``[-e, e]``.
+        is everywhere; ``e``, as it is within ``[-e, e]`` in every feature and, beyond, its
+        first-order Taylor extension at the nearest point of that box (value and gradient
+        continuous, the boundary's slope kept: :func:`flexmpc.narx.rollout`).
     """
 
     weights: NarxWeights
@@ -90,6 +92,11 @@ class MPCProblem:
     def horizon_steps(self) -> int:
         """Rows of the prediction: ``P + N_c``."""
         return self.prediction_horizon_steps + self.terminal_steps
+
+    @property
+    def edge(self) -> float:
+        """``model_box_edge`` as the kernels take it (``inf``: no extension)."""
+        return float("inf") if self.model_box_edge is None else float(self.model_box_edge)
 
     @property
     def u_lo_s(self) -> np.ndarray:
@@ -117,6 +124,8 @@ class PeriodData:
         The input already decided (``delay_steps = 1``).
     n_fix : int
         ``delay_steps``.
+    edge : float
+        Where the network's first-order extension starts (scaled; ``inf``: nowhere).
     target, weight : ndarray, shape (H, 2)
         Tracked references (scaled) and row weights of cost (4).
     lam : float
@@ -137,6 +146,7 @@ class PeriodData:
         self.u_prev = u_rows[n_u + 1]
         self.u_lo, self.u_hi = u_rows[n_u + 2], u_rows[n_u + 3]
         self.n_fix = int(problem.delay_steps)
+        self.edge = problem.edge
         self.target = np.zeros((problem.horizon_steps, 2))
         self.weight = np.ones((problem.horizon_steps, 2))
         self.lam = float(problem.move_weight)
@@ -146,7 +156,7 @@ class PeriodData:
         return ProblemSnapshot(
             w1=self.w1.copy(), b1=self.b1.copy(), w2=self.w2.copy(), b2=self.b2.copy(),
             y_hist=self.y_hist.copy(), u_hist=self.u_hist.copy(), u_fix=self.u_fix.copy(),
-            n_fix=self.n_fix, U0=plan.copy(), target=self.target.copy(),
+            n_fix=self.n_fix, edge=self.edge, U0=plan.copy(), target=self.target.copy(),
             weight=self.weight.copy(), lam=self.lam, u_prev=self.u_prev.copy(),
             u_lo=self.u_lo.copy(), u_hi=self.u_hi.copy(),
         )
@@ -165,6 +175,7 @@ class ProblemSnapshot:
     u_hist: np.ndarray
     u_fix: np.ndarray
     n_fix: int
+    edge: float
     U0: np.ndarray
     target: np.ndarray
     weight: np.ndarray
@@ -174,9 +185,10 @@ class ProblemSnapshot:
     u_hi: np.ndarray
 
     def model_args(self) -> tuple:
-        """``(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix)``: the kernels' leading arguments."""
+        """``(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)``: the kernels' leading
+        arguments."""
         return (self.w1, self.b1, self.w2, self.b2, self.y_hist, self.u_hist, self.u_fix,
-                self.n_fix)
+                self.n_fix, self.edge)
 
     def cost_args(self) -> tuple:
         """``(target, weight, lam, u_prev, u_lo, u_hi)``: the arguments after the plan."""

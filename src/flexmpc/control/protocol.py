@@ -7,9 +7,22 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Controller", "ControllerInfo", "STATUS_OK"]
+__all__ = [
+    "Controller",
+    "ControllerInfo",
+    "STATUS_OK",
+    "STATUS_SATURATED",
+    "STATUS_EXTRAPOLATING",
+    "STATUS_NONFINITE",
+]
 
 STATUS_OK = "ok"
+#: A command sits at its limit (the actuators cannot deliver more): never ``ok``.
+STATUS_SATURATED = "saturated"
+#: The model was used outside its identification box.
+STATUS_EXTRAPOLATING = "extrapolating"
+#: The solver produced a non-finite cost or plan (the last command is held).
+STATUS_NONFINITE = "nonfinite"
 
 
 @dataclass(frozen=True)
@@ -29,7 +42,8 @@ class ControllerInfo:
     solve_time_s : float
         Wall time of the step, s.
     status : str
-        ``"ok"`` or a short reason (``"max_iter"``, ``"nonfinite"``, ...).
+        ``"ok"`` or a short reason: ``"saturated"`` (a command at its limit),
+        ``"extrapolating"`` (the model used outside its box), ``"nonfinite"``, ...
     extra : dict
         Variant-specific figures (e.g. the terminal-constraint residual).
     """

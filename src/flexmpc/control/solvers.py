@@ -74,9 +74,9 @@ class GradientDescent:
         ws = self.workspace
         cost, it = K.solve_gd(
             data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
-            data.n_fix, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
-            data.u_hi, self.iterations, self.eta, self.tolerance, ws.grad, ws.x, ws.hid, ws.gy,
-            ws.ypred,
+            data.n_fix, data.edge, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
+            data.u_hi, self.iterations, self.eta, self.tolerance, ws.grad, ws.x, ws.hid, ws.dlt,
+            ws.gy, ws.ypred,
         )
         return SolveResult(cost, it)
 
@@ -98,9 +98,9 @@ class GaussNewton:
         ws = self.workspace
         cost, it = K.solve_gn(
             data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
-            data.n_fix, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
+            data.n_fix, data.edge, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
             data.u_hi, self.iterations, self.initial_damping, self.tolerance, ws.x, ws.hid,
-            ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
+            ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
         )
         return SolveResult(cost, it)
 
@@ -130,9 +130,10 @@ class AugmentedLagrangian:
         lagr[:p] = 0.0
         cost, resid, it = K.solve_gd_al(
             data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
-            data.n_fix, plan, data.target, p, data.lam, data.u_prev, data.u_lo, data.u_hi,
+            data.n_fix, data.edge, plan, data.target, p, data.lam, data.u_prev, data.u_lo,
+            data.u_hi,
             self.outer_iterations, self.inner_iterations, self.eta, self.penalty, lagr,
-            ws.target_al, ws.weight_al, ws.grad, ws.x, ws.hid, ws.gy, ws.ypred,
+            ws.target_al, ws.weight_al, ws.grad, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred,
         )
         np.clip(lagr, -AL_MULTIPLIER_BOUND, AL_MULTIPLIER_BOUND, out=lagr)
         return SolveResult(cost, it, resid)
@@ -157,8 +158,8 @@ class MinMax:
         self._b2_set[:] = data.b2 + self.corners_s
         cost, it = K.solve_minmax_gd(
             data.w1, data.b1, data.w2, self._b2_set, data.y_hist, data.u_hist, data.u_fix,
-            data.n_fix, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
+            data.n_fix, data.edge, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
             data.u_hi, self.iterations, self.eta, ws.grad, ws.grad_best, ws.trial, ws.x, ws.hid,
-            ws.gy, ws.ypred,
+            ws.dlt, ws.gy, ws.ypred,
         )
         return SolveResult(cost, it)

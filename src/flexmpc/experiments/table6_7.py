@@ -76,28 +76,29 @@ def _compiled_loops() -> tuple[Any, Any, Any]:
     from flexmpc.control import kernels as K
 
     @nb.njit(cache=False)
-    def loop_rollout(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
+    def loop_rollout(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt,
+                     ypred):
         for _ in range(n):
-            K.rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred)
+            K.rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
         return ypred[0, 0]
 
     @nb.njit(cache=False)
-    def loop_cost_grad(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight,
-                       lam, u_prev, grad, x, hid, gy, ypred):
+    def loop_cost_grad(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target,
+                       weight, lam, u_prev, grad, x, hid, dlt, gy, ypred):
         c = 0.0
         for _ in range(n):
-            c += K.cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight,
-                             lam, u_prev, grad, x, hid, gy, ypred)
+            c += K.cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target,
+                             weight, lam, u_prev, grad, x, hid, dlt, gy, ypred)
         return c
 
     @nb.njit(cache=False)
-    def loop_solve(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target, weight, lam,
-                   u_prev, u_lo, u_hi, n_iter, eta, grad, x, hid, gy, ypred):
+    def loop_solve(n, w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                   lam, u_prev, u_lo, u_hi, n_iter, eta, grad, x, hid, dlt, gy, ypred):
         c = 0.0
         for _ in range(n):
-            cost, _it = K.solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, target,
-                                   weight, lam, u_prev, u_lo, u_hi, n_iter, eta, 0.0, grad, x,
-                                   hid, gy, ypred)
+            cost, _it = K.solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U,
+                                   target, weight, lam, u_prev, u_lo, u_hi, n_iter, eta, 0.0,
+                                   grad, x, hid, dlt, gy, ypred)
             c += cost
         return c
 
@@ -147,12 +148,14 @@ def routine_shares(model: Any, steps: int, seed: int, M: int = 2, P: int = 7) ->
     n_iter = int(getattr(ctrl.config, "iterations", ITERATIONS))
     lo = np.ascontiguousarray(ctrl.problem.u_lo_s, dtype=float)
     hi = np.ascontiguousarray(ctrl.problem.u_hi_s, dtype=float)
-    roll_args = (w.w1, w.b1, w.w2, b2, y_hist, u_hist, u_fix, 0, U, ws.x, ws.hid, ws.ypred)
-    cg_args = (w.w1, w.b1, w.w2, b2, y_hist, u_hist, u_fix, 0, U, target, weight, 0.1, u_prev,
-               ws.grad, ws.x, ws.hid, ws.gy, ws.ypred)
-    solve_args = (w.w1, w.b1, w.w2, b2, y_hist, u_hist, u_fix, 0, U, target, weight, 0.1,
-                  u_prev, lo, hi, n_iter, float(ctrl.eta), ws.grad, ws.x, ws.hid, ws.gy,
-                  ws.ypred)
+    edge = ctrl.problem.edge
+    roll_args = (w.w1, w.b1, w.w2, b2, y_hist, u_hist, u_fix, 0, edge, U, ws.x, ws.hid, ws.dlt,
+                 ws.ypred)
+    cg_args = (w.w1, w.b1, w.w2, b2, y_hist, u_hist, u_fix, 0, edge, U, target, weight, 0.1,
+               u_prev, ws.grad, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
+    solve_args = (w.w1, w.b1, w.w2, b2, y_hist, u_hist, u_fix, 0, edge, U, target, weight, 0.1,
+                  u_prev, lo, hi, n_iter, float(ctrl.eta), ws.grad, ws.x, ws.hid, ws.dlt,
+                  ws.gy, ws.ypred)
     y_last = res.y_N[-1].copy()
     r_future = np.full((ctrl.preview_steps, 2), 12.0)
 

@@ -18,7 +18,8 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["tanh", "rollout", "input_sequence", "rollout_ref", "free_run"]
+__all__ = ["tanh", "hidden_unit", "outside", "rollout", "input_sequence", "network_ref",
+           "rollout_ref", "free_run"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -54,9 +55,45 @@ def _u_at(i, u_hist, u_fix, n_fix, U):
     return 2, m
 
 
+@nb.njit(cache=True, inline="always")
+def hidden_unit(w1, b1, x, j, h, edge):
+    """Hidden unit ``h`` at step ``j`` with the first-order extension beyond ``[-edge, edge]``:
+    returns ``(t, delta)``, ``t = tanh(w1 clip(x) + b1)`` and ``delta = w1 (x - clip(x))``; the
+    unit's value is ``t + (1 - t^2) delta``."""
+    s = b1[h]
+    dl = 0.0
+    for i in range(w1.shape[1]):
+        v = x[j, i]
+        if v > edge:
+            s += w1[h, i] * edge
+            dl += w1[h, i] * (v - edge)
+        elif v < -edge:
+            s += w1[h, i] * (-edge)
+            dl += w1[h, i] * (v + edge)
+        else:
+            s += w1[h, i] * v
+    return tanh(s), dl
+
+
+@nb.njit(cache=True, inline="always")
+def outside(x, j, edge):
+    """Whether a feature of step ``j`` lies beyond ``[-edge, edge]``."""
+    for i in range(x.shape[1]):
+        if x[j, i] > edge or x[j, i] < -edge:
+            return True
+    return False
+
+
 @nb.njit(cache=True)
-def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
-    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` and hidden ``hid``."""
+def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred):
+    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` (as given, not
+    clipped), ``hid`` (H, hidden) with ``tanh`` at the clipped features and ``dlt`` (H, hidden)
+    with the first-order extension's ``delta`` (zero inside the box).
+
+    Beyond ``[-edge, edge]`` (scaled; ``inf``: nowhere) the network is its first-order Taylor
+    extension at the nearest point ``c`` of the box: ``y(x) = y(c) + J(c) (x - c)``; value and
+    gradient are continuous at the boundary.
+    """
     n_y = y_hist.shape[0]
     n_u = u_hist.shape[0]
     hn = w1.shape[0]
@@ -78,17 +115,29 @@ def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, x, hid, ypred):
                 else:
                     v = U[row, c]
                 x[j, 2 * (n_y + lag - 1) + c] = v
+        if outside(x, j, edge):
+            for h in range(hn):
+                t, dl = hidden_unit(w1, b1, x, j, h, edge)
+                hid[j, h] = t
+                dlt[j, h] = dl
+            for c in range(2):
+                s = b2[c]
+                for h in range(hn):
+                    t = hid[j, h]
+                    s += w2[c, h] * (t + (1.0 - t * t) * dlt[j, h])
+                ypred[j, c] = s
+            continue
         for h in range(hn):
             s = b1[h]
             for i in range(n_in):
                 s += w1[h, i] * x[j, i]
             hid[j, h] = tanh(s)
+            dlt[j, h] = 0.0
         for c in range(2):
             s = b2[c]
             for h in range(hn):
                 s += w2[c, h] * hid[j, h]
             ypred[j, c] = s
-
 
 
 def input_sequence(u_hist, u_fix, n_fix, U, horizon):
@@ -97,8 +146,20 @@ def input_sequence(u_hist, u_fix, n_fix, U, horizon):
     return np.vstack([u_hist[::-1], np.array(future).reshape(horizon, 2)])
 
 
-def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
-    """Predictions ``y(k+1..k+horizon)`` (horizon, 2), features (horizon, n_in), hidden."""
+def network_ref(w1, b1, w2, b2, x, edge=np.inf):
+    """The network at features ``x`` (n_in,) with the first-order extension beyond
+    ``[-edge, edge]``: returns ``(y, t, delta, inside)``, ``inside`` the mask of features within
+    the box."""
+    c = np.clip(x, -edge, edge)
+    t = np.tanh(w1 @ c + b1)
+    delta = w1 @ (x - c)
+    return w2 @ (t + (1.0 - t**2) * delta) + b2, t, delta, np.abs(x) <= edge
+
+
+def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon, edge=np.inf):
+    """Predictions ``y(k+1..k+horizon)`` (horizon, 2), features (horizon, n_in), ``tanh`` at
+    the clipped features (horizon, hidden); beyond ``[-edge, edge]`` the first-order extension
+    (see :func:`rollout`)."""
     n_y, n_u = y_hist.shape[0], u_hist.shape[0]
     useq = input_sequence(u_hist, u_fix, n_fix, U, horizon)  # row n_u + i is u(k+i)
     ys = list(y_hist[::-1])  # ys[n_y - 1 + i] is y(k+i)
@@ -107,10 +168,10 @@ def rollout_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, U, horizon):
         y_lags = [ys[n_y - 1 + j + 1 - lag] for lag in range(1, n_y + 1)]
         u_lags = [useq[n_u + j + 1 - lag] for lag in range(1, n_u + 1)]
         x = np.concatenate(y_lags + u_lags)
-        h = np.tanh(w1 @ x + b1)
-        ys.append(w2 @ h + b2)
+        y, t, _, _ = network_ref(w1, b1, w2, b2, x, edge)
+        ys.append(y)
         feats.append(x)
-        hids.append(h)
+        hids.append(t)
     return np.array(ys[n_y:]), np.array(feats), np.array(hids)
 
 
@@ -149,7 +210,9 @@ def free_run(w1, b1, w2, b2, y0_s, u_s, n_u):
         return np.zeros((0, 2))
     x = np.zeros((horizon, w1.shape[1]))
     hid = np.zeros((horizon, w1.shape[0]))
+    dlt = np.zeros((horizon, w1.shape[0]))
     ypred = np.zeros((horizon, 2))
     rollout(np.ascontiguousarray(w1), np.ascontiguousarray(b1), np.ascontiguousarray(w2),
-            np.ascontiguousarray(b2), y_hist, u_hist, u_s[k:], n - k, u_s[-1:], x, hid, ypred)
+            np.ascontiguousarray(b2), y_hist, u_hist, u_s[k:], n - k, np.inf, u_s[-1:], x, hid,
+            dlt, ypred)
     return ypred
