@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "identify",
     "serve_twin",
     "run",
+    "tare",
     "certs",
     "compare",
     "reproduce",

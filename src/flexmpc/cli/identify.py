@@ -7,6 +7,16 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._machine import (
+    CertOpt,
+    InsecureOpt,
+    KeyOpt,
+    PasswordFileOpt,
+    ServerCertOpt,
+    TareOpt,
+    TimeoutOpt,
+    UserOpt,
+)
 from flexmpc.cli._options import SEED_MAX, PlantOpt, finite
 from flexmpc.errors import InputError
 from flexmpc.ident.excitation import PAPER_RANGES_V
@@ -101,6 +111,18 @@ def register(app: typer.Typer) -> None:
                          callback=finite("--outer-range-V", -10.0, 10.0)),
         ] = None,
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
+        machine: Annotated[
+            str | None, typer.Option(help="identify on this machine, opc.tcp://HOST:PORT: the "
+                                          "excitation runs under the supervisor")
+        ] = None,
+        cert: CertOpt = None,
+        key: KeyOpt = None,
+        server_cert: ServerCertOpt = None,
+        user: UserOpt = None,
+        password_file: PasswordFileOpt = None,
+        insecure: InsecureOpt = False,
+        timeout_s: TimeoutOpt = 1.0,
+        tare: TareOpt = None,
     ) -> None:
         import dataclasses
 
@@ -115,8 +137,8 @@ def register(app: typer.Typer) -> None:
             {"--out": (out, (".npz",)), "--json": (json_out, (".json",)),
              "--figure": (figure, (".png",)), "--save-data": (save_data, (".parquet", ".csv"))},
         )
-        if data is not None and plant is not None:
-            raise InputError("give --data or --plant, not both")
+        if sum(x is not None for x in (data, plant, machine)) > 1:
+            raise InputError("give one of --data, --plant and --machine")
         if data is not None:
             check_input_file(data, "--data", MAX_DATA_BYTES)
         try:
@@ -128,6 +150,18 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--{name.replace('_', '-')}{msg[len(name):]}") from None
         if data is not None:
             record = read_dataset(data, max_samples=MAX_SAMPLES)
+        elif machine is not None:
+            record = _record_on_machine(
+                machine, tare=tare, force_range_n=force_range_n, max_split_n=max_split_n,
+                ranges=None if inner_range_v is None and outer_range_v is None else
+                (inner_range_v or PAPER_RANGES_V[0], outer_range_v or PAPER_RANGES_V[1]),
+                samples=samples, seed=seed,
+                save_data=save_data or out.with_name(f"{out.stem}.data.parquet"),
+                connection={"cert": cert, "key": key, "server_cert": server_cert, "user": user,
+                            "password_file": password_file, "insecure": insecure,
+                            "timeout_s": timeout_s},
+            )
+            save_data = None  # written, validated, by the machine record
         else:
             twin = FlexurePrinterTwin(load_plant_params(plant), seed=seed)
             lo_n, hi_n = force_range_n
@@ -202,3 +236,47 @@ def register(app: typer.Typer) -> None:
                 f"  {row['model']:<8} RMSE {row['rmse_N']:.4f} N  fit {row['fit_time_s']:.2f} s  "
                 f"predict {row['predict_time_s']:.4f} s"
             )
+
+
+def _record_on_machine(url, *, tare, force_range_n, max_split_n, ranges, samples, seed, save_data,
+                       connection):
+    """The identification record of ``identify --machine``, written as a validated dataset."""
+    from flexmpc.cli._machine import open_machine
+    from flexmpc.runtime.identify_machine import record_on_machine, write_machine_dataset
+    from flexmpc.runtime.machine import MachineConnectionError
+    from flexmpc.runtime.tare import Tare, TaredMachine
+
+    lo_n, hi_n = force_range_n
+    if not (0.5 <= lo_n < hi_n <= 100.0):
+        raise InputError(f"--force-range-N {lo_n} {hi_n} must satisfy 0.5 <= LOW < HIGH <= 100 N")
+    tare_record = Tare.load(tare) if tare is not None else None
+    target = open_machine(url, **connection)
+    if tare_record is not None:
+        target = TaredMachine(target, tare_record)
+    try:
+        target.connect()
+        record, run = record_on_machine(
+            target, force_range_N=force_range_n, max_split_N=max_split_n, ranges_V=ranges,
+            n_samples=samples, seed=seed, tare=tare_record, name=url,
+        )
+    except MachineConnectionError as exc:
+        typer.echo(f"flexmpc: identify failed: {exc}", err=True)
+        raise SystemExit(1) from None
+    finally:
+        target.close()
+    write_machine_dataset(record, save_data)
+    eng = run.get("engagement", {})
+    typer.echo(
+        f"excitation on {url}: {record.n_samples} samples, forces "
+        f"{record.y.min():.2f}-{record.y.max():.2f} N, hand-over at "
+        f"{eng.get('handover_s', float('nan')):.2f} s, final state {run['final_state']} "
+        f"-> {save_data}", err=True,
+    )
+    return read_dataset_checked(save_data)
+
+
+def read_dataset_checked(path):
+    """The dataset as ``identify --data`` reads it."""
+    from flexmpc.ident import read_dataset
+
+    return read_dataset(path, max_samples=MAX_SAMPLES)

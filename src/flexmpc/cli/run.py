@@ -7,6 +7,17 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._machine import (
+    CertOpt,
+    InsecureOpt,
+    KeyOpt,
+    PasswordFileOpt,
+    ServerCertOpt,
+    TareOpt,
+    TimeoutOpt,
+    UserOpt,
+    open_machine,
+)
 from flexmpc.cli._options import (
     MAX_RUN_S,
     ControllerOpt,
@@ -56,28 +67,46 @@ def register(app: typer.Typer) -> None:
             float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s (at most 1e4)",
                                 callback=finite("--max-rate-V-per-s", 0.0, 1e4, lo_open=True))
         ] = 50.0,
-        cert: Annotated[Path | None, typer.Option(help="client certificate (DER or PEM)")] = None,
-        key: Annotated[Path | None, typer.Option(help="client private key (PEM)")] = None,
-        server_cert: Annotated[
-            Path | None, typer.Option(help="server certificate to pin (required unless --insecure)")
+        cert: CertOpt = None,
+        key: KeyOpt = None,
+        server_cert: ServerCertOpt = None,
+        user: UserOpt = None,
+        password_file: PasswordFileOpt = None,
+        insecure: InsecureOpt = False,
+        timeout_s: TimeoutOpt = 1.0,
+        tare: TareOpt = None,
+        engage: Annotated[
+            bool, typer.Option("--engage/--no-engage",
+                               help="arm through touchdown and a bumpless hand-over; lift off at "
+                                    "the end (--no-engage: hand over at once, as in contact)")
+        ] = True,
+        handover_n: Annotated[
+            float | None,
+            typer.Option("--handover-N", help="force both ends are brought to before the "
+                         "controller takes over, N (default: inside the model's force range, "
+                         "or 1 N without a model)", callback=finite("--handover-N", 0.5, 100.0)),
         ] = None,
-        user: Annotated[str | None, typer.Option(help="OPC UA user name")] = None,
-        password_file: Annotated[
-            Path | None, typer.Option(help="file whose first line is the password")
+        fit_check: Annotated[
+            bool, typer.Option("--fit-check/--no-fit-check",
+                               help="refuse a model whose one-step error on the first contact is "
+                                    "far above its identification accuracy")
+        ] = True,
+        scheduling: Annotated[
+            bool, typer.Option("--scheduling/--no-scheduling",
+                               help="ask the OS for real-time scheduling where it grants it")
+        ] = True,
+        cpu: Annotated[
+            int | None, typer.Option(help="pin the loop to this CPU, where the OS allows",
+                                     min=0, max=4095)
         ] = None,
-        insecure: Annotated[
-            bool, typer.Option("--insecure", help="security policy None, no login (loopback tests only)")
-        ] = False,
-        timeout_s: Annotated[
-            float, typer.Option(help="OPC UA request timeout, s (at most 60)",
-                                callback=finite("--timeout-s", 0.0, 60.0, lo_open=True))
-        ] = 1.0,
         plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
         seed: SeedOpt = 0,
         settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
     ) -> None:
+        import dataclasses
+
         from flexmpc._io import write_json
         from flexmpc.cli._common import (
             check_outputs,
@@ -88,15 +117,21 @@ def register(app: typer.Typer) -> None:
         )
         from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
         from flexmpc.runtime.checks import MeasurementLimits
-        from flexmpc.runtime.machine import SimulatedMachine
+        from flexmpc.runtime.engagement import EngagementConfig, default_handover_N
+        from flexmpc.runtime.machine import MachineConnectionError, SimulatedMachine
+        from flexmpc.runtime.model_fit import ModelFitCheck
+        from flexmpc.runtime.runlog import check_new_run_log
+        from flexmpc.runtime.runner import RunAborted
         from flexmpc.runtime.session import make_fallback, run_session
         from flexmpc.runtime.supervisor import SupervisorConfig
+        from flexmpc.runtime.tare import Tare, TaredMachine
 
         # every option and file is checked here, before anything connects
         profile = Path(reference) if reference.lower().endswith(".csv") else None
         check_outputs(
             {"--model": model, "--plant": plant, "--reference": profile, "--cert": cert,
-             "--key": key, "--server-cert": server_cert, "--password-file": password_file},
+             "--key": key, "--server-cert": server_cert, "--password-file": password_file,
+             "--tare": tare},
             {"--json": (json_out, (".json",)), "--log": (log, (".parquet",))},
         )
         if controller not in CONTROLLER_NAMES:
@@ -114,33 +149,33 @@ def register(app: typer.Typer) -> None:
             measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v,
             hold_periods=hold_periods,
         )
+        if log is not None:
+            check_new_run_log(log)
+        tare_record = Tare.load(tare) if tare is not None else None
         if twin is not None:
             target = SimulatedMachine(twin, seed=seed)
         else:
-            from flexmpc.runtime.opcua_client import OpcUaMachine, check_machine_url
-            from flexmpc.runtime.security import ClientSecurity, read_password
+            target = open_machine(machine, cert=cert, key=key, server_cert=server_cert, user=user,
+                                  password_file=password_file, insecure=insecure,
+                                  timeout_s=timeout_s)
+        if tare_record is not None:
+            target = TaredMachine(target, tare_record)
+        head = {"controller": controller, "reference": reference, "machine": machine,
+                "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
 
-            check_machine_url(machine)
-            if insecure and (user is not None or password_file is not None):
-                raise InputError(
-                    "--insecure would send the password in clear text: it takes no --user or "
-                    "--password-file"
-                )
-            password = read_password(password_file) if user is not None else None
-            security = ClientSecurity(
-                cert_path=cert, key_path=key, server_cert_path=server_cert, user=user,
-                password=password, insecure=insecure,
-            )
-            target = OpcUaMachine(machine, security=security, timeout_s=timeout_s)
-        from flexmpc.runtime.machine import MachineConnectionError
-        from flexmpc.runtime.runner import RunAborted
+        def fail(cause: str) -> None:
+            """Every exit path leaves the JSON: here the run could not start."""
+            typer.echo(f"flexmpc: run failed: {cause}", err=True)
+            if json_out is not None:
+                write_json(json_out, {**head, "final_state": "DISARMED", "stop_cause": cause,
+                                      "aborted": True, "periods": 0, "transitions": []})
+            raise SystemExit(1)
 
         try:
             target.connect()  # the machine's limits and period shape the controllers
         except MachineConnectionError as exc:
             target.close()
-            typer.echo(f"flexmpc: run failed: {exc}", err=True)
-            raise SystemExit(1) from None
+            fail(f"could not connect: {exc}")
         opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
         try:
             if duration_s is not None and duration_s < target.control_period_s:
@@ -153,20 +188,22 @@ def register(app: typer.Typer) -> None:
         except BaseException:
             target.close()
             raise
+        engagement = None
+        if engage:
+            hand = handover_n if handover_n is not None else default_handover_N(net)
+            engagement = EngagementConfig(handover_N=hand, liftoff_N=max(hand, 1.5))
+        config = dataclasses.replace(config, engagement=engagement)
+        check = (ModelFitCheck.for_model(net, target.control_period_s)
+                 if (net is not None and fit_check and engage) else None)
         try:
             summary = run_session(
                 target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
                 log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
+                fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
             )
         except (MachineConnectionError, RunAborted) as exc:
-            typer.echo(f"flexmpc: run failed: {exc}", err=True)
-            raise SystemExit(1) from None
-        out = {
-            "controller": controller,
-            "reference": reference,
-            "machine": machine,
-            **summary,
-        }
+            fail(str(exc))
+        out = {**head, **summary}
         if json_out is not None:
             write_json(json_out, out)
         pm = out["period_ms"]
@@ -176,7 +213,9 @@ def register(app: typer.Typer) -> None:
             f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
             f"{100 * out['missed_deadline_share']:.3f} %"
         )
-        faulted = any(
+        for w in out.get("warnings", []):
+            typer.echo(f"warning at {w['time_s']:.2f} s: {w['message']}", err=True)
+        faulted = out.get("aborted") or any(
             t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
             for t in out["transitions"]
         )

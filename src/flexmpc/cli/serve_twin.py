@@ -52,6 +52,19 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--insecure", help="security policy None, anonymous (loopback tests only)")
         ] = False,
         duration_s: duration_opt("stop after this long, s", MAX_RUN_S) = None,
+        web_profile: Annotated[
+            Path | None,
+            typer.Option(help="web set points over time: CSV with time_s, web_speed_mm_per_s, "
+                              "web_tension_N (linear between rows)"),
+        ] = None,
+        start_retracted: Annotated[
+            bool, typer.Option("--start-retracted",
+                               help="start at the retract command (the roller off the web)")
+        ] = False,
+        cpu: Annotated[
+            int | None, typer.Option(help="pin the server to this CPU, where the OS allows",
+                                     min=0, max=4095)
+        ] = None,
     ) -> None:
         from flexmpc.cli._common import make_twin
         from flexmpc.runtime.opcua_server import TwinServer
@@ -85,10 +98,20 @@ def register(app: typer.Typer) -> None:
         lim = twin.input_limits_V
         if not all(lim[c, 0] <= retract_v[c] <= lim[c, 1] for c in range(2)):
             raise InputError(f"--retract-V {retract_v} must lie within the command limits {lim.tolist()} V")
+        from flexmpc.plant.web_profile import WebProfile
+
+        profile = WebProfile.from_csv(web_profile) if web_profile is not None else None
         server = TwinServer(
             twin, host=host, port=port, security=security, lock_step=lock_step,
             watchdog_periods=watchdog_periods, retract_V=retract_v, seed=seed,
+            web_profile=profile, start_V=retract_v if start_retracted else None,
         )
+        if cpu is not None and not lock_step:
+            from flexmpc.runtime.realtime import best_scheduling
+
+            granted = best_scheduling(cpu)
+            typer.echo(f"scheduling: {granted['policy']}, cpu {granted['cpu']}"
+                       + (f" ({'; '.join(granted['notes'])})" if granted["notes"] else ""), err=True)
         mode = "lock-step" if lock_step else "real time"
         sec = "security None (insecure)" if insecure else "Basic256Sha256 Sign&Encrypt"
         try:

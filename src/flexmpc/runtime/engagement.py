@@ -21,7 +21,7 @@ import numpy as np
 
 from flexmpc.errors import InputError
 
-__all__ = ["EngagementConfig", "Approach", "SetpointShaper"]
+__all__ = ["EngagementConfig", "Approach", "SetpointShaper", "default_handover_N"]
 
 
 @dataclass(frozen=True)
@@ -188,3 +188,15 @@ class SetpointShaper:
     def reached(self, target_N: np.ndarray, tol_N: float = 1e-9) -> bool:
         """Whether the set point is at ``target_N``."""
         return bool(np.all(np.abs(self.value_N - np.asarray(target_N, dtype=float)) <= tol_N))
+
+
+def default_handover_N(model=None, *, contact_N: float = 1.0) -> float:
+    """The hand-over force for a controller with ``model``: 15 % into the force range the model
+    was fitted on (the higher of the two ends' lower bounds), so that the model is used where it
+    is valid from the first step; ``contact_N`` without a model, N."""
+    sc = getattr(model, "scaler_", None)
+    if sc is None:
+        return float(contact_N)
+    lo = np.asarray(sc.y_min_, dtype=float)
+    hi = np.asarray(sc.y_max_, dtype=float)
+    return float(max(contact_N, np.max(lo + 0.15 * (hi - lo))))

@@ -21,14 +21,18 @@ import numpy as np
 from flexmpc._io import atomic_path
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
-from flexmpc.ident.dataset import IdentData
+from flexmpc.ident.dataset import IdentData, read_dataset
 from flexmpc.ident.excitation import pulse_train
+from flexmpc.ident.identify import data_region
+from flexmpc.runtime.checks import limit_command
 from flexmpc.runtime.engagement import EngagementConfig
 from flexmpc.runtime.runner import Runner
 from flexmpc.runtime.supervisor import InlineCall, State, Supervisor, SupervisorConfig
+from flexmpc.runtime.timing import default_clock
 from flexmpc.sim.references import ConstantReference
 
-__all__ = ["MachineExcitation", "ScriptedController", "excite_machine", "write_machine_dataset"]
+__all__ = ["MachineExcitation", "PacedPlant", "ScriptedController", "excite_machine",
+           "write_machine_dataset"]
 
 #: Key of the source record in a machine dataset's Parquet schema metadata.
 SOURCE_KEY = b"flexmpc.source"
@@ -122,9 +126,7 @@ def excite_machine(machine, exc: MachineExcitation, *, clock=None, engagement=No
     base = config or SupervisorConfig()
     cfg = SupervisorConfig(**{**{f: getattr(base, f) for f in base.__dataclass_fields__},
                               "engagement": eng, "tracking_loss": False})
-    from flexmpc.runtime.timing import WallClock
-
-    clock = clock or WallClock()
+    clock = clock or default_clock(machine)
     sup = Supervisor(script, lim, T, config=cfg, call=InlineCall(clock.now), timer=clock.now)
     rows_y: list[np.ndarray] = []
     rows_u: list[np.ndarray] = []
@@ -168,8 +170,6 @@ def excite_machine(machine, exc: MachineExcitation, *, clock=None, engagement=No
         "seed": exc.seed, "pulse_s": exc.pulse_s,
     }
     data = IdentData(np.arange(Y.shape[0]) * T, U, Y, T, source)
-    from flexmpc.ident.identify import data_region
-
     region = exc.region if exc.region is not None else data_region(
         data, source="explicit_box", box_V=exc.ranges_V)
     data.source["region"] = region.to_dict()
@@ -191,7 +191,98 @@ def write_machine_dataset(data: IdentData, path: str | Path) -> Path:
     table = table.replace_schema_metadata(meta)
     with atomic_path(path, suffix=".parquet") as tmp:
         pq.write_table(table, tmp)
-    from flexmpc.ident import read_dataset
-
     read_dataset(path, period_s=data.period_s)  # the file is what identify --data takes
     return path
+
+
+class PacedPlant:
+    """A machine as a ``Plant`` for the static sweep of the region finder: each ``step`` is one
+    period (paced by ``clock``), its command rate-limited, and a force above ``max_force_N``
+    aborts the sweep (the roller is retracted before the error is raised).
+
+    Parameters
+    ----------
+    machine : Machine
+        Connected.
+    max_force_N : float
+    max_rate_V_per_s : float
+    retract_V : tuple of float
+    clock : WallClock or SimulatedClock, optional
+    """
+
+    def __init__(self, machine, *, max_force_N: float, max_rate_V_per_s: float = 20.0,
+                 retract_V=(0.0, -2.0), clock=None) -> None:
+        self.machine = machine
+        self.control_period_s = float(machine.control_period_s)
+        self.input_limits_V = np.asarray(machine.input_limits_V, dtype=float)
+        self.max_force_N = float(max_force_N)
+        self.retract_V = np.asarray(retract_V, dtype=float)
+        self._step_V = np.full(2, max_rate_V_per_s * self.control_period_s)
+        self._clock = clock or default_clock(machine)
+        self._t0 = self._clock.now()
+        self._k = 0
+        self._u = np.asarray(machine.initial_command_V, dtype=float)
+        if not np.all(np.isfinite(self._u)):
+            self._u = self.retract_V.copy()
+
+    def reset(self, *, seed: int | None = None) -> np.ndarray:
+        """A machine is not reset: the current reading."""
+        return np.asarray(self.machine.read()[0], dtype=float)
+
+    def _period(self, u: np.ndarray) -> np.ndarray:
+        self._k += 1
+        self._clock.sleep_until(self._t0 + self._k * self.control_period_s)
+        self._u = limit_command(np.asarray(u, dtype=float), self._u, self.input_limits_V,
+                                self._step_V)
+        self.machine.write(self._u)
+        return np.asarray(self.machine.read()[0], dtype=float)
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """One paced, rate-limited period under ``u``; the reading after it."""
+        y = self._period(u)
+        if not np.all(np.isfinite(y)) or np.any(y > self.max_force_N):
+            self.retract()
+            raise InputError(
+                f"static sweep aborted: force {np.nanmax(y):.2f} N above {self.max_force_N:.2f} N "
+                "(the force range and its margin) or not finite"
+            )
+        return y
+
+    def retract(self) -> None:
+        """Ramp to the retract command."""
+        for _ in range(10_000):
+            if np.allclose(self._u, self.retract_V):
+                break
+            self._period(self.retract_V)
+
+
+def record_on_machine(machine, *, force_range_N, max_split_N: float, ranges_V=None,
+                      n_samples: int, seed: int = 0, tare=None, name: str = "",
+                      margin_N: float = 1.0, sweep_margin_N: float = 2.5,
+                      clock=None) -> tuple[IdentData, dict]:
+    """The whole identification experiment on a connected machine: the command region (the
+    region finder's static sweep of the machine, paced and force-limited, unless ``ranges_V``
+    gives the box), then :func:`excite_machine`.  The sweep is aborted above the force range's
+    high end plus ``sweep_margin_N`` (its first grid is the paper's box, about 9-17 N on the
+    twin, whatever the range), the excitation above the high end plus ``margin_N``.
+
+    Returns
+    -------
+    IdentData, dict
+        The record (its ``source`` says where it came from) and the excitation run's summary.
+    """
+    from flexmpc.ident.region import find_command_region
+
+    clock = clock or default_clock(machine)
+    region = None
+    if ranges_V is None:
+        plant = PacedPlant(machine, max_force_N=float(force_range_N[1]) + sweep_margin_N,
+                           clock=clock)
+        region = find_command_region(plant, tuple(force_range_N), max_split_N, seed=seed)
+        ranges_V = region.box_V
+    exc = MachineExcitation(
+        ranges_V=tuple(tuple(float(v) for v in r) for r in np.asarray(ranges_V, dtype=float)),
+        force_range_N=tuple(float(v) for v in force_range_N), n_samples=n_samples, seed=seed,
+        margin_N=margin_N, region=region,
+    )
+    return excite_machine(machine, exc, clock=clock, name=name, tare=tare)

@@ -26,6 +26,7 @@ import numpy as np
 
 from flexmpc.errors import InputError
 from flexmpc.runtime.machine import Machine, MachineConnectionError, machine_extras
+from flexmpc.runtime.realtime import gc_out_of_the_period
 from flexmpc.runtime.run_metrics import run_metrics
 from flexmpc.runtime.runlog import RunLogWriter
 from flexmpc.runtime.supervisor import State, Supervisor, Transition
@@ -36,6 +37,8 @@ __all__ = ["Backoff", "RunResult", "Runner", "RunAborted", "stop_on_signals"]
 
 _log = logging.getLogger("flexmpc.runtime")
 
+#: Periods between two young-generation garbage collections (run after a write, in the slack).
+_COLLECT_EVERY = 50
 _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
@@ -150,6 +153,7 @@ class Runner:
         self.arm_at_start = bool(arm_at_start)
         self._u_trace: list[np.ndarray] = []
         self._n_rows = 0
+        self._collect = None
         self.settle_s = float(settle_s)
         self.machine = machine
         self.supervisor = supervisor
@@ -214,6 +218,10 @@ class Runner:
         self._n_logged = 0
         self._aborted = ""
         self._liftoff_from = 0
+        stack = contextlib.ExitStack()
+        self._collect = None
+        if not getattr(clock, "simulated", False):  # the collector runs in the slack only
+            self._collect = stack.enter_context(gc_out_of_the_period())
         try:
             while not self._stop.is_set() and (n is None or k < n):
                 deadline = t0 + k * T
@@ -263,6 +271,7 @@ class Runner:
                 sup.disarm(k * T, stop_cause)
         finally:
             sup.close()
+            stack.close()
         return self._result(stop_cause)
 
     # ------------------------------------------------------------------------------ helpers
@@ -292,6 +301,8 @@ class Runner:
         if self.log is not None:
             self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension)
         self._prev_wake = wake
+        if self._collect is not None and k % _COLLECT_EVERY == 0:
+            self._collect()  # after the write, in the period's slack
 
     def _result(self, stop_cause: str) -> RunResult:
         sup = self.supervisor

@@ -9,10 +9,11 @@ from typing import Any
 import numpy as np
 
 from flexmpc.runtime.machine import Machine
+from flexmpc.runtime.realtime import best_scheduling
 from flexmpc.runtime.runlog import RunLogWriter
 from flexmpc.runtime.runner import Backoff, Runner, stop_on_signals
-from flexmpc.runtime.supervisor import Supervisor, SupervisorConfig, ThreadedCall
-from flexmpc.runtime.timing import WallClock
+from flexmpc.runtime.supervisor import InlineCall, Supervisor, SupervisorConfig, ThreadedCall
+from flexmpc.runtime.timing import default_clock
 from flexmpc.sim.references import Reference
 
 __all__ = ["make_fallback", "run_session"]
@@ -56,8 +57,15 @@ def run_session(
     backoff: Backoff | None = None,
     announce=None,
     settle_s: float = 2.0,
+    fit_check=None,
+    scheduling: bool = False,
+    scheduling_cpu: int | None = None,
 ) -> dict:
-    """Connect, run the supervised loop on the wall clock, stop safely; return the summary.
+    """Connect, run the supervised loop, stop safely; return the summary.
+
+    The loop runs on the wall clock with the best scheduling the OS grants, the controllers
+    compiled and stepped before it starts and the garbage collector kept out of the periods; on a
+    lock-step machine in simulated time (each write steps the machine).
 
     Parameters
     ----------
@@ -79,6 +87,13 @@ def run_session(
         Called with one line when the loop starts (after the signal handlers are in place).
     settle_s : float
         Start of ``rmse_settled_N``, s.
+    fit_check : ModelFitCheck, optional
+        The model's fit on the first contact, checked before the hand-over.
+    scheduling : bool
+        Ask the OS for the best scheduling it grants (real-time runs of the command line; see
+        :func:`~flexmpc.runtime.realtime.best_scheduling`).
+    scheduling_cpu : int, optional
+        With ``scheduling``, the CPU to pin the process to.
 
     Returns
     -------
@@ -90,14 +105,20 @@ def run_session(
     except BaseException:
         machine.close()
         raise
+    clock = default_clock(machine)
+    lock_step = getattr(clock, "simulated", False)
+    granted = best_scheduling(scheduling_cpu) if scheduling and not lock_step else None
+    for ctrl in (controller, fallback):
+        warm_up(ctrl, machine, reference)
+    call = InlineCall(clock.now) if lock_step else ThreadedCall() if threaded else None
     sup = Supervisor(
         controller, machine.input_limits_V, machine.control_period_s, fallback=fallback,
-        config=config, call=ThreadedCall() if threaded else None,
+        config=config, call=call, timer=clock.now if lock_step else None, fit_check=fit_check,
     )
     log = RunLogWriter(log_path) if log_path is not None else None
     runner = Runner(
-        machine, sup, reference, clock=WallClock(), log=log, keep_trace=False, backoff=backoff,
-        settle_s=settle_s,
+        machine, sup, reference, clock=clock, log=log, keep_trace=False,
+        backoff=backoff, settle_s=settle_s,
     )
     try:
         if handle_signals:
@@ -115,7 +136,29 @@ def run_session(
         machine.close()
     summary = dict(result.summary)
     summary["command_limits_V"] = np.asarray(machine.input_limits_V).tolist()
+    summary["scheduling"] = granted if granted is not None else {
+        "policy": "lock-step (simulated time)" if lock_step else "not asked"}
     return summary
+
+
+def warm_up(controller, machine: Machine, reference: Reference) -> None:
+    """Compile and run one step of ``controller`` before the loop starts (the first step of a
+    numba controller compiles; it must not be period 0).  The supervisor resets the controller
+    when it arms, so the warm-up leaves nothing behind; a controller that fails here fails the
+    same way at arming, where the supervisor handles it."""
+    if controller is None:
+        return
+    try:
+        y, _ = machine.read()
+        u = np.asarray(machine.initial_command_V, dtype=float)
+        T = float(machine.control_period_s)
+        h = 4
+        controller.reset(np.tile(np.asarray(y, dtype=float), (h, 1)), np.tile(u, (h, 1)))
+        p = max(1, int(getattr(controller, "preview_steps", 1)))
+        for _ in range(2):
+            controller.step(np.asarray(y, dtype=float), reference.preview(0.0, p, T))
+    except Exception as exc:  # noqa: BLE001 - reported when the supervisor arms
+        _log.warning("controller warm-up failed: %s", exc)
 
 
 def _start_line(machine) -> str:

@@ -20,6 +20,7 @@ from flexmpc._io import write_json
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import limit_command
 from flexmpc.runtime.machine import machine_extras
+from flexmpc.runtime.timing import default_clock
 
 __all__ = ["Tare", "TareLimits", "TaredMachine", "measure_tare"]
 
@@ -35,8 +36,8 @@ class TareLimits:
     duration_s : float
         Averaging time, s.
     max_std_N : float
-        Largest standard deviation of a cell, N (noise and quantisation of a healthy cell are
-        about 0.02 N).
+        Largest standard deviation of a cell, N (the twin's cells at the retract command spread
+        about 0.06 N: noise, quantisation and the wrap load of the tension ripple).
     max_drift_N : float
         Largest change of a cell's mean between the first and the second half, N.
     max_offset_N : float
@@ -47,7 +48,7 @@ class TareLimits:
 
     settle_s: float = 0.5
     duration_s: float = 2.0
-    max_std_N: float = 0.05
+    max_std_N: float = 0.1
     max_drift_N: float = 0.05
     max_offset_N: float = 3.0
     max_tension_std_N: float = 0.5
@@ -118,7 +119,7 @@ def measure_tare(machine, *, limits: TareLimits | None = None, retract_V=(0.0, -
     retract_V : tuple of float
     retract_rate_V_per_s : float
     clock : WallClock or SimulatedClock, optional
-        Paces the periods (default: the wall clock; lock-step machines need none).
+        Paces the periods (default: the wall clock, simulated time for a lock-step machine).
     name : str
         The machine's name for the record.
 
@@ -127,11 +128,9 @@ def measure_tare(machine, *, limits: TareLimits | None = None, retract_V=(0.0, -
     InputError
         When the readings are not steady, with the figures.
     """
-    from flexmpc.runtime.timing import WallClock
-
     lim = limits or TareLimits()
-    clock = clock or WallClock()
     u = np.asarray(machine.connect(), dtype=float)
+    clock = clock or default_clock(machine)
     T = float(machine.control_period_s)
     retract = np.asarray(retract_V, dtype=float)
     if not np.all(np.isfinite(u)):
@@ -205,6 +204,10 @@ class TaredMachine:
     @property
     def initial_command_V(self) -> np.ndarray:
         return self.machine.initial_command_V
+
+    @property
+    def mode(self) -> str:
+        return getattr(self.machine, "mode", "")
 
     def connect(self) -> np.ndarray:
         return self.machine.connect()

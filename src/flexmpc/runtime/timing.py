@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-__all__ = ["WallClock", "SimulatedClock", "GrowingBuffer", "LoopStats"]
+__all__ = ["WallClock", "SimulatedClock", "GrowingBuffer", "LoopStats", "default_clock"]
 
 
 class WallClock:
@@ -64,6 +64,12 @@ class SimulatedClock:
     def advance(self, dt_s: float) -> None:
         """Let ``dt_s`` seconds pass."""
         self._t += float(dt_s)
+
+
+def default_clock(machine) -> WallClock | SimulatedClock:
+    """The clock for a connected ``machine``: simulated time for a lock-step machine (each write
+    steps it, so the loop need not wait), else the wall clock."""
+    return SimulatedClock() if getattr(machine, "mode", "") == "lockstep" else WallClock()
 
 
 class GrowingBuffer:
