@@ -238,16 +238,23 @@ class Runner:
                 if self._arm.is_set():
                     self._arm.clear()
                     sup.arm(t_run, "operator armed")
+                rr = self.reference.preview(t_run - T, preview + 1, T)
                 try:
                     y, seq = self.machine.read()
                     extras = machine_extras(self.machine)
                     stale = stale + 1 if seq == last_seq else 0
                     last_seq = seq
-                    rr = self.reference.preview(t_run - T, preview + 1, T)
                     u = sup.step(t_run, y, rr[1:], stale_periods=stale,
                                  machine_fault=extras.get("fault", ""))
                     self.machine.write(u)
                 except MachineConnectionError as exc:
+                    # the period whose read or write failed is logged and counted (missed), with
+                    # the transition to SAFE, before the reconnect attempts
+                    sup.disarm(t_run, f"connection lost: {exc}")
+                    nan2 = np.full(2, np.nan)
+                    self._record(k, t_run, nan2, sup.last_command_V, rr[0], wake, deadline, {},
+                                 missed=True)
+                    k += 1
                     k, t0, last_seq = self._reconnect(k, t_run, exc, stats)
                     stale = 0
                     if self._aborted:
@@ -275,10 +282,11 @@ class Runner:
         return self._result(stop_cause)
 
     # ------------------------------------------------------------------------------ helpers
-    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras) -> None:
+    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras, missed=None) -> None:
         """Count and log one period (every logged row is a counted period)."""
         done = self.clock.now()
-        missed = done > deadline + self.period_s
+        if missed is None:
+            missed = done > deadline + self.period_s
         self._stats.record(wake, deadline, done, missed=missed)
         y = np.asarray(y, dtype=float).reshape(-1)[:2]
         self._last_y = y

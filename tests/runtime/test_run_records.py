@@ -1,0 +1,121 @@
+"""Runs always leave a record: a log that survives SIGKILL up to its last second, a JSON on every
+exit path (the machine gone for good included) within the run's duration, and a log that never
+mixes in the parts of an older run."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from flexmpc.cli import main
+from flexmpc.control import ConstantController
+from flexmpc.errors import InputError
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.runtime import Runner, RunLogWriter, SimulatedClock, SimulatedMachine, Supervisor
+from flexmpc.runtime.opcua_server import TwinServer
+from flexmpc.runtime.runlog import read_run_log, run_log_parts
+from flexmpc.runtime.security import ServerSecurity
+from flexmpc.sim import ConstantReference
+
+
+def _env():
+    env = dict(os.environ)
+    src = os.path.join(os.path.dirname(__file__), "..", "..", "src")
+    env["PYTHONPATH"] = os.path.abspath(src) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_log_survives_sigkill_up_to_its_last_second(tmp_path):
+    log, out = tmp_path / "run.parquet", tmp_path / "run.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flexmpc", "run", "--machine", "twin", "--controller", "pid",
+         "--duration-s", "60", "--no-scheduling", "--log", str(log), "--json", str(out)],
+        stderr=subprocess.PIPE, text=True, env=_env(),
+    )
+    try:
+        line = ""
+        t_end = time.monotonic() + 120
+        while "running at" not in line and time.monotonic() < t_end:
+            line = proc.stderr.readline()
+            assert line or proc.poll() is None, "the run ended before its loop started"
+        started = time.monotonic()
+        time.sleep(3.0)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+        killed_after_s = time.monotonic() - started
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)
+        proc.stderr.close()
+    assert not log.exists(), "a killed run cannot have compacted its log"
+    parts = run_log_parts(log)
+    assert [p.name for p in parts] == ["run.0.arrows"]
+    df = read_run_log(log)
+    t = df["time_s"].to_numpy()
+    # the rows up to the last second before the kill are there (a 2-core box may stall the loop,
+    # so only the last flush second and the loss of periods are allowed)
+    assert len(df) >= 100 and t[-1] >= 1.0
+    assert t[-1] <= killed_after_s + 0.5
+    assert np.all(np.diff(t) > 0)
+    assert not out.exists()  # SIGKILL leaves no JSON: the log is the record
+
+
+def test_new_run_log_refuses_old_parts_and_never_reads_another_runs_part(tmp_path):
+    def run(path, seconds, rows_per_file=10_000):
+        clock = SimulatedClock()
+        twin = FlexurePrinterTwin(seed=0)
+        sup = Supervisor(ConstantController([4.75, 1.0]), twin.input_limits_V, 0.01)
+        log = RunLogWriter(path, rows_per_file=rows_per_file)
+        res = Runner(SimulatedMachine(twin, seed=0), sup, ConstantReference(12.0), clock=clock,
+                     log=log).run(seconds)
+        log.close()
+        return res
+
+    first = tmp_path / "a" / "x.parquet"
+    run(first, 2.0, rows_per_file=150)
+    assert [p.name for p in run_log_parts(first)] == ["x.parquet", "x.1.parquet"]
+    # an older log of that name lies there: a new one refuses to start (nothing overwritten)
+    with pytest.raises(InputError, match="older run log"):
+        RunLogWriter(first)
+    # a part of another run beside a log is never read as part of it
+    second = tmp_path / "b" / "x.parquet"
+    res = run(second, 1.0)
+    shutil.copy(first.with_name("x.1.parquet"), second.with_name("x.1.parquet"))
+    assert [p.name for p in run_log_parts(second)] == ["x.parquet"]
+    assert len(read_run_log(second)) == res.summary["periods"]
+
+
+@pytest.mark.network
+def test_server_death_ends_the_run_within_its_duration_with_a_json(tmp_path, port, server_thread):
+    twin = FlexurePrinterTwin(seed=0)
+    server = TwinServer(twin, port=port, security=ServerSecurity(insecure=True), lock_step=False)
+    out, log = tmp_path / "run.json", tmp_path / "run.parquet"
+    th = server_thread(server)
+    with th:
+        killer = threading.Timer(2.0, th.stop)  # the server dies and does not come back
+        killer.start()
+        t0 = time.monotonic()
+        code = main(["run", "--machine", f"opc.tcp://127.0.0.1:{port}", "--insecure",
+                     "--controller", "pid", "--no-engage", "--no-scheduling",
+                     "--hold-periods", "50", "--duration-s", "5",
+                     "--json", str(out), "--log", str(log)])
+        wall = time.monotonic() - t0
+        killer.join()
+    assert code == 1
+    assert wall < 5.0 + 4.0, f"the run went on {wall:.1f} s after a 5 s duration"
+    s = json.loads(out.read_text())
+    assert s["aborted"] and "connection lost" in s["stop_cause"]
+    assert s["final_state"] == "SAFE"
+    df = read_run_log(log)
+    assert len(df) == s["periods"] == s["log_rows"]
+    assert df["state"].iloc[-1] == "SAFE"
