@@ -212,16 +212,16 @@ class Runner:
         preview = sup.preview_steps
         stale = 0
         k = 0
+        stack = contextlib.ExitStack()
+        self._collect = None
+        if not getattr(clock, "simulated", False):  # the collector runs in the slack only
+            self._collect = stack.enter_context(gc_out_of_the_period())
         t0 = clock.now()
         self._t_end = None if duration_s is None else t0 + duration_s
         self._prev_wake = None
         self._n_logged = 0
         self._aborted = ""
         self._liftoff_from = 0
-        stack = contextlib.ExitStack()
-        self._collect = None
-        if not getattr(clock, "simulated", False):  # the collector runs in the slack only
-            self._collect = stack.enter_context(gc_out_of_the_period())
         try:
             while not self._stop.is_set() and (n is None or k < n):
                 deadline = t0 + k * T
