@@ -31,7 +31,7 @@ TareOpt = Annotated[Path | None, typer.Option(help="zero offsets of `flexmpc tar
 
 
 def open_machine(url: str, *, cert, key, server_cert, user, password_file, insecure: bool,
-                 timeout_s: float):
+                 timeout_s: float, subscribe: bool = True):
     """An :class:`~flexmpc.runtime.opcua_client.OpcUaMachine` for the options (not connected)."""
     from flexmpc.runtime.opcua_client import OpcUaMachine, check_machine_url
     from flexmpc.runtime.security import ClientSecurity, read_password
@@ -47,4 +47,4 @@ def open_machine(url: str, *, cert, key, server_cert, user, password_file, insec
         cert_path=cert, key_path=key, server_cert_path=server_cert, user=user,
         password=password, insecure=insecure,
     )
-    return OpcUaMachine(url, security=security, timeout_s=timeout_s)
+    return OpcUaMachine(url, security=security, timeout_s=timeout_s, subscribe=subscribe)

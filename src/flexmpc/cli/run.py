@@ -99,6 +99,11 @@ def register(app: typer.Typer) -> None:
             int | None, typer.Option(help="pin the loop to this CPU, where the OS allows",
                                      min=0, max=4095)
         ] = None,
+        subscribe: Annotated[
+            bool, typer.Option("--subscribe/--poll",
+                               help="receive the forces by an OPC UA subscription (real-time "
+                                    "machines) or poll them with a read each period")
+        ] = True,
         plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
         seed: SeedOpt = 0,
         settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
@@ -157,7 +162,7 @@ def register(app: typer.Typer) -> None:
         else:
             target = open_machine(machine, cert=cert, key=key, server_cert=server_cert, user=user,
                                   password_file=password_file, insecure=insecure,
-                                  timeout_s=timeout_s)
+                                  timeout_s=timeout_s, subscribe=subscribe)
         if tare_record is not None:
             target = TaredMachine(target, tare_record)
         head = {"controller": controller, "reference": reference, "machine": machine,

@@ -61,6 +61,19 @@ def check_machine_url(url: str) -> str:
     return url
 
 
+class _Latest:
+    """asyncua subscription handler: keeps the latest value of each node."""
+
+    def __init__(self, store: dict) -> None:
+        self.store = store
+
+    def datachange_notification(self, node, val, data) -> None:
+        self.store[node.nodeid] = val
+
+    def status_change_notification(self, status) -> None:
+        _log.warning("subscription status: %s", status)
+
+
 class OpcUaMachine:
     """A machine behind OPC UA.
 
@@ -71,6 +84,10 @@ class OpcUaMachine:
     security : ClientSecurity
     timeout_s : float
         Bound on each request and on connecting, s.
+    subscribe : bool
+        On a real-time machine, receive the forces by a subscription at the control period (no
+        request per read: :meth:`read` returns the latest notification) instead of polling;
+        lock-step machines are always polled (the reading is ready when the write returns).
 
     Notes
     -----
@@ -82,8 +99,12 @@ class OpcUaMachine:
     input_names = ("u_inner_V", "u_outer_V")
     output_names = ("force_inner_N", "force_outer_N")
 
-    def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0) -> None:
+    def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0,
+                 subscribe: bool = True) -> None:
         self.url = check_machine_url(url)
+        self.subscribe = bool(subscribe)
+        self.subscribed = False
+        self._latest: dict = {}
         self.security = security
         self.timeout_s = float(timeout_s)
         self.control_period_s = float("nan")
@@ -161,6 +182,16 @@ class OpcUaMachine:
         except BaseException:
             await client.disconnect()
             raise
+        self.subscribed = False
+        if self.subscribe and str(mode) == "realtime":
+            try:
+                self._latest = {}
+                sub = await client.create_subscription(
+                    max(1.0, 1e3 * float(period)), _Latest(self._latest))
+                await sub.subscribe_data_change(self._read_nodes)
+                self.subscribed = True
+            except Exception as exc:  # noqa: BLE001 - polling works everywhere
+                _log.warning("subscription refused (%s); polling the forces", exc)
         self._client = client
         self._nodes = nodes
         self.control_period_s = float(period)
@@ -216,6 +247,9 @@ class OpcUaMachine:
         if self._client is None:
             raise MachineConnectionError(f"{self.url}: not connected")
         values = await self._client.read_values(self._read_nodes)
+        return self._take(values)
+
+    def _take(self, values) -> tuple[np.ndarray, int]:
         y, mseq = values[0], values[1]
         extras: dict = {}
         for name, v in zip(self._optional, values[2:], strict=True):
@@ -278,7 +312,12 @@ class OpcUaMachine:
         return dict(self._extras)
 
     def read(self) -> tuple[np.ndarray, int]:
-        """Latest forces, N, and the measurement counter."""
+        """Latest forces, N, and the measurement counter (from the subscription, or a read)."""
+        if self.subscribed and self._client is not None:
+            latest = self._latest
+            values = [latest.get(n.nodeid) for n in self._read_nodes]
+            if all(v is not None for v in values):
+                return self._take(values)
         return self._run(self._read())
 
     def write(self, u_V: np.ndarray) -> None:

@@ -39,6 +39,9 @@ _log = logging.getLogger("flexmpc.runtime")
 
 #: Periods between two young-generation garbage collections (run after a write, in the slack).
 _COLLECT_EVERY = 50
+#: The parts of one period, in order: wake-up after the deadline, the read, the supervisor and
+#: controller, the write.
+_BUDGET_KEYS = ("wake_ms", "read_ms", "supervisor_and_controller_ms", "write_ms")
 _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
@@ -206,6 +209,7 @@ class Runner:
         clock = self.clock
         self._stats = stats = LoopStats(T, capacity=(n or 60_000) + 16)
         self._trace = {key: GrowingBuffer((n or 60_000) + 16) for key in _TRACE_KEYS}
+        self._budget = {key: GrowingBuffer((n or 60_000) + 16) for key in _BUDGET_KEYS}
         self._states: list[str] = []
         y0, last_seq = self.machine.read()
         sup.start(y0, u0, armed=self.arm_at_start)
@@ -241,12 +245,16 @@ class Runner:
                 rr = self.reference.preview(t_run - T, preview + 1, T)
                 try:
                     y, seq = self.machine.read()
+                    t_read = clock.now()
                     extras = machine_extras(self.machine)
                     stale = stale + 1 if seq == last_seq else 0
                     last_seq = seq
                     u = sup.step(t_run, y, rr[1:], stale_periods=stale,
                                  machine_fault=extras.get("fault", ""))
+                    t_step = clock.now()
                     self.machine.write(u)
+                    self._budget_add(wake - deadline, t_read - wake, t_step - t_read,
+                                     clock.now() - t_step)
                 except MachineConnectionError as exc:
                     # the period whose read or write failed is logged and counted (missed), with
                     # the transition to SAFE, before the reconnect attempts
@@ -312,6 +320,19 @@ class Runner:
         if self._collect is not None and k % _COLLECT_EVERY == 0:
             self._collect()  # after the write, in the period's slack
 
+    def _budget_add(self, *parts_s: float) -> None:
+        for key, v in zip(_BUDGET_KEYS, parts_s, strict=True):
+            self._budget[key].append(v * 1e3)
+
+    def _latency_budget(self) -> dict:
+        """p50, p99 and max of each part of a period, ms (the run's periods before the lift-off)."""
+        out = {}
+        for key, buf in self._budget.items():
+            v = buf.values()
+            out[key] = ({"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+                         "max": float(v.max())} if v.size else None)
+        return out
+
     def _result(self, stop_cause: str) -> RunResult:
         sup = self.supervisor
         stats = self._stats
@@ -340,6 +361,7 @@ class Runner:
             "skipped_periods": loop["skipped_periods"],
             "disconnected_periods": loop["disconnected_periods"],
             "liftoff_periods": stats.n_periods - self._liftoff_from,
+            "latency_budget_ms": self._latency_budget(),
             "reconnects": self.reconnects,
             "final_state": sup.state.value,
             "stop_cause": stop_cause,
