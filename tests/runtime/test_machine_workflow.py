@@ -13,10 +13,10 @@ import pytest
 from flexmpc.cli import main
 from flexmpc.ident import NarxNet, read_dataset
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
-from flexmpc.plant.web_profile import WebProfile
 from flexmpc.runtime.opcua_server import TwinServer
 from flexmpc.runtime.runlog import read_run_log
 from flexmpc.runtime.security import ServerSecurity
+from flexmpc.runtime.web_profile import WebProfile
 
 pytestmark = pytest.mark.network
 

@@ -20,7 +20,7 @@ from flexmpc.cli import main
 from flexmpc.control import ConstantController
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
-from flexmpc.runtime import Runner, RunLogWriter, SimulatedClock, SimulatedMachine, Supervisor
+from flexmpc.runtime import RunLogWriter, Runner, SimulatedClock, SimulatedMachine, Supervisor
 from flexmpc.runtime.opcua_server import TwinServer
 from flexmpc.runtime.runlog import read_run_log, run_log_parts
 from flexmpc.runtime.security import ServerSecurity

@@ -98,7 +98,7 @@ def register(app: typer.Typer) -> None:
         lim = twin.input_limits_V
         if not all(lim[c, 0] <= retract_v[c] <= lim[c, 1] for c in range(2)):
             raise InputError(f"--retract-V {retract_v} must lie within the command limits {lim.tolist()} V")
-        from flexmpc.plant.web_profile import WebProfile
+        from flexmpc.runtime.web_profile import WebProfile
 
         profile = WebProfile.from_csv(web_profile) if web_profile is not None else None
         server = TwinServer(

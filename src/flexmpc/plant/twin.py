@@ -208,6 +208,8 @@ class FlexurePrinterTwin:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         rng = self._rng
+        self._c[L.C_VREF] = self.params.web_speed_mm_per_s / 1000.0  # undo set_web_setpoints
+        self._c[L.C_TREF] = self.params.web_tension_N
         phases = rng.uniform(0.0, 2.0 * math.pi, size=8)
         self._c[L.C_PH1], self._c[L.C_PH2], self._c[L.C_PHT], self._c[L.C_PHI] = phases[:4]
         self._c[L.C_PHR] = phases[4]
@@ -218,8 +220,6 @@ class FlexurePrinterTwin:
         on = 1.0 if self.params.disturbances else 0.0
         self._torque_dist = on * self.params.rewind_torque_noise_N_m * float(rng.standard_normal())
         self._faults = []
-        self._c[L.C_VREF] = self.params.web_speed_mm_per_s / 1000.0
-        self._c[L.C_TREF] = self.params.web_tension_N
         _, r1, r2 = reference.derivative(
             self._s, 1e3, u0, self._s[[L.I1, L.I2]], self._c, self._xs, np.zeros(L.N_DIST)
         )

@@ -20,7 +20,7 @@ node                   type        access  meaning
 ``WebTension_N``       Double      read    web tension now, N
 =====================  ==========  ======  ===================================================
 
-A web profile (:class:`~flexmpc.plant.web_profile.WebProfile`) moves the twin's web speed and
+A web profile (:class:`~flexmpc.runtime.web_profile.WebProfile`) moves the twin's web speed and
 tension set points with the twin's time; ``start_V`` starts the twin at another command than its
 initial one (the retract command: the roller off the web, as a real machine starts).
 
