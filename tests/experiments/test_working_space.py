@@ -62,13 +62,14 @@ def test_staircase_on_a_stiffer_machine_has_no_steady_state_error(ws_model):
     assert v["max_abs_step_error_N"] < SSE_BOUND_N, v["steps"]
 
 
-@pytest.mark.xfail(strict=True, reason="the disturbance estimate winds up while saturated: "
-                   "fixed by the bounded estimate of the controller kernels")
 def test_windup_recovery(ws_model):
     v = run_profile("adaptive", ws_model, "windup", seed=0)
     # the 100 ms mean back near 12 N from 1 s after the return (noise alone moves it ~0.03 N)
     assert v["max_dev_after_1s_N"] < 0.05
     assert v["max_abs_command_V"] <= 7.0
+    # at the unreachable set point the controller says so every period, never "ok"
+    assert set(v["status_counts_high"]) <= {"saturated", "extrapolating"}
+    assert v["status_counts_high"].get("saturated", 0) > 0.9 * sum(v["status_counts_high"].values())
 
 
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
