@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 gym = pytest.importorskip("gymnasium")
 
@@ -151,3 +153,26 @@ def test_plant_toml_and_bad_options(tmp_path):
     assert np.allclose(obs[4:], [5.0, 1.0])
     with pytest.raises(InputError, match="action"):
         env.step(np.array([np.nan, 0.0]))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    actions=st.lists(
+        st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)), min_size=1, max_size=40
+    ),
+    seed=st.integers(0, 2**31 - 1),
+    voltage=st.booleans(),
+)
+def test_any_actions_keep_observations_in_the_space_and_rewards_non_positive(actions, seed,
+                                                                             voltage):
+    env = FlexurePrinterEnv(episode_s=0.3, action_type="voltage" if voltage else "normalized")
+    obs, _ = env.reset(seed=seed)
+    assert env.observation_space.contains(obs)
+    for a in actions:
+        obs, reward, term, trunc, info = env.step(np.asarray(a, dtype=np.float32))
+        assert env.observation_space.contains(obs)
+        assert reward <= 0.0 and np.isfinite(reward)
+        lo, hi = env.twin.input_limits_V[:, 0], env.twin.input_limits_V[:, 1]
+        assert np.all(info["command_V"] >= lo) and np.all(info["command_V"] <= hi)
+        if term or trunc:
+            break
