@@ -53,6 +53,7 @@ def test_the_graph_is_double_precision_with_documented_names_and_metadata(ident,
     assert (int(props["n_y"]), int(props["n_u"]), int(props["hidden"])) == (2, 2, 7)
     # the hash of the .npz the model is saved as (model_io's), linking the two files
     assert props["source_arrays_sha256"] == NarxNet.load(model_path).metadata_["arrays_sha256"]
+    assert float(props["sample_period_s"]) == ident.model.sample_period_s == 0.01
 
 
 @settings(max_examples=15, deadline=None)

@@ -15,6 +15,10 @@ one multiply and one add per entry.  Only the operators ``Mul``, ``Add``, ``Conc
 ``MatMul`` and ``Tanh`` appear, so any ONNX runtime (or a ten-line translator into CasADi, see
 ``examples/onnx_in_do_mpc.py``) evaluates it.
 
+The model's ``metadata_props`` carry ``format`` (``flexmpc-narx-onnx``), ``n_y``, ``n_u``,
+``hidden``, ``scaling`` (JSON of the ranges), ``source_arrays_sha256`` (the ``arrays_sha256`` of
+the ``.npz`` it came from) and, where the model records it, ``sample_period_s``.
+
 ``onnx`` and ``onnxruntime`` are optional (``pip install 'flexmpc[onnx]'``); they are imported
 only when a function here needs them.
 """
@@ -198,6 +202,9 @@ def narx_onnx_model(net: Any):
             "y_min": sc.y_min_, "y_max": sc.y_max_,
         }),
     }
+    period = getattr(net, "sample_period_s", None)
+    if period is not None:
+        meta["sample_period_s"] = repr(float(period))  # one step of the map, s
     helper.set_model_props(model, meta)
     onnx.checker.check_model(model, full_check=True)
     return model
