@@ -109,120 +109,165 @@ def register(app: typer.Typer) -> None:
         settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
+        hmi: Annotated[
+            str | None,
+            typer.Option(help="serve the operator's web page on [HOST:]PORT (127.0.0.1 unless HOST)"),
+        ] = None,
+        setpoint_range_n: Annotated[
+            tuple[float, float] | None,
+            typer.Option("--setpoint-range-N", help="set points the HMI allows, N (default: the model's force range)"),
+        ] = None,
+        hmi_cert: Annotated[Path | None, typer.Option(help="HMI HTTPS certificate (flexmpc certs)")] = None,
+        hmi_key: Annotated[Path | None, typer.Option(help="HMI HTTPS key (PEM)")] = None,
+        insecure_http: Annotated[
+            bool, typer.Option("--insecure-http", help="HMI over plain HTTP off loopback")
+        ] = False,
     ) -> None:
-        import dataclasses
+        host, port = (None, None)
+        if hmi is not None:
+            from flexmpc.hmi.process import parse_bind
 
-        from flexmpc._io import write_json
-        from flexmpc.cli._common import (
-            check_outputs,
-            load_model,
-            load_reference,
-            make_twin,
-            reachable_force_N,
+            host, port = parse_bind(hmi)
+        execute(**{k: v for k, v in locals().items() if k not in ("hmi",)})
+
+
+def execute(
+    *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
+    hold_periods, max_rate, cert, key, server_cert, user, password_file, insecure, timeout_s,
+    plant, seed, settle_s, json_out, log, host, port, setpoint_range_n, hmi_cert, hmi_key,
+    insecure_http, tare=None, engage=True, handover_n=None, fit_check=True, scheduling=True,
+    cpu=None, subscribe=True,
+) -> None:
+    """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
+    the JSON is written on every exit path after the checks."""
+    import dataclasses
+
+    from flexmpc._io import write_json
+    from flexmpc.cli._common import (
+        check_outputs,
+        load_model,
+        load_reference,
+        make_twin,
+        reachable_force_N,
+    )
+    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+    from flexmpc.runtime.checks import MeasurementLimits
+    from flexmpc.runtime.engagement import EngagementConfig, default_handover_N
+    from flexmpc.runtime.machine import MachineConnectionError, SimulatedMachine
+    from flexmpc.runtime.model_fit import ModelFitCheck
+    from flexmpc.runtime.runlog import check_new_run_log
+    from flexmpc.runtime.runner import RunAborted
+    from flexmpc.runtime.session import make_fallback, run_session
+    from flexmpc.runtime.supervisor import SupervisorConfig
+    from flexmpc.runtime.tare import Tare, TaredMachine
+
+    # every option and file is checked here, before anything connects
+    profile = Path(reference) if reference.lower().endswith(".csv") else None
+    check_outputs(
+        {"--model": model, "--plant": plant, "--reference": profile, "--cert": cert,
+         "--key": key, "--server-cert": server_cert, "--password-file": password_file,
+         "--tare": tare},
+        {"--json": (json_out, (".json",)), "--log": (log, (".parquet",))},
+    )
+    if controller not in CONTROLLER_NAMES:
+        raise InputError(f"--controller {controller!r} is not one of {', '.join(CONTROLLER_NAMES)}")
+    if fallback != "none" and fallback not in CONTROLLER_NAMES:
+        raise InputError(f"--fallback {fallback!r} is not none or one of {', '.join(CONTROLLER_NAMES)}")
+    limits = MeasurementLimits()
+    twin = make_twin(plant, seed=seed) if machine == "twin" else None
+    # the twin's reach is known; a machine's is bounded by what its load cells may read
+    reach = reachable_force_N(twin) if twin is not None else limits.range_N[1]
+    ref = load_reference(reference, level_n, reach)
+    net = load_model(model)
+    hmi_options = None
+    if host is not None:
+        from flexmpc.hmi.options import HmiOptions, default_setpoint_range_N, model_info
+
+        hmi_options = HmiOptions(
+            host=host, port=port,
+            setpoint_range_N=setpoint_range_n or default_setpoint_range_N(net),
+            cert=hmi_cert, key=hmi_key, insecure_http=insecure_http,
+            info={"controller": controller, "fallback": fallback, "machine": machine,
+                  "reference": reference, "model": model_info(model, net),
+                  "retract_V": list(retract_v), "log": str(log) if log else None},
         )
-        from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
-        from flexmpc.runtime.checks import MeasurementLimits
-        from flexmpc.runtime.engagement import EngagementConfig, default_handover_N
-        from flexmpc.runtime.machine import MachineConnectionError, SimulatedMachine
-        from flexmpc.runtime.model_fit import ModelFitCheck
-        from flexmpc.runtime.runlog import check_new_run_log
-        from flexmpc.runtime.runner import RunAborted
-        from flexmpc.runtime.session import make_fallback, run_session
-        from flexmpc.runtime.supervisor import SupervisorConfig
-        from flexmpc.runtime.tare import Tare, TaredMachine
+    elif setpoint_range_n is not None or hmi_cert or hmi_key or insecure_http:
+        raise InputError("--setpoint-range-N, --hmi-cert, --hmi-key and --insecure-http need --hmi")
+    make_controller(controller, model=net, u_V=u_v)  # refused now, not after connecting
+    config = SupervisorConfig(
+        measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v,
+        hold_periods=hold_periods,
+    )
+    if log is not None:
+        check_new_run_log(log)
+    tare_record = Tare.load(tare) if tare is not None else None
+    if twin is not None:
+        target = SimulatedMachine(twin, seed=seed)
+    else:
+        target = open_machine(machine, cert=cert, key=key, server_cert=server_cert, user=user,
+                              password_file=password_file, insecure=insecure,
+                              timeout_s=timeout_s, subscribe=subscribe)
+    if tare_record is not None:
+        target = TaredMachine(target, tare_record)
+    head = {"controller": controller, "reference": reference, "machine": machine,
+            "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
 
-        # every option and file is checked here, before anything connects
-        profile = Path(reference) if reference.lower().endswith(".csv") else None
-        check_outputs(
-            {"--model": model, "--plant": plant, "--reference": profile, "--cert": cert,
-             "--key": key, "--server-cert": server_cert, "--password-file": password_file,
-             "--tare": tare},
-            {"--json": (json_out, (".json",)), "--log": (log, (".parquet",))},
-        )
-        if controller not in CONTROLLER_NAMES:
-            raise InputError(f"--controller {controller!r} is not one of {', '.join(CONTROLLER_NAMES)}")
-        if fallback != "none" and fallback not in CONTROLLER_NAMES:
-            raise InputError(f"--fallback {fallback!r} is not none or one of {', '.join(CONTROLLER_NAMES)}")
-        limits = MeasurementLimits()
-        twin = make_twin(plant, seed=seed) if machine == "twin" else None
-        # the twin's reach is known; a machine's is bounded by what its load cells may read
-        reach = reachable_force_N(twin) if twin is not None else limits.range_N[1]
-        ref = load_reference(reference, level_n, reach)
-        net = load_model(model)
-        make_controller(controller, model=net, u_V=u_v)  # refused now, not after connecting
-        config = SupervisorConfig(
-            measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v,
-            hold_periods=hold_periods,
-        )
-        if log is not None:
-            check_new_run_log(log)
-        tare_record = Tare.load(tare) if tare is not None else None
-        if twin is not None:
-            target = SimulatedMachine(twin, seed=seed)
-        else:
-            target = open_machine(machine, cert=cert, key=key, server_cert=server_cert, user=user,
-                                  password_file=password_file, insecure=insecure,
-                                  timeout_s=timeout_s, subscribe=subscribe)
-        if tare_record is not None:
-            target = TaredMachine(target, tare_record)
-        head = {"controller": controller, "reference": reference, "machine": machine,
-                "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
-
-        def fail(cause: str) -> None:
-            """Every exit path leaves the JSON: here the run could not start."""
-            typer.echo(f"flexmpc: run failed: {cause}", err=True)
-            if json_out is not None:
-                write_json(json_out, {**head, "final_state": "DISARMED", "stop_cause": cause,
-                                      "aborted": True, "periods": 0, "transitions": []})
-            raise SystemExit(1)
-
-        try:
-            target.connect()  # the machine's limits and period shape the controllers
-        except MachineConnectionError as exc:
-            target.close()
-            fail(f"could not connect: {exc}")
-        opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
-        try:
-            if duration_s is not None and duration_s < target.control_period_s:
-                raise InputError(
-                    f"--duration-s {duration_s!r} is shorter than one control period of the "
-                    f"machine ({target.control_period_s} s)"
-                )
-            ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
-            fb = make_fallback(fallback, net, **opts)
-        except BaseException:
-            target.close()
-            raise
-        engagement = None
-        if engage:
-            hand = handover_n if handover_n is not None else default_handover_N(net)
-            engagement = EngagementConfig(handover_N=hand, liftoff_N=max(hand, 1.5))
-        config = dataclasses.replace(config, engagement=engagement)
-        check = (ModelFitCheck.for_model(net, target.control_period_s)
-                 if (net is not None and fit_check and engage) else None)
-        try:
-            summary = run_session(
-                target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
-                log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
-                fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
-            )
-        except (MachineConnectionError, RunAborted) as exc:
-            fail(str(exc))
-        out = {**head, **summary}
+    def fail(cause: str) -> None:
+        """Every exit path leaves the JSON: here the run could not start or go on."""
+        typer.echo(f"flexmpc: run failed: {cause}", err=True)
         if json_out is not None:
-            write_json(json_out, out)
-        pm = out["period_ms"]
-        mean = out["mean_force_N"]
-        typer.echo(
-            f"final state {out['final_state']}; mean force {mean[0]} / {mean[1]} N; period p50 "
-            f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
-            f"{100 * out['missed_deadline_share']:.3f} %"
+            write_json(json_out, {**head, "final_state": "DISARMED", "stop_cause": cause,
+                                  "aborted": True, "periods": 0, "transitions": []})
+        raise SystemExit(1)
+
+    try:
+        target.connect()  # the machine's limits and period shape the controllers
+    except MachineConnectionError as exc:
+        target.close()
+        fail(f"could not connect: {exc}")
+    opts = {"input_limits_V": target.input_limits_V, "control_period_s": target.control_period_s}
+    try:
+        if duration_s is not None and duration_s < target.control_period_s:
+            raise InputError(
+                f"--duration-s {duration_s!r} is shorter than one control period of the "
+                f"machine ({target.control_period_s} s)"
+            )
+        ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
+        fb = make_fallback(fallback, net, **opts)
+    except BaseException:
+        target.close()
+        raise
+    engagement = None
+    if engage:
+        hand = handover_n if handover_n is not None else default_handover_N(net)
+        engagement = EngagementConfig(handover_N=hand, liftoff_N=max(hand, 1.5))
+    config = dataclasses.replace(config, engagement=engagement)
+    check = (ModelFitCheck.for_model(net, target.control_period_s)
+             if (net is not None and fit_check and engage) else None)
+    try:
+        summary = run_session(
+            target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
+            log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
+            hmi=hmi_options, fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
         )
-        for w in out.get("warnings", []):
-            typer.echo(f"warning at {w['time_s']:.2f} s: {w['message']}", err=True)
-        faulted = out.get("aborted") or any(
-            t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
-            for t in out["transitions"]
-        )
-        if faulted:
-            raise SystemExit(1)
+    except (MachineConnectionError, RunAborted) as exc:
+        fail(str(exc))
+    out = {**head, **summary}
+    if json_out is not None:
+        write_json(json_out, out)
+    pm = out["period_ms"]
+    mean = out["mean_force_N"]
+    typer.echo(
+        f"final state {out['final_state']}; mean force {mean[0]} / {mean[1]} N; period p50 "
+        f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
+        f"{100 * out['missed_deadline_share']:.3f} %"
+    )
+    for w in out.get("warnings", []):
+        typer.echo(f"warning at {w['time_s']:.2f} s: {w['message']}", err=True)
+    faulted = out.get("aborted") or any(
+        t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
+        and not t["cause"].startswith("operator ")
+        for t in out["transitions"]
+    )
+    if faulted:
+        raise SystemExit(1)

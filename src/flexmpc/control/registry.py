@@ -108,8 +108,9 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         are the fields of :class:`~flexmpc.control.nnmpc.NNMPCConfig` or
         :class:`~flexmpc.control.pid.PIDConfig`.
     **options
-        ``u_V`` for ``constant``; ``input_limits_V`` (the plant's) and ``control_period_s`` for
-        the others.
+        ``u_V`` for ``constant``; ``input_limits_V`` (the plant's) and ``control_period_s`` (the
+        loop's, s) for the others; a model-based controller refuses a ``control_period_s`` other
+        than the model's sample period.
 
     Returns
     -------
@@ -145,6 +146,10 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         base = _NNMPC_DEFAULTS[name]
         if limits is not None:
             base = replace(base, input_limits_V=limits)
-        return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name)
+        if "input_limits_V" in config:
+            config["input_limits_V"] = tuple(map(tuple, config["input_limits_V"]))
+        period = options.get("control_period_s")
+        return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name,
+                     control_period_s=None if period is None else float(period))
     raise InputError(f"controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}",
                      param="controller")

@@ -60,6 +60,7 @@ def run_session(
     fit_check=None,
     scheduling: bool = False,
     scheduling_cpu: int | None = None,
+    hmi=None,
 ) -> dict:
     """Connect, run the supervised loop, stop safely; return the summary.
 
@@ -94,6 +95,8 @@ def run_session(
         :func:`~flexmpc.runtime.realtime.best_scheduling`).
     scheduling_cpu : int, optional
         With ``scheduling``, the CPU to pin the process to.
+    hmi : flexmpc.hmi.HmiOptions, optional
+        Serve the operator's page (its own process) for this run; its address is announced.
 
     Returns
     -------
@@ -115,10 +118,21 @@ def run_session(
         controller, machine.input_limits_V, machine.control_period_s, fallback=fallback,
         config=config, call=call, timer=clock.now if lock_step else None, fit_check=fit_check,
     )
+    link = hmi_proc = None
+    if hmi is not None:
+        try:
+            link, hmi_proc = hmi.start(machine)
+        except BaseException:
+            machine.close()
+            raise
+        if announce is not None:
+            announce(f"HMI at {hmi_proc.url}"
+                     + ("" if not hmi.token_generated else "  (token generated; "
+                        "set $FLEXMPC_HMI_TOKEN to choose one)"))
     log = RunLogWriter(log_path) if log_path is not None else None
     runner = Runner(
         machine, sup, reference, clock=clock, log=log, keep_trace=False,
-        backoff=backoff, settle_s=settle_s,
+        backoff=backoff, settle_s=settle_s, telemetry=link,
     )
     try:
         if handle_signals:
@@ -134,6 +148,10 @@ def run_session(
         if log is not None:
             log.close()
         machine.close()
+        if link is not None:
+            link.close()
+            hmi_proc.stop()
+            link.unlink()
     summary = dict(result.summary)
     summary["command_limits_V"] = np.asarray(machine.input_limits_V).tolist()
     summary["scheduling"] = granted if granted is not None else {
