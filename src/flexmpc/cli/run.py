@@ -134,10 +134,12 @@ def register(app: typer.Typer) -> None:
 def execute(
     *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
     hold_periods, max_rate, cert, key, server_cert, user, password_file, insecure, timeout_s,
-    tare, engage, handover_n, fit_check, scheduling, cpu, subscribe, plant, seed, settle_s,
-    json_out, log, host, port, setpoint_range_n, hmi_cert, hmi_key, insecure_http,
+    plant, seed, settle_s, json_out, log, host, port, setpoint_range_n, hmi_cert, hmi_key,
+    insecure_http, tare=None, engage=True, handover_n=None, fit_check=True, scheduling=True,
+    cpu=None, subscribe=True,
 ) -> None:
-    """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report."""
+    """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
+    the JSON is written on every exit path after the checks."""
     import dataclasses
 
     from flexmpc._io import write_json
@@ -211,7 +213,7 @@ def execute(
             "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
 
     def fail(cause: str) -> None:
-        """Every exit path leaves the JSON: here the run could not start."""
+        """Every exit path leaves the JSON: here the run could not start or go on."""
         typer.echo(f"flexmpc: run failed: {cause}", err=True)
         if json_out is not None:
             write_json(json_out, {**head, "final_state": "DISARMED", "stop_cause": cause,
@@ -246,7 +248,7 @@ def execute(
         summary = run_session(
             target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
             log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
-            fit_check=check, scheduling=scheduling, scheduling_cpu=cpu, hmi=hmi_options,
+            hmi=hmi_options, fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
         )
     except (MachineConnectionError, RunAborted) as exc:
         fail(str(exc))

@@ -57,10 +57,10 @@ def run_session(
     backoff: Backoff | None = None,
     announce=None,
     settle_s: float = 2.0,
-    hmi=None,
     fit_check=None,
     scheduling: bool = False,
     scheduling_cpu: int | None = None,
+    hmi=None,
 ) -> dict:
     """Connect, run the supervised loop, stop safely; return the summary.
 
@@ -88,8 +88,6 @@ def run_session(
         Called with one line when the loop starts (after the signal handlers are in place).
     settle_s : float
         Start of ``rmse_settled_N``, s.
-    hmi : flexmpc.hmi.HmiOptions, optional
-        Serve the operator's page (its own process) for this run; its address is announced.
     fit_check : ModelFitCheck, optional
         The model's fit on the first contact, checked before the hand-over.
     scheduling : bool
@@ -97,6 +95,8 @@ def run_session(
         :func:`~flexmpc.runtime.realtime.best_scheduling`).
     scheduling_cpu : int, optional
         With ``scheduling``, the CPU to pin the process to.
+    hmi : flexmpc.hmi.HmiOptions, optional
+        Serve the operator's page (its own process) for this run; its address is announced.
 
     Returns
     -------
