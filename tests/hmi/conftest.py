@@ -141,7 +141,7 @@ def browser():
         pytest.skip("selenium is not installed (pip install -e '.[test]')")
     drivers, dirs = [], []
 
-    def make(width: int = 1600, height: int = 1250):
+    def make(width: int = 1600, height: int = 1400):
         opts = webdriver.ChromeOptions()
         dirs.append(tempfile.mkdtemp(prefix="flexmpc-chromium-"))
         opts.binary_location = paths[0]

@@ -182,6 +182,10 @@ def _serve(config_json: str, ready, port, error) -> None:  # pragma: no cover - 
     from flexmpc.hmi.server import HmiConfig, HmiServer
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's to handle
+    try:  # the page never competes with the loop for a core
+        os.nice(10)
+    except (AttributeError, OSError):
+        pass
     logging.basicConfig(level=logging.WARNING)
 
     async def main() -> None:

@@ -3,7 +3,7 @@
 (function () {
   const WINDOW_S = 30;
   const $ = (id) => document.getElementById(id);
-  const hmi = (window.hmi = { updates: 0, rate: 0, client: null, holder: null, last: null, frames: [] });
+  const hmi = (window.hmi = { updates: 0, rate: 0, draws: 0, drawMs: 0, client: null, holder: null, last: null, frames: [] });
   let info = {}, spRange = [0, 30], state = "—";
   const tr = { t: [], fi: [], fo: [], ri: [], ro: [], ui: [], uo: [] };
   let dirty = false;
@@ -50,11 +50,17 @@
     if (cut) for (const k in tr) tr[k].splice(0, cut);
     dirty = true;
   }
-  function draw() {
-    if (dirty) {
+  const DRAW_MS = 100;  // charts redraw at most 10 times a second; the numbers on every frame
+  let lastDraw = 0;
+  function draw(now) {
+    if (dirty && now - lastDraw >= DRAW_MS) {
+      lastDraw = now;
+      const t0 = performance.now();
       cForce.setData([tr.t, tr.fi, tr.fo, tr.ri, tr.ro]);
       cCmd.setData([tr.t, tr.ui, tr.uo]);
       dirty = false;
+      hmi.draws++;
+      hmi.drawMs = 0.9 * hmi.drawMs + 0.1 * (performance.now() - t0);
     }
     requestAnimationFrame(draw);
   }
