@@ -20,6 +20,7 @@ def _rec(k, y=(12.0, 12.0), r=(12.0, 12.0), state="RUNNING", status="ok", missed
     rec[FIELD["status"]] = STATUSES.index(status) if status else -1
     rec[FIELD["period_ms"]] = 10.0
     rec[FIELD["missed"]] = missed
+    rec[FIELD["engaged"]] = float(state in ("RUNNING", "DEGRADED", "FALLBACK"))
     return rec
 
 
@@ -37,7 +38,7 @@ def test_counts_gaps_and_missed_deadlines():
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.floats(0, 30), st.floats(0, 30)), min_size=1, max_size=50),
        st.integers(0, 20))
-def test_rmse_counts_from_the_last_arm(after, n_before):
+def test_rmse_counts_from_the_last_engagement(after, n_before):
     v = RunView(history_periods=200)
     recs = [_rec(k, y=(20.0, 5.0)) for k in range(n_before)]
     recs += [_rec(n_before + k, state="SAFE") for k in range(3)]

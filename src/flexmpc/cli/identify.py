@@ -7,14 +7,31 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SEED_MAX, PlantOpt, finite
 from flexmpc.errors import InputError
+from flexmpc.ident.excitation import PAPER_RANGES_V
+from flexmpc.ident.region import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, find_command_region
+
+#: Fewest and most pulse-train samples (and dataset rows): 2 s to 10,000 s at 10 ms.
+MIN_SAMPLES, MAX_SAMPLES = 200, 1_000_000
+#: Largest dataset file read, bytes.
+MAX_DATA_BYTES = 1 << 30
 
 HELP = """Identify the NARX network (paper Section III-B): pulse-train excitation on the twin (or
 a user's CSV/Parquet log), 80/20 chronological split, Levenberg-Marquardt fit, test RMSE.
 
+By default the excitation covers the working space: a short static sweep finds the commands
+that give 6-20 N at each end with the two ends up to 4 N apart (--force-range-N, --max-split-N),
+and the pulse train excites that region. --inner-range-V/--outer-range-V excite an explicit box
+instead (the paper's: 4 5.5 and 0.5 1.5).
+
 Examples:
 
   flexmpc identify --samples 50000 --seed 0 --out m.npz --json id.json
+
+  flexmpc identify --force-range-N 8 16 --max-split-N 2 --out m.npz
+
+  flexmpc identify --inner-range-V 4 5.5 --outer-range-V 0.5 1.5 --out paper_box.npz
 
   flexmpc identify --plant my_plant.toml --out m.npz --compare --json id.json --figure fig7.png
 
@@ -26,9 +43,14 @@ def register(app: typer.Typer) -> None:
     @app.command("identify", help=HELP)
     def identify(
         out: Annotated[Path, typer.Option(help="model file to write, .npz")],
-        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
-        samples: Annotated[int, typer.Option(help="pulse-train samples (paper: 50000)")] = 50_000,
-        seed: Annotated[int, typer.Option(help="seed of excitation, twin and weights")] = 0,
+        plant: PlantOpt = None,
+        samples: Annotated[
+            int, typer.Option(help=f"pulse-train samples (paper: 50000; {MIN_SAMPLES} to {MAX_SAMPLES})",
+                              min=MIN_SAMPLES, max=MAX_SAMPLES)
+        ] = 50_000,
+        seed: Annotated[
+            int, typer.Option(help="seed of excitation, twin and weights", min=0, max=SEED_MAX)
+        ] = 0,
         data: Annotated[
             Path | None, typer.Option(help="fit to this log (.parquet or .csv) instead")
         ] = None,
@@ -40,42 +62,63 @@ def register(app: typer.Typer) -> None:
             str, typer.Option(help="one_step (paper) or multi_step (horizon error)")
         ] = "one_step",
         horizon_steps: Annotated[
-            int, typer.Option(help="horizon of multi_step training and the multi-step RMSE")
+            int, typer.Option(help="horizon of multi_step training and the multi-step RMSE",
+                              min=1, max=100)
         ] = 7,
-        hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)")] = 7,
-        restarts: Annotated[int, typer.Option(help="seeded LM restarts")] = 3,
-        max_iter: Annotated[int, typer.Option(help="LM iterations per restart")] = 150,
-        test_fraction: Annotated[float, typer.Option(help="final fraction for testing")] = 0.2,
+        hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)", min=1, max=64)] = 7,
+        restarts: Annotated[int, typer.Option(help="seeded LM restarts", min=1, max=20)] = 3,
+        max_iter: Annotated[
+            int, typer.Option(help="LM iterations per restart", min=0, max=5000)
+        ] = 150,
+        test_fraction: Annotated[
+            float, typer.Option(help="final fraction for testing",
+                                callback=finite("--test-fraction", 0.0, 0.9, lo_open=True))
+        ] = 0.2,
         figure: Annotated[
             Path | None, typer.Option(help="PNG like the paper's Fig. 7")
         ] = None,
         save_data: Annotated[
             Path | None, typer.Option(help="write the record, .parquet or .csv")
         ] = None,
+        force_range_n: Annotated[
+            tuple[float, float],
+            typer.Option("--force-range-N", help="forces to hold at each end, LOW HIGH, N"),
+        ] = DEFAULT_FORCE_RANGE_N,
+        max_split_n: Annotated[
+            float,
+            typer.Option("--max-split-N", help="largest difference between the two ends, N"),
+        ] = DEFAULT_MAX_SPLIT_N,
         inner_range_v: Annotated[
-            tuple[float, float],
-            typer.Option("--inner-range-V", help="pulse amplitudes of the inner VCA, LOW HIGH, V"),
-        ] = (4.0, 5.5),
+            tuple[float, float] | None,
+            typer.Option("--inner-range-V",
+                         help="explicit pulse amplitudes of the inner VCA, LOW HIGH, V (no sweep)",
+                         callback=finite("--inner-range-V", -10.0, 10.0)),
+        ] = None,
         outer_range_v: Annotated[
-            tuple[float, float],
-            typer.Option("--outer-range-V", help="pulse amplitudes of the outer VCA, LOW HIGH, V"),
-        ] = (0.5, 1.5),
+            tuple[float, float] | None,
+            typer.Option("--outer-range-V",
+                         help="explicit pulse amplitudes of the outer VCA, LOW HIGH, V (no sweep)",
+                         callback=finite("--outer-range-V", -10.0, 10.0)),
+        ] = None,
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
     ) -> None:
         import dataclasses
 
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, load_plant_params
+        from flexmpc.cli._common import check_input_file, check_outputs, load_plant_params
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
         from flexmpc.ident.identify import excitation_data
         from flexmpc.plant import FlexurePrinterTwin
 
-        check_output_path(out, "--out", (".npz",))
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(figure, "--figure", (".png",))
-        check_output_path(save_data, "--save-data", (".parquet", ".csv"))
+        check_outputs(
+            {"--data": data, "--plant": plant},
+            {"--out": (out, (".npz",)), "--json": (json_out, (".json",)),
+             "--figure": (figure, (".png",)), "--save-data": (save_data, (".parquet", ".csv"))},
+        )
         if data is not None and plant is not None:
             raise InputError("give --data or --plant, not both")
+        if data is not None:
+            check_input_file(data, "--data", MAX_DATA_BYTES)
         try:
             config = NarxConfig(hidden=hidden, restarts=restarts, max_iter=max_iter, seed=seed,
                                 training=training, horizon_steps=horizon_steps)
@@ -84,21 +127,31 @@ def register(app: typer.Typer) -> None:
             name = msg.split(" ", 1)[0]
             raise InputError(f"--{name.replace('_', '-')}{msg[len(name):]}") from None
         if data is not None:
-            record = read_dataset(data)
+            record = read_dataset(data, max_samples=MAX_SAMPLES)
         else:
-            if samples < 200:
-                raise InputError(f"--samples must be at least 200, got {samples}")
             twin = FlexurePrinterTwin(load_plant_params(plant), seed=seed)
-            ranges = (inner_range_v, outer_range_v)
-            for opt, (lo, hi), k in (("--inner-range-V", inner_range_v, 0),
-                                     ("--outer-range-V", outer_range_v, 1)):
-                lim = twin.input_limits_V[k]
-                if not (lim[0] <= lo < hi <= lim[1]):
-                    raise InputError(
-                        f"{opt} {lo} {hi} must satisfy {lim[0]} <= LOW < HIGH <= {lim[1]} "
-                        "(the amplifier's range)"
-                    )
-            record = excitation_data(twin, n_samples=samples, seed=seed, ranges_V=ranges)
+            lo_n, hi_n = force_range_n
+            if not (0.5 <= lo_n < hi_n <= 100.0):
+                raise InputError(f"--force-range-N {lo_n} {hi_n} must satisfy 0.5 <= LOW < HIGH "
+                                 "<= 100 N")
+            if not 0.0 <= max_split_n <= 50.0:
+                raise InputError(f"--max-split-N {max_split_n} must be in [0, 50] N")
+            region = None
+            if inner_range_v is None and outer_range_v is None:
+                region = find_command_region(twin, force_range_n, max_split_n, seed=seed)
+                ranges = region.box_V
+            else:
+                ranges = (inner_range_v or PAPER_RANGES_V[0], outer_range_v or PAPER_RANGES_V[1])
+                for opt, (lo, hi), k in (("--inner-range-V", ranges[0], 0),
+                                         ("--outer-range-V", ranges[1], 1)):
+                    lim = twin.input_limits_V[k]
+                    if not (lim[0] <= lo < hi <= lim[1]):
+                        raise InputError(
+                            f"{opt} {lo} {hi} must satisfy {lim[0]} <= LOW < HIGH <= {lim[1]} "
+                            "(the amplifier's range)"
+                        )
+            record = excitation_data(twin, n_samples=samples, seed=seed, ranges_V=ranges,
+                                     region=region)
         if save_data is not None:
             write_dataset(record, save_data)
         res = identify_on_data(record, config=config, test_fraction=test_fraction,
@@ -120,9 +173,9 @@ def register(app: typer.Typer) -> None:
                                 res.test.y), figure, lag=res.model.max_lag)
             summary["figure"] = str(figure)
         if json_out is not None:
-            from flexmpc.ident.model_io import to_jsonable
+            from flexmpc._json import jsonable
 
-            write_json(json_out, to_jsonable(summary))
+            write_json(json_out, jsonable(summary))
         one = summary["one_step_rmse_N"]
         typer.echo(
             f"one-step test RMSE {one['mean']:.4f} N (inner {one['per_output'][0]:.4f}, outer "
@@ -131,6 +184,19 @@ def register(app: typer.Typer) -> None:
             f"{summary['free_run_rmse_N']['mean']:.4f} N; fit {summary['fit_time_s']:.1f} s "
             f"-> {out}"
         )
+        reg = res.model.metadata_["region"]
+        typer.echo(
+            f"region: inner {reg['box_V'][0][0]:.3f}-{reg['box_V'][0][1]:.3f} V, outer "
+            f"{reg['box_V'][1][0]:.3f}-{reg['box_V'][1][1]:.3f} V for "
+            f"{reg['force_range_N'][0]:g}-{reg['force_range_N'][1]:g} N, split up to "
+            f"{reg['max_split_N']:g} N ({reg['source']})"
+            + (f"; {len(reg['unreachable_N'])} boundary points unreachable"
+               if reg["unreachable_N"] else "")
+        )
+        for band in summary.get("one_step_rmse_by_band_N", []):
+            lo_b, hi_b = band["band_N"]
+            cells = " / ".join("-" if v is None else f"{v:.4f}" for v in band["rmse_N"])
+            typer.echo(f"  {lo_b:5.1f}-{hi_b:5.1f} N: one-step RMSE {cells} N (n {band['n']})")
         for row in summary.get("table1", []):
             typer.echo(
                 f"  {row['model']:<8} RMSE {row['rmse_N']:.4f} N  fit {row['fit_time_s']:.2f} s  "

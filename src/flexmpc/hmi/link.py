@@ -61,7 +61,8 @@ class HmiLink:
         return {"records": self.records.name, "events": self.events.name, "inbox": self.inbox.name}
 
     # ------------------------------------------------------------------ called by the loop
-    def period(self, runner, k, t_run, y, u, r, wake, prev_wake, deadline, done, missed) -> None:
+    def period(self, runner, k, t_run, y, u, r, wake, prev_wake, deadline, done, missed,
+               engaged=False) -> None:
         """Publish period ``k`` and apply at most one pending operator action.
 
         Parameters
@@ -76,6 +77,8 @@ class HmiLink:
         wake, prev_wake, deadline, done : float or None
             Clock readings of the period, s.
         missed : bool
+        engaged : bool
+            Whether the period counts as engaged (the runner's RMSE figure).
         """
         sup = runner.supervisor
         rec = self._rec
@@ -94,6 +97,7 @@ class HmiLink:
         rec[13] = (wake - deadline) * 1e3
         rec[14] = (done - wake) * 1e3
         rec[15] = 1.0 if missed else 0.0
+        rec[16] = 1.0 if engaged else 0.0
         self.records.write_floats(rec)
         if len(sup.transitions) != self._n_transitions:
             for tr in sup.transitions[self._n_transitions :]:
@@ -146,17 +150,24 @@ class HmiLink:
 
     def _act(self, runner, t_run: float, name: str, act: dict, source: str) -> tuple[bool, str]:
         sup = runner.supervisor
+        if getattr(runner, "stopping", False) and name != "retract":
+            return False, "refused: the run is stopping"
         if name == "arm":
             if sup.arm(t_run, f"operator armed ({source})"):
                 return True, "armed: RUNNING"
             return False, f"arm refused: {sup.arm_refusal}"
-        if name in ("disarm", "retract"):
-            word = "disarmed" if name == "disarm" else "retract"
-            if sup.state.value == "SAFE":
-                sup.note(t_run, f"operator {word} ({source}); already SAFE")
+        if name == "retract":  # at once: the ramp to the retract command
+            if sup.state.value in ("SAFE", "DISARMED"):
+                sup.note(t_run, f"operator retract ({source}); already {sup.state.value}")
             else:
-                sup.disarm(t_run, f"operator {word} ({source})")
-            return True, "SAFE: ramping to the retract command"
+                sup.disarm(t_run, f"operator retract ({source})", fault=False)
+            return True, f"{sup.state.value}: ramping to the retract command"
+        if name == "disarm":  # a commanded lift-off (set point ramps down first, if configured)
+            if sup.state.value in ("SAFE", "DISARMED"):
+                return False, f"already {sup.state.value}"
+            if sup.lift_off(t_run, f"operator disarmed ({source})"):
+                return True, f"{sup.state.value}: lifting off"
+            return True, f"{sup.state.value}: ramping to the retract command"
         if name == "setpoint":
             lo, hi = self.setpoint_range_N
             try:

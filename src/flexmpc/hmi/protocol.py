@@ -36,11 +36,14 @@ FIELDS: tuple[str, ...] = (
     "lateness_ms",
     "compute_ms",
     "missed",  # 1.0 when the command went out after the next deadline
+    "engaged",  # 1.0 while the roller is engaged under control (the run's RMSE counts these)
 )
 FIELD = {name: i for i, name in enumerate(FIELDS)}
 
-STATES: tuple[str, ...] = ("RUNNING", "DEGRADED", "FALLBACK", "SAFE")
-SOURCES: tuple[str, ...] = ("primary", "hold", "fallback", "retract")
+STATES: tuple[str, ...] = (
+    "RUNNING", "DEGRADED", "FALLBACK", "SAFE", "DISARMED", "APPROACH", "LIFTOFF",
+)
+SOURCES: tuple[str, ...] = ("primary", "hold", "fallback", "retract", "approach")
 #: Controller statuses counted by the HMI; any other is counted as ``other``.
 STATUSES: tuple[str, ...] = (
     "ok", "extrapolating", "saturated", "max_iter", "nonfinite", "error", "failed", "other",

@@ -48,7 +48,7 @@ class RunView:
         self._last_k = None
         self._e2 = np.zeros(2)
         self._n_eng = 0
-        self._last_state = None
+        self._last_engaged = False
         self.events: deque[dict] = deque(maxlen=500)
         self.latest: np.ndarray | None = None
 
@@ -71,17 +71,17 @@ class RunView:
             src = int(rec[_F["source"]])
             if 0 <= src < len(SOURCES):
                 self.source_counts[SOURCES[src]] += 1
-            state = STATES[int(rec[_F["state"]])] if 0 <= rec[_F["state"]] < len(STATES) else "?"
-            if state == "RUNNING" and self._last_state in (None, "SAFE", "FALLBACK"):
+            engaged = rec[_F["engaged"]] > 0
+            if engaged and not self._last_engaged:
                 self._e2[:] = 0.0  # engaged again: the RMSE starts over
                 self._n_eng = 0
-            if state in ("RUNNING", "DEGRADED"):
+            if engaged:
                 y = rec[[_F["force_inner_N"], _F["force_outer_N"]]]
                 r = rec[[_F["ref_inner_N"], _F["ref_outer_N"]]]
                 if np.all(np.isfinite(y)):
                     self._e2 += (y - r) ** 2
                     self._n_eng += 1
-            self._last_state = state
+            self._last_engaged = engaged
             self.latest = rec
 
     def add_event(self, event: dict) -> None:
@@ -98,7 +98,7 @@ class RunView:
         return self._hist[idx]
 
     def rmse_N(self) -> list:
-        """RMSE of each cell since the last arm (RUNNING or DEGRADED periods), N."""
+        """RMSE of each cell since the last engagement (the engaged periods), N."""
         if self._n_eng == 0:
             return [None, None]
         return [_clean(v) for v in np.sqrt(self._e2 / self._n_eng)]
