@@ -266,7 +266,6 @@ def execute(
         typer.echo(f"warning at {w['time_s']:.2f} s: {w['message']}", err=True)
     faulted = out.get("aborted") or any(
         t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
-        and not t["cause"].startswith("operator ")
         for t in out["transitions"]
     )
     if faulted:
