@@ -87,3 +87,57 @@ def test_step_test_finds_the_twin_gains():
     m = step_test(FlexurePrinterTwin(seed=0), repeats=2)
     assert np.all((m.gain_N_per_V > 3.0) & (m.gain_N_per_V < 6.0))
     assert np.all(m.time_constant_s < 0.05)
+
+
+def test_integral_acts_on_the_current_error_in_the_same_period():
+    """u(k) includes ki T e(k): with kp = 0 a step in e moves u in the period it appears."""
+    cfg = PIDConfig(kp_V_per_N=0.0, ki_V_per_N_s=(8.0, 12.0))
+    ctrl = PIDController(cfg)
+    ctrl.reset(np.full((2, 2), 10.0), np.tile([4.0, 1.0], (2, 1)))
+    u0 = ctrl.step(np.full(2, 10.0), np.full((1, 2), 10.0))
+    np.testing.assert_allclose(u0, [4.0, 1.0])
+    u1 = ctrl.step(np.full(2, 10.0), np.full((1, 2), 11.5))  # e jumps to 1.5 N
+    np.testing.assert_allclose(u1 - u0, np.array([8.0, 12.0]) * 0.01 * 1.5)
+
+
+@pytest.mark.parametrize("kp,ki,kd", [(0.0, 5.0, 0.0), (0.3, 12.0, 0.004), (1.0, 0.5, 0.0)])
+def test_bumpless_start_for_any_gains_and_feedforward(kp, ki, kd):
+    g = ((4.6, 1.7), (1.6, 4.7))
+    for gain in (None, g):
+        ctrl = PIDController(PIDConfig(kp_V_per_N=kp, ki_V_per_N_s=ki, kd_V_s_per_N=kd,
+                                       static_gain_N_per_V=gain))
+        ctrl.reset(np.tile([11.0, 12.5], (3, 1)), np.tile([4.2, 1.1], (3, 1)))
+        u = ctrl.step(np.array([11.0, 12.5]), np.full((1, 2), 13.0))
+        np.testing.assert_allclose(u, [4.2, 1.1])
+
+
+def coupled_loop(ctrl, ramp_N, gain, offset_N, u0):
+    """Static coupled plant y(k+1) = G u(k) + offset; returns the errors y(k+1) - r(k+1)."""
+    y = gain @ u0 + offset_N
+    ctrl.reset(np.tile(y, (2, 1)), np.tile(u0, (2, 1)))
+    errs = []
+    for k in range(len(ramp_N) - 1):
+        u = ctrl.step(y, np.tile(ramp_N[k + 1], (1, 2)))
+        y = gain @ u + offset_N
+        errs.append(y - ramp_N[k + 1])
+    return np.array(errs)
+
+
+def test_feedforward_tracks_a_ramp_on_its_static_plant_and_feedback_alone_lags():
+    gain = np.array([[4.6, 1.7], [1.6, 4.7]])
+    offset = np.array([-14.0, -3.0])
+    u0 = np.linalg.solve(gain, np.full(2, 11.0) - offset)
+    ramp = 11.0 + 0.01 * np.arange(400)  # 1 N/s
+    fb = dict(kp_V_per_N=0.02, ki_V_per_N_s=2.0)
+    e_ff = coupled_loop(PIDController(PIDConfig(**fb, static_gain_N_per_V=tuple(
+        map(tuple, gain)))), ramp, gain, offset, u0)
+    e_fb = coupled_loop(PIDController(PIDConfig(**fb)), ramp, gain, offset, u0)
+    assert np.max(np.abs(e_ff[-100:])) < 1e-6  # exact: the inverse static gain
+    assert np.min(np.abs(e_fb[-100:])) > 1e-3  # integral feedback alone lags a ramp
+
+
+def test_singular_static_gain_is_refused():
+    with pytest.raises(InputError, match="static_gain_N_per_V"):
+        PIDConfig(static_gain_N_per_V=((1.0, 2.0), (2.0, 4.0)))
+    with pytest.raises(InputError, match="static_gain_N_per_V"):
+        PIDConfig(static_gain_N_per_V=((1.0, 2.0),))

@@ -139,6 +139,22 @@ def test_input_travel_and_saturation():
     assert "saturated_fraction" not in input_metrics(t, u)
 
 
+def test_true_force_overshoot_is_measured_on_the_true_force():
+    n = 400
+    r = np.full((n, 2), 10.0)
+    r[100:] = 12.0
+    y = np.full((n, 2), 10.0)
+    y[100:] = 12.0  # the filtered reading: no overshoot
+    true = y.copy()
+    true[102:106] = 13.0  # the stamp overdriven by 1 N for 40 ms
+    res = make_result(y, r)
+    res = SimResult(res.time_s, res.y_N, res.u_V, res.reference_N, true, res.info)
+    np.testing.assert_allclose(step_response_metrics(res)[0], 0.0)
+    np.testing.assert_allclose(step_response_metrics(res, true_force=True)[0], 50.0)
+    assert summary(res)["overshoot_true_force_pct"] == [50.0, 50.0]
+    assert "overshoot_true_force_pct" not in summary(make_result(y, r))
+
+
 def test_no_step_gives_undefined_overshoot():
     res = make_result(np.full((300, 2), 12.0), np.full((300, 2), 12.0))
     over, rise = step_response_metrics(res)

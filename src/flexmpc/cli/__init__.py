@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "run",
     "certs",
     "compare",
+    "tune_pid",
     "reproduce",
     "bench",
     "export_c",

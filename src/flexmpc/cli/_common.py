@@ -15,6 +15,7 @@ import numpy as np
 from flexmpc._io import check_distinct, check_writable
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
+from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
 
 __all__ = [
     "check_input_file",
@@ -66,18 +67,26 @@ def _read_toml(path: Path, option: str) -> dict:
         raise InputError(f"{option} {str(path)!r} is not valid TOML: {exc}") from None
 
 
-def load_plant_params(path: Path | None) -> PlantParams:
-    """The plant parameters of ``--plant P.toml`` (defaults if ``None``)."""
+def load_plant_params(path: Path | str | None) -> PlantParams:
+    """The plant parameters of ``--plant``: a variant name (``fast``, ``calibrated``), a TOML
+    file, or the defaults (``fast``) if ``None``."""
     if path is None:
         return PlantParams()
+    if str(path) in PLANT_VARIANTS:
+        return plant_variant(str(path))
     check_input_file(path, "--plant", MAX_TOML_BYTES)
     try:
+        if not str(path).lower().endswith(".toml"):
+            raise PlantParamsError(
+                f"{str(path)!r} is neither a plant variant ({', '.join(PLANT_VARIANTS)}) nor a "
+                ".toml file"
+            )
         return PlantParams.from_toml(path)
     except PlantParamsError as exc:
         raise InputError(f"--plant: {exc}") from None
 
 
-def make_twin(path: Path | None, seed: int = 0) -> FlexurePrinterTwin:
+def make_twin(path: Path | str | None, seed: int = 0) -> FlexurePrinterTwin:
     """A twin with the parameters of ``--plant``."""
     params = load_plant_params(path)
     try:

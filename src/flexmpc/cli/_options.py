@@ -109,7 +109,9 @@ UOpt = Annotated[
     typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)",
                  callback=finite("--u-V", -MAX_COMMAND_V, MAX_COMMAND_V)),
 ]
-PlantOpt = Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")]
+PlantOpt = Annotated[
+    Path | None, typer.Option(help="plant: a variant (fast, calibrated) or a TOML [plant] file")
+]
 ConfigOpt = Annotated[Path | None, typer.Option(help="controller settings, TOML [controller]")]
 ReferenceOpt = Annotated[
     str, typer.Option(help="step, ramp, sine, constant or a CSV profile")

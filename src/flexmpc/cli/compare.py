@@ -20,6 +20,11 @@ Examples:
   flexmpc compare --model m.npz --plant stiff.toml --json table4.json --figure figs9_11.png
 
   flexmpc compare --model m.npz --controllers pid,adaptive --json t.json
+
+  flexmpc compare --model m.npz --pid-gains gains.json --json t.json
+
+--plant takes a variant name (fast, calibrated) or a TOML file; --pid-gains the JSON of
+flexmpc tune-pid (default: the shipped gains, tuned on the fast twin).
 """
 
 
@@ -29,6 +34,9 @@ def register(app: typer.Typer) -> None:
         model: Annotated[Path, typer.Option(help="identified model, .npz")],
         json_out: Annotated[Path, typer.Option("--json", help="Table IV JSON to write")],
         plant: PlantOpt = None,
+        pid_gains: Annotated[
+            Path | None, typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON")
+        ] = None,
         controllers: Annotated[
             str | None, typer.Option(help="comma-separated names (default: all of Table IV)")
         ] = None,
@@ -55,6 +63,11 @@ def register(app: typer.Typer) -> None:
                     f"{', '.join(n for n in CONTROLLER_NAMES if n != 'constant')}"
                 )
         params = load_plant_params(plant)
+        configs = None
+        if pid_gains is not None:
+            from flexmpc.tuning.pid_tuner import gains_configs, load_gains
+
+            configs = gains_configs(load_gains(pid_gains))
         net = load_model(model)
         if net is None:
             raise InputError("--model is required")
@@ -63,7 +76,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"  {name:18s} {ref:5s} RMSE {summ['rmse_mean_N']:.4f} N", err=True)
 
         comp = compare_controllers(net, params=params, controllers=names, seed=seed,
-                                   settle_s=settle_s, on_run=on_run)
+                                   settle_s=settle_s, configs=configs, on_run=on_run)
         write_json(json_out, comp.to_json())
         if figure is not None:
             from flexmpc.report.tracking import plot_tracking

@@ -66,6 +66,9 @@ def register(app: typer.Typer) -> None:
                               min=1, max=100)
         ] = 7,
         hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)", min=1, max=64)] = 7,
+        lags: Annotated[
+            int, typer.Option(help="NARX lags n_y = n_u (paper: 2)", min=1, max=20)
+        ] = 2,
         restarts: Annotated[int, typer.Option(help="seeded LM restarts", min=1, max=20)] = 3,
         max_iter: Annotated[
             int, typer.Option(help="LM iterations per restart", min=0, max=5000)
@@ -121,10 +124,13 @@ def register(app: typer.Typer) -> None:
             check_input_file(data, "--data", MAX_DATA_BYTES)
         try:
             config = NarxConfig(hidden=hidden, restarts=restarts, max_iter=max_iter, seed=seed,
-                                training=training, horizon_steps=horizon_steps)
+                                training=training, horizon_steps=horizon_steps, n_y=lags,
+                                n_u=lags)
         except InputError as exc:  # "max_iter must be ..." -> "--max-iter must be ..."
             msg = str(exc)
             name = msg.split(" ", 1)[0]
+            if name in ("n_y", "n_u"):
+                name = "lags"
             raise InputError(f"--{name.replace('_', '-')}{msg[len(name):]}") from None
         if data is not None:
             record = read_dataset(data, max_samples=MAX_SAMPLES)

@@ -28,6 +28,8 @@ Examples:
   flexmpc reproduce --scheduler tcp://10.0.0.5:8786 --out repro_full
 
   flexmpc reproduce --from-results repro_full/results.json --out repro_full
+
+  flexmpc reproduce --quick --pid-gains gains.json --out repro_quick
 """
 )
 
@@ -55,6 +57,9 @@ def register(app: typer.Typer) -> None:
         force: Annotated[
             bool, typer.Option(help="write into an existing directory flexmpc did not make")
         ] = False,
+        pid_gains: Annotated[
+            Path | None, typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON")
+        ] = None,
     ) -> None:
         from flexmpc._io import prepare_output_dir, write_json
         from flexmpc.cli._common import check_input_file
@@ -75,7 +80,12 @@ def register(app: typer.Typer) -> None:
             return
         from flexmpc.experiments.config import full_config, quick_config
 
-        config = (quick_config if quick else full_config)(seed=seed)
+        gains = None
+        if pid_gains is not None:
+            from flexmpc.tuning.pid_tuner import load_gains
+
+            gains = load_gains(pid_gains)
+        config = (quick_config if quick else full_config)(seed=seed, pid_gains=gains)
         prepare_output_dir(out, "--out", force=force)
         results = _run_with_progress(config, workers, scheduler)
         write_json(out / "results.json", results)

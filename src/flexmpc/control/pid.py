@@ -25,9 +25,16 @@ def _pair(value: Any, name: str, *, low: float = 0.0) -> tuple[float, float]:
 class PIDConfig:
     """Gains and limits of :class:`PIDController` (per end: inner, outer).
 
-    ``u = P + I + D`` with ``P = kp e``, ``I += ki T e`` (back-calculation anti-windup with time
-    constant ``tracking_time_s``, and ``I`` clamped to the output limits), ``D`` the filtered derivative of ``-y`` (no kick on set-point
-    steps) with filter time ``derivative_filter_s``.
+    ``u(k) = P + I(k) + D (+ F)`` with ``P = kp e(k)``, ``I(k) = I(k-1) + ki T e(k)`` (the
+    current error reaches ``u`` in the same period; back-calculation anti-windup with time
+    constant ``tracking_time_s``, and ``I`` clamped to the output limits), ``D`` the filtered
+    derivative of ``-y`` (no kick on set-point steps) with filter time ``derivative_filter_s``.
+
+    Preview convention (``docs/control.md``): every controller gets ``r(k+1..k+H)``. Without
+    feedforward the error is ``e(k) = r(k+1) - y(k)`` (the sample ``u(k)`` acts on). With
+    ``static_gain_N_per_V`` set (``pid-ff``, two degrees of freedom) the feedback error is
+    ``e(k) = r(k) - y(k)`` (``r(k)``: the previous period's ``r(k+1)``) and the feedforward
+    ``F = G^-1 r(k+1)`` carries the next reference through the inverse of the static gain.
 
     Attributes
     ----------
@@ -39,6 +46,9 @@ class PIDConfig:
         Anti-windup back-calculation time, s.
     control_period_s : float
     input_limits_V : ((low, high), (low, high))
+    static_gain_N_per_V : ((g11, g12), (g21, g22)) or None
+        Static gain matrix of the plant (force ``i`` per command ``j``, N/V) whose inverse is
+        the reference feedforward; ``None`` (the default): no feedforward.
     """
 
     kp_V_per_N: tuple = (0.02, 0.02)
@@ -48,6 +58,7 @@ class PIDConfig:
     tracking_time_s: float = 0.05
     control_period_s: float = 0.01
     input_limits_V: tuple = field(default=((0.0, 7.0), (-3.0, 4.0)))
+    static_gain_N_per_V: tuple | None = None
 
     def __post_init__(self) -> None:
         for name in ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N"):
@@ -62,6 +73,15 @@ class PIDConfig:
                 f"input_limits_V must be two (low, high) pairs, got {self.input_limits_V!r}"
             )
         object.__setattr__(self, "input_limits_V", tuple(map(tuple, lim.tolist())))
+        if self.static_gain_N_per_V is not None:
+            g = np.asarray(self.static_gain_N_per_V, dtype=float)
+            bad = g.shape != (2, 2) or not np.all(np.isfinite(g))
+            if bad or abs(np.linalg.det(g)) < 1e-9 * max(1.0, float(np.max(np.abs(g)))) ** 2:
+                raise InputError(
+                    "static_gain_N_per_V must be an invertible 2x2 matrix of finite gains "
+                    f"(N/V), got {self.static_gain_N_per_V!r}"
+                )
+            object.__setattr__(self, "static_gain_N_per_V", tuple(map(tuple, g.tolist())))
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any], base: PIDConfig | None = None) -> PIDConfig:
@@ -72,7 +92,8 @@ class PIDConfig:
             raise InputError(
                 f"unknown PID setting(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
             )
-        vals = {k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()}
+        vals = {k: (tuple(tuple(x) if isinstance(x, list) else x for x in v)
+                    if isinstance(v, list) else v) for k, v in values.items()}
         return replace(base or cls(), **vals)
 
 
@@ -96,9 +117,12 @@ class PIDController:
         self._kd = np.array(c.kd_V_s_per_N)
         lim = np.asarray(c.input_limits_V)
         self._lo, self._hi = lim[:, 0], lim[:, 1]
+        self._ff = (None if c.static_gain_N_per_V is None
+                    else np.linalg.inv(np.asarray(c.static_gain_N_per_V)))
         self._integ = np.zeros(2)
         self._deriv = np.zeros(2)
         self._y_prev = np.zeros(2)
+        self._r_prev: np.ndarray | None = None
         self._first = True
         self.last_info = ControllerInfo()
 
@@ -113,6 +137,7 @@ class PIDController:
         self._integ = np.clip(u[-1], self._lo, self._hi).astype(float)
         self._deriv = np.zeros(2)
         self._y_prev = y[-1].copy()
+        self._r_prev = None
         self._first = True
         self.last_info = ControllerInfo()
 
@@ -129,17 +154,27 @@ class PIDController:
             raise InputError(f"reference_future must be rows of (inner, outer) N, got {r.shape}")
         c = self.config
         dt = c.control_period_s
-        e = r[0] - y
+        r_next = r[0].copy()
+        if self._ff is None:
+            e = r_next - y
+            ff = 0.0
+        else:
+            e = (r_next if self._r_prev is None else self._r_prev) - y
+            ff = self._ff @ r_next
+        self._r_prev = r_next
         a = c.derivative_filter_s / (c.derivative_filter_s + dt)
         self._deriv = a * self._deriv - self._kd / (c.derivative_filter_s + dt) * (y - self._y_prev)
+        integ = self._integ + self._ki * dt * e
         if self._first:
-            # bumpless: absorb the proportional and derivative parts into the integrator
-            self._integ = self._integ - self._kp * e - self._deriv
+            # bumpless: absorb every other part into the integrator, so u equals the last command
+            integ = self._integ - self._kp * e - self._deriv - ff
             self._first = False
-        v = self._kp * e + self._integ + self._deriv
+        v = self._kp * e + integ + self._deriv + ff
         u = np.clip(v, self._lo, self._hi)
-        self._integ = self._integ + self._ki * dt * e + dt / c.tracking_time_s * (u - v)
-        np.clip(self._integ, self._lo, self._hi, out=self._integ)
+        self._integ = integ + dt / c.tracking_time_s * (u - v)
+        # the integrator (with the feedforward) held within the output limits
+        np.clip(self._integ + ff, self._lo, self._hi, out=self._integ)
+        self._integ -= ff
         self._y_prev = y
         status = "ok" if np.array_equal(u, v) else "saturated"
         self.last_info = ControllerInfo(solve_time_s=time.perf_counter() - t0, status=status)

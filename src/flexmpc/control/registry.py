@@ -6,7 +6,9 @@ numbers and the commands that measured them.
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from flexmpc.control.constant import ConstantController
@@ -49,31 +51,56 @@ _NNMPC_DEFAULTS: dict[str, NNMPCConfig] = {
     "adaptive-paper": NNMPCConfig(bias_gain=1.0, iterations=100),
     "adaptive-terminal": replace(ADAPTIVE_GD, terminal=True),
     "full-update": NNMPCConfig(bias_gain=0.0, online_rate=0.05, iterations=100),
+    # the box is set per model from its identification residuals (robust_box_N); 0.3 N only
+    # for a model without recorded metrics
     "robust": NNMPCConfig(bias_gain=0.0, robust_bias_N=0.3, iterations=100),
 }
 
-#: PID gains from ``flexmpc.control.pid_tuning.tune_pid()`` on the nominal twin, seed 0
-#: (SIMC with tau_c = 10 ms on a 4.30 / 4.45 N/V step model: an integral controller).
-PID_DEFAULT = PIDConfig(kp_V_per_N=(0.0, 0.0), ki_V_per_N_s=(9.29, 8.99),
-                        kd_V_s_per_N=(0.0, 0.0))
+#: The shipped gains of ``pid`` and ``pid-ff``: a ``flexmpc tune-pid`` run on the nominal twin
+#: (the file records the command, the objective and the scores).
+PID_GAINS_FILE = Path(__file__).resolve().parent.parent / "data" / "pid_gains.json"
 
-CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "constant")
+
+def _shipped_gains(name: str) -> PIDConfig:
+    doc = json.loads(PID_GAINS_FILE.read_text())
+    return PIDConfig.from_mapping(doc["controllers"][name]["gains"])
+
+
+#: ``pid``: per-end PID, every gain tuned in closed loop (``flexmpc.tuning.pid_tuner``).
+PID_DEFAULT = _shipped_gains("pid")
+#: ``pid-ff``: the two-degree-of-freedom PID (feedback on r(k), the next reference through the
+#: inverse of the measured static gain matrix), tuned the same way.
+PID_FF_DEFAULT = _shipped_gains("pid-ff")
+_PID_DEFAULTS: dict[str, PIDConfig] = {"pid": PID_DEFAULT, "pid-ff": PID_FF_DEFAULT}
+
+CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "pid-ff", "constant")
 #: Controllers that need an identified model.
 MODEL_CONTROLLERS: tuple[str, ...] = tuple(_NNMPC_DEFAULTS)
 #: The rows of Table IV in ``flexmpc compare``: gradient descent against Gauss-Newton for the
 #: standard (``nnmpc`` / ``nnmpc-gn``) and the adaptive (``adaptive-gd`` / ``adaptive``) NN-MPC.
 TABLE4_CONTROLLERS: tuple[str, ...] = (
-    "pid", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
+    "pid", "pid-ff", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
     "adaptive-terminal", "full-update",
 )
+
+
+def robust_box_N(model: Any) -> float | None:
+    """The robust MPC's output-bias box from the identification residuals: the model's
+    multi-step test RMSE (mean of the two outputs, N; the horizon of the test is the MPC's
+    P = 7), or ``None`` for a model without recorded metrics."""
+    metrics = (getattr(model, "metadata_", None) or {}).get("metrics", {})
+    value = metrics.get("multi_step_rmse_N", {}).get("mean")
+    if value is None or not (float(value) > 0.0):
+        return None
+    return float(value)
 
 
 def default_config(name: str) -> NNMPCConfig | PIDConfig:
     """The default settings of the controller called ``name`` (not ``constant``)."""
     if name in _NNMPC_DEFAULTS:
         return _NNMPC_DEFAULTS[name]
-    if name == "pid":
-        return PID_DEFAULT
+    if name in _PID_DEFAULTS:
+        return _PID_DEFAULTS[name]
     raise InputError(f"controller {name!r} has no config; one of {', '.join(CONTROLLER_NAMES)}")
 
 
@@ -131,8 +158,8 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         if config:
             raise InputError("controller 'constant' takes no config settings", param="config")
         return ConstantController(u_V)
-    if name == "pid":
-        base = PID_DEFAULT
+    if name in _PID_DEFAULTS:
+        base = _PID_DEFAULTS[name]
         if limits is not None:
             base = replace(base, input_limits_V=limits)
         if options.get("control_period_s") is not None:
@@ -145,6 +172,10 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         base = _NNMPC_DEFAULTS[name]
         if limits is not None:
             base = replace(base, input_limits_V=limits)
+        if name == "robust" and "robust_bias_N" not in config:
+            box = robust_box_N(model)
+            if box is not None:
+                base = replace(base, robust_bias_N=box)
         return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name)
     raise InputError(f"controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}",
                      param="controller")

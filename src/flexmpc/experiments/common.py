@@ -28,6 +28,8 @@ __all__ = [
     "ModelSpec",
     "resolve_model",
     "make_plant",
+    "pid_gains_document",
+    "baseline_settings",
     "make_reference_from_spec",
     "reference_specs",
     "controller_available",
@@ -144,6 +146,26 @@ def narx_config(config: ReproduceConfig) -> Any:
 
 
 # ------------------------------------------------------------------------------------- plant
+def pid_gains_document(config: Any) -> dict[str, Any]:
+    """The gains document of the PID baselines a reproduction uses (``config.pid_gains`` or
+    the shipped one)."""
+    if getattr(config, "pid_gains", None) is not None:
+        return config.pid_gains
+    from flexmpc.control.registry import PID_GAINS_FILE
+    from flexmpc.tuning.pid_tuner import load_gains
+
+    return load_gains(PID_GAINS_FILE)
+
+
+def baseline_settings(config: Any, controller: str) -> dict[str, Any] | None:
+    """The ``[controller]`` settings of ``pid`` / ``pid-ff`` given by ``config.pid_gains``
+    (None: the registry's defaults, which are the shipped gains)."""
+    if getattr(config, "pid_gains", None) is None or controller not in ("pid", "pid-ff"):
+        return None
+    entry = config.pid_gains["controllers"].get(controller)
+    return None if entry is None else dict(entry["gains"])
+
+
 def make_plant(overrides: dict[str, Any] | None = None, seed: int = 0) -> Any:
     """The twin with ``PlantParams`` keys ``overrides`` changed from the nominal values."""
     from flexmpc.plant import FlexurePrinterTwin, PlantParams

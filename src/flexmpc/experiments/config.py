@@ -106,6 +106,9 @@ class ReproduceConfig:
     speed_duration_s : float
     skip_s : float
         Start-up seconds left out of the constant-force RMSEs.
+    pid_gains : dict or None
+        A gains document of ``flexmpc tune-pid`` for ``pid`` / ``pid-ff`` (None: the shipped
+        gains, ``flexmpc/data/pid_gains.json``).
     """
 
     name: str = "full"
@@ -137,7 +140,7 @@ class ReproduceConfig:
         default_factory=lambda: {"flexure_stiffness_N_per_mm": 12.0, "stamp_modulus_MPa": 1.2}
     )
     table4_controllers: tuple[str, ...] = (
-        "pid", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
+        "pid", "pid-ff", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
         "adaptive-terminal", "full-update",
     )
     fig12_duration_s: float = field(default_factory=one_revolution_s)
@@ -148,10 +151,11 @@ class ReproduceConfig:
     timing_P: tuple[int, ...] = tuple(range(1, 21))
     mc_draws: int = 40
     mc_duration_s: float = 10.0
-    mc_controllers: tuple[str, ...] = ("pid", "nnmpc", "robust", "adaptive")
+    mc_controllers: tuple[str, ...] = ("pid", "pid-ff", "nnmpc", "robust", "adaptive")
     speed_sweep_mm_per_s: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 40.0, 70.0, 100.0)
     speed_duration_s: float = 20.0
     skip_s: float = 1.0
+    pid_gains: dict | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:

@@ -3,8 +3,9 @@
 The simulation twin with a stiffer flexure and a softer stamp than the model was identified on
 (``config.fig8_plant``) holds a constant 12 N at both ends under ``nnmpc`` (no update),
 ``full-update`` (every weight and bias updated online, the paper's reference [18]),
-``adaptive-paper`` (Algorithm 1, output bias with gain 1) and ``adaptive`` (the shipped bias
-update).
+``adaptive-paper`` (Algorithm 1, output bias with gain 1) and ``adaptive`` (the shipped update:
+an input offset, gain 0.3). Each law's entry records the update of the controller that ran it
+(``update``: disturbance model, gain, online rate), from which the report draws its labels.
 
 Each law is judged by the instability criterion of Table II
 (:func:`flexmpc.experiments.table2.instability_reasons`).
@@ -24,7 +25,8 @@ from flexmpc.experiments.common import (
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
-__all__ = ["KEY", "tasks", "assemble", "run", "LAWS"]
+__all__ = ["KEY", "tasks", "assemble", "run", "LAWS", "update_of", "update_label",
+           "LAW_LETTERS"]
 
 KEY = "fig8"
 
@@ -36,6 +38,29 @@ LAWS = {
     "biases_only": "adaptive",
 }
 LEVEL_N = 12.0
+#: The panel letters of the paper's Fig. 8 (c' is the shipped update, not in the paper).
+LAW_LETTERS = {"none": "(a)", "weights_and_biases": "(b)", "biases_only_paper": "(c)",
+               "biases_only": "(c')"}
+
+
+def update_of(controller: str) -> dict[str, Any]:
+    """The online update of the registered ``controller``: what the Fig. 8 labels say."""
+    from flexmpc.control.registry import default_config
+
+    cfg = default_config(controller)
+    update = {"disturbance_model": cfg.disturbance_model, "bias_gain": float(cfg.bias_gain),
+              "online_rate": float(cfg.online_rate)}
+    return {**update, "label": update_label(update)}
+
+
+def update_label(update: dict[str, Any]) -> str:
+    """Words for an update (``update_of``), e.g. ``"input offset, gain 0.3"``."""
+    if update.get("online_rate", 0.0) > 0.0:
+        return f"weights and biases, rate {update['online_rate']:g}"
+    if update.get("bias_gain", 0.0) == 0.0:
+        return "no update"
+    where = "input offset" if update.get("disturbance_model") == "input" else "output bias"
+    return f"{where}, gain {update['bias_gain']:g}"
 
 
 def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
@@ -70,7 +95,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             from flexmpc.experiments.table2 import instability_reasons
 
             reasons = instability_reasons(v)
-            laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons}
+            laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons,
+                         "update": update_of(ctrl), "panel": LAW_LETTERS.get(law, "")}
     return {
         "caption": "Update laws under a model mismatch (simulation twin, constant 12 N)",
         "plant": {**SIMULATION_PLANT, **config.fig8_plant},

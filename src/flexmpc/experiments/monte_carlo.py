@@ -15,7 +15,12 @@ from typing import Any
 import numpy as np
 
 from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import closed_loop, controller_available, paper_values
+from flexmpc.experiments.common import (
+    baseline_settings,
+    closed_loop,
+    controller_available,
+    paper_values,
+)
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
@@ -52,7 +57,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
             if controller_available(ctrl):
                 out.append(Task(f"monte_carlo/draw{i}/{ctrl}", closed_loop,
                                 {"controller": ctrl, "model": context.spec, "reference": ref,
-                                 "seed": seed, "plant": plant, "skip_s": config.skip_s},
+                                 "seed": seed, "plant": plant, "skip_s": config.skip_s,
+                                 "settings": baseline_settings(config, ctrl)},
                                 cost_s=config.mc_duration_s * 0.3))
     if controller_available(SPEED_CONTROLLER):
         ref_s = {"kind": "constant", "level_N": LEVEL_N, "duration_s": config.speed_duration_s}

@@ -11,9 +11,11 @@ from typing import Any
 
 from flexmpc.experiments.base import Context, outcome_value, task_error
 from flexmpc.experiments.common import (
+    baseline_settings,
     closed_loop,
     controller_available,
     paper_values,
+    pid_gains_document,
     reference_specs,
 )
 from flexmpc.experiments.config import ReproduceConfig
@@ -37,6 +39,7 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
                 f"table4/{ctrl}/{name}", closed_loop,
                 {"controller": ctrl, "model": context.spec, "reference": spec,
                  "seed": task_seed(config.seed, f"table4/{name}"),
+                 "settings": baseline_settings(config, ctrl),
                  "trace_every_steps": 2 if ctrl in TRACED else 0},
                 cost_s=3.0,
             ))
@@ -72,8 +75,18 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         "references": reference_specs(config),
         "rmse": table,
         "traces": traces,
+        "baselines": baselines_entry(config),
         "paper": paper,
     }
+
+
+def baselines_entry(config: ReproduceConfig) -> dict[str, Any]:
+    """The PID baselines' tuning: objective, command and gains (for the report)."""
+    doc = pid_gains_document(config)
+    return {"objective": doc.get("objective", {}).get("statement"),
+            "command": doc.get("command"), "plant": doc.get("plant"),
+            "gains": {name: {"gains": e["gains"], "score_N": e.get("score_N")}
+                      for name, e in doc["controllers"].items()}}
 
 
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None

@@ -14,7 +14,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PlantParams", "PlantParamsError", "PUBLIC_KEYS"]
+__all__ = ["PlantParams", "PlantParamsError", "PUBLIC_KEYS", "PLANT_VARIANTS", "plant_variant"]
+
+#: Named plant variants: ``fast`` (the defaults of :class:`PlantParams`, the twin as first
+#: built) and those shipped as ``flexmpc/data/plant_<name>.toml`` (``docs/twin.md``).
+PLANT_VARIANTS: tuple[str, ...] = ("fast", "calibrated")
+_DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 
 
 class PlantParamsError(ValueError):
@@ -50,6 +55,8 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "temperature_drift_K_per_h": (-20.0, 20.0, True, True),
     "control_period_s": (1e-4, 1.0, True, True),
     "substeps_per_period": (1, 1000, True, True),
+    "command_delay_periods": (0, 10, True, True),
+    "loadcell_filter_time_constant_s": (0.0, 1.0, True, True),
     "n_strips": (1, 200, True, True),
     "amplifier_gain_A_per_V": (1e-3, 10.0, True, True),
     "amplifier_time_constant_s": (1e-6, 0.01, True, True),
@@ -112,7 +119,7 @@ _PAIR_KEYS = frozenset(
         "initial_command_V",
     }
 )
-_INT_KEYS = frozenset({"substeps_per_period", "n_strips"})
+_INT_KEYS = frozenset({"substeps_per_period", "n_strips", "command_delay_periods"})
 _BOOL_KEYS = frozenset({"disturbances"})
 
 #: Gaps at (inner, outer) end that make (4.75 V, 1.0 V) give 13 N at both ends on the nominal
@@ -155,6 +162,13 @@ class PlantParams:
     # --- timing --------------------------------------------------------------------------------
     control_period_s: float = 0.01
     substeps_per_period: int = 20
+    #: Whole control periods between the controller's command and the amplifier's input (the
+    #: real-time controller's I/O latency); 0: the command acts over the period it is computed.
+    command_delay_periods: int = 0
+    # --- load-cell signal chain ----------------------------------------------------------------
+    #: First-order low-pass of the load-cell conditioning (bridge amplifier / ADC filter), s; 0:
+    #: none. Applied to the period-mean force before the noise and quantisation of the reading.
+    loadcell_filter_time_constant_s: float = 0.0
     # --- amplifier and voice-coil actuators ----------------------------------------------------
     amplifier_gain_A_per_V: float = 0.1
     amplifier_time_constant_s: float = 2e-4
@@ -254,6 +268,9 @@ class PlantParams:
     def from_toml(cls, path: str | Path) -> PlantParams:
         """Read a TOML file with a ``[plant]`` table.
 
+        An optional top-level ``variant = "NAME"`` (one of :data:`PLANT_VARIANTS`) starts from
+        that variant; the ``[plant]`` table then overrides its values.
+
         Raises
         ------
         PlantParamsError
@@ -274,16 +291,19 @@ class PlantParams:
             ) from None
         except tomllib.TOMLDecodeError as exc:
             raise PlantParamsError(f"plant file {str(path)!r} is not valid TOML: {exc}") from None
-        unknown_tables = sorted(set(doc) - {"plant"})
+        unknown_tables = sorted(set(doc) - {"plant", "variant"})
         if unknown_tables:
             raise PlantParamsError(
                 f"plant file {str(path)!r}: unknown table or key {unknown_tables[0]!r}; "
-                "only a [plant] table is allowed"
+                "only a [plant] table and a variant = \"NAME\" key are allowed"
             )
         table = doc.get("plant", {})
         if not isinstance(table, dict):
             raise PlantParamsError(f"plant file {str(path)!r}: 'plant' must be a table")
-        return cls.from_mapping(table)
+        if "variant" not in doc:
+            return cls.from_mapping(table)
+        base = plant_variant(doc["variant"])
+        return cls.from_mapping({**base.to_dict(), **table})
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary of every parameter (pairs as lists)."""
@@ -344,3 +364,23 @@ def _as_float(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise PlantParamsError(f"plant parameter {name!r} must be a number, got {value!r}")
     return float(value)
+
+
+def plant_variant(name: str) -> PlantParams:
+    """The plant variant called ``name`` (:data:`PLANT_VARIANTS`).
+
+    Raises
+    ------
+    PlantParamsError
+        If ``name`` is not a variant.
+    """
+    if name == "fast":
+        return PlantParams()
+    if not isinstance(name, str) or name not in PLANT_VARIANTS:
+        raise PlantParamsError(
+            f"plant variant {name!r} is not one of {', '.join(PLANT_VARIANTS)}"
+        )
+    path = _DATA_DIR / f"plant_{name}.toml"
+    with path.open("rb") as fh:
+        doc = tomllib.load(fh)
+    return PlantParams.from_mapping(doc["plant"])

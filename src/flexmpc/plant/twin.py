@@ -117,6 +117,10 @@ class FlexurePrinterTwin:
         self._contact_N = np.zeros(2)
         self._torque_dist = 0.0
         self._faults: list[str] = []
+        self._pending_u: list[np.ndarray] = []
+        self._filtered_N = np.zeros(2)
+        tau_f = p.loadcell_filter_time_constant_s
+        self._filter_pole = math.exp(-p.control_period_s / tau_f) if tau_f > 0.0 else 0.0
         self.reset(seed=seed)
 
     # ---------------------------------------------------------------------------- construction
@@ -225,6 +229,8 @@ class FlexurePrinterTwin:
         )
         self._contact_N = np.array([r1, r2])
         self._last_u = u0
+        self._pending_u = [u0.copy() for _ in range(self.params.command_delay_periods)]
+        self._filtered_N = None
         return self._read_loadcells(self._contact_N, self.params.web_tension_N)
 
     def step(self, u: np.ndarray) -> np.ndarray:
@@ -248,6 +254,10 @@ class FlexurePrinterTwin:
         """
         u = self._validated_command(u, "u")
         u = np.clip(u, self.input_limits_V[:, 0], self.input_limits_V[:, 1])
+        if self._pending_u:
+            # the controller's I/O latency: this period the amplifier gets an older command
+            self._pending_u.append(u)
+            u = self._pending_u.pop(0)
         p = self.params
         on = 1.0 if p.disturbances else 0.0
         z = self._rng.standard_normal(4)
@@ -284,7 +294,16 @@ class FlexurePrinterTwin:
         dtheta = self._temperature_offset_K()
         wrap = on * (tension_N - p.web_tension_N) * self._sin_half_wrap
         drift = on * np.asarray(p.loadcell_zero_drift_N_per_K) * dtheta
-        y = contact_N + wrap + drift + on * p.loadcell_noise_N * z
+        signal = contact_N + wrap + drift
+        if p.loadcell_filter_time_constant_s > 0.0:
+            # conditioning low-pass, started settled at reset, pole exp(-T / tau) per period
+            if self._filtered_N is None:
+                self._filtered_N = signal.copy()
+            else:
+                a = self._filter_pole
+                self._filtered_N = a * self._filtered_N + (1.0 - a) * signal
+            signal = self._filtered_N.copy()
+        y = signal + on * p.loadcell_noise_N * z
         res = p.loadcell_resolution_N
         if res > 0.0:
             y = np.round(y / res) * res

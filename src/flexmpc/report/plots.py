@@ -35,6 +35,7 @@ FILM_RANGE_MPA = (0.05, 0.2)
 
 CONTROLLER_LABELS = {
     "pid": "PID",
+    "pid-ff": "PID + reference feedforward",
     "nnmpc": "NN standard MPC",
     "robust": "NN robust MPC",
     "adaptive": "NN adaptive MPC",
@@ -46,6 +47,7 @@ CONTROLLER_LABELS = {
 }
 CONTROLLER_COLORS = {
     "pid": "#7f7f7f",
+    "pid-ff": "#17becf",
     "nnmpc": "#ff7f0e",
     "robust": "#9467bd",
     "adaptive": "#2ca02c",
@@ -184,13 +186,23 @@ def plot_table3_steps(table3: dict[str, Any], path: str | Path) -> Path | None:
     return save_figure(fig, path)
 
 
+def fig8_titles(fig8: dict[str, Any]) -> dict[str, str]:
+    """Panel titles of Fig. 8 from the update each law's controller ran, as recorded in the
+    results (``laws[law]["update"]["label"]``, ``["panel"]``)."""
+    out = {}
+    for law, v in fig8.get("laws", {}).items():
+        v = v if isinstance(v, dict) else {}
+        words = v.get("update", {}).get("label", law)
+        out[law] = f"{v.get('panel', '')} {words} ({v.get('controller', '')})".strip()
+    return out
+
+
 def plot_fig8(fig8: dict[str, Any], path: str | Path) -> Path | None:
     """Fig. 8: force under each update law on the mismatched plant, both ends."""
     laws = {k: v for k, v in fig8.get("laws", {}).items() if isinstance(v, dict) and v.get("trace")}
     if not laws:
         return None
-    titles = {"none": "(a) no update (nnmpc)", "weights_and_biases": "(b) weights and biases",
-              "biases_only_paper": "(c) output bias, gain 1", "biases_only": "(c') output bias, gain 0.1"}
+    titles = fig8_titles(fig8)
     fig, axes = new_figure(len(laws), 1, width_in=11, height_in=2.4 * len(laws) + 0.6)
     for i, (law, v) in enumerate(laws.items()):
         ax = axes[i, 0]

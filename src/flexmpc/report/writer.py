@@ -235,9 +235,7 @@ def _table3_blocks(t3: dict[str, Any]) -> list[Block]:
 
 def _fig8_blocks(f8: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Fig. 8 — update laws under a model mismatch")]
-    titles = {"none": "no update", "weights_and_biases": "weights and biases",
-              "biases_only_paper": "output bias (gain 1, Algorithm 1)",
-              "biases_only": "output bias (shipped gain)"}
+    titles = plots.fig8_titles(f8)
     findings = f8["paper"]["findings"]
     rows = []
     for law, v in f8["laws"].items():
@@ -288,6 +286,21 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
         "brackets inner / outer. The load cells also carry the web-wrap load of the tension "
         "ripple; against the twin's true contact force the RMSE (inner / outer) is:")))
     out.append(("table", ["controller", "step", "ramp", "sine"], true_rows))
+    base = t4.get("baselines")
+    if base:
+        out.append(("p", (
+            f"The PID baselines' gains were tuned in closed loop by Nelder-Mead from a SIMC "
+            f"start (`{base.get('command')}`, on the {base.get('plant')} twin); objective: "
+            f"{base.get('objective')}. `pid-ff` adds the next reference through the inverse "
+            "of the measured static gain matrix and feeds back on r(k).")))
+        grows = []
+        for name, e in base.get("gains", {}).items():
+            g = e["gains"]
+            grows.append([_label(name), _pair(g.get("kp_V_per_N"), 3),
+                          _pair(g.get("ki_V_per_N_s"), 2), _pair(g.get("kd_V_s_per_N"), 4),
+                          _f(e.get("score_N"), 4)])
+        out.append(("table", ["baseline", "kp in/out (V/N)", "ki in/out (V/(N s))",
+                              "kd in/out (V s/N)", "objective (N)"], grows))
     out.append(("img", "table4_bars.png", "Table IV, ours and the paper's"))
     for name, cap in (("fig9_step.png", "Fig. 9: step"), ("fig10_ramp.png", "Fig. 10: ramp"),
                       ("fig11_sine.png", "Fig. 11: sine")):

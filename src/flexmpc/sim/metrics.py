@@ -13,6 +13,9 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
   Tables II and IV, which report one RMSE per end and average them (not the RMS over both ends
   pooled, which weighs the worse end more).
 - ``rmse_true_force_N``: as ``rmse_N`` against the twin's true contact force.
+- ``overshoot_true_force_pct``: ``overshoot_pct`` of the twin's true contact force (what the
+  print feels; behind a load-cell filter a controller can overdrive the stamp while the
+  reading barely overshoots).
 - ``max_abs_error_N``: ``max(|e|)`` per end after ``skip_s``.
 - ``steady_state_error_N``: ``mean(e)`` per end over the last :data:`STEADY_STATE_WINDOW_S`
   of the run (the samples with ``t > t_end - window_s``); ``late_rms_error_N`` is
@@ -151,7 +154,8 @@ def tracking_metrics(
     window_s : float
         Length of the final window of the steady-state figures, s.
     true_force_N : ndarray, shape (n, 2), optional
-        The twin's true contact force; adds ``rmse_true_force_N``.
+        The twin's true contact force; adds ``rmse_true_force_N`` and
+        ``overshoot_true_force_pct``.
 
     Returns
     -------
@@ -181,7 +185,9 @@ def tracking_metrics(
         **_step_response(t, y, r),
     }
     if true_force_N is not None:
-        out["rmse_true_force_N"] = _rms((r - np.asarray(true_force_N, dtype=float))[after])
+        true = np.asarray(true_force_N, dtype=float)
+        out["rmse_true_force_N"] = _rms((r - true)[after])
+        out["overshoot_true_force_pct"] = _step_response(t, true, r)["overshoot_pct"]
     return jsonable(out)
 
 
@@ -256,17 +262,22 @@ def max_abs_error_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
 
 
 def step_response_metrics(
-    result: SimResult, *, min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S
+    result: SimResult, *, min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S,
+    true_force: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Overshoot (%) and 10-90 % rise time (ms) per end, averaged over the reference's steps
-    (the module docstring defines them).
+    (the module docstring defines them); ``true_force=True``: of the twin's true contact force
+    (all nan where the run has none).
 
     Returns
     -------
     overshoot_pct, rise_time_ms : ndarray, shape (2,)
         nan where the reference has no step (or the response never reached 90 %).
     """
-    m = _step_response(np.asarray(result.time_s, dtype=float), np.asarray(result.y_N, dtype=float),
+    if true_force and result.true_force_N is None:
+        return np.full(2, np.nan), np.full(2, np.nan)
+    y = result.true_force_N if true_force else result.y_N
+    m = _step_response(np.asarray(result.time_s, dtype=float), np.asarray(y, dtype=float),
                        np.asarray(result.reference_N, dtype=float), min_jump_N=min_jump_N,
                        lead_s=lead_s)
     return m["overshoot_pct"], m["rise_time_ms"]

@@ -1,0 +1,108 @@
+"""``flexmpc tune-pid``: the PID baselines' gains by closed-loop optimisation on the twin."""
+
+from __future__ import annotations
+
+import shlex
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from flexmpc.errors import InputError
+
+HELP = """Tune every gain of the shipped PID class (per end: kp, ki, kd) for pid and pid-ff by
+Nelder-Mead from a SIMC start, on the mean RMSE over step, ramp, sine and constant references
+and several twin seeds; write the gains as JSON for compare/reproduce --pid-gains.
+
+Examples:
+
+  flexmpc tune-pid --json gains.json
+
+  flexmpc tune-pid --json gains.json --plant calibrated --seeds 0,1,2 --max-evaluations 300
+
+  flexmpc tune-pid --json gains.json --controllers pid --duration-s 5
+"""
+
+
+def _ints(text: str, option: str) -> tuple[int, ...]:
+    try:
+        vals = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"{option} {text!r} must be comma-separated integers") from None
+    if not vals or any(v < 0 for v in vals):
+        raise InputError(f"{option} {text!r} must name at least one seed >= 0")
+    return vals
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("tune-pid", help=HELP)
+    def tune_pid(
+        json_out: Annotated[Path, typer.Option("--json", help="gains JSON to write")],
+        plant: Annotated[
+            str | None, typer.Option(help="plant: a variant name (fast, calibrated) or TOML")
+        ] = None,
+        controllers: Annotated[str, typer.Option(help="comma-separated: pid, pid-ff")] = "pid,pid-ff",
+        seeds: Annotated[str, typer.Option(help="twin seeds of the objective")] = "0,1,2",
+        references: Annotated[
+            str, typer.Option(help="references of the objective")
+        ] = "step,ramp,sine,constant",
+        duration_s: Annotated[
+            float, typer.Option("--duration-s", help="record length of each run, s")
+        ] = 10.0,
+        max_evaluations: Annotated[
+            int, typer.Option(help="closed-loop objective evaluations per controller")
+        ] = 240,
+    ) -> None:
+        from flexmpc._io import write_json
+        from flexmpc.cli._common import check_output_path, load_plant_params
+        from flexmpc.plant import FlexurePrinterTwin
+        from flexmpc.sim.references import REFERENCE_NAMES
+        from flexmpc.tuning.pid_tuner import (
+            TUNED_CONTROLLERS,
+            TuningObjective,
+            gains_document,
+            tune_pid_gains,
+        )
+
+        check_output_path(json_out, "--json", (".json",))
+        if json_out.exists():
+            raise InputError(f"--json {str(json_out)!r} exists; it is not overwritten")
+        names = tuple(n.strip() for n in controllers.split(",") if n.strip())
+        bad = [n for n in names if n not in TUNED_CONTROLLERS]
+        if bad or not names:
+            raise InputError(f"--controllers {controllers!r}: allowed {', '.join(TUNED_CONTROLLERS)}")
+        refs = tuple(r.strip() for r in references.split(",") if r.strip())
+        bad = [r for r in refs if r not in REFERENCE_NAMES]
+        if bad or not refs:
+            raise InputError(f"--references {references!r}: allowed {', '.join(REFERENCE_NAMES)}")
+        if not (duration_s > 0 and duration_s < 1e4):
+            raise InputError(f"--duration-s must be a positive time below 1e4 s, got {duration_s}")
+        if not 1 <= max_evaluations <= 100_000:
+            raise InputError(f"--max-evaluations must be in 1..100000, got {max_evaluations}")
+        params = load_plant_params(plant)
+        objective = TuningObjective(references=refs, seeds=_ints(seeds, "--seeds"),
+                                    duration_s=float(duration_s))
+
+        def on_eval(name: str, i: int, score: float) -> None:
+            if i % 10 == 0:
+                typer.echo(f"  {name:7s} evaluation {i:4d}  objective {score:.5f} N", err=True)
+
+        t0 = time.perf_counter()
+        results = tune_pid_gains(lambda s: FlexurePrinterTwin(params, seed=s),
+                                 objective=objective, controllers=names,
+                                 max_evaluations=max_evaluations, on_evaluation=on_eval)
+        parts = ["flexmpc", "tune-pid", "--json", str(json_out)]
+        if plant is not None:
+            parts += ["--plant", plant]
+        parts += ["--controllers", ",".join(names), "--seeds", seeds, "--references",
+                  ",".join(refs), "--duration-s", f"{duration_s:g}", "--max-evaluations",
+                  str(max_evaluations)]
+        command = " ".join(shlex.quote(a) for a in parts)
+        doc = gains_document(results, objective, plant=plant or "fast", command=command,
+                             elapsed_s=time.perf_counter() - t0)
+        write_json(json_out, doc)
+        for name, r in results.items():
+            c = r.config
+            typer.echo(f"{name}: objective {r.score_N:.5f} N (SIMC start {r.start_score_N:.5f} N)"
+                       f"  kp {c.kp_V_per_N}  ki {c.ki_V_per_N_s}  kd {c.kd_V_s_per_N}")

@@ -1,0 +1,302 @@
+"""Closed-loop tuning of the shipped PID class: every gain of both ends (proportional, integral,
+derivative) optimised by Nelder-Mead on a stated objective, from a SIMC start.
+
+The objective (:class:`TuningObjective`) is the mean RMSE of the measured force over the two
+ends, the references (step, ramp, sine, constant 12 N) and several twin seeds, each run after the
+same unrecorded settling as the controller comparison. The tuned gains are written to a JSON
+gains file (``flexmpc tune-pid --json gains.json``) that ``compare`` and ``reproduce`` read with
+``--pid-gains``; the gains shipped as the defaults of ``pid`` and ``pid-ff``
+(``flexmpc/data/pid_gains.json``) come from such a run, with the command recorded in the file.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexmpc.control.pid import PIDConfig, PIDController
+from flexmpc.control.pid_tuning import simc_config, step_test
+from flexmpc.errors import InputError
+
+__all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
+           "load_gains", "gains_configs", "GAIN_FIELDS", "TUNED_CONTROLLERS"]
+
+#: The PIDConfig fields a gains file sets (the rest, limits and period, come from the plant).
+GAIN_FIELDS = ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N", "derivative_filter_s",
+               "tracking_time_s", "static_gain_N_per_V")
+#: Controllers a gains file can hold.
+TUNED_CONTROLLERS = ("pid", "pid-ff")
+#: Score of a run that left the finite range or the stroke: a bad but finite number, so the
+#: simplex moves away from it.
+_PENALTY_N = 100.0
+
+
+@dataclass(frozen=True)
+class TuningObjective:
+    """What the tuner minimises.
+
+    Attributes
+    ----------
+    references : tuple of str
+        Reference names (:func:`flexmpc.sim.make_reference`).
+    seeds : tuple of int
+        Twin seeds (runout phases, noise); the score is the mean over all.
+    settle_s : float
+        Unrecorded closed-loop settling on the first reference value before each run, s.
+    duration_s : float or None
+        Record length of each run, s (None: each reference's own length).
+    """
+
+    references: tuple[str, ...] = ("step", "ramp", "sine", "constant")
+    seeds: tuple[int, ...] = (0, 1, 2)
+    settle_s: float = 1.0
+    duration_s: float | None = 10.0
+
+    def __post_init__(self) -> None:
+        if not self.references or not self.seeds:
+            raise InputError("the tuning objective needs at least one reference and one seed")
+        if not (np.isfinite(self.settle_s) and self.settle_s >= 0):
+            raise InputError(f"settle_s must be >= 0 s, got {self.settle_s!r}")
+        if self.duration_s is not None and not (np.isfinite(self.duration_s)
+                                                and self.duration_s > 0):
+            raise InputError(f"duration_s must be a positive time in s, got {self.duration_s!r}")
+
+    def describe(self) -> str:
+        """One line stating the objective."""
+        length = "each reference's length" if self.duration_s is None else f"{self.duration_s:g} s"
+        return (f"mean RMSE of the measured force (both ends) over the references "
+                f"{', '.join(self.references)} and twin seeds "
+                f"{', '.join(map(str, self.seeds))}; {length} recorded after {self.settle_s:g} s "
+                f"of unrecorded settling")
+
+
+@dataclass(frozen=True)
+class PIDTuningResult:
+    """Outcome of :func:`tune_pid_gains` for one controller.
+
+    Attributes
+    ----------
+    name : str
+        ``pid`` or ``pid-ff``.
+    config : PIDConfig
+        Tuned gains (limits and period of the plant).
+    score_N : float
+        Objective at the tuned gains, N.
+    start_config : PIDConfig
+        The SIMC start.
+    start_score_N : float
+    per_reference_N : dict
+        Mean RMSE per reference at the tuned gains, N.
+    evaluations : int
+        Closed-loop objective evaluations used.
+    """
+
+    name: str
+    config: PIDConfig
+    score_N: float
+    start_config: PIDConfig
+    start_score_N: float
+    per_reference_N: dict
+    evaluations: int
+
+
+def static_gain_matrix(plant: Any, *, du_V: float = 0.2, hold_s: float = 1.0,
+                       seed: int = 0) -> np.ndarray:
+    """Static gain matrix ``G[i, j]`` (force ``i`` per command ``j``, N/V) by open-loop steps.
+
+    From the plant's initial command, ``+du_V`` on command ``j`` held ``hold_s``; the change of
+    the mean reading over the second half of the hold, per volt.
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
+    """
+    if not (np.isfinite(du_V) and du_V > 0):
+        raise InputError(f"du_V must be a positive voltage, got {du_V!r}")
+    dt = float(plant.control_period_s)
+    n = max(4, int(round(hold_s / dt)))
+    u0 = np.asarray(getattr(plant, "initial_command_V", np.mean(plant.input_limits_V, axis=1)),
+                    dtype=float)
+    g = np.zeros((2, 2))
+    for j in range(2):
+        plant.reset(seed=seed)
+        base = np.mean([plant.step(u0) for _ in range(n)][n // 2:], axis=0)
+        u = u0.copy()
+        u[j] += du_V
+        after = np.mean([plant.step(u) for _ in range(n)][n // 2:], axis=0)
+        g[:, j] = (after - base) / du_V
+    return g
+
+
+def _score(cfg: PIDConfig, make_plant: Callable[[int], Any], objective: TuningObjective
+           ) -> tuple[float, dict]:
+    from flexmpc.sim import make_reference, simulate_closed_loop
+    from flexmpc.sim.metrics import rmse_N
+
+    per_ref: dict = {}
+    for ref_name in objective.references:
+        vals = []
+        for seed in objective.seeds:
+            plant = make_plant(seed)
+            res = simulate_closed_loop(plant, PIDController(cfg), make_reference(ref_name),
+                                       objective.duration_s, seed=seed,
+                                       settle_s=objective.settle_s)
+            faults = getattr(plant, "faults", ())
+            ok = np.all(np.isfinite(res.y_N)) and "stroke_limit" not in faults
+            vals.append(float(np.mean(rmse_N(res))) if ok else _PENALTY_N)
+        per_ref[ref_name] = float(np.mean(vals))
+    return float(np.mean(list(per_ref.values()))), per_ref
+
+
+def _with_gains(base: PIDConfig, x: np.ndarray) -> PIDConfig:
+    g = np.abs(x)  # reflection keeps every gain >= 0 without a bound the simplex must respect
+    return replace(base, kp_V_per_N=(g[0], g[1]), ki_V_per_N_s=(g[2], g[3]),
+                   kd_V_s_per_N=(g[4], g[5]))
+
+
+def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjective | None = None,
+                   controllers: Sequence[str] = TUNED_CONTROLLERS, max_evaluations: int = 240,
+                   tau_c_s: float = 0.01, base: PIDConfig | None = None,
+                   on_evaluation: Callable[[str, int, float], None] | None = None,
+                   ) -> dict[str, PIDTuningResult]:
+    """Tune ``pid`` and/or ``pid-ff`` on the plant built by ``make_plant(seed)``.
+
+    Start: the SIMC rules (:func:`flexmpc.control.pid_tuning.simc_config`, closed-loop time
+    constant ``tau_c_s``) on the open-loop step model of seed 0, no derivative; ``pid-ff`` adds
+    the reference feedforward through the inverse of :func:`static_gain_matrix`. Then
+    Nelder-Mead (scipy) over the six gains, at most ``max_evaluations`` objective evaluations.
+
+    Parameters
+    ----------
+    make_plant : callable
+        ``make_plant(seed) -> Plant``.
+    objective : TuningObjective, optional
+    controllers : sequence of str
+        Any of :data:`TUNED_CONTROLLERS`.
+    max_evaluations : int
+    tau_c_s : float
+        SIMC closed-loop time constant of the start, s.
+    base : PIDConfig, optional
+        Filter and tracking times kept (limits and period are the plant's).
+    on_evaluation : callable, optional
+        ``on_evaluation(controller, evaluation, score_N)`` after each evaluation.
+
+    Returns
+    -------
+    dict
+        ``{controller: PIDTuningResult}``.
+    """
+    from scipy.optimize import minimize
+
+    objective = objective or TuningObjective()
+    bad = [c for c in controllers if c not in TUNED_CONTROLLERS]
+    if bad or not controllers:
+        raise InputError(f"controllers {list(controllers)!r}: allowed {', '.join(TUNED_CONTROLLERS)}")
+    if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int) \
+            or max_evaluations < 1:
+        raise InputError(f"max_evaluations must be a positive integer, got {max_evaluations!r}")
+    plant0 = make_plant(0)
+    lim = tuple(map(tuple, np.asarray(plant0.input_limits_V, dtype=float).tolist()))
+    base = replace(base or PIDConfig(), input_limits_V=lim,
+                   control_period_s=float(plant0.control_period_s), static_gain_N_per_V=None)
+    start = simc_config(step_test(plant0, seed=0), tau_c_s, base)
+    gain = static_gain_matrix(make_plant(0), seed=0)
+    out: dict[str, PIDTuningResult] = {}
+    for name in controllers:
+        cfg0 = start if name == "pid" else replace(start, static_gain_N_per_V=tuple(
+            map(tuple, gain.tolist())))
+        x0 = np.array([*cfg0.kp_V_per_N, *cfg0.ki_V_per_N_s, *cfg0.kd_V_s_per_N])
+        steps = np.array([0.1, 0.1, 0.3 * x0[2] + 1.0, 0.3 * x0[3] + 1.0, 2e-3, 2e-3])
+        simplex = np.vstack([x0, x0 + np.diag(steps)])
+        count = [0]
+        cache: dict = {}
+
+        def f(x, cfg0=cfg0, name=name, count=count, cache=cache):
+            key = tuple(np.round(np.abs(x), 12))
+            if key not in cache:
+                cache[key] = _score(_with_gains(cfg0, x), make_plant, objective)[0]
+                count[0] += 1
+                if on_evaluation is not None:
+                    on_evaluation(name, count[0], cache[key])
+            return cache[key]
+
+        start_score, _ = _score(cfg0, make_plant, objective)
+        res = minimize(f, x0, method="Nelder-Mead",
+                       options={"initial_simplex": simplex, "maxfev": max_evaluations,
+                                "xatol": 1e-4, "fatol": 1e-5})
+        best = _with_gains(cfg0, res.x)
+        score, per_ref = _score(best, make_plant, objective)
+        if start_score < score:  # never hand back worse than the start
+            best, score = cfg0, start_score
+            per_ref = _score(cfg0, make_plant, objective)[1]
+        out[name] = PIDTuningResult(name, best, score, cfg0, start_score, per_ref, count[0])
+    return out
+
+
+def _config_gains(cfg: PIDConfig) -> dict:
+    d = asdict(cfg)
+    return {k: (None if d[k] is None else
+                [list(v) if isinstance(v, tuple) else v for v in d[k]]
+                if isinstance(d[k], tuple) else d[k]) for k in GAIN_FIELDS}
+
+
+def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjective, *,
+                   plant: str, command: str, elapsed_s: float | None = None) -> dict:
+    """The JSON document of a tuning run (what ``flexmpc tune-pid --json`` writes)."""
+    return {
+        "kind": "flexmpc-pid-gains",
+        "version": 1,
+        "command": command,
+        "plant": plant,
+        "objective": {**asdict(objective), "statement": objective.describe()},
+        "elapsed_s": elapsed_s,
+        "controllers": {
+            name: {
+                "gains": _config_gains(r.config),
+                "score_N": r.score_N,
+                "per_reference_N": r.per_reference_N,
+                "start_gains": _config_gains(r.start_config),
+                "start_score_N": r.start_score_N,
+                "evaluations": r.evaluations,
+            }
+            for name, r in results.items()
+        },
+    }
+
+
+def load_gains(path: str | Path) -> dict:
+    """Read and check a gains file; returns the document.
+
+    Raises
+    ------
+    InputError
+        If the file is missing, not JSON, not a gains file, or holds gains PIDConfig refuses.
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"--pid-gains {str(path)!r} does not exist") from None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"--pid-gains {str(path)!r} is not a readable JSON file: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("kind") != "flexmpc-pid-gains" \
+            or not isinstance(doc.get("controllers"), dict):
+        raise InputError(f"--pid-gains {str(path)!r} is not a gains file of flexmpc tune-pid")
+    for name, entry in doc["controllers"].items():
+        if name not in TUNED_CONTROLLERS or not isinstance(entry, dict) \
+                or not isinstance(entry.get("gains"), dict):
+            raise InputError(f"--pid-gains {str(path)!r}: entry {name!r} is not one of "
+                             f"{', '.join(TUNED_CONTROLLERS)} with a 'gains' table")
+        PIDConfig.from_mapping(entry["gains"])  # refuses bad gains with a message
+    return doc
+
+
+def gains_configs(doc: dict) -> dict[str, dict]:
+    """``{controller: {PIDConfig field: value}}`` of a gains document (``compare`` configs)."""
+    return {name: dict(entry["gains"]) for name, entry in doc["controllers"].items()}
+

@@ -1,0 +1,39 @@
+"""The registry's baselines: tuned PID gains shipped as data, pid-ff, the robust box from the
+identification residuals."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexmpc.control.registry import (
+    CONTROLLER_NAMES,
+    PID_GAINS_FILE,
+    TABLE4_CONTROLLERS,
+    make_controller,
+    robust_box_N,
+)
+from flexmpc.tuning.pid_tuner import load_gains
+
+
+def test_robust_box_is_the_models_multi_step_residual(model):
+    box = robust_box_N(model)
+    assert box == model.metadata_["metrics"]["multi_step_rmse_N"]["mean"]
+    ctrl = make_controller("robust", model=model)
+    assert ctrl.config.robust_bias_N == box
+    # an explicit setting wins
+    assert make_controller("robust", model=model,
+                           config={"robust_bias_N": 0.2}).config.robust_bias_N == 0.2
+
+
+def test_shipped_gains_are_a_tuning_run_and_build_both_pids():
+    doc = load_gains(PID_GAINS_FILE)
+    assert doc["command"].startswith("flexmpc tune-pid")
+    assert "mean RMSE" in doc["objective"]["statement"]
+    for name in ("pid", "pid-ff"):
+        assert name in CONTROLLER_NAMES and name in TABLE4_CONTROLLERS
+        ctrl = make_controller(name, input_limits_V=[[0, 7], [-3, 4]], control_period_s=0.01)
+        gains = doc["controllers"][name]["gains"]
+        np.testing.assert_allclose(ctrl.config.ki_V_per_N_s, gains["ki_V_per_N_s"])
+        assert doc["controllers"][name]["score_N"] <= doc["controllers"][name]["start_score_N"]
+    assert make_controller("pid-ff").config.static_gain_N_per_V is not None
+    assert make_controller("pid").config.static_gain_N_per_V is None

@@ -1,0 +1,102 @@
+"""The closed-loop PID tuner, its gains file, and ``flexmpc tune-pid``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flexmpc.cli import main
+from flexmpc.control.pid import PIDConfig
+from flexmpc.errors import InputError
+from flexmpc.tuning.pid_tuner import (
+    TuningObjective,
+    gains_configs,
+    gains_document,
+    load_gains,
+    static_gain_matrix,
+    tune_pid_gains,
+)
+
+
+class LagPlant:
+    """Two coupled first-order lags with gain matrix G (N/V), noise 0.01 N; a Plant."""
+
+    control_period_s = 0.01
+    input_limits_V = np.array([[0.0, 7.0], [-3.0, 4.0]])
+    initial_command_V = np.array([4.75, 1.0])
+    G = np.array([[4.0, 1.5], [1.2, 4.5]])
+
+    def __init__(self, seed: int = 0, pole: float = 0.6) -> None:
+        self.pole = pole
+        self.reset(seed=seed)
+
+    def reset(self, *, seed=None):
+        self.rng = np.random.default_rng(seed)
+        self.x = self.G @ self.initial_command_V
+        return self.x.copy()
+
+    def step(self, u):
+        u = np.clip(u, self.input_limits_V[:, 0], self.input_limits_V[:, 1])
+        self.x = self.pole * self.x + (1 - self.pole) * (self.G @ u)
+        return self.x + 0.01 * self.rng.standard_normal(2)
+
+
+def test_static_gain_matrix_measures_the_coupled_gain():
+    g = static_gain_matrix(LagPlant(), seed=0)
+    np.testing.assert_allclose(g, LagPlant.G, atol=0.08)
+
+
+def test_tuning_lowers_the_objective_and_keeps_gains_non_negative():
+    obj = TuningObjective(references=("step", "sine"), seeds=(0, 1), duration_s=3.0)
+    res = tune_pid_gains(lambda s: LagPlant(seed=s), objective=obj, max_evaluations=40)
+    for name in ("pid", "pid-ff"):
+        r = res[name]
+        assert r.score_N <= r.start_score_N
+        assert r.evaluations <= 40
+        for pair in (r.config.kp_V_per_N, r.config.ki_V_per_N_s, r.config.kd_V_s_per_N):
+            assert min(pair) >= 0.0
+    assert res["pid"].score_N < 0.9 * res["pid"].start_score_N  # SIMC start is improvable
+    assert res["pid-ff"].config.static_gain_N_per_V is not None
+    assert res["pid"].config.static_gain_N_per_V is None
+    doc = json.loads(json.dumps(gains_document(res, obj, plant="lag", command="test")))
+    cfgs = gains_configs(doc)
+    assert PIDConfig.from_mapping(cfgs["pid-ff"]).static_gain_N_per_V is not None
+    assert "mean RMSE" in doc["objective"]["statement"]
+
+
+def test_bad_objective_and_controllers_are_refused():
+    with pytest.raises(InputError, match="settle_s"):
+        TuningObjective(settle_s=-1.0)
+    with pytest.raises(InputError, match="controllers"):
+        tune_pid_gains(lambda s: LagPlant(seed=s), controllers=("pd",))
+
+
+def test_load_gains_refuses_other_files(tmp_path):
+    f = tmp_path / "g.json"
+    f.write_text('{"a": 1}')
+    with pytest.raises(InputError, match="not a gains file"):
+        load_gains(f)
+    f.write_text('{"kind": "flexmpc-pid-gains", "controllers": {"pid": {"gains": '
+                 '{"ki_V_per_N_s": [-1, 2]}}}}')
+    with pytest.raises(InputError, match="ki_V_per_N_s"):
+        load_gains(f)
+    with pytest.raises(InputError, match="does not exist"):
+        load_gains(tmp_path / "none.json")
+
+
+def test_cli_tune_pid_writes_a_gains_file_compare_reads(tmp_path, capsys):
+    out = tmp_path / "gains.json"
+    args = ["tune-pid", "--json", str(out), "--controllers", "pid", "--seeds", "0",
+            "--references", "step", "--duration-s", "1", "--max-evaluations", "3"]
+    assert main(args) == 0
+    doc = load_gains(out)
+    assert doc["command"].startswith("flexmpc tune-pid --json ")
+    assert "--max-evaluations 3" in doc["command"]
+    assert set(doc["controllers"]) == {"pid"}
+    assert main(args) == 2  # never overwrites
+    assert "exists" in capsys.readouterr().err
+    bad = ["tune-pid", "--json", str(tmp_path / "x.json"), "--controllers", "pd"]
+    assert main(bad) == 2
+    assert main(["tune-pid", "--json", str(tmp_path / "y.json"), "--plant", "slow"]) == 2
