@@ -130,6 +130,10 @@ class Runner:
     arm_at_start : bool
         Arm in the first period (default) or start ``DISARMED`` and wait for
         :meth:`request_arm`.
+    telemetry : object, optional
+        Called once per period, after the command went out, as ``telemetry.period(runner, k,
+        t_s, y, u, r, wake, prev_wake, deadline, done, missed)``; it must not block (the HMI's
+        :class:`~flexmpc.hmi.link.HmiLink`: a shared-memory record, one operator action).
     """
 
     def __init__(
@@ -145,10 +149,11 @@ class Runner:
         on_period=None,
         settle_s: float = 2.0,
         arm_at_start: bool = True,
+        telemetry=None,
     ) -> None:
         self.on_period = on_period
+        self.telemetry = telemetry
         self.arm_at_start = bool(arm_at_start)
-        self.warnings: list[dict] = []
         self._u_trace: list[np.ndarray] = []
         self._n_rows = 0
         self.settle_s = float(settle_s)
@@ -273,6 +278,7 @@ class Runner:
         missed = done > deadline + self.period_s
         self._stats.record(wake, deadline, done, missed=missed)
         y = np.asarray(y, dtype=float).reshape(-1)[:2]
+        self._last_y = y
         sup = self.supervisor
         sp = sup.last_setpoint_N
         tr = self._trace
@@ -291,6 +297,9 @@ class Runner:
             self._u_trace.append(np.asarray(u, dtype=float).copy())
         if self.log is not None:
             self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension)
+        if self.telemetry is not None:
+            self.telemetry.period(self, k, t_run, y, u, r_now, wake, self._prev_wake, deadline,
+                                  done, missed)
         self._prev_wake = wake
 
     def _result(self, stop_cause: str) -> RunResult:
@@ -328,7 +337,7 @@ class Runner:
             "fault_counts": dict(sup.fault_counts),
             "status_counts": dict(sup.status_counts),
             "engagement": eng,
-            "warnings": list(self.warnings),
+            "warnings": list(sup.warnings),
             "transitions": [
                 {"time_s": tr_.time_s, "from": tr_.from_state.value, "to": tr_.to_state.value,
                  "cause": tr_.cause}
