@@ -36,4 +36,7 @@ def test_shipped_gains_are_a_tuning_run_and_build_both_pids():
         np.testing.assert_allclose(ctrl.config.ki_V_per_N_s, gains["ki_V_per_N_s"])
         assert doc["controllers"][name]["score_N"] <= doc["controllers"][name]["start_score_N"]
     assert make_controller("pid-ff").config.static_gain_N_per_V is not None
+    cal = load_gains("calibrated")
+    assert "--plant calibrated" in cal["command"] and cal["plant"] == "calibrated"
+    assert load_gains("fast") == doc
     assert make_controller("pid").config.static_gain_N_per_V is None

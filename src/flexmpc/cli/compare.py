@@ -23,8 +23,11 @@ Examples:
 
   flexmpc compare --model m.npz --pid-gains gains.json --json t.json
 
+  flexmpc compare --model m_cal.npz --plant calibrated --pid-gains calibrated --json t.json
+
 --plant takes a variant name (fast, calibrated) or a TOML file; --pid-gains the JSON of
-flexmpc tune-pid (default: the shipped gains, tuned on the fast twin).
+flexmpc tune-pid, or fast / calibrated for the shipped gains tuned on that variant (default:
+fast).
 """
 
 

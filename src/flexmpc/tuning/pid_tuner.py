@@ -24,7 +24,7 @@ from flexmpc.control.pid_tuning import simc_config, step_test
 from flexmpc.errors import InputError
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
-           "load_gains", "gains_configs", "GAIN_FIELDS", "TUNED_CONTROLLERS"]
+           "load_gains", "gains_configs", "GAIN_FIELDS", "TUNED_CONTROLLERS", "SHIPPED_GAINS"]
 
 #: The PIDConfig fields a gains file sets (the rest, limits and period, come from the plant).
 GAIN_FIELDS = ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N", "derivative_filter_s",
@@ -269,15 +269,23 @@ def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjecti
     }
 
 
+#: The shipped gains files, per plant variant (``--pid-gains fast`` / ``--pid-gains calibrated``).
+SHIPPED_GAINS = {
+    "fast": Path(__file__).resolve().parent.parent / "data" / "pid_gains.json",
+    "calibrated": Path(__file__).resolve().parent.parent / "data" / "pid_gains_calibrated.json",
+}
+
+
 def load_gains(path: str | Path) -> dict:
-    """Read and check a gains file; returns the document.
+    """Read and check a gains file (or the shipped one of a plant variant named ``fast`` or
+    ``calibrated``, :data:`SHIPPED_GAINS`); returns the document.
 
     Raises
     ------
     InputError
         If the file is missing, not JSON, not a gains file, or holds gains PIDConfig refuses.
     """
-    path = Path(path)
+    path = SHIPPED_GAINS.get(str(path), Path(path))
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
