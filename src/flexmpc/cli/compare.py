@@ -68,7 +68,10 @@ def register(app: typer.Typer) -> None:
         params = load_plant_params(plant)
         configs = None
         if pid_gains is not None:
-            from flexmpc.tuning.pid_tuner import gains_configs, load_gains
+            from flexmpc.tuning.pid_tuner import (  # lazy: only with --pid-gains
+                gains_configs,
+                load_gains,
+            )
 
             configs = gains_configs(load_gains(pid_gains))
         net = load_model(model)

@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
 
         gains = None
         if pid_gains is not None:
-            from flexmpc.tuning.pid_tuner import load_gains
+            from flexmpc.tuning.pid_tuner import load_gains  # lazy: only with --pid-gains
 
             gains = load_gains(pid_gains)
         config = (quick_config if quick else full_config)(seed=seed, pid_gains=gains)

@@ -54,6 +54,7 @@ def register(app: typer.Typer) -> None:
             int, typer.Option(help="closed-loop objective evaluations per controller")
         ] = 240,
     ) -> None:
+        # lazy: the command's modules load only when it runs (fast --help)
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_output_path, load_plant_params
         from flexmpc.plant import FlexurePrinterTwin

@@ -20,6 +20,7 @@ from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.sim.metrics import STEADY_STATE_WINDOW_S, summary
+from flexmpc.tuning.pid_tuner import load_gains
 
 __all__ = [
     "paper_values",
@@ -151,10 +152,7 @@ def pid_gains_document(config: Any) -> dict[str, Any]:
     the shipped one)."""
     if getattr(config, "pid_gains", None) is not None:
         return config.pid_gains
-    from flexmpc.control.registry import PID_GAINS_FILE
-    from flexmpc.tuning.pid_tuner import load_gains
-
-    return load_gains(PID_GAINS_FILE)
+    return load_gains("fast")
 
 
 def baseline_settings(config: Any, controller: str) -> dict[str, Any] | None:

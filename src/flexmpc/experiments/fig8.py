@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from flexmpc.control.registry import default_config
 from flexmpc.experiments.base import Context, outcome_value, task_error
 from flexmpc.experiments.common import (
     SIMULATION_PLANT,
@@ -45,8 +46,6 @@ LAW_LETTERS = {"none": "(a)", "weights_and_biases": "(b)", "biases_only_paper": 
 
 def update_of(controller: str) -> dict[str, Any]:
     """The online update of the registered ``controller``: what the Fig. 8 labels say."""
-    from flexmpc.control.registry import default_config
-
     cfg = default_config(controller)
     update = {"disturbance_model": cfg.disturbance_model, "bias_gain": float(cfg.bias_gain),
               "online_rate": float(cfg.online_rate)}

@@ -18,10 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import minimize
 
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.control.pid_tuning import simc_config, step_test
 from flexmpc.errors import InputError
+from flexmpc.sim import make_reference, simulate_closed_loop
+from flexmpc.sim.metrics import rmse_N
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
            "load_gains", "gains_configs", "GAIN_FIELDS", "TUNED_CONTROLLERS", "SHIPPED_GAINS"]
@@ -135,9 +138,6 @@ def static_gain_matrix(plant: Any, *, du_V: float = 0.2, hold_s: float = 1.0,
 
 def _score(cfg: PIDConfig, make_plant: Callable[[int], Any], objective: TuningObjective
            ) -> tuple[float, dict]:
-    from flexmpc.sim import make_reference, simulate_closed_loop
-    from flexmpc.sim.metrics import rmse_N
-
     per_ref: dict = {}
     for ref_name in objective.references:
         vals = []
@@ -191,8 +191,6 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
     dict
         ``{controller: PIDTuningResult}``.
     """
-    from scipy.optimize import minimize
-
     objective = objective or TuningObjective()
     bad = [c for c in controllers if c not in TUNED_CONTROLLERS]
     if bad or not controllers:
