@@ -37,14 +37,16 @@ EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", "6"))
 
 FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
-              "--retract-V", "--force-range-N", "--max-split-N"}
+              "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
+              "--max-std-N", "--setpoint-range-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
-            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers"}
+            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
-             "--controllers", "--scheduler", "--reference", "--machine"}
+             "--controllers", "--scheduler", "--reference", "--machine", "--hmi"}
 IN_FILES = {"--model": ".npz", "--plant": ".toml", "--config": ".toml", "--data": ".csv",
             "--cert": ".der", "--key": ".pem", "--server-cert": ".der", "--trust": ".der",
-            "--password-file": ".txt", "--from-results": ".json"}
+            "--password-file": ".txt", "--from-results": ".json", "--tare": ".json",
+            "--web-profile": ".csv", "--hmi-cert": ".der", "--hmi-key": ".pem"}
 OUT_FILES = {"--json": ".json", "--log": ".parquet", "--figure": ".png", "--save-data": ".csv"}
 DIR_OUT_COMMANDS = {"certs", "export-c", "reproduce", "demo"}
 
@@ -63,9 +65,12 @@ BASE = {
     "bench": ["--quick"],
     "demo": ["--out", "{ws}/demo", "--quick"],
     "export-onnx": ["--model", "{ws}/good.npz", "--out", "{ws}/m.onnx"],
+    "tare": ["--machine", "opc.tcp://127.0.0.1:9", "--insecure", "--timeout-s", "0.2",
+             "--out", "{ws}/tare.json"],
+    "hmi": ["--twin", "--model", "{ws}/good.npz", "--duration-s", "0.1", "--port", "0"],
 }
 #: Suffix of ``--out`` where it is a file.
-OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx"}
+OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx", "tare": ".json"}
 
 
 class _WorkStarts(Exception):

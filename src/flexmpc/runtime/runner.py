@@ -26,6 +26,7 @@ import numpy as np
 
 from flexmpc.errors import InputError
 from flexmpc.runtime.machine import Machine, MachineConnectionError, machine_extras
+from flexmpc.runtime.realtime import gc_out_of_the_period
 from flexmpc.runtime.run_metrics import run_metrics
 from flexmpc.runtime.runlog import RunLogWriter
 from flexmpc.runtime.supervisor import State, Supervisor, Transition
@@ -36,6 +37,11 @@ __all__ = ["Backoff", "RunResult", "Runner", "RunAborted", "stop_on_signals"]
 
 _log = logging.getLogger("flexmpc.runtime")
 
+#: Periods between two young-generation garbage collections (run after a write, in the slack).
+_COLLECT_EVERY = 50
+#: The parts of one period, in order: wake-up after the deadline, the read, the supervisor and
+#: controller, the write.
+_BUDGET_KEYS = ("wake_ms", "read_ms", "supervisor_and_controller_ms", "write_ms")
 _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
@@ -156,6 +162,7 @@ class Runner:
         self.arm_at_start = bool(arm_at_start)
         self._u_trace: list[np.ndarray] = []
         self._n_rows = 0
+        self._collect = None
         self.settle_s = float(settle_s)
         self.machine = machine
         self.supervisor = supervisor
@@ -208,12 +215,17 @@ class Runner:
         clock = self.clock
         self._stats = stats = LoopStats(T, capacity=(n or 60_000) + 16)
         self._trace = {key: GrowingBuffer((n or 60_000) + 16) for key in _TRACE_KEYS}
+        self._budget = {key: GrowingBuffer((n or 60_000) + 16) for key in _BUDGET_KEYS}
         self._states: list[str] = []
         y0, last_seq = self.machine.read()
         sup.start(y0, u0, armed=self.arm_at_start)
         preview = sup.preview_steps
         stale = 0
         k = 0
+        stack = contextlib.ExitStack()
+        self._collect = None
+        if not getattr(clock, "simulated", False):  # the collector runs in the slack only
+            self._collect = stack.enter_context(gc_out_of_the_period())
         t0 = clock.now()
         self._t_end = None if duration_s is None else t0 + duration_s
         self._prev_wake = None
@@ -236,16 +248,27 @@ class Runner:
                 if self._arm.is_set():
                     self._arm.clear()
                     sup.arm(t_run, "operator armed")
+                rr = self.reference.preview(t_run - T, preview + 1, T)
                 try:
                     y, seq = self.machine.read()
+                    t_read = clock.now()
                     extras = machine_extras(self.machine)
                     stale = stale + 1 if seq == last_seq else 0
                     last_seq = seq
-                    rr = self.reference.preview(t_run - T, preview + 1, T)
                     u = sup.step(t_run, y, rr[1:], stale_periods=stale,
                                  machine_fault=extras.get("fault", ""))
+                    t_step = clock.now()
                     self.machine.write(u)
+                    self._budget_add(wake - deadline, t_read - wake, t_step - t_read,
+                                     clock.now() - t_step)
                 except MachineConnectionError as exc:
+                    # the period whose read or write failed is logged and counted (missed), with
+                    # the transition to SAFE, before the reconnect attempts
+                    sup.disarm(t_run, f"connection lost: {exc}")
+                    nan2 = np.full(2, np.nan)
+                    self._record(k, t_run, nan2, sup.last_command_V, rr[0], wake, deadline, {},
+                                 missed=True)
+                    k += 1
                     k, t0, last_seq = self._reconnect(k, t_run, exc, stats)
                     stale = 0
                     if self._aborted:
@@ -269,13 +292,15 @@ class Runner:
                 sup.disarm(k * T, stop_cause)
         finally:
             sup.close()
+            stack.close()
         return self._result(stop_cause)
 
     # ------------------------------------------------------------------------------ helpers
-    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras) -> None:
+    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras, missed=None) -> None:
         """Count and log one period (every logged row is a counted period)."""
         done = self.clock.now()
-        missed = done > deadline + self.period_s
+        if missed is None:
+            missed = done > deadline + self.period_s
         self._stats.record(wake, deadline, done, missed=missed)
         y = np.asarray(y, dtype=float).reshape(-1)[:2]
         self._last_y = y
@@ -301,6 +326,21 @@ class Runner:
             self.telemetry.period(self, k, t_run, y, u, r_now, wake, self._prev_wake, deadline,
                                   done, missed)
         self._prev_wake = wake
+        if self._collect is not None and k % _COLLECT_EVERY == 0:
+            self._collect()  # after the write, in the period's slack
+
+    def _budget_add(self, *parts_s: float) -> None:
+        for key, v in zip(_BUDGET_KEYS, parts_s, strict=True):
+            self._budget[key].append(v * 1e3)
+
+    def _latency_budget(self) -> dict:
+        """p50, p99 and max of each part of a period, ms (the run's periods before the lift-off)."""
+        out = {}
+        for key, buf in self._budget.items():
+            v = buf.values()
+            out[key] = ({"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+                         "max": float(v.max())} if v.size else None)
+        return out
 
     def _result(self, stop_cause: str) -> RunResult:
         sup = self.supervisor
@@ -330,6 +370,7 @@ class Runner:
             "skipped_periods": loop["skipped_periods"],
             "disconnected_periods": loop["disconnected_periods"],
             "liftoff_periods": stats.n_periods - self._liftoff_from,
+            "latency_budget_ms": self._latency_budget(),
             "reconnects": self.reconnects,
             "final_state": sup.state.value,
             "stop_cause": stop_cause,
