@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +33,13 @@ def save_figure(fig, path: str | Path, dpi: int = 130) -> Path:
     import matplotlib.pyplot as plt
 
     path = Path(path)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
+    with warnings.catch_warnings():
+        # matplotlib warns when placing a loc="best" legend takes longer than a second, which
+        # depends on the machine's load, not on the figure
+        warnings.filterwarnings("ignore", message='Creating legend with loc="best"')
+        fig.tight_layout()
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
     return path
 
