@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
@@ -187,3 +189,38 @@ def test_disturbance_update_equals_reference(rng, input_model, at_limit):
                 assert abs(d_u[c]) <= abs(d_old[c]) + 1e-15
                 assert abs(b2[c] - b2_ref[c]) <= abs(b_old[c] - b2_ref[c]) + 1e-15
         assert np.all(np.abs(d_u) <= bound)
+
+
+@pytest.mark.parametrize("shape", [dict(), dict(n_fix=1), dict(edge=0.5),
+                                   dict(n_y=3, n_u=1, p=5, m=3)])
+@pytest.mark.parametrize("eta", [0.05, 5.0])
+def test_line_search_gradient_descent_equals_reference(rng, shape, eta):
+    pb, ws = problem(rng, **shape)
+    lo, hi = -np.ones(2), np.ones(2)
+    common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
+    U = pb["U"].copy()
+    cost, it = K.solve_gd_armijo(*args(pb, U), *common, 40, eta, 0.0, 20, 1e-4, ws.grad,
+                                 ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
+    U_ref, c_ref, it_ref = R.solve_gd_armijo_ref(*args(pb), *common, 40, eta, 0.0, 20, 1e-4)
+    np.testing.assert_allclose(U, U_ref, atol=1e-10)
+    assert cost == pytest.approx(c_ref, rel=1e-10)
+    assert it == it_ref
+    y_ref, _, _ = R.rollout_ref(*args(pb, U), pb["target"].shape[0])
+    np.testing.assert_allclose(ws.ypred, y_ref, atol=1e-12)  # the rollout of the returned plan
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000), eta=st.floats(0.01, 100.0))
+def test_line_search_never_lets_the_cost_rise_where_a_fixed_step_may(seed, eta):
+    """Whatever the step: the fixed step of (6) diverges where the curvature exceeds 2 / eta;
+    the backtracked step never raises the cost."""
+    rng = np.random.default_rng(seed)
+    pb, ws = problem(rng)
+    lo, hi = -2 * np.ones(2), 2 * np.ones(2)
+    common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
+    c0 = R.cost_ref(*args(pb), pb["target"], pb["weight"], pb["lam"], pb["u_prev"])
+    U = pb["U"].copy()
+    cost, _ = K.solve_gd_armijo(*args(pb, U), *common, 30, eta, 0.0, 20, 1e-4, ws.grad,
+                                ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
+    assert np.isfinite(cost) and cost <= c0 + 1e-12
+    assert np.all(U >= lo) and np.all(U <= hi)

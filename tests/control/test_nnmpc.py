@@ -190,13 +190,13 @@ def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model, g
     gd = run(gd_name, model, duration_s=2.0)
     gn = run(gn_name, model, duration_s=2.0)
     assert np.mean([i.iterations for i in gn.info]) < 10
-    assert np.mean([i.iterations for i in gd.info]) == 100
+    assert np.mean([i.iterations for i in gd.info]) > 90  # (nearly) all of its N = 100
     np.testing.assert_allclose(rmse_N(gn), rmse_N(gd), atol=0.01)
 
 
 def test_registry_pairs_gradient_descent_with_gauss_newton():
     """``adaptive`` is ``adaptive-gd`` solved by Gauss-Newton, ``nnmpc-gn`` is ``nnmpc`` so."""
-    solver_fields = {"solver", "iterations", "tolerance"}
+    solver_fields = {"solver", "iterations", "tolerance", "line_search"}
     for gd_name, gn_name in (("adaptive-gd", "adaptive"), ("nnmpc", "nnmpc-gn")):
         gd, gn = default_config(gd_name), default_config(gn_name)
         assert (gd.solver, gd.iterations) == ("gd", 100)
@@ -252,3 +252,30 @@ def test_input_disturbance_estimate_converges_to_the_mismatch(model):
     d_mid = np.array(res.info[-200].extra["input_disturbance_V"])
     np.testing.assert_allclose(d_end, d_mid, atol=0.02)  # settled
     assert np.max(np.abs(d_end)) > 0.1  # the mismatch is about 0.4 V on the inner end
+
+
+@pytest.mark.parametrize("name", ["adaptive-gd", "adaptive-paper"])
+@pytest.mark.parametrize("params", [PlantParams(), MISMATCHED], ids=["nominal", "mismatched"])
+def test_paper_gradient_descent_never_diverges(model, name, params):
+    """The paper's optimiser with a step stable for the local curvature (Armijo): in every period
+    the cost reached is at most the cost of the plan it started from, and the loop stays bounded
+    (the fixed step diverged to a limit cycle between the input limits on the mismatched plant,
+    6.2 N RMSE; docs/control.md)."""
+    from flexmpc.control import kernels_ref as R
+
+    assert default_config(name).line_search
+    twin = FlexurePrinterTwin(params, seed=0)
+    ctrl = make_controller(name, model=model, input_limits_V=twin.input_limits_V)
+    ctrl.record_problems = True
+    problems, costs = [], []
+    y = twin.reset(seed=0)
+    ctrl.reset(np.tile(y, (4, 1)), np.tile(twin.initial_command_V, (4, 1)))
+    for k in range(300):
+        u = ctrl.step(y, np.full((7, 2), 12.0 + (k >= 150)))
+        problems.append(ctrl.last_problem)
+        costs.append(ctrl.last_info.cost)
+        y = twin.step(u)
+    for pb, cost in zip(problems[::10], costs[::10], strict=True):
+        U0 = np.clip(pb.U0, pb.u_lo, pb.u_hi)
+        c0 = R.cost_ref(*pb.model_args(), U0, pb.target, pb.weight, pb.lam, pb.u_prev)
+        assert np.isfinite(cost) and cost <= c0 + 1e-12

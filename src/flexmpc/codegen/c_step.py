@@ -21,7 +21,11 @@ from string import Template
 import numpy as np
 
 from flexmpc.control.nnmpc import LIMIT_TOLERANCE, NNMPC, NNMPCSnapshot
-from flexmpc.control.problem import GN_INITIAL_DAMPING
+from flexmpc.control.problem import (
+    ARMIJO_MAX_BACKTRACKS,
+    ARMIJO_SUFFICIENT_DECREASE,
+    GN_INITIAL_DAMPING,
+)
 from flexmpc.errors import InputError
 
 __all__ = ["CSource", "generate_c", "write_c", "check_exportable", "state_fields", "state_bytes",
@@ -168,6 +172,8 @@ def state_fields(snapshot: NNMPCSnapshot) -> list[StateField]:
         f("double", "lo_eff", (two,)),
         f("double", "hi_eff", (two,)),
     ]
+    if c.solver != "gn" and c.line_search:
+        out.append(f("double", "trial", (m, two), "", "line-search workspace"))
     if c.solver == "gn":
         out += [
             f("double", "sens", (p, two, nc), "", "Levenberg-Marquardt workspace"),
@@ -244,7 +250,8 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
     lim = np.asarray(c.input_limits_V, dtype=float)
     gain_inv = np.asarray(snap.gain_inv, dtype=float)
     gn = c.solver == "gn"
-    solver_text = "Levenberg-Marquardt (Gauss-Newton)" if gn else "gradient-descent"
+    solver_text = ("Levenberg-Marquardt (Gauss-Newton)" if gn else
+                   "line-search gradient-descent" if c.line_search else "gradient-descent")
     variant = (f"{solver_text} NN-MPC, {c.disturbance_model} disturbance model, bias gain "
                f"{c.bias_gain:g}, delay {c.delay_steps}, "
                f"{'warm' if c.warm_start else 'cold'} start")
@@ -288,6 +295,9 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
         "EDGE": _num(snap.problem.model_box_edge if snap.problem.model_box_edge is not None
                      else 1.0),
         "LIMIT_TOL": _num(LIMIT_TOLERANCE),
+        "LINE_SEARCH": "1" if (c.line_search and not gn) else "0",
+        "MAX_BACKTRACKS": str(ARMIJO_MAX_BACKTRACKS),
+        "ARMIJO_SIGMA": _num(ARMIJO_SUFFICIENT_DECREASE),
         "LO0": f"{lim[0, 0]:g}", "HI0": f"{lim[0, 1]:g}",
         "LO1": f"{lim[1, 0]:g}", "HI1": f"{lim[1, 1]:g}",
     }

@@ -35,6 +35,7 @@ __all__ = [
     "cost_grad",
     "jacobian",
     "solve_gd",
+    "solve_gd_armijo",
     "solve_gn",
     "solve_gd_al",
     "solve_minmax_gd",
@@ -382,6 +383,67 @@ def _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, we
             d = U[m, c] - prev
             cost += lam * d * d
     return cost
+
+
+@nb.njit(cache=True)
+def solve_gd_armijo(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+                    u_prev, u_lo, u_hi, n_iter, eta, tol, max_backtracks, sigma, grad, trial, x,
+                    hid, dlt, gy, ypred):
+    """Projected gradient descent (5)-(6) with a backtracking (Armijo) line search.
+
+    Each iteration tries ``U - s dJ/dU`` projected onto the box, ``s = eta, eta/2, ...`` (at most
+    ``max_backtracks`` halvings), and takes the first trial whose cost falls by at least
+    ``sigma g'(U - trial)``; so the step suits the local curvature and the cost never rises
+    (a fixed ``eta`` diverges where the curvature exceeds ``2 / eta``).  Stops when no trial is
+    accepted, after ``n_iter`` iterations, or once no input moves more than ``tol``.  ``ypred``,
+    ``x`` and ``hid`` end with the rollout of the returned ``U``.  Returns
+    ``(cost, iterations)``.
+    """
+    m_h = U.shape[0]
+    _clip(U, u_lo, u_hi)
+    cost = cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+                     u_prev, grad, x, hid, dlt, gy, ypred)
+    it = 0
+    accepted = True
+    while it < n_iter:
+        step = eta
+        accepted = False
+        moved = 0.0
+        new = cost
+        for _ in range(max_backtracks + 1):
+            moved = 0.0
+            dec = 0.0
+            for m in range(m_h):
+                for c in range(2):
+                    v = U[m, c] - step * grad[m, c]
+                    if v < u_lo[c]:
+                        v = u_lo[c]
+                    elif v > u_hi[c]:
+                        v = u_hi[c]
+                    trial[m, c] = v
+                    moved = max(moved, abs(v - U[m, c]))
+                    dec += grad[m, c] * (U[m, c] - v)
+            new = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, trial, target,
+                             weight, lam, u_prev, x, hid, dlt, ypred)
+            if new <= cost - sigma * dec:
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            break
+        for m in range(m_h):
+            for c in range(2):
+                U[m, c] = trial[m, c]
+        it += 1
+        if moved < tol or it == n_iter:
+            cost = new
+            break
+        cost = cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                         lam, u_prev, grad, x, hid, dlt, gy, ypred)
+    if not accepted:
+        cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                          lam, u_prev, x, hid, dlt, ypred)
+    return cost, it
 
 
 @nb.njit(cache=True)

@@ -18,6 +18,7 @@ __all__ = [
     "cost_grad_ref",
     "jacobian_ref",
     "solve_gd_ref",
+    "solve_gd_armijo_ref",
     "solve_gn_ref",
     "solve_gd_al_ref",
     "solve_minmax_gd_ref",
@@ -101,6 +102,35 @@ def solve_gd_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
     cost = cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
                     u_prev)
     return U, cost, it
+
+
+def solve_gd_armijo_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight,
+                        lam, u_prev, u_lo, u_hi, n_iter, eta, tol, max_backtracks, sigma):
+    """Projected gradient descent with a backtracking (Armijo) line search; returns
+    ``(U, cost, iterations)`` (see the compiled kernel)."""
+    args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)
+    rest = (target, weight, lam, u_prev)
+    U = np.clip(np.array(U0, dtype=float), u_lo, u_hi)
+    cost, g = cost_grad_ref(*args, U, *rest)
+    it = 0
+    while it < n_iter:
+        step, accepted = eta, False
+        for _ in range(max_backtracks + 1):
+            trial = np.clip(U - step * g, u_lo, u_hi)
+            new = cost_ref(*args, trial, *rest)
+            if new <= cost - sigma * float(np.sum(g * (U - trial))):
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            break
+        moved = float(np.max(np.abs(trial - U)))
+        U = trial
+        it += 1
+        cost, g = cost_grad_ref(*args, U, *rest)
+        if moved < tol:
+            break
+    return U, cost_ref(*args, U, *rest), it
 
 
 def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight, lam,

@@ -75,6 +75,10 @@ class NNMPCConfig:
         Gradient descent (5)-(6), or projected Levenberg-Marquardt on the sum of squares.
     iterations : int
         ``N``: gradient-descent iterations (or LM iterations) per period.
+    line_search : bool
+        With the gradient-descent solver (no terminal constraint, not robust): backtrack each
+        step from ``eta`` by halving until the cost falls by Armijo's rule
+        (:func:`flexmpc.control.kernels.solve_gd_armijo`); ``False``: the fixed step of (6).
     learning_rate : float or None
         ``eta``; ``None`` picks ``0.9 / L`` with ``L`` the largest curvature of the cost over the
         model's operating box (:func:`gd_step_size`), so the step suits each model.
@@ -122,6 +126,7 @@ class NNMPCConfig:
     move_weight: float = 0.1
     solver: str = "gd"
     iterations: int = 100
+    line_search: bool = False
     learning_rate: float | None = None
     tolerance: float = 0.0
     warm_start: bool = False
@@ -158,6 +163,8 @@ class NNMPCConfig:
         if self.solver not in SOLVERS:
             raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
         _int("iterations", 1, 100_000)
+        if not isinstance(self.line_search, (bool, np.bool_)):
+            raise InputError(f"line_search must be true or false, got {self.line_search!r}")
         if self.learning_rate is not None:
             _float("learning_rate", 1e-12, 1e3)
             if self.learning_rate <= 0:
@@ -325,7 +332,8 @@ def _make_solver(problem: MPCProblem, c: NNMPCConfig, eta: float, weights: NarxW
                       corners_s=corners * (c.robust_bias_N * weights.y_gain))
     if c.solver == "gn":
         return GaussNewton(problem, iterations=c.iterations, tolerance=c.tolerance)
-    return GradientDescent(problem, eta=eta, iterations=c.iterations, tolerance=c.tolerance)
+    return GradientDescent(problem, eta=eta, iterations=c.iterations, tolerance=c.tolerance,
+                           line_search=c.line_search)
 
 
 class NNMPC:

@@ -19,6 +19,8 @@ from flexmpc.narx import NarxWeights
 __all__ = [
     "GN_INITIAL_DAMPING",
     "AL_MULTIPLIER_BOUND",
+    "ARMIJO_SUFFICIENT_DECREASE",
+    "ARMIJO_MAX_BACKTRACKS",
     "SETTLE_STEPS",
     "SETTLED_OUTPUT_BOUND",
     "STATIC_GAIN_STEP",
@@ -41,6 +43,11 @@ SETTLE_STEPS = 200
 #: Largest |scaled output| of a settled state that the step-size estimate keeps; beyond it the
 #: network has left its range (a scaled output of 3 is twice the identified span away).
 SETTLED_OUTPUT_BOUND = 3.0
+#: Sufficient-decrease factor ``sigma`` of the gradient-descent line search (Armijo): a trial is
+#: taken when the cost falls by at least ``sigma g'(U - trial)``.
+ARMIJO_SUFFICIENT_DECREASE = 1e-4
+#: Halvings of the step the line search tries before it stops (2^-20 of ``eta`` at the last).
+ARMIJO_MAX_BACKTRACKS = 20
 #: Central-difference step of the static input gain, scaled units.
 STATIC_GAIN_STEP = 1e-3
 #: Below this |det G| the static input gain counts as singular.

@@ -41,12 +41,17 @@ ADAPTIVE = replace(ADAPTIVE_GD, **GAUSS_NEWTON)
 #: The standard (static-model) NN-MPC with the paper's gradient descent: ``nnmpc``.
 STANDARD = NNMPCConfig(bias_gain=0.0, iterations=100)
 
+#: The paper's gradient descent with a step stable for the local curvature: each of the N = 100
+#: steps backtracked from eta by Armijo's rule (a fixed eta diverges where the cost's curvature
+#: exceeds 2 / eta, as it does on a mismatched plant): ``adaptive-gd`` and ``adaptive-paper``.
+LINE_SEARCH = {"line_search": True}
+
 _NNMPC_DEFAULTS: dict[str, NNMPCConfig] = {
     "nnmpc": STANDARD,
     "nnmpc-gn": replace(STANDARD, **GAUSS_NEWTON),
     "adaptive": ADAPTIVE,
-    "adaptive-gd": ADAPTIVE_GD,
-    "adaptive-paper": NNMPCConfig(bias_gain=1.0, iterations=100),
+    "adaptive-gd": replace(ADAPTIVE_GD, **LINE_SEARCH),
+    "adaptive-paper": NNMPCConfig(bias_gain=1.0, iterations=100, **LINE_SEARCH),
     "adaptive-terminal": replace(ADAPTIVE_GD, terminal=True),
     "full-update": NNMPCConfig(bias_gain=0.0, online_rate=0.05, iterations=100),
     "robust": NNMPCConfig(bias_gain=0.0, robust_bias_N=0.3, iterations=100),

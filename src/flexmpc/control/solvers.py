@@ -15,6 +15,8 @@ import numpy as np
 from flexmpc.control import kernels as K
 from flexmpc.control.problem import (
     AL_MULTIPLIER_BOUND,
+    ARMIJO_MAX_BACKTRACKS,
+    ARMIJO_SUFFICIENT_DECREASE,
     GN_INITIAL_DAMPING,
     MPCProblem,
     PeriodData,
@@ -61,10 +63,14 @@ def _workspace(problem: MPCProblem) -> K.Workspace:
 
 class GradientDescent:
     """Projected gradient descent (5)-(6), the paper's solver: ``iterations`` steps of rate
-    ``eta``, stopping once no input moves more than ``tolerance``."""
+    ``eta``, stopping once no input moves more than ``tolerance``; with ``line_search`` each
+    step is backtracked from ``eta`` until the cost falls enough (Armijo), so the step suits the
+    local curvature."""
 
-    def __init__(self, problem: MPCProblem, *, eta: float, iterations: int, tolerance: float):
+    def __init__(self, problem: MPCProblem, *, eta: float, iterations: int, tolerance: float,
+                 line_search: bool = False):
         self.eta, self.iterations, self.tolerance = float(eta), int(iterations), float(tolerance)
+        self.line_search = bool(line_search)
         self.workspace = _workspace(problem)
 
     def reset(self) -> None:
@@ -72,6 +78,15 @@ class GradientDescent:
 
     def solve(self, problem: MPCProblem, data: PeriodData, plan: np.ndarray) -> SolveResult:
         ws = self.workspace
+        if self.line_search:
+            cost, it = K.solve_gd_armijo(
+                data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
+                data.n_fix, data.edge, plan, data.target, data.weight, data.lam, data.u_prev,
+                data.u_lo, data.u_hi, self.iterations, self.eta, self.tolerance,
+                ARMIJO_MAX_BACKTRACKS, ARMIJO_SUFFICIENT_DECREASE, ws.grad, ws.trial, ws.x,
+                ws.hid, ws.dlt, ws.gy, ws.ypred,
+            )
+            return SolveResult(cost, it)
         cost, it = K.solve_gd(
             data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
             data.n_fix, data.edge, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
