@@ -37,14 +37,16 @@ EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", "6"))
 
 FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
-              "--retract-V", "--force-range-N", "--max-split-N"}
+              "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
+              "--max-std-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
-            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers"}
+            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
              "--controllers", "--scheduler", "--reference", "--machine"}
 IN_FILES = {"--model": ".npz", "--plant": ".toml", "--config": ".toml", "--data": ".csv",
             "--cert": ".der", "--key": ".pem", "--server-cert": ".der", "--trust": ".der",
-            "--password-file": ".txt", "--from-results": ".json"}
+            "--password-file": ".txt", "--from-results": ".json", "--tare": ".json",
+            "--web-profile": ".csv"}
 OUT_FILES = {"--json": ".json", "--log": ".parquet", "--figure": ".png", "--save-data": ".csv"}
 DIR_OUT_COMMANDS = {"certs", "export-c", "reproduce", "demo"}
 
@@ -57,6 +59,8 @@ BASE = {
     "identify": ["--samples", "600", "--max-iter", "1", "--restarts", "1", "--no-progress",
                  "--out", "{ws}/id_out.npz"],
     "certs": ["--out", "{ws}/pki_new"],
+    "tare": ["--machine", "opc.tcp://127.0.0.1:9", "--insecure", "--timeout-s", "0.2",
+             "--out", "{ws}/tare_out.json"],
     "export-c": ["--model", "{ws}/good.npz", "--out", "{ws}/c_out"],
     "compare": ["--model", "{ws}/good.npz", "--json", "{ws}/cmp.json", "--controllers", "pid"],
     "reproduce": ["--out", "{ws}/repro", "--from-results", "{ws}/broken.json", "--workers", "1"],
@@ -65,7 +69,7 @@ BASE = {
     "export-onnx": ["--model", "{ws}/good.npz", "--out", "{ws}/m.onnx"],
 }
 #: Suffix of ``--out`` where it is a file.
-OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx"}
+OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx", "tare": ".json"}
 
 
 class _WorkStarts(Exception):

@@ -239,6 +239,8 @@ class Runner:
                 wake = clock.now()
                 if wake > deadline + T:
                     lost = int((wake - deadline) // T)
+                    if n is not None:
+                        lost = min(lost, n - k)  # periods past the end are not lost, just over
                     k += lost
                     stats.skipped += lost
                     deadline = t0 + k * T
