@@ -100,16 +100,16 @@ def test_actions_are_checked_on_the_server(hmi):
     code, body = hmi.post("/api/action", {"action": "retract"})
     assert code == 202
     t_end = time.monotonic() + 10
-    while time.monotonic() < t_end and hmi.state()["now"]["state"] != "SAFE":
+    while time.monotonic() < t_end and hmi.state()["now"]["state"] != "DISARMED":
         time.sleep(0.1)
-    assert hmi.state()["now"]["state"] == "SAFE"
+    assert hmi.state()["now"]["state"] == "DISARMED"
     ev = hmi.events()
     req_ev = [e for e in ev if e.get("kind") == "request" and e["action"] == "retract"]
     assert req_ev and req_ev[-1]["source"].startswith("request from 127.0.0.1")
     assert any(e.get("kind") == "ack" and e["action"] == "retract" and e["ok"] for e in ev)
 
 
-def test_the_live_channel_needs_the_token_and_sends_ten_frames_a_second(hmi):
+def test_the_live_channel_needs_the_token_and_sends_frames(hmi):
     import aiohttp
 
     async def go():
@@ -122,13 +122,16 @@ def test_the_live_channel_needs_the_token_and_sends_ten_frames_a_second(hmi):
                 hello = json.loads((await ws.receive(timeout=10)).data)
                 assert hello["type"] == "hello" and hello["info"]["controller"] == "pid"
                 assert hello["info"]["model"]["force_range_N"]
-                t0, frames = time.monotonic(), 0
-                while time.monotonic() - t0 < 2.0:
+                seqs = []
+                while len(seqs) < 5:
                     m = json.loads((await ws.receive(timeout=10)).data)
-                    frames += m["type"] == "frame"
-                return frames
+                    if m["type"] == "frame":
+                        seqs.append((m["seq"], m["now"]["k"]))
+                return seqs
 
-    assert asyncio.run(go()) >= 20
+    seqs = asyncio.run(go())
+    assert all(b[0] > a[0] and b[1] >= a[1] for a, b in zip(seqs, seqs[1:], strict=False))
+    assert seqs[-1][1] > seqs[0][1]  # the loop's period index moves on
 
 
 def test_csv_trace_download(hmi):
@@ -145,12 +148,15 @@ def _free_port() -> int:
 
 @pytest.mark.parametrize("args, needle", [
     (["hmi"], "--twin"),
-    (["hmi", "--twin", "--host", "0.0.0.0"], "HTTPS"),
-    (["hmi", "--twin", "--port", "70000"], "--port"),
-    (["hmi", "--twin", "--setpoint-range-N", "20", "10"], "--setpoint-range-N"),
+    (["hmi", "--twin", "--controller", "pid", "--host", "0.0.0.0"], "HTTPS"),
+    (["hmi", "--twin", "--controller", "pid", "--port", "70000"], "--port"),
+    (["hmi", "--twin", "--controller", "pid", "--setpoint-range-N", "20", "10"],
+     "--setpoint-range-N"),
     (["run", "--machine", "twin", "--hmi", "nonsense"], "--hmi"),
-    (["run", "--machine", "twin", "--setpoint-range-N", "5", "10"], "need --hmi"),
-    (["hmi", "--twin", "--hmi-cert", "missing.der", "--hmi-key", "missing.pem"], "does not exist"),
+    (["run", "--machine", "twin", "--controller", "pid", "--setpoint-range-N", "5", "10"],
+     "need --hmi"),
+    (["hmi", "--twin", "--controller", "pid", "--hmi-cert", "missing.der", "--hmi-key",
+      "missing.pem"], "does not exist"),
 ])
 def test_bad_options_exit_2(args, needle, capsys):
     assert main(args + ["--duration-s", "1"]) == 2

@@ -137,9 +137,10 @@ class Runner:
         Arm in the first period (default) or start ``DISARMED`` and wait for
         :meth:`request_arm`.
     telemetry : object, optional
-        Called once per period, after the command went out, as ``telemetry.period(runner, k,
-        t_s, y, u, r, wake, prev_wake, deadline, done, missed)``; it must not block (the HMI's
-        :class:`~flexmpc.hmi.link.HmiLink`: a shared-memory record, one operator action).
+        Called once per recorded period, after its command went out, as
+        ``telemetry.period(runner, k, t_s, y, u, r, wake, prev_wake, deadline, done, missed,
+        engaged)``; it must not block (the HMI's :class:`~flexmpc.hmi.link.HmiLink`: a
+        shared-memory record, at most one operator action).
     """
 
     def __init__(
@@ -183,6 +184,11 @@ class Runner:
         if not self._stop.is_set():
             self._stop_cause = cause
             self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        """Whether a stop was requested (the loop is ending or lifting off)."""
+        return self._stop.is_set()
 
     def request_arm(self) -> None:
         """Ask the loop to arm (hand control to the primary controller) at the next period."""
@@ -326,7 +332,7 @@ class Runner:
             self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension)
         if self.telemetry is not None:
             self.telemetry.period(self, k, t_run, y, u, r_now, wake, self._prev_wake, deadline,
-                                  done, missed)
+                                  done, missed, engaged)
         self._prev_wake = wake
         if self._collect is not None and k % _COLLECT_EVERY == 0:
             self._collect()  # after the write, in the period's slack
