@@ -143,3 +143,20 @@ def test_sigterm_stops_cleanly_with_retract_last(tmp_path):
     assert np.array_equal(u[-1], RETRACT)
     assert np.abs(np.diff(u, axis=0)).max() <= 0.5 + 1e-9
     assert os.path.getsize(log) > 0
+
+
+def test_run_leaves_the_process_scheduling_as_it_found_it(tmp_path):
+    """flexmpc run asks for real-time scheduling for the loop only: a caller in the same process
+    (a test, a notebook) gets its policy, priority and affinity back on every thread."""
+    from flexmpc.cli import main
+
+    def policies():
+        return {(os.sched_getscheduler(int(t)), os.getpriority(os.PRIO_PROCESS, int(t)))
+                for t in os.listdir("/proc/self/task")}
+
+    before, aff = policies(), os.sched_getaffinity(0)
+    out = tmp_path / "run.json"
+    assert main(["run", "--machine", "twin", "--controller", "pid", "--duration-s", "0.3",
+                 "--cpu", "0", "--json", str(out)]) == 0
+    assert policies() <= before and os.sched_getaffinity(0) == aff
+    assert "policy" in json.loads(out.read_text())["scheduling"]

@@ -13,7 +13,7 @@ import gc
 import os
 from collections.abc import Iterator
 
-__all__ = ["best_scheduling", "gc_out_of_the_period"]
+__all__ = ["best_scheduling", "gc_out_of_the_period", "scheduled"]
 
 
 def best_scheduling(cpu: int | None = None, *, fifo_priority: int = 10) -> dict:
@@ -59,6 +59,38 @@ def best_scheduling(cpu: int | None = None, *, fifo_priority: int = 10) -> dict:
     except (OSError, AttributeError) as exc:
         got["notes"].append(f"negative nice refused: {exc}")
     return got
+
+
+@contextlib.contextmanager
+def scheduled(cpu: int | None = None) -> Iterator[dict]:
+    """:func:`best_scheduling` for the duration of the ``with`` block; on exit every thread of
+    the process (those started inside included) gets back the policy, priority and affinity the
+    process had before, so a library caller (a test, a notebook) is not left real-time."""
+    before_aff = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    try:
+        before_pol = os.sched_getscheduler(0), os.sched_getparam(0)
+    except (OSError, AttributeError):
+        before_pol = None
+    try:
+        before_nice = os.getpriority(os.PRIO_PROCESS, 0)
+    except (OSError, AttributeError):
+        before_nice = None
+    try:
+        yield best_scheduling(cpu)
+    finally:
+        for tid in _threads():
+            try:
+                if before_pol is not None:
+                    os.sched_setscheduler(tid, before_pol[0], before_pol[1])
+                if before_nice is not None:
+                    os.setpriority(os.PRIO_PROCESS, tid, before_nice)
+            except OSError:
+                pass
+        if before_aff is not None:
+            try:
+                os.sched_setaffinity(0, before_aff)
+            except OSError:
+                pass
 
 
 def _threads() -> list[int]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from flexmpc.runtime.machine import Machine
-from flexmpc.runtime.realtime import best_scheduling
+from flexmpc.runtime.realtime import scheduled
 from flexmpc.runtime.runlog import RunLogWriter
 from flexmpc.runtime.runner import Backoff, Runner, stop_on_signals
 from flexmpc.runtime.supervisor import InlineCall, Supervisor, SupervisorConfig, ThreadedCall
@@ -110,7 +111,6 @@ def run_session(
         raise
     clock = default_clock(machine)
     lock_step = getattr(clock, "simulated", False)
-    granted = best_scheduling(scheduling_cpu) if scheduling and not lock_step else None
     for ctrl in (controller, fallback):
         warm_up(ctrl, machine, reference)
     call = InlineCall(clock.now) if lock_step else ThreadedCall() if threaded else None
@@ -134,7 +134,10 @@ def run_session(
         machine, sup, reference, clock=clock, log=log, keep_trace=False,
         backoff=backoff, settle_s=settle_s, telemetry=link,
     )
+    sched = contextlib.ExitStack()  # real-time scheduling for the run only, restored after
     try:
+        granted = (sched.enter_context(scheduled(scheduling_cpu)) if scheduling and not lock_step
+                   else None)
         if handle_signals:
             with stop_on_signals(runner):
                 if announce is not None:
@@ -145,6 +148,7 @@ def run_session(
                 announce(_start_line(machine))
             result = runner.run(duration_s)
     finally:
+        sched.close()
         if log is not None:
             log.close()
         machine.close()
