@@ -40,13 +40,16 @@ FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-
               "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
               "--max-std-N", "--setpoint-range-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
-            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu"}
+            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu",
+            "--lags", "--max-evaluations"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
-             "--controllers", "--scheduler", "--reference", "--machine", "--hmi"}
+             "--controllers", "--scheduler", "--reference", "--machine", "--hmi", "--seeds",
+             "--references"}
 IN_FILES = {"--model": ".npz", "--plant": ".toml", "--config": ".toml", "--data": ".csv",
             "--cert": ".der", "--key": ".pem", "--server-cert": ".der", "--trust": ".der",
             "--password-file": ".txt", "--from-results": ".json", "--tare": ".json",
-            "--web-profile": ".csv", "--hmi-cert": ".der", "--hmi-key": ".pem"}
+            "--web-profile": ".csv", "--hmi-cert": ".der", "--hmi-key": ".pem",
+            "--pid-gains": ".json"}
 OUT_FILES = {"--json": ".json", "--log": ".parquet", "--figure": ".png", "--save-data": ".csv"}
 DIR_OUT_COMMANDS = {"certs", "export-c", "reproduce", "demo"}
 
@@ -68,6 +71,8 @@ BASE = {
     "tare": ["--machine", "opc.tcp://127.0.0.1:9", "--insecure", "--timeout-s", "0.2",
              "--out", "{ws}/tare.json"],
     "hmi": ["--twin", "--model", "{ws}/good.npz", "--duration-s", "0.1", "--port", "0"],
+    "tune-pid": ["--json", "{ws}/gains.json", "--controllers", "pid", "--seeds", "0",
+                 "--references", "step", "--duration-s", "0.1", "--max-evaluations", "1"],
 }
 #: Suffix of ``--out`` where it is a file.
 OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx", "tare": ".json"}
@@ -280,6 +285,7 @@ def bounded(monkeypatch):
     import flexmpc.runtime.session
     import flexmpc.sim
     import flexmpc.sim.compare
+    import flexmpc.tuning.pid_tuner
 
     real_sim = flexmpc.sim.simulate_closed_loop
 
@@ -325,6 +331,7 @@ def bounded(monkeypatch):
     monkeypatch.setattr(flexmpc.bench, "run_bench", stop)
     monkeypatch.setattr(flexmpc.demo, "run_demo", stop)
     monkeypatch.setattr(flexmpc.cli.reproduce, "_run_with_progress", stop)
+    monkeypatch.setattr(flexmpc.tuning.pid_tuner, "tune_pid_gains", stop)
 
 
 _TEMP = re.compile(r"^\..+\.[0-9a-f]{12}(\.[A-Za-z0-9]+)?$")

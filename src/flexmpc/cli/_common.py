@@ -74,13 +74,11 @@ def load_plant_params(path: Path | str | None) -> PlantParams:
         return PlantParams()
     if str(path) in PLANT_VARIANTS:
         return plant_variant(str(path))
+    if not str(path).lower().endswith(".toml"):
+        raise InputError(f"--plant {str(path)!r} is neither a plant variant "
+                         f"({', '.join(PLANT_VARIANTS)}) nor a .toml file")
     check_input_file(path, "--plant", MAX_TOML_BYTES)
     try:
-        if not str(path).lower().endswith(".toml"):
-            raise PlantParamsError(
-                f"{str(path)!r} is neither a plant variant ({', '.join(PLANT_VARIANTS)}) nor a "
-                ".toml file"
-            )
         return PlantParams.from_toml(path)
     except PlantParamsError as exc:
         raise InputError(f"--plant: {exc}") from None
