@@ -64,6 +64,9 @@ BASE = {
     "demo": ["--out", "{ws}/demo", "--quick"],
     "export-onnx": ["--model", "{ws}/good.npz", "--out", "{ws}/m.onnx"],
 }
+#: The files of the workspace that every example finds there.
+INPUTS = ("good.npz", "good.toml", "profile.csv", "password.txt", "broken.json",
+          "pki/server_cert.der", "pki/server_key.pem")
 #: Suffix of ``--out`` where it is a file.
 OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx"}
 
@@ -190,8 +193,8 @@ def _command_line(draw, command: str, ws: Path, port: int):
                         ".pem": ws / "pki" / "server_key.pem", ".csv": ws / "profile.csv",
                         ".parquet": ws / "profile.csv", ".txt": ws / "password.txt",
                         ".json": ws / "broken.json"}[suffix]
-            else:
-                path = draw(st.sampled_from(sorted(ws.glob("*.*"))))
+            else:  # another input of the workspace (a fixed list: outputs come and go)
+                path = ws / draw(st.sampled_from(INPUTS))
             values = [str(path)]
         else:  # an output file or directory
             suffix = OUT_FILES.get(opt, OUT_SUFFIX.get(command, ".npz"))
