@@ -74,6 +74,9 @@ BASE = {
     "tune-pid": ["--json", "{ws}/gains.json", "--controllers", "pid", "--seeds", "0",
                  "--references", "step", "--duration-s", "0.1", "--max-evaluations", "1"],
 }
+#: The files of the workspace that every example finds there.
+INPUTS = ("good.npz", "good.toml", "profile.csv", "password.txt", "broken.json",
+          "pki/server_cert.der", "pki/server_key.pem")
 #: Suffix of ``--out`` where it is a file.
 OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx", "tare": ".json"}
 
@@ -200,8 +203,8 @@ def _command_line(draw, command: str, ws: Path, port: int):
                         ".pem": ws / "pki" / "server_key.pem", ".csv": ws / "profile.csv",
                         ".parquet": ws / "profile.csv", ".txt": ws / "password.txt",
                         ".json": ws / "broken.json"}[suffix]
-            else:
-                path = draw(st.sampled_from(sorted(ws.glob("*.*"))))
+            else:  # another input of the workspace (a fixed list: outputs come and go)
+                path = ws / draw(st.sampled_from(INPUTS))
             values = [str(path)]
         else:  # an output file or directory
             suffix = OUT_FILES.get(opt, OUT_SUFFIX.get(command, ".npz"))
