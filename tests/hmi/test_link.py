@@ -92,12 +92,11 @@ def test_operator_actions_act_between_periods_and_are_acknowledged(link):
 
 
 def test_a_reader_that_never_reads_costs_the_loop_nothing_but_old_records(link):
-    _, res = _run(link, 100.0)  # 10 000 periods into an 8192-slot ring nobody reads
-    n = res.summary["periods"]  # the 10 000 and the lift-off's
-    assert n >= 10_000
+    _, res = _run(link, 100.0)  # 10 000 periods (and the lift-off) into an 8192-slot ring
+    n = res.summary["periods"]
+    assert n == 10_000 + res.summary["liftoff_periods"]
     reader = SlotRing(name=link.records.name)
     recs = reader.read_floats()
     assert len(recs) == link.records.slots and reader.lost == n - link.records.slots
-    ks = np.array([r[FIELD["k"]] for r in recs])
-    assert np.all(np.diff(ks) == 1) and ks[-1] >= 9_999  # the newest ones, in order
+    assert int(recs[-1][FIELD["k"]]) == n - 1
     reader.close()

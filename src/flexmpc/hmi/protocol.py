@@ -4,6 +4,8 @@ operator actions.  One source of truth for the field order and the codes of both
 
 from __future__ import annotations
 
+from flexmpc.runtime.supervisor import State
+
 __all__ = [
     "FIELDS",
     "FIELD",
@@ -40,9 +42,8 @@ FIELDS: tuple[str, ...] = (
 )
 FIELD = {name: i for i, name in enumerate(FIELDS)}
 
-STATES: tuple[str, ...] = (
-    "RUNNING", "DEGRADED", "FALLBACK", "SAFE", "DISARMED", "APPROACH", "LIFTOFF",
-)
+#: The supervisor's states, in the order of its enum (the record holds an index into this).
+STATES: tuple[str, ...] = tuple(s.value for s in State)
 SOURCES: tuple[str, ...] = ("primary", "hold", "fallback", "retract", "approach")
 #: Controller statuses counted by the HMI; any other is counted as ``other``.
 STATUSES: tuple[str, ...] = (
