@@ -198,3 +198,18 @@ def test_off_loopback_it_serves_https(tmp_path):
             urllib.request.urlopen(base.replace("https", "http") + "/api/state", timeout=5)
     finally:
         h.stop()
+
+
+def test_the_hmi_process_never_takes_the_loops_scheduling(hmi):
+    import os
+
+    import psutil
+
+    loop = psutil.Process(hmi.proc.pid)
+    kids = [c for c in loop.children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
+    assert len(kids) == 1
+    pid = kids[0].pid
+    if hasattr(os, "sched_getscheduler"):
+        assert os.sched_getscheduler(pid) == os.SCHED_OTHER
+        assert len(os.sched_getaffinity(pid)) == len(os.sched_getaffinity(0))
+    assert os.getpriority(os.PRIO_PROCESS, pid) >= 10

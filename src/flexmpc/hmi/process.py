@@ -27,6 +27,7 @@ __all__ = [
     "resolve_token",
     "check_tls",
     "start_hmi",
+    "ordinary_scheduling",
 ]
 
 TOKEN_ENV = "FLEXMPC_HMI_TOKEN"
@@ -153,6 +154,28 @@ def start_hmi(config, *, timeout_s: float = 60.0) -> HmiProcess:
     return HmiProcess(proc, url, int(port.value))
 
 
+def ordinary_scheduling(nice: int = 10) -> None:
+    """Give up what the loop's process was granted: the ordinary policy, every CPU, nice 10.
+
+    A spawned process inherits its parent's scheduling (``SCHED_FIFO``, the CPU the loop is
+    pinned to, a negative nice value); the HMI must never compete with the loop for a core.
+    """
+    if hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(0, range(os.cpu_count() or 1))
+        except OSError:
+            pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except (AttributeError, OSError):
+        pass
+
+
 def _ssl_context(cert_path: str, key_path: str):
     import ssl
 
@@ -182,10 +205,7 @@ def _serve(config_json: str, ready, port, error) -> None:  # pragma: no cover - 
     from flexmpc.hmi.server import HmiConfig, HmiServer
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's to handle
-    try:  # the page never competes with the loop for a core
-        os.nice(10)
-    except (AttributeError, OSError):
-        pass
+    ordinary_scheduling()
     logging.basicConfig(level=logging.WARNING)
 
     async def main() -> None:
