@@ -176,7 +176,12 @@ def main() -> None:
                 row["chromium_cpu_share"] = round(cpu, 3)
             row["updates_per_s"] = [round(r, 1) for r in rates]
             row["hmi_process_cpu_share"] = round(hcpu, 3)
-        proc.wait(timeout=D + 120)
+        try:
+            proc.wait(timeout=D + 120)
+        finally:
+            if proc.poll() is None:  # never leave a real-time loop behind
+                proc.kill()
+                proc.wait(10)
         row.update(_summary(out))
         results[cond + (f"-{a.pages}" if cond.startswith(("hmi-ws", "hmi-chromium")) else "")] = row
         print(cond, json.dumps(row), flush=True)

@@ -168,12 +168,18 @@ def test_short_token_and_busy_port_exit_2(monkeypatch, capsys):
     assert main(["hmi", "--twin", "--controller", "pid", "--duration-s", "1"]) == 2
     assert "FLEXMPC_HMI_TOKEN" in capsys.readouterr().err
     monkeypatch.setenv("FLEXMPC_HMI_TOKEN", TOKEN)
+    import os
+
+    policy = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
         rc = main(["hmi", "--twin", "--controller", "pid", "--port", str(port), "--duration-s", "1"])
     assert rc == 2 and "HMI on 127.0.0.1" in capsys.readouterr().err
+    # refused before the loop asked for real-time scheduling (this process keeps its own)
+    if policy is not None:
+        assert os.sched_getscheduler(0) == policy
 
 
 def test_off_loopback_it_serves_https(tmp_path):

@@ -108,16 +108,8 @@ def run_session(
     except BaseException:
         machine.close()
         raise
-    clock = default_clock(machine)
-    lock_step = getattr(clock, "simulated", False)
-    granted = best_scheduling(scheduling_cpu) if scheduling and not lock_step else None
-    for ctrl in (controller, fallback):
-        warm_up(ctrl, machine, reference)
-    call = InlineCall(clock.now) if lock_step else ThreadedCall() if threaded else None
-    sup = Supervisor(
-        controller, machine.input_limits_V, machine.control_period_s, fallback=fallback,
-        config=config, call=call, timer=clock.now if lock_step else None, fit_check=fit_check,
-    )
+    # the HMI first: a port in use fails before anything else changes, and its process (and
+    # the shared memory's tracker) start with ordinary scheduling, not the loop's
     link = hmi_proc = None
     if hmi is not None:
         try:
@@ -129,11 +121,29 @@ def run_session(
             announce(f"HMI at {hmi_proc.url}"
                      + ("" if not hmi.token_generated else "  (token generated; "
                         "set $FLEXMPC_HMI_TOKEN to choose one)"))
-    log = RunLogWriter(log_path) if log_path is not None else None
-    runner = Runner(
-        machine, sup, reference, clock=clock, log=log, keep_trace=False,
-        backoff=backoff, settle_s=settle_s, telemetry=link,
-    )
+    try:
+        clock = default_clock(machine)
+        lock_step = getattr(clock, "simulated", False)
+        granted = best_scheduling(scheduling_cpu) if scheduling and not lock_step else None
+        for ctrl in (controller, fallback):
+            warm_up(ctrl, machine, reference)
+        call = InlineCall(clock.now) if lock_step else ThreadedCall() if threaded else None
+        sup = Supervisor(
+            controller, machine.input_limits_V, machine.control_period_s, fallback=fallback,
+            config=config, call=call, timer=clock.now if lock_step else None, fit_check=fit_check,
+        )
+        log = RunLogWriter(log_path) if log_path is not None else None
+        runner = Runner(
+            machine, sup, reference, clock=clock, log=log, keep_trace=False,
+            backoff=backoff, settle_s=settle_s, telemetry=link,
+        )
+    except BaseException:
+        machine.close()
+        if link is not None:
+            link.close()
+            hmi_proc.stop()
+            link.unlink()
+        raise
     try:
         if handle_signals:
             with stop_on_signals(runner):
