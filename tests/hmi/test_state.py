@@ -33,6 +33,13 @@ def test_counts_gaps_and_missed_deadlines():
     s = v.loop_stats()
     assert s["missed_deadline_share"] == (1 + 5) / 11
     assert s["period_ms"]["p50"] == 10.0
+    # solve times only over the periods in which a controller ran
+    v = RunView(history_periods=100)
+    recs = [_rec(k, status="ok" if k < 3 else None) for k in range(10)]
+    for i, r in enumerate(recs):
+        r[FIELD["solve_time_us"]] = 40.0 + i if i < 3 else 0.0
+    v.add_records(recs)
+    assert v.loop_stats()["solve_time_us"]["p50"] == 41.0
 
 
 @settings(max_examples=40, deadline=None)

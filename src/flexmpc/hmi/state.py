@@ -119,8 +119,12 @@ class RunView:
         """p50/p99 of the period, compute and solve times over the recent periods; counts."""
         rec = self.recent(self.stats_periods)
 
+        ran = rec[:, _F["status"]] >= 0  # the periods in which a controller ran
+
         def pct(col: str) -> dict:
             v = rec[:, _F[col]]
+            if col == "solve_time_us":
+                v = v[ran]
             v = v[np.isfinite(v)]
             if v.size == 0:
                 return {"p50": None, "p99": None, "max": None}
