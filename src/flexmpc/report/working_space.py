@@ -74,27 +74,45 @@ def plot_working_space(results: dict[str, Any], path: str | Path) -> Path:
 
 
 def plot_windup(results: dict[str, Any], path: str | Path) -> Path | None:
-    """The windup case per controller: measured force and its 100 ms moving mean, with the
-    return to 12 N."""
+    """The windup case per controller: the 100 ms moving mean of the measured force over the
+    whole run, its deviation from 12 N after the return (with the 0.03 N band), and the
+    commands."""
+    from flexmpc.experiments.working_space import WINDUP_HIGH_S, WINDUP_LEVEL_N
+
     prof = results.get("profiles", {})
     runs = {k.split("/", 1)[1]: v for k, v in prof.items() if k.startswith("windup/")}
     if not runs:
         return None
-    fig, axes = new_figure(2, 1, width_in=10.0, height_in=6.5)
+    fig, axes = new_figure(3, 1, width_in=10.0, height_in=9.0)
     axes = axes[:, 0]
     for ctrl, v in runs.items():
         tr = v["trace"]
         t = np.asarray(tr["time_s"])
-        mm = np.asarray(tr["moving_mean_N"])
-        axes[0].plot(t, mm[:, 0], lw=1.2, label=f"{ctrl} inner")
-        axes[0].plot(t, mm[:, 1], lw=1.2, ls="--", label=f"{ctrl} outer")
-        axes[1].plot(t, np.asarray(tr["u_V"])[:, 0], lw=1.0, label=f"{ctrl} inner")
-        axes[1].plot(t, np.asarray(tr["u_V"])[:, 1], lw=1.0, ls="--", label=f"{ctrl} outer")
-    axes[0].axhline(12.0, color="k", lw=0.6)
+        mm = np.asarray(tr["moving_mean_N"], dtype=float)
+        full = t >= 0.1  # the first 100 ms have no full window
+        back = t >= WINDUP_HIGH_S
+        for end, ls in ((0, "-"), (1, "--")):
+            name = ("inner", "outer")[end]
+            line, = axes[0].plot(t[full], mm[full, end], lw=1.2, ls=ls, label=f"{ctrl} {name}")
+            axes[1].plot(t[back] - WINDUP_HIGH_S, mm[back, end] - WINDUP_LEVEL_N, lw=1.2, ls=ls,
+                         color=line.get_color(),
+                         label=f"{ctrl} {name} (from 1 s: {v['max_dev_after_1s_N']:.3f} N)"
+                         if end == 0 else None)
+            axes[2].plot(t, np.asarray(tr["u_V"])[:, end], lw=1.0, ls=ls, color=line.get_color(),
+                         label=f"{ctrl} {name}")
+    axes[0].axhline(WINDUP_LEVEL_N, color="k", lw=0.6)
     axes[0].set_ylabel("100 ms mean force, N")
-    axes[0].set_title("Windup: 20 s at an unreachable 40 N, then back to 12 N", fontsize=10)
-    axes[0].legend(fontsize=7, ncol=3)
-    axes[1].set_ylabel("command, V")
-    axes[1].set_xlabel("time, s")
-    axes[1].legend(fontsize=7, ncol=3)
+    axes[0].set_title(f"Windup: {WINDUP_HIGH_S:g} s at an unreachable 40 N, then back to "
+                      f"{WINDUP_LEVEL_N:g} N", fontsize=10)
+    axes[0].legend(fontsize=7, ncol=3, loc="lower right")
+    for y in (-0.03, 0.03):
+        axes[1].axhline(y, color="#d62728", lw=0.8, ls=":")
+    axes[1].axvline(1.0, color="k", lw=0.6, ls=":")
+    axes[1].set_ylim(-0.3, 0.3)
+    axes[1].set_xlabel("time after the return, s")
+    axes[1].set_ylabel("100 ms mean - 12 N, N")
+    axes[1].legend(fontsize=7, loc="upper right")
+    axes[2].set_ylabel("command, V")
+    axes[2].set_xlabel("time, s")
+    axes[2].legend(fontsize=7, ncol=3, loc="center right")
     return save_figure(fig, path)
