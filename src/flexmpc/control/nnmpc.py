@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc import _limits
 from flexmpc.control import kernels as K
 from flexmpc.control.estimator import DisturbanceEstimator
 from flexmpc.control.problem import (
@@ -50,7 +51,7 @@ __all__ = [
 ]
 
 #: The amplifier's safe command range per channel (inner, outer), V: the twin's defaults.
-DEFAULT_INPUT_LIMITS_V = ((0.0, 7.0), (-3.0, 4.0))
+DEFAULT_INPUT_LIMITS_V = _limits.DEFAULT_INPUT_LIMITS_V
 
 SOLVERS = ("gd", "gn")
 #: A command within this of its limit (scaled units) counts as at the limit; a feature beyond

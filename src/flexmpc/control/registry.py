@@ -11,6 +11,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from flexmpc.control.constant import ConstantController
 from flexmpc.control.nnmpc import NNMPC, NNMPCConfig
 from flexmpc.control.pid import PIDConfig, PIDController
@@ -18,7 +20,6 @@ from flexmpc.errors import InputError
 
 __all__ = [
     "CONTROLLER_NAMES",
-    "MODEL_CONTROLLERS",
     "TABLE4_CONTROLLERS",
     "make_controller",
     "default_config",
@@ -111,8 +112,6 @@ def default_config(name: str) -> NNMPCConfig | PIDConfig:
 
 def _limits_pairs(value: Any, name: str) -> tuple[tuple[float, float], tuple[float, float]]:
     """``value`` as two (low, high) pairs of finite voltages with low < high, else InputError."""
-    import numpy as np
-
     try:
         lim = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

@@ -7,11 +7,14 @@ runs record the pressure across the width for Fig. 13.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import closed_loop, controller_available, paper_values
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig, one_revolution_s
+from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "CONTROLLERS", "LEVEL_N", "BOUND_N"]
@@ -69,8 +72,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 12 on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

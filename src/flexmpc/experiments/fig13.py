@@ -13,14 +13,17 @@ mismatch of Fig. 8 (``config.fig8_plant``: stiffer flexure, softer stamp), with 
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 
 from flexmpc.experiments import fig12
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import closed_loop, controller_available, paper_values
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "portion_pressures"]
@@ -96,6 +99,7 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
                           "rmse_N": v.get("rmse_N"),
                           "steady_state_error_N": v.get("steady_state_error_N")}
         conditions[cond] = maps
+    # the record of a nominal and a mismatched twin, laid out as Table V's (alike in shape)
     return {
         "caption": "Pressure across the width along the printed length (12 N, 1 mm/s, default twin)",
         "film_range_MPa": [0.05, 0.2],
@@ -109,8 +113,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 13 on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

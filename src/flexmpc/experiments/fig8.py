@@ -13,18 +13,18 @@ Each law is judged by the instability criterion of Table II
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 from flexmpc.control.registry import default_config
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import (
-    SIMULATION_PLANT,
-    closed_loop,
-    controller_available,
-    paper_values,
-)
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import SIMULATION_PLANT
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.experiments.table2 import instability_reasons
 
 __all__ = ["KEY", "tasks", "assemble", "run", "LAWS", "update_of", "update_label",
            "LAW_LETTERS"]
@@ -91,8 +91,6 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             laws[law] = {"controller": ctrl, "status": "error",
                          "reason": task_error(outcomes.get(key))}
         else:
-            from flexmpc.experiments.table2 import instability_reasons
-
             reasons = instability_reasons(v)
             laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons,
                          "update": update_of(ctrl), "panel": LAW_LETTERS.get(law, "")}
@@ -108,8 +106,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Fig. 8 on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

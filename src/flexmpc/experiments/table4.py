@@ -7,18 +7,19 @@ twin's true contact force.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import (
-    baseline_settings,
-    closed_loop,
-    controller_available,
-    paper_values,
-    pid_gains_document,
-    reference_specs,
-)
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import (
+    baseline_settings,
+    controller_available,
+    pid_gains_document,
+)
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "TRACED"]
@@ -92,8 +93,4 @@ def baselines_entry(config: ReproduceConfig) -> dict[str, Any]:
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table IV on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

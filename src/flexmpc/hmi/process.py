@@ -177,6 +177,7 @@ def ordinary_scheduling(nice: int = 10) -> None:
 
 
 def _ssl_context(cert_path: str, key_path: str):
+    # lazy: ssl and cryptography only when serving HTTPS
     import ssl
 
     from cryptography import x509
@@ -198,6 +199,7 @@ def _ssl_context(cert_path: str, key_path: str):
 
 def _serve(config_json: str, ready, port, error) -> None:  # pragma: no cover - child process
     """The HMI process: attach, bind, serve until SIGTERM or the loop's process goes."""
+    # lazy: the server's imports are the child process's, not the loop's
     import asyncio
 
     from aiohttp import web

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmpc._io import atomic_path
+from flexmpc._tables import write_frame
 from flexmpc.errors import InputError
 from flexmpc.ident.scaling import as_signal
 
@@ -129,7 +129,6 @@ class IdentData:
     source : dict
         Where it came from (``{"plant_params": ...}`` for the twin, ``{"file": ...}``).
     """
-
     time_s: np.ndarray
     u: np.ndarray
     y: np.ndarray
@@ -187,6 +186,7 @@ class IdentData:
 
     def to_frame(self):
         """The record as a pandas DataFrame with the columns :data:`COLUMNS`."""
+        # lazy: pandas is slow to import; only tables and files need it
         import pandas as pd
 
         return pd.DataFrame(
@@ -269,6 +269,7 @@ def validate_frame(
     -------
     IdentData
     """
+    # lazy: pandas is slow to import; only tables and files need it
     import pandas as pd
 
     missing = [c for c in COLUMNS if c not in frame.columns]
@@ -341,6 +342,7 @@ def read_dataset(
     -------
     IdentData
     """
+    # lazy: pandas is slow to import; only tables and files need it
     import pandas as pd
 
     path = Path(path)
@@ -351,6 +353,7 @@ def read_dataset(
         raise InputError(f"dataset {str(path)!r} does not exist")
     try:
         if suffix == ".parquet":
+            # lazy: pyarrow is slow to import; only Parquet files need it
             import pyarrow.parquet as pq
 
             rows = pq.ParquetFile(path).metadata.num_rows
@@ -375,6 +378,7 @@ def _recorded_source(path: Path) -> dict:
     ``flexmpc.source`` metadata: machine, date, tare, command region); ``{}`` if none."""
     if path.suffix.lower() != ".parquet":
         return {}
+    # lazy: pyarrow only to read a Parquet file's metadata
     import json
 
     import pyarrow.parquet as pq
@@ -392,14 +396,4 @@ def _recorded_source(path: Path) -> dict:
 
 def write_dataset(data: IdentData, path: str | Path) -> Path:
     """Write ``data`` to ``path`` (``.parquet`` or ``.csv``) atomically."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".parquet", ".csv"):
-        raise InputError(f"dataset {str(path)!r} must end in .parquet or .csv")
-    frame = data.to_frame()
-    with atomic_path(path, suffix=suffix) as tmp:
-        if suffix == ".parquet":
-            frame.to_parquet(tmp, index=False)
-        else:
-            frame.to_csv(tmp, index=False)
-    return path
+    return write_frame(data.to_frame(), path, what="dataset")

@@ -1,6 +1,8 @@
-"""Tuning of the baseline controllers by closed-loop optimisation (above ``control`` and ``sim``
-in the layers: it runs closed loops)."""
+"""Tuning of the baseline controllers by closed-loop runs on a plant (above ``control`` and
+``sim`` in the layers: it runs closed loops): SIMC from a step test, and every gain of the PID
+tuned in closed loop."""
 
+from flexmpc.tuning.pid import PIDTuning, StepModel, simc_config, step_test, tune_pid
 from flexmpc.tuning.pid_tuner import (
     PIDTuningResult,
     TuningObjective,
@@ -11,6 +13,11 @@ from flexmpc.tuning.pid_tuner import (
 )
 
 __all__ = [
+    "PIDTuning",
+    "StepModel",
+    "simc_config",
+    "step_test",
+    "tune_pid",
     "TuningObjective",
     "PIDTuningResult",
     "static_gain_matrix",

@@ -21,10 +21,10 @@ import numpy as np
 from scipy.optimize import minimize
 
 from flexmpc.control.pid import PIDConfig, PIDController
-from flexmpc.control.pid_tuning import simc_config, step_test
 from flexmpc.errors import InputError
 from flexmpc.sim import make_reference, simulate_closed_loop
 from flexmpc.sim.metrics import rmse_N
+from flexmpc.tuning.pid import simc_config, step_test
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
            "load_gains", "gains_configs", "GAIN_FIELDS", "TUNED_CONTROLLERS", "SHIPPED_GAINS"]
@@ -166,7 +166,7 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
                    ) -> dict[str, PIDTuningResult]:
     """Tune ``pid`` and/or ``pid-ff`` on the plant built by ``make_plant(seed)``.
 
-    Start: the SIMC rules (:func:`flexmpc.control.pid_tuning.simc_config`, closed-loop time
+    Start: the SIMC rules (:func:`flexmpc.tuning.pid.simc_config`, closed-loop time
     constant ``tau_c_s``) on the open-loop step model of seed 0, no derivative; ``pid-ff`` adds
     the reference feedforward through the inverse of :func:`static_gain_matrix`. Then
     Nelder-Mead (scipy) over the six gains, at most ``max_evaluations`` objective evaluations.
