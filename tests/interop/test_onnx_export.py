@@ -53,6 +53,7 @@ def test_the_graph_is_double_precision_with_documented_names_and_metadata(ident,
     assert (int(props["n_y"]), int(props["n_u"]), int(props["hidden"])) == (2, 2, 7)
     # the hash of the .npz the model is saved as (model_io's), linking the two files
     assert props["source_arrays_sha256"] == NarxNet.load(model_path).metadata_["arrays_sha256"]
+    assert float(props["sample_period_s"]) == ident.model.sample_period_s == 0.01
 
 
 @settings(max_examples=15, deadline=None)
@@ -110,7 +111,7 @@ def test_cli_bad_input_exits_2_and_writes_nothing(model_path, tmp_path, capsys):
     ]
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 not a zip")
-    cases.append((["--model", str(bad), "--out", str(keep)], "refused"))
+    cases.append((["--model", str(bad), "--out", str(keep)], "bad.npz"))
     for args, msg in cases:
         assert main(["export-onnx", *args]) == 2, args
         err = capsys.readouterr().err

@@ -33,9 +33,10 @@ ALLOWED: dict[str, frozenset[str]] = {
     "_tables": frozenset(),
     "_limits": frozenset(),
     "plant": frozenset(),
-    "ident": frozenset(),
-    "control": frozenset(),
-    "sim": frozenset({"plant", "control", "report"}),
+    "narx": frozenset(),
+    "ident": frozenset({"narx"}),
+    "control": frozenset({"narx"}),
+    "sim": frozenset({"plant", "narx", "control", "report"}),
     "codegen": frozenset({"ident", "control"}),
     "checks": frozenset({"plant", "ident", "control"}),
     "tuning": frozenset({"plant", "control", "sim"}),
@@ -43,11 +44,13 @@ ALLOWED: dict[str, frozenset[str]] = {
     "experiments": frozenset({"plant", "ident", "control", "sim", "tuning"}),
     "report": frozenset(),  # figures and pages from arrays and results
     "gym": frozenset({"plant", "sim"}),
+    "hmi": frozenset({"runtime", "sim"}),
     "demo_control": frozenset({"plant", "ident", "control", "sim", "report"}),
     "demo": frozenset({"plant", "ident", "control", "sim", "report", "demo_control"}),
     "bench": frozenset({"plant", "ident", "control", "sim", "codegen"}),
     "cli": frozenset({"plant", "ident", "control", "sim", "codegen", "checks", "tuning",
-                      "runtime", "experiments", "report", "demo", "demo_control", "bench"}),
+                      "runtime", "experiments", "report", "demo", "demo_control", "bench",
+                      "hmi", "gym"}),
     "__main__": frozenset({"cli"}),
     "flexmpc": frozenset(),  # the package root
 }

@@ -57,6 +57,21 @@ FLAGS = {
     "settle_s": "--settle-s",
     "out_dir": "--out",
     "input_limits_V": "input_limits_V (in --config)",
+    "cert_path": "--cert",
+    "key_path": "--key",
+    "server_cert_path": "--server-cert",
+    "trusted_client_certs": "--trust",
+    "password_file": "--password-file",
+    "users": "--user",
+    "user": "--user",
+    "insecure": "--insecure",
+    "overwrite": "--force",
+    "name": "--name",
+    "days": "--days",
+    "host": "--host",
+    "port": "--port",
+    "url": "--machine",
+    "watchdog_periods": "--watchdog-periods",
 }
 
 
@@ -109,7 +124,9 @@ UOpt = Annotated[
     typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)",
                  callback=finite("--u-V", -MAX_COMMAND_V, MAX_COMMAND_V)),
 ]
-PlantOpt = Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")]
+PlantOpt = Annotated[
+    Path | None, typer.Option(help="plant: a variant (fast, calibrated) or a TOML [plant] file")
+]
 ConfigOpt = Annotated[Path | None, typer.Option(help="controller settings, TOML [controller]")]
 ReferenceOpt = Annotated[
     str, typer.Option(help="step, ramp, sine, constant or a CSV profile")

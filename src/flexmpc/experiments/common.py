@@ -5,9 +5,11 @@
 from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.controllers import (
     available_controllers,
+    baseline_settings,
     build_controller,
     controller_available,
     mpc_settings,
+    pid_gains_document,
 )
 from flexmpc.experiments.model_spec import ModelSpec, narx_config, resolve_model
 from flexmpc.experiments.paper import PaperValues, paper_values
@@ -26,6 +28,8 @@ __all__ = [
     "SIMULATION_PLANT",
     "PressureRecorder",
     "make_plant",
+    "pid_gains_document",
+    "baseline_settings",
     "make_reference_from_spec",
     "reference_specs",
     "available_controllers",

@@ -11,8 +11,16 @@ from flexmpc.control import registry
 from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.experiments.model_spec import resolve_model
+from flexmpc.tuning.pid_tuner import load_gains
 
-__all__ = ["available_controllers", "controller_available", "mpc_settings", "build_controller"]
+__all__ = [
+    "available_controllers",
+    "controller_available",
+    "mpc_settings",
+    "build_controller",
+    "pid_gains_document",
+    "baseline_settings",
+]
 
 
 def available_controllers() -> tuple[str, ...]:
@@ -65,3 +73,20 @@ def build_controller(name: str, model: Any, settings: dict[str, Any] | None = No
         options["input_limits_V"] = np.asarray(plant.input_limits_V).tolist()
         options["control_period_s"] = float(plant.control_period_s)
     return make_controller(name, model=model, config=dict(settings or {}) or None, **options)
+
+
+def pid_gains_document(config: Any) -> dict[str, Any]:
+    """The gains document of the PID baselines a reproduction uses (``config.pid_gains`` or
+    the shipped one)."""
+    if getattr(config, "pid_gains", None) is not None:
+        return config.pid_gains
+    return load_gains("fast")
+
+
+def baseline_settings(config: Any, controller: str) -> dict[str, Any] | None:
+    """The ``[controller]`` settings of ``pid`` / ``pid-ff`` given by ``config.pid_gains``
+    (None: the registry's defaults, which are the shipped gains)."""
+    if getattr(config, "pid_gains", None) is None or controller not in ("pid", "pid-ff"):
+        return None
+    entry = config.pid_gains["controllers"].get(controller)
+    return None if entry is None else dict(entry["gains"])

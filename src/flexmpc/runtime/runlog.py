@@ -15,7 +15,6 @@ of this one, and a new log refuses to start where parts of an older one lie
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 import time
@@ -25,6 +24,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from flexmpc._io import atomic_path, ensure_dir
 from flexmpc.errors import InputError
 
 __all__ = [
@@ -198,7 +198,7 @@ class RunLogWriter:
             raise InputError(f"run log {str(path)!r} must end in .parquet")
         if rows_per_file < 1 or batch_rows < 1 or queue_rows < 1 or not flush_s > 0:
             raise InputError("rows_per_file, batch_rows, queue_rows and flush_s must be positive")
-        path.parent.mkdir(parents=True, exist_ok=True)
+        ensure_dir(path.parent)
         check_new_run_log(path, "run log")
         self.path = path
         self.run_id = uuid.uuid4().hex
@@ -275,9 +275,8 @@ class RunLogWriter:
             writer = sink = None
             stream = _stream_part(self.path, index)
             final = _parquet_part(self.path, index)
-            tmp = final.with_name(f".{final.name}.tmp")
-            pq.write_table(_read_stream(stream), tmp)
-            os.replace(tmp, final)
+            with atomic_path(final) as tmp:
+                pq.write_table(_read_stream(stream), tmp)
             stream.unlink()
             self.parts.append(final)
             rows_in_part = 0

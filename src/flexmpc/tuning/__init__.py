@@ -1,5 +1,27 @@
-"""Controller tuning by closed-loop runs on a plant (above :mod:`flexmpc.sim`, which it uses)."""
+"""Tuning of the baseline controllers by closed-loop runs on a plant (above ``control`` and
+``sim`` in the layers: it runs closed loops): SIMC from a step test, and every gain of the PID
+tuned in closed loop."""
 
 from flexmpc.tuning.pid import PIDTuning, StepModel, simc_config, step_test, tune_pid
+from flexmpc.tuning.pid_tuner import (
+    PIDTuningResult,
+    TuningObjective,
+    gains_configs,
+    load_gains,
+    static_gain_matrix,
+    tune_pid_gains,
+)
 
-__all__ = ["PIDTuning", "StepModel", "simc_config", "step_test", "tune_pid"]
+__all__ = [
+    "PIDTuning",
+    "StepModel",
+    "simc_config",
+    "step_test",
+    "tune_pid",
+    "TuningObjective",
+    "PIDTuningResult",
+    "static_gain_matrix",
+    "tune_pid_gains",
+    "load_gains",
+    "gains_configs",
+]
