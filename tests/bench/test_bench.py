@@ -186,6 +186,7 @@ calls = {
     "online_weight_step": (K.online_weight_step, (w.w1.copy(), w.b1.copy(),
                                                        w.w2.copy(), w.b2.copy(), x1,
                                                        np.zeros(2), 0.01, hid1)),
+    "step_flags": (K.step_flags, (np.array([0.5, 1.0]), lo, hi, x1, 1e-9, np.zeros(2))),
     "disturbance_update": (K.disturbance_update, (w.b2.copy(), np.zeros(2), np.eye(2),
                                                   np.ones(2), np.zeros(2), 0.3, True,
                                                   np.array([1.0, 0.0]), w.b2.copy(),

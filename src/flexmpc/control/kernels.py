@@ -41,6 +41,7 @@ __all__ = [
     "solve_minmax_gd",
     "online_weight_step",
     "disturbance_update",
+    "step_flags",
 ]
 
 
@@ -108,13 +109,14 @@ def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, wei
             if m > 0:
                 grad[m - 1, c] -= 2.0 * lam * d
     for j in range(horizon - 1, -1, -1):
+        ext = outside(x, j, edge)
         for h in range(hn):
             s = w2[0, h] * gy[j, 0] + w2[1, h] * gy[j, 1]
             t = hid[j, h]
             d_out = s * (1.0 - t * t)
             # inside the box d(unit)/d(pre-activation) is (1 - t^2)(1 - 2 t delta); beyond it the
             # extension's slope (1 - t^2)
-            d = d_out * (1.0 - 2.0 * t * dlt[j, h])
+            d = d_out * (1.0 - 2.0 * t * dlt[j, h]) if ext else d_out
             for lag in range(1, n_y + 1):
                 idx = j - lag
                 if idx >= 0:
@@ -277,7 +279,6 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
                 for i in range(n_in):
                     s += w1[h, i] * x[j, i]
                 hid[j, h] = _tanh(s)
-                dlt[j, h] = 0.0
             for c in range(2):
                 s = b2[c]
                 for h in range(hn):
@@ -730,3 +731,16 @@ def disturbance_update(b2, d_u, gain_inv, y_s, pred_s, gain, input_model, at_lim
             if at_limit[c] != 0.0 and abs(v - b2_ref[c]) > abs(b2[c] - b2_ref[c]):
                 continue
             b2[c] = v
+
+
+@nb.njit(cache=True)
+def step_flags(u_apply, u_lo, u_hi, x0, tol, at_limit):
+    """Status of a step: ``at_limit[c] = 1`` where the command ``u_apply[c]`` is within ``tol`` of
+    its limit (else 0); returns whether a feature of ``x0`` lies beyond the identification box
+    ``[-1 - tol, 1 + tol]`` (the model extrapolated)."""
+    for c in range(2):
+        at_limit[c] = 1.0 if (u_apply[c] <= u_lo[c] + tol or u_apply[c] >= u_hi[c] - tol) else 0.0
+    for i in range(x0.shape[0]):
+        if abs(x0[i]) > 1.0 + tol:
+            return True
+    return False

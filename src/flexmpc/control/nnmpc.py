@@ -536,11 +536,9 @@ class NNMPC:
             ws.ypred[0] = self._y_hist[0]
         # the command applied over [k, k+1) and the one-step prediction of y(k+1)
         u_apply = self._u_fix[0].copy() if n_fix == 1 else self._U[0] - d
-        lo, hi, at = self._lo_s, self._hi_s, self._at_limit
-        for ch in range(2):
-            at[ch] = 1.0 if (u_apply[ch] <= lo[ch] + LIMIT_TOLERANCE
-                             or u_apply[ch] >= hi[ch] - LIMIT_TOLERANCE) else 0.0
-        extrapolating = float(np.max(np.abs(ws.x[0]))) > 1.0 + LIMIT_TOLERANCE
+        at = self._at_limit
+        extrapolating = K.step_flags(u_apply, self._lo_s, self._hi_s, ws.x[0], LIMIT_TOLERANCE,
+                                     at)
         if status == STATUS_OK:
             if at[0] or at[1]:
                 status = STATUS_SATURATED

@@ -77,7 +77,10 @@ def hidden_unit(w1, b1, x, j, h, edge):
 
 @nb.njit(cache=True, inline="always")
 def outside(x, j, edge):
-    """Whether a feature of step ``j`` lies beyond ``[-edge, edge]``."""
+    """Whether a feature of step ``j`` lies beyond ``[-edge, edge]`` (never for ``inf``: one
+    comparison, so the network without extension pays nothing in the hot loops)."""
+    if edge == math.inf:
+        return False
     for i in range(x.shape[1]):
         if x[j, i] > edge or x[j, i] < -edge:
             return True
@@ -88,7 +91,8 @@ def outside(x, j, edge):
 def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred):
     """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` (as given, not
     clipped), ``hid`` (H, hidden) with ``tanh`` at the clipped features and ``dlt`` (H, hidden)
-    with the first-order extension's ``delta`` (zero inside the box).
+    with the first-order extension's ``delta`` on the steps where a feature lies beyond the box
+    (:func:`outside`; the other rows of ``dlt`` are left as they were and are not read).
 
     Beyond ``[-edge, edge]`` (scaled; ``inf``: nowhere) the network is its first-order Taylor
     extension at the nearest point ``c`` of the box: ``y(x) = y(c) + J(c) (x - c)``; value and
@@ -132,7 +136,6 @@ def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, 
             for i in range(n_in):
                 s += w1[h, i] * x[j, i]
             hid[j, h] = tanh(s)
-            dlt[j, h] = 0.0
         for c in range(2):
             s = b2[c]
             for h in range(hn):
