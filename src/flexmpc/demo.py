@@ -8,8 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from flexmpc._io import write_json
+from flexmpc._json import jsonable
+from flexmpc.demo_control import run_control_comparison
+from flexmpc.ident import NarxConfig, identify_on_plant
 from flexmpc.ident.excitation import pulse_train
 from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.report.figures import plot_pulse_train
+from flexmpc.report.figures_ident import plot_identification
+from flexmpc.report.writer import render_report
 
 __all__ = ["run_demo"]
 
@@ -18,8 +24,6 @@ def run_demo(
     out: Path, *, quick: bool = False, seed: int = 0, echo: Callable[[str], None] = print
 ) -> dict:
     """Run the demo, write its PNGs and ``summary.json`` under ``out``; return the summary."""
-    from flexmpc.report.figures import plot_pulse_train
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     twin = FlexurePrinterTwin(seed=seed)
@@ -42,7 +46,6 @@ def run_demo(
     echo(f"pulse train: {n} samples, forces {y.min():.2f}..{y.max():.2f} N -> {png}")
     summary["identification"], model = _identify(out, quick=quick, seed=seed, echo=echo)
     # the controllers against each other (Table IV, Figs. 9-11) on the identified model
-    from flexmpc.demo_control import run_control_comparison
 
     summary["control"] = run_control_comparison(
         out, model=model, quick=quick, seed=seed, echo=echo
@@ -55,8 +58,6 @@ def run_demo(
 
 def _write_report(out: Path, summary: dict) -> dict[str, Path]:
     """``report.md`` and a self-contained ``report.html`` of the demo's results."""
-    from flexmpc.report.writer import render_report
-
     ident = summary["identification"]
     table4 = summary["control"]["table4"]
     refs = ("step", "ramp", "sine")
@@ -93,12 +94,9 @@ def _write_report(out: Path, summary: dict) -> dict[str, Path]:
 def _identify(
     out: Path, *, quick: bool, seed: int, echo: Callable[[str], None]
 ) -> tuple[dict, object]:
-    """The paper's identification on the twin (``quick``: 8000 samples, one LM restart; else
+    """Identification on the twin over the default working space (6-20 N, splits up to 4 N;
+    ``quick``: 8000 samples, one LM restart; else
     50,000 samples, three restarts); writes ``model.npz`` and ``fig7_identification.png``."""
-    from flexmpc.ident import NarxConfig, identify_on_plant
-    from flexmpc.ident.model_io import to_jsonable
-    from flexmpc.report.figures_ident import plot_identification
-
     n = 8000 if quick else 50_000
     config = NarxConfig(seed=seed, restarts=1 if quick else 3)
     res = identify_on_plant(FlexurePrinterTwin(seed=seed), n_samples=n, seed=seed, config=config)
@@ -115,5 +113,5 @@ def _identify(
         f"{m['multi_step_rmse_N']['horizon_steps']}-step {m['multi_step_rmse_N']['mean']:.4f} N, "
         f"free run {m['free_run_rmse_N']['mean']:.4f} N, fit {m['fit_time_s']:.1f} s -> {png}"
     )
-    entry = {"samples": n, **to_jsonable(m), "model": model_path.name, "figure": png.name}
+    entry = {"samples": n, **jsonable(m), "model": model_path.name, "figure": png.name}
     return entry, res.model

@@ -62,7 +62,7 @@ def test_a_loop_period_other_than_the_models_is_refused_naming_both(model):
 
 
 def test_model_controllers_need_a_model():
-    with pytest.raises(InputError, match="--model"):
+    with pytest.raises(InputError, match="needs model"):
         make_controller("adaptive")
 
 

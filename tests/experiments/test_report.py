@@ -10,7 +10,7 @@ import pytest
 
 from flexmpc.cli import COMMAND_MODULES, main
 from flexmpc.errors import InputError
-from flexmpc.experiments.common import paper_values
+from flexmpc.experiments.paper import paper_values
 from flexmpc.report.writer import REQUIRED_KEYS, load_results, write_report
 
 SECTION_TITLES = ("Table I and Fig. 7", "Table II", "Table III", "Fig. 8", "Table IV",
@@ -26,7 +26,7 @@ def _trace(n: int, level: float = 12.0) -> dict:
 
 def _run(rmse: float, trace: bool = True) -> dict:
     out = {"finite": True, "rmse_N": [rmse, rmse * 1.1], "rmse_mean_N": rmse * 1.05,
-           "steady_state_error_N": [0.001, -0.002], "true_force_rmse_N": [rmse * 2, rmse * 2],
+           "steady_state_error_N": [0.001, -0.002], "rmse_true_force_N": [rmse * 2, rmse * 2],
            "faults": []}
     if trace:
         out["trace"] = _trace(50)

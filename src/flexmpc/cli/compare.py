@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import PlantOpt, SeedOpt, settle_opt
 from flexmpc.errors import InputError
 
 HELP = """Run every controller on the step, ramp and sine references on the twin and write
@@ -19,6 +20,14 @@ Examples:
   flexmpc compare --model m.npz --plant stiff.toml --json table4.json --figure figs9_11.png
 
   flexmpc compare --model m.npz --controllers pid,adaptive --json t.json
+
+  flexmpc compare --model m.npz --pid-gains gains.json --json t.json
+
+  flexmpc compare --model m_cal.npz --plant calibrated --pid-gains calibrated --json t.json
+
+--plant takes a variant name (fast, calibrated) or a TOML file; --pid-gains the JSON of
+flexmpc tune-pid, or fast / calibrated for the shipped gains tuned on that variant (default:
+fast).
 """
 
 
@@ -27,28 +36,26 @@ def register(app: typer.Typer) -> None:
     def compare(
         model: Annotated[Path, typer.Option(help="identified model, .npz")],
         json_out: Annotated[Path, typer.Option("--json", help="Table IV JSON to write")],
-        plant: Annotated[Path | None, typer.Option(help="plant parameters, TOML [plant]")] = None,
+        plant: PlantOpt = None,
+        pid_gains: Annotated[
+            Path | None, typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON")
+        ] = None,
         controllers: Annotated[
             str | None, typer.Option(help="comma-separated names (default: all of Table IV)")
         ] = None,
-        seed: Annotated[int, typer.Option(help="seed of every twin")] = 0,
-        settle_s: Annotated[
-            float, typer.Option("--settle-s", help="unrecorded settling before each run, s")
-        ] = 1.0,
+        seed: SeedOpt = 0,
+        settle_s: settle_opt("unrecorded settling before each run, s") = 1.0,
         figure: Annotated[
             Path | None, typer.Option(help="PNG like Figs. 9-11 (adaptive vs standard)")
         ] = None,
     ) -> None:
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_output_path, load_plant_params
-        from flexmpc.cli.simulate import load_model
+        from flexmpc.cli._common import check_outputs, load_model, load_plant_params
         from flexmpc.control.registry import CONTROLLER_NAMES, TABLE4_CONTROLLERS
         from flexmpc.sim.compare import compare_controllers, format_table4
 
-        check_output_path(json_out, "--json", (".json",))
-        check_output_path(figure, "--figure", (".png",))
-        if not settle_s >= 0:
-            raise InputError(f"--settle-s must be >= 0, got {settle_s}")
+        check_outputs({"--model": model, "--plant": plant},
+                      {"--json": (json_out, (".json",)), "--figure": (figure, (".png",))})
         names = TABLE4_CONTROLLERS
         if controllers is not None:
             names = tuple(n.strip() for n in controllers.split(",") if n.strip())
@@ -59,13 +66,23 @@ def register(app: typer.Typer) -> None:
                     f"{', '.join(n for n in CONTROLLER_NAMES if n != 'constant')}"
                 )
         params = load_plant_params(plant)
+        configs = None
+        if pid_gains is not None:
+            from flexmpc.tuning.pid_tuner import (  # lazy: only with --pid-gains
+                gains_configs,
+                load_gains,
+            )
+
+            configs = gains_configs(load_gains(pid_gains))
         net = load_model(model)
+        if net is None:
+            raise InputError("--model is required")
 
         def on_run(name: str, ref: str, summ: dict) -> None:
             typer.echo(f"  {name:18s} {ref:5s} RMSE {summ['rmse_mean_N']:.4f} N", err=True)
 
         comp = compare_controllers(net, params=params, controllers=names, seed=seed,
-                                   settle_s=settle_s, on_run=on_run)
+                                   settle_s=settle_s, configs=configs, on_run=on_run)
         write_json(json_out, comp.to_json())
         if figure is not None:
             from flexmpc.report.tracking import plot_tracking

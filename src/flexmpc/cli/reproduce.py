@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SEED_MAX
 from flexmpc.errors import InputError
 
 HELP = (
@@ -27,6 +28,8 @@ Examples:
   flexmpc reproduce --scheduler tcp://10.0.0.5:8786 --out repro_full
 
   flexmpc reproduce --from-results repro_full/results.json --out repro_full
+
+  flexmpc reproduce --quick --pid-gains gains.json --out repro_quick
 """
 )
 
@@ -46,13 +49,20 @@ def register(app: typer.Typer) -> None:
         scheduler: Annotated[
             str | None, typer.Option(help="address of an existing dask scheduler")
         ] = None,
-        seed: Annotated[int, typer.Option(help="base seed of every task")] = 0,
+        seed: Annotated[int, typer.Option(help="base seed of every task", min=0, max=SEED_MAX)] = 0,
         from_results: Annotated[
             Path | None,
             typer.Option(help="only write the report from an existing results.json"),
         ] = None,
+        force: Annotated[
+            bool, typer.Option(help="write into an existing directory flexmpc did not make")
+        ] = False,
+        pid_gains: Annotated[
+            Path | None, typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON")
+        ] = None,
     ) -> None:
-        from flexmpc._io import write_json
+        from flexmpc._io import prepare_output_dir, write_json
+        from flexmpc.cli._common import check_input_file
         from flexmpc.report.writer import load_results, write_report
 
         if out.exists() and not out.is_dir():
@@ -62,15 +72,22 @@ def register(app: typer.Typer) -> None:
         if seed < 0:
             raise InputError(f"--seed must be non-negative, got {seed}")
         if from_results is not None:
+            check_input_file(from_results, "--from-results", 1 << 30)
             results = load_results(from_results)
+            prepare_output_dir(out, "--out", force=force)
             paths = write_report(results, out)
             typer.echo(f"report: {paths['report.html']} ({len(paths) - 2} figures)")
             return
         from flexmpc.experiments.config import full_config, quick_config
 
-        config = (quick_config if quick else full_config)(seed=seed)
+        gains = None
+        if pid_gains is not None:
+            from flexmpc.tuning.pid_tuner import load_gains  # lazy: only with --pid-gains
+
+            gains = load_gains(pid_gains)
+        config = (quick_config if quick else full_config)(seed=seed, pid_gains=gains)
+        prepare_output_dir(out, "--out", force=force)
         results = _run_with_progress(config, workers, scheduler)
-        out.mkdir(parents=True, exist_ok=True)
         write_json(out / "results.json", results)
         paths = write_report(results, out)
         meta = results["meta"]

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc import _limits
 from flexmpc.control import kernels as K
 from flexmpc.control.estimator import DisturbanceEstimator
 from flexmpc.control.problem import (
@@ -50,13 +51,18 @@ __all__ = [
 ]
 
 #: The amplifier's safe command range per channel (inner, outer), V: the twin's defaults.
-DEFAULT_INPUT_LIMITS_V = ((0.0, 7.0), (-3.0, 4.0))
+DEFAULT_INPUT_LIMITS_V = _limits.DEFAULT_INPUT_LIMITS_V
 
 SOLVERS = ("gd", "gn")
 #: A command within this of its limit (scaled units) counts as at the limit; a feature beyond
 #: the identification box [-1, 1] by more than this counts as extrapolating.
 LIMIT_TOLERANCE = 1e-9
 DISTURBANCE_MODELS = ("output", "input")
+
+
+#: Largest iterations x P x M (x terminal outer iterations) of one step: ten times the largest
+#: point of the paper's Table VI grid (N = 100, P = 20, M = 10), so a step's time is bounded.
+MAX_STEP_WORK = 200_000
 
 
 @dataclass(frozen=True)
@@ -183,6 +189,14 @@ class NNMPCConfig:
         if self.terminal_penalty <= 0:
             raise InputError("terminal_penalty must be positive")
         _int("terminal_outer_iterations", 1, 1000)
+        work = (self.iterations * self.prediction_horizon_steps * self.control_horizon_steps
+                * (self.terminal_outer_iterations if self.terminal else 1))
+        if work > MAX_STEP_WORK:
+            raise InputError(
+                f"iterations x prediction_horizon_steps x control_horizon_steps"
+                f"{' x terminal_outer_iterations' if self.terminal else ''} = {work} exceeds "
+                f"{MAX_STEP_WORK}: one step could take far longer than a control period"
+            )
         _float("robust_bias_N", 0.0, 100.0)
         _float("online_rate", 0.0, 10.0)
         lim = np.asarray(self.input_limits_V, dtype=float)

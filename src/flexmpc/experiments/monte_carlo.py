@@ -10,13 +10,16 @@ paper's 0.075 N.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import closed_loop, controller_available, paper_values
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import baseline_settings, controller_available
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "draw_variant", "RANGES", "BOUND_N"]
@@ -52,7 +55,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
             if controller_available(ctrl):
                 out.append(Task(f"monte_carlo/draw{i}/{ctrl}", closed_loop,
                                 {"controller": ctrl, "model": context.spec, "reference": ref,
-                                 "seed": seed, "plant": plant, "skip_s": config.skip_s},
+                                 "seed": seed, "plant": plant, "skip_s": config.skip_s,
+                                 "settings": baseline_settings(config, ctrl)},
                                 cost_s=config.mc_duration_s * 0.3))
     if controller_available(SPEED_CONTROLLER):
         ref_s = {"kind": "constant", "level_N": LEVEL_N, "duration_s": config.speed_duration_s}
@@ -131,8 +135,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """The Monte Carlo on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

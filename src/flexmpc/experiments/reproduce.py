@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from flexmpc._json import jsonable
 from flexmpc.experiments import (
     fig8,
     fig12,
@@ -25,8 +26,9 @@ from flexmpc.experiments import (
     table6_7,
 )
 from flexmpc.experiments.base import Context, prepare
-from flexmpc.experiments.common import available_controllers, paper_values
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import available_controllers
+from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.sweep import ProgressCallback, SweepRunner, Task
 
 __all__ = ["RESULT_KEYS", "run_reproduction", "SIMULATION_MODULES"]
@@ -120,6 +122,12 @@ def run_reproduction(
                      "processor": platform.processor() or platform.machine(),
                      "system": platform.system()},
         "citation": paper_values()["citation"],
+        "control_model": {
+            "note": "the controllers' model, identified over the working space; Table I and "
+                    "Fig. 7 use the paper's box",
+            "region": jsonable(getattr(context.model, "metadata_", {}).get("region")),
+            "metrics": context.model_metrics,
+        },
     }
     ordered = {k: results[k] for k in RESULT_KEYS}
     ordered["meta"] = results["meta"]

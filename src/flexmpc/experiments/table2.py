@@ -8,21 +8,19 @@ were simulations).  A cell is marked unstable by :func:`instability_reasons`.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import (
-    SIMULATION_PLANT,
-    closed_loop,
-    controller_available,
-    mpc_settings,
-    paper_values,
-    reference_specs,
-    unavailable,
-)
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available, mpc_settings
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import SIMULATION_PLANT
+from flexmpc.experiments.records import unavailable
+from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "instability_reasons", "CRITERION"]
@@ -162,8 +160,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table II on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

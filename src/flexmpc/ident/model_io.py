@@ -1,10 +1,10 @@
 """Model files of :class:`~flexmpc.ident.NarxNet`: ``.npz`` without pickle, JSON metadata.
 
-Layout (format ``flexmpc-narx``, version 1): float64 arrays ``w1`` (hidden, n_in), ``b1``
+Layout (format ``flexmpc-narx``, version 2): float64 arrays ``w1`` (hidden, n_in), ``b1``
 (hidden,), ``w2`` (2, hidden), ``b2`` (2,), ``u_min``, ``u_max``, ``y_min``, ``y_max`` (2,);
 int64 ``lags`` = [n_y, n_u]; and ``metadata``, a 0-d unicode array holding a JSON object with
 ``format``, ``format_version``, ``n_y``, ``n_u``, ``hidden``, ``scaling``, ``config``,
-``arrays_sha256`` (of the arrays above) and optional ``training_data_sha256``,
+``region`` (version 2), ``arrays_sha256`` (of the arrays above) and optional ``training_data_sha256``,
 ``plant_params``, ``metrics`` and ``fit_info``.
 """
 
@@ -14,21 +14,26 @@ import dataclasses
 import hashlib
 import io
 import json
-import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from flexmpc._io import atomic_path
+from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
+from flexmpc.ident.region import CommandRegion, model_region
 from flexmpc.ident.scaling import MinMaxScaler
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_narx", "load_narx", "arrays_sha256", "to_jsonable"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "NarxFile", "save_narx", "read_narx", "arrays_sha256", "sniff_file_kind"]
 
 FORMAT = "flexmpc-narx"
-FORMAT_VERSION = 1
+#: Version 2 adds ``region`` (the command box and the force range it covers, see
+#: :class:`~flexmpc.ident.region.CommandRegion`); version 1 files still load, their region
+#: taken from the scaling.
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 _FLOAT_KEYS = ("w1", "b1", "w2", "b2", "u_min", "u_max", "y_min", "y_max")
 _KEYS = frozenset(_FLOAT_KEYS + ("lags", "metadata"))
 
@@ -42,24 +47,6 @@ def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()
-
-
-def to_jsonable(value: Any) -> Any:
-    """``value`` with numpy scalars and arrays as Python numbers and lists; NaN as None."""
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = None) -> Path:
@@ -92,6 +79,8 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
     meta.update(net.metadata_)
     if metadata:
         meta.update(metadata)
+    if meta.get("region") is None:
+        meta["region"] = model_region(net).to_dict()
     if getattr(net, "fit_info_", None) is not None and "fit_info" not in meta:
         meta["fit_info"] = net.fit_info_
     meta.update(
@@ -106,7 +95,7 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
             "arrays_sha256": arrays_sha256(arrays),
         }
     )
-    text = json.dumps(to_jsonable(meta), allow_nan=False, sort_keys=True)
+    text = json.dumps(jsonable(meta), allow_nan=False, sort_keys=True)
     with atomic_path(path, suffix=".npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(
@@ -118,12 +107,35 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
     return path
 
 
+def sniff_file_kind(data: bytes) -> str:
+    """What the first bytes of a file say it is: ``zip``, ``npy``, ``pickle``, ``empty`` or ``other``."""
+    if not data:
+        return "empty"
+    if data[:4] in (b"PK\x03\x04", b"PK\x05\x06"):
+        return "zip"
+    if data[:6] == b"\x93NUMPY":
+        return "npy"
+    if len(data) >= 2 and data[0] == 0x80 and 2 <= data[1] <= 5 and data.rstrip()[-1:] == b".":
+        return "pickle"
+    return "other"
+
+
 def _bad(path: Path, why: str) -> InputError:
     return InputError(f"model file {str(path)!r} refused: {why}")
 
 
-def load_narx(path: str | Path):
-    """Read and validate a model file written by :func:`save_narx`.
+class NarxFile(NamedTuple):
+    """The validated contents of a model file, from which ``NarxNet.from_weights`` builds the
+    network (this module does not import the network class, which imports this module)."""
+    config: NarxConfig
+    weights: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    scaler: MinMaxScaler
+    metadata: dict[str, Any]
+
+
+def read_narx(path: str | Path) -> NarxFile:
+    """Read and validate a model file written by :func:`save_narx`
+    (:meth:`flexmpc.ident.NarxNet.load` builds the network from it).
 
     Checks: a readable zip of exactly the expected arrays, no pickled objects, float64 arrays of
     the shapes implied by the lags and hidden size, finite values, scaling ranges with max > min,
@@ -132,21 +144,25 @@ def load_narx(path: str | Path):
 
     Returns
     -------
-    NarxNet
+    NarxFile
 
     Raises
     ------
     InputError
         Naming the file and the first failed check.
     """
-    from flexmpc.ident.narx import NarxNet
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"model file {str(path)!r} does not exist")
     arrays: dict[str, np.ndarray] = {}
+    data = path.read_bytes()
+    kind = sniff_file_kind(data)
+    if kind != "zip":
+        raise _bad(path, {"pickle": "it is a Python pickle, which is never loaded",
+                          "npy": "it is a single .npy array, not an .npz model archive",
+                          "empty": "it is empty"}.get(kind, "it is not an .npz (zip) archive"))
     try:
-        raw = io.BytesIO(path.read_bytes())
+        raw = io.BytesIO(data)
         with np.load(raw, allow_pickle=False) as npz:
             if not hasattr(npz, "files"):
                 raise _bad(path, "not an .npz archive")
@@ -177,11 +193,17 @@ def load_narx(path: str | Path):
         raise _bad(path, "metadata must be a JSON object")
     if meta.get("format") != FORMAT:
         raise _bad(path, f"format {meta.get('format')!r} is not {FORMAT!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
+    version = meta.get("format_version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise _bad(
-            path, f"format_version {meta.get('format_version')!r} is not {FORMAT_VERSION} "
-            "(the only version this flexmpc reads)"
+            path, f"format_version {version!r} is not one of {list(READABLE_VERSIONS)} "
+            "(the versions this flexmpc reads; a newer flexmpc wrote it?)"
         )
+    if version >= 2:
+        try:
+            CommandRegion.from_dict(meta.get("region"))
+        except InputError as exc:
+            raise _bad(path, f"region: {exc}") from None
     lags = arrays["lags"]
     if lags.dtype.kind not in "iu" or lags.shape != (2,):
         raise _bad(path, f"lags must be 2 integers, got dtype {lags.dtype} shape {lags.shape}")
@@ -225,4 +247,4 @@ def load_narx(path: str | Path):
     if meta.get("scaling") != scaler.to_dict():
         raise _bad(path, "scaling in the metadata disagrees with the arrays")
     weights = (arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"])
-    return NarxNet.from_weights(config, weights, scaler, metadata=meta)
+    return NarxFile(config, weights, scaler, meta)

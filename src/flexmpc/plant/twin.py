@@ -117,6 +117,10 @@ class FlexurePrinterTwin:
         self._contact_N = np.zeros(2)
         self._torque_dist = 0.0
         self._faults: list[str] = []
+        self._pending_u: list[np.ndarray] = []
+        self._filtered_N = np.zeros(2)
+        tau_f = p.loadcell_filter_time_constant_s
+        self._filter_pole = math.exp(-p.control_period_s / tau_f) if tau_f > 0.0 else 0.0
         self.reset(seed=seed)
 
     # ---------------------------------------------------------------------------- construction
@@ -147,6 +151,7 @@ class FlexurePrinterTwin:
         c[L.C_KT2] = p.vca_force_constant_N_per_A * p.vca_coil_factor[1]
         c[L.C_KAPPA] = p.vca_stroke_loss_per_mm2
         c[L.C_ALPHA_T] = p.magnet_temp_coeff_per_K
+        # One assignment per constant of the kernel's layout (alike in shape, not logic).
         c[L.C_G] = p.amplifier_gain_A_per_V
         c[L.C_TAU_A] = p.amplifier_time_constant_s
         c[L.C_GAP1], c[L.C_GAP2] = p.misalignment_mm
@@ -208,6 +213,8 @@ class FlexurePrinterTwin:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         rng = self._rng
+        self._c[L.C_VREF] = self.params.web_speed_mm_per_s / 1000.0  # undo set_web_setpoints
+        self._c[L.C_TREF] = self.params.web_tension_N
         phases = rng.uniform(0.0, 2.0 * math.pi, size=8)
         self._c[L.C_PH1], self._c[L.C_PH2], self._c[L.C_PHT], self._c[L.C_PHI] = phases[:4]
         self._c[L.C_PHR] = phases[4]
@@ -223,6 +230,8 @@ class FlexurePrinterTwin:
         )
         self._contact_N = np.array([r1, r2])
         self._last_u = u0
+        self._pending_u = [u0.copy() for _ in range(self.params.command_delay_periods)]
+        self._filtered_N = None
         return self._read_loadcells(self._contact_N, self.params.web_tension_N)
 
     def step(self, u: np.ndarray) -> np.ndarray:
@@ -246,6 +255,10 @@ class FlexurePrinterTwin:
         """
         u = self._validated_command(u, "u")
         u = np.clip(u, self.input_limits_V[:, 0], self.input_limits_V[:, 1])
+        if self._pending_u:
+            # the controller's I/O latency: this period the amplifier gets an older command
+            self._pending_u.append(u)
+            u = self._pending_u.pop(0)
         p = self.params
         on = 1.0 if p.disturbances else 0.0
         z = self._rng.standard_normal(4)
@@ -282,7 +295,16 @@ class FlexurePrinterTwin:
         dtheta = self._temperature_offset_K()
         wrap = on * (tension_N - p.web_tension_N) * self._sin_half_wrap
         drift = on * np.asarray(p.loadcell_zero_drift_N_per_K) * dtheta
-        y = contact_N + wrap + drift + on * p.loadcell_noise_N * z
+        signal = contact_N + wrap + drift
+        if p.loadcell_filter_time_constant_s > 0.0:
+            # conditioning low-pass, started settled at reset, pole exp(-T / tau) per period
+            if self._filtered_N is None:
+                self._filtered_N = signal.copy()
+            else:
+                a = self._filter_pole
+                self._filtered_N = a * self._filtered_N + (1.0 - a) * signal
+            signal = self._filtered_N.copy()
+        y = signal + on * p.loadcell_noise_N * z
         res = p.loadcell_resolution_N
         if res > 0.0:
             y = np.round(y / res) * res
@@ -327,6 +349,44 @@ class FlexurePrinterTwin:
         with np.errstate(divide="ignore", invalid="ignore"):
             p = np.where(dpos > 0.0, force / (self._strip_width_mm * length), 0.0)
         return p
+
+    def set_web_setpoints(
+        self, speed_mm_per_s: float | None = None, tension_N: float | None = None
+    ) -> None:
+        """Move the web transport's set points (speed and tension loops) from the next step on.
+
+        :meth:`reset` restores ``params.web_speed_mm_per_s`` and ``params.web_tension_N``.  The
+        load cells stay tared at ``params.web_tension_N``: a tension away from it shows as a
+        wrap load in the reading (``docs/twin.md``).
+
+        Parameters
+        ----------
+        speed_mm_per_s : float, optional
+            Web speed set point, mm/s, in [0, 100] (0: standstill).
+        tension_N : float, optional
+            Web tension set point, N, in (0, 200].
+        """
+        if speed_mm_per_s is not None:
+            v = float(speed_mm_per_s)
+            if not (math.isfinite(v) and 0.0 <= v <= 100.0):
+                raise ValueError(f"speed_mm_per_s must be in [0, 100] mm/s, got {speed_mm_per_s!r}")
+            self._c[L.C_VREF] = v / 1000.0
+        if tension_N is not None:
+            f = float(tension_N)
+            if not (math.isfinite(f) and 0.0 < f <= 200.0):
+                raise ValueError(f"tension_N must be in (0, 200] N, got {tension_N!r}")
+            self._c[L.C_TREF] = f
+
+    @property
+    def web_speed_mm_per_s(self) -> float:
+        """The web's speed now (unwind surface speed), mm/s."""
+        w = L.Q0 + self.params.n_strips
+        return float(self._c[L.C_RW] * self._s[w + L.OMEGA_U] * 1000.0)
+
+    @property
+    def web_tension_N(self) -> float:
+        """The web span tension now, N."""
+        return float(self._s[L.Q0 + self.params.n_strips + L.TENSION])
 
     @property
     def initial_command_V(self) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +17,11 @@ END_COLORS = ("#1f77b4", "#d62728")
 
 def new_figure(nrows: int, ncols: int, *, width_in: float = 10.0, height_in: float = 6.0):
     """A figure on the Agg backend with a consistent style."""
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib
 
     matplotlib.use("Agg", force=False)
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(nrows, ncols, figsize=(width_in, height_in), squeeze=False)
@@ -29,12 +32,17 @@ def new_figure(nrows: int, ncols: int, *, width_in: float = 10.0, height_in: flo
 
 def save_figure(fig, path: str | Path, dpi: int = 130) -> Path:
     """Save ``fig`` as PNG atomically and close it."""
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     path = Path(path)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
+    with warnings.catch_warnings():
+        # matplotlib warns when placing a loc="best" legend takes longer than a second, which
+        # depends on the machine's load, not on the figure
+        warnings.filterwarnings("ignore", message='Creating legend with loc="best"')
+        fig.tight_layout()
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
     return path
 

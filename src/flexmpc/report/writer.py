@@ -184,6 +184,8 @@ def _grid_table(cells: list[dict[str, Any]], key: str, ms: list[int], ps: list[i
     return ["M \\ P", *[str(p) for p in ps]], rows
 
 
+# Each section's prose is an f-string paragraph of its figures; the paragraphs are alike in
+# shape (a duplicated-code report pairs some), not in what they say.
 def _table2_blocks(t2: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Table II — mean RMSE over M × P")]
     if _status(t2):
@@ -192,7 +194,7 @@ def _table2_blocks(t2: dict[str, Any]) -> list[Block]:
     chosen = t2.get("paper_choice", {})
     out.append(("p", (
         f"Controller `{t2['controller']}` on the simulation twin; each cell is the mean of the "
-        f"RMSE (both ends) over the step, ramp and sine references. {t2['n_unstable']} of "
+        f"average RMSE of the two ends over the step, ramp and sine references. {t2['n_unstable']} of "
         f"{len(t2['cells'])} cells are unstable. Best stable cell: M = {best.get('M', '—')}, "
         f"P = {best.get('P', '—')} ({_f(best.get('mean_rmse_N'), 4)} N); the paper's choice "
         f"M = 2, P = 7: {_f(chosen.get('mean_rmse_N'), 4)} N here, 0.85 N in the paper.")))
@@ -235,9 +237,7 @@ def _table3_blocks(t3: dict[str, Any]) -> list[Block]:
 
 def _fig8_blocks(f8: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Fig. 8 — update laws under a model mismatch")]
-    titles = {"none": "no update", "weights_and_biases": "weights and biases",
-              "biases_only_paper": "output bias (gain 1, Algorithm 1)",
-              "biases_only": "output bias (shipped gain)"}
+    titles = plots.fig8_titles(f8)
     findings = f8["paper"]["findings"]
     rows = []
     for law, v in f8["laws"].items():
@@ -282,12 +282,27 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
     for c, row in t4["rmse"].items():
         if row.get("status"):
             continue
-        true_rows.append([_label(c), *[_pair(row.get(r, {}).get("true_force_rmse_N")) for r in refs]])
+        true_rows.append([_label(c), *[_pair(row.get(r, {}).get("rmse_true_force_N")) for r in refs]])
     out.append(("p", (
         "RMSE (N) of the measured force on the default twin: RMS over both ends, and in "
         "brackets inner / outer. The load cells also carry the web-wrap load of the tension "
         "ripple; against the twin's true contact force the RMSE (inner / outer) is:")))
     out.append(("table", ["controller", "step", "ramp", "sine"], true_rows))
+    base = t4.get("baselines")
+    if base:
+        out.append(("p", (
+            f"The PID baselines' gains were tuned in closed loop by Nelder-Mead from a SIMC "
+            f"start (`{base.get('command')}`, on the {base.get('plant')} twin); objective: "
+            f"{base.get('objective')}. `pid-ff` adds the next reference through the inverse "
+            "of the measured static gain matrix and feeds back on r(k).")))
+        grows = []
+        for name, e in base.get("gains", {}).items():
+            g = e["gains"]
+            grows.append([_label(name), _pair(g.get("kp_V_per_N"), 3),
+                          _pair(g.get("ki_V_per_N_s"), 2), _pair(g.get("kd_V_s_per_N"), 4),
+                          _f(e.get("score_N"), 4)])
+        out.append(("table", ["baseline", "kp in/out (V/N)", "ki in/out (V/(N s))",
+                              "kd in/out (V s/N)", "objective (N)"], grows))
     out.append(("img", "table4_bars.png", "Table IV, ours and the paper's"))
     for name, cap in (("fig9_step.png", "Fig. 9: step"), ("fig10_ramp.png", "Fig. 10: ramp"),
                       ("fig11_sine.png", "Fig. 11: sine")):
@@ -605,6 +620,7 @@ def write_report(results: dict[str, Any], out_dir: str | Path) -> dict[str, Path
             path = fn(section, out / name, *args)
         except (KeyError, TypeError, IndexError, AttributeError, ValueError):
             # an incomplete section draws nothing; its text says so
+            # lazy: matplotlib is slow to import (and the backend is set first)
             import matplotlib.pyplot as plt
 
             plt.close("all")

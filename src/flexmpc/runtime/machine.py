@@ -13,7 +13,7 @@ import numpy as np
 
 from flexmpc.plant.protocol import Plant
 
-__all__ = ["Machine", "MachineConnectionError", "SimulatedMachine"]
+__all__ = ["Machine", "MachineConnectionError", "SimulatedMachine", "machine_extras"]
 
 
 class MachineConnectionError(ConnectionError):
@@ -64,9 +64,12 @@ class SimulatedMachine:
     plant : Plant
     seed : int, optional
         Passed to ``plant.reset`` on :meth:`connect`.
+    start_V : array_like, shape (2,), optional
+        The command the plant starts at (e.g. the retract command: the roller off the web);
+        default the plant's ``initial_command_V``.
     """
 
-    def __init__(self, plant: Plant, *, seed: int | None = None) -> None:
+    def __init__(self, plant: Plant, *, seed: int | None = None, start_V=None) -> None:
         self.plant = plant
         self.seed = seed
         self.control_period_s = float(plant.control_period_s)
@@ -75,8 +78,10 @@ class SimulatedMachine:
         self._seq = 0
         self._warm = False
         self._u = np.asarray(
+            start_V if start_V is not None else
             getattr(plant, "initial_command_V", self.input_limits_V.mean(axis=1)), dtype=float
         )
+        self._start = None if start_V is None else self._u.copy()
 
     @property
     def initial_command_V(self) -> np.ndarray:
@@ -89,11 +94,12 @@ class SimulatedMachine:
         The first connect also steps the plant once before the reset, so that compiled kernels
         are ready before a real-time loop starts.
         """
+        kw = {} if self._start is None else {"u0_V": self._start}
         if not self._warm:
-            self.plant.reset(seed=self.seed)
+            self.plant.reset(seed=self.seed, **kw)
             self.plant.step(self._u)
             self._warm = True
-        self._y = np.asarray(self.plant.reset(seed=self.seed), dtype=float)
+        self._y = np.asarray(self.plant.reset(seed=self.seed, **kw), dtype=float)
         self._seq = 0
         return self._u.copy()
 
@@ -112,5 +118,22 @@ class SimulatedMachine:
         """Nothing to re-open; the command applied now, V."""
         return self._u.copy()
 
+    def extras(self) -> dict:
+        """The plant's faults (``"stroke_limit"``) and, for the twin, the web's speed and
+        tension."""
+        out = {"fault": ", ".join(getattr(self.plant, "faults", ()))}
+        for name in ("web_speed_mm_per_s", "web_tension_N"):
+            v = getattr(self.plant, name, None)
+            if v is not None:
+                out[name] = float(v)
+        return out
+
     def close(self) -> None:
         """Nothing to close."""
+
+
+def machine_extras(machine) -> dict:
+    """What a machine reports beside the forces, from its last read: ``fault`` (``""`` when
+    none), ``web_speed_mm_per_s``, ``web_tension_N`` (absent where it does not report them)."""
+    extras = getattr(machine, "extras", None)
+    return extras() if extras is not None else {}

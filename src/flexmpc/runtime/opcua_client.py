@@ -20,25 +20,59 @@ import numpy as np
 from flexmpc.errors import InputError
 from flexmpc.runtime.machine import MachineConnectionError
 from flexmpc.runtime.opcua_server import NAMESPACE_URI, OBJECT_NAME
-from flexmpc.runtime.security import ClientSecurity, application_uri_of
+from flexmpc.runtime.security import (
+    ClientSecurity,
+    application_uri_of,
+    cert_der,
+    cert_fingerprint,
+    check_host_name,
+)
 
-__all__ = ["OpcUaMachine", "check_machine_url"]
+__all__ = ["MachineSecurityError", "OpcUaMachine", "check_machine_url"]
 
 _log = logging.getLogger("flexmpc.runtime.client")
+
+#: Nodes read with the forces where the machine publishes them, and their key in :meth:`extras`.
+_OPTIONAL_NODES = {"Faults": "fault", "WebSpeed_mm_per_s": "web_speed_mm_per_s",
+                   "WebTension_N": "web_tension_N"}
+
+
+class MachineSecurityError(MachineConnectionError):
+    """The machine is not the one this client trusts (a wrong server certificate)."""
 
 
 def check_machine_url(url: str) -> str:
     """Refuse anything but ``opc.tcp://HOST:PORT``."""
-    p = urlparse(url)
-    if p.scheme != "opc.tcp" or not p.hostname:
-        raise InputError(f"--machine must be opc.tcp://HOST:PORT, got {url!r}")
+    try:
+        p = urlparse(url)
+        hostname = p.hostname
+    except ValueError:
+        raise InputError(f"url must be opc.tcp://HOST:PORT, got {url!r}", param="url") from None
+    if p.scheme != "opc.tcp" or not hostname or p.path not in ("", "/") or p.query or p.username:
+        raise InputError(f"url must be opc.tcp://HOST:PORT, got {url!r}", param="url")
+        raise InputError(f"url must be opc.tcp://HOST:PORT, got {url!r}", param="url")
+    check_host_name(hostname, "url")
     try:
         port = p.port
     except ValueError:
         port = None
-    if port is None:
-        raise InputError(f"--machine {url!r} needs a port, e.g. opc.tcp://127.0.0.1:4840")
+    if not port:
+        raise InputError(f"url {url!r} needs a port in [1, 65535], e.g. opc.tcp://127.0.0.1:4840",
+                         param="url")
     return url
+
+
+class _Latest:
+    """asyncua subscription handler: keeps the latest value of each node."""
+
+    def __init__(self, store: dict) -> None:
+        self.store = store
+
+    def datachange_notification(self, node, val, data) -> None:
+        self.store[node.nodeid] = val
+
+    def status_change_notification(self, status) -> None:
+        _log.warning("subscription status: %s", status)
 
 
 class OpcUaMachine:
@@ -51,6 +85,10 @@ class OpcUaMachine:
     security : ClientSecurity
     timeout_s : float
         Bound on each request and on connecting, s.
+    subscribe : bool
+        On a real-time machine, receive the forces by a subscription at the control period (no
+        request per read: :meth:`read` returns the latest notification) instead of polling;
+        lock-step machines are always polled (the reading is ready when the write returns).
 
     Notes
     -----
@@ -58,12 +96,15 @@ class OpcUaMachine:
     :meth:`connect`.  As a ``Plant`` (``reset``/``step``) it suits lock-step servers, where each
     write steps the machine once.
     """
-
     input_names = ("u_inner_V", "u_outer_V")
     output_names = ("force_inner_N", "force_outer_N")
 
-    def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0) -> None:
+    def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0,
+                 subscribe: bool = True) -> None:
         self.url = check_machine_url(url)
+        self.subscribe = bool(subscribe)
+        self.subscribed = False
+        self._latest: dict = {}
         self.security = security
         self.timeout_s = float(timeout_s)
         self.control_period_s = float("nan")
@@ -73,6 +114,9 @@ class OpcUaMachine:
         self._nodes: dict = {}
         self._seq = 0
         self._applied = np.full(2, np.nan)
+        self._read_nodes: list = []
+        self._optional: list[str] = []
+        self._extras: dict = {}
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="flexmpc-opcua", daemon=True)
         self._thread.start()
@@ -93,12 +137,17 @@ class OpcUaMachine:
             raise MachineConnectionError(f"{self.url}: {type(exc).__name__}: {exc}") from exc
 
     async def _connect(self) -> np.ndarray:
-        from asyncua import Client, ua
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import (
+            Client,
+            ua,
+        )
         from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
         sec = self.security
         client = Client(self.url, timeout=self.timeout_s)
         if not sec.insecure:
+            await self._check_server_pin()
             client.application_uri = application_uri_of(sec.cert_path)
             await client.set_security(
                 SecurityPolicyBasic256Sha256,
@@ -119,6 +168,17 @@ class OpcUaMachine:
                 "Heartbeat", "Status", "Mode", "ControlPeriod_s", "InputLimits_V",
             )
             nodes = {n: await obj.get_child([f"{idx}:{n}"]) for n in names}
+            for n in _OPTIONAL_NODES:  # a machine may not publish these
+                try:
+                    node = await obj.get_child([f"{idx}:{n}"])
+                    await node.read_value()
+                except Exception:  # noqa: BLE001 - absent: not read
+                    continue
+                nodes[n] = node
+            self._read_nodes = [nodes["Force_N"], nodes["MeasurementSeq"]] + [
+                nodes[n] for n in _OPTIONAL_NODES if n in nodes
+            ]
+            self._optional = [n for n in _OPTIONAL_NODES if n in nodes]
             period, limits, mode, seq, applied = await client.read_values(
                 [nodes["ControlPeriod_s"], nodes["InputLimits_V"], nodes["Mode"],
                  nodes["CommandSeq"], nodes["AppliedCommand_V"]]
@@ -126,6 +186,16 @@ class OpcUaMachine:
         except BaseException:
             await client.disconnect()
             raise
+        self.subscribed = False
+        if self.subscribe and str(mode) == "realtime":
+            try:
+                self._latest = {}
+                sub = await client.create_subscription(
+                    max(1.0, 1e3 * float(period)), _Latest(self._latest))
+                await sub.subscribe_data_change(self._read_nodes)
+                self.subscribed = True
+            except Exception as exc:  # noqa: BLE001 - polling works everywhere
+                _log.warning("subscription refused (%s); polling the forces", exc)
         self._client = client
         self._nodes = nodes
         self.control_period_s = float(period)
@@ -134,6 +204,41 @@ class OpcUaMachine:
         self._seq = max(self._seq, int(seq))
         self._applied = np.asarray(applied, dtype=float)
         return self._applied.copy()
+
+    async def _check_server_pin(self) -> None:
+        """Refuse a server whose certificate is not the pinned one, before any login is sent.
+
+        The endpoint list (readable without security, as OPC UA allows) carries the server's
+        certificate; comparing it with the pin turns a wrong pin into a clear error instead of
+        a secure channel that never answers.
+        """
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import (
+            Client,
+            ua,
+        )
+        from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+
+        pinned = cert_der(self.security.server_cert_path)
+        probe = Client(self.url, timeout=self.timeout_s)
+        endpoints = await probe.connect_and_get_server_endpoints()
+        offered = [
+            ep for ep in endpoints
+            if ep.SecurityPolicyUri == SecurityPolicyBasic256Sha256.URI
+            and ep.SecurityMode == ua.MessageSecurityMode.SignAndEncrypt
+        ]
+        if not offered:
+            raise MachineSecurityError(
+                f"{self.url}: the server offers no Basic256Sha256 Sign&Encrypt endpoint"
+            )
+        presented = bytes(offered[0].ServerCertificate or b"")
+        if not presented.startswith(pinned):
+            raise MachineSecurityError(
+                f"{self.url}: the server presents certificate SHA-256 "
+                f"{cert_fingerprint(presented[: len(pinned)] or presented)}, not the pinned "
+                f"server certificate {str(self.security.server_cert_path)!r} (SHA-256 "
+                f"{cert_fingerprint(pinned)}); refusing to log in"
+            )
 
     async def _disconnect(self) -> None:
         client, self._client = self._client, None
@@ -149,11 +254,19 @@ class OpcUaMachine:
     async def _read(self) -> tuple[np.ndarray, int]:
         if self._client is None:
             raise MachineConnectionError(f"{self.url}: not connected")
-        n = self._nodes
-        y, mseq = await self._client.read_values([n["Force_N"], n["MeasurementSeq"]])
+        values = await self._client.read_values(self._read_nodes)
+        return self._take(values)
+
+    def _take(self, values) -> tuple[np.ndarray, int]:
+        y, mseq = values[0], values[1]
+        extras: dict = {}
+        for name, v in zip(self._optional, values[2:], strict=True):
+            extras[_OPTIONAL_NODES[name]] = str(v) if name == "Faults" else float(v)
+        self._extras = extras
         return np.asarray(y, dtype=float), int(mseq)
 
     async def _write(self, u: np.ndarray, seq: int) -> None:
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
         from asyncua import ua
 
         if self._client is None:
@@ -193,11 +306,27 @@ class OpcUaMachine:
 
     def reconnect(self) -> np.ndarray:
         """Drop the old session and connect again."""
-        self._run(self._disconnect(), 2 * self.timeout_s + 1.0)
-        return self._run(self._connect(), 4 * self.timeout_s + 5.0)
+        return self.reconnect_within(4 * self.timeout_s + 5.0)
+
+    def reconnect_within(self, timeout_s: float) -> np.ndarray:
+        """Drop the old session and connect again, all within ``timeout_s`` (the run's time
+        left)."""
+        t = max(0.05, float(timeout_s))
+        self._run(self._disconnect(), min(2 * self.timeout_s + 1.0, t))
+        return self._run(self._connect(), min(4 * self.timeout_s + 5.0, t))
+
+    def extras(self) -> dict:
+        """What the machine reported with the last forces: ``fault``, ``web_speed_mm_per_s``,
+        ``web_tension_N`` (those it publishes)."""
+        return dict(self._extras)
 
     def read(self) -> tuple[np.ndarray, int]:
-        """Latest forces, N, and the measurement counter."""
+        """Latest forces, N, and the measurement counter (from the subscription, or a read)."""
+        if self.subscribed and self._client is not None:
+            latest = self._latest
+            values = [latest.get(n.nodeid) for n in self._read_nodes]
+            if all(v is not None for v in values):
+                return self._take(values)
         return self._run(self._read())
 
     def write(self, u_V: np.ndarray) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -11,6 +12,8 @@ from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.narx import check_sample_period
 from flexmpc.plant.protocol import Plant
+from flexmpc.report.figures import save_figure
+from flexmpc.report.tracking import draw_tracking
 from flexmpc.sim.references import (
     ConstantReference,
     ProfileReference,
@@ -51,7 +54,6 @@ class SimResult:
     info : tuple of ControllerInfo, length n
     controller_name : str
     """
-
     time_s: np.ndarray
     y_N: np.ndarray
     u_V: np.ndarray
@@ -71,7 +73,20 @@ class SimResult:
         return [i.status for i in self.info]
 
     def to_frame(self):
-        """The run as a pandas DataFrame (trace columns first, then reference and diagnostics)."""
+        """The run as a pandas DataFrame, one row per period, units in the column names.
+
+        Columns: ``time_s``; ``u_inner_V``, ``u_outer_V`` (commands); ``force_inner_N``,
+        ``force_outer_N`` (measured); ``ref_inner_N``, ``ref_outer_N``; where known
+        ``true_force_inner_N``, ``true_force_outer_N`` (contact force without noise);
+        ``solve_time_us`` (controller step time); ``cost`` (the controller's cost, scaled units,
+        dimensionless) and ``status``.  The first five are the trace columns of the dataset and
+        run-log files (:data:`TRACE_COLUMNS`).
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
+        # lazy: pandas is slow to import; only tables and files need it
         import pandas as pd
 
         data = {
@@ -90,6 +105,39 @@ class SimResult:
         data["cost"] = np.array([i.cost for i in self.info])
         data["status"] = self.status
         return pd.DataFrame(data)
+
+    def to_pandas(self):
+        """The same as :meth:`to_frame` (the name pandas-minded libraries use)."""
+        return self.to_frame()
+
+    def plot(self, path: str | Path | None = None, *, title: str | None = None):
+        """The standard tracking figure of this run: forces against the reference, commands.
+
+        Drawn by :func:`flexmpc.report.tracking.draw_tracking`, the figure of ``flexmpc demo``
+        and ``flexmpc compare``, with the commands under the forces and, dashed, the true
+        contact force where known.
+
+        Parameters
+        ----------
+        path : path ending in ``.png``, optional
+            Write the figure there (atomically) and close it.
+        title : str, optional
+            Default: the controller's name.
+
+        Returns
+        -------
+        Path or matplotlib.figure.Figure
+            ``path`` if given, else the open figure (e.g. to show in a notebook).
+        """
+        if path is not None and Path(path).suffix.lower() != ".png":
+            raise InputError(f"figure path {str(path)!r} must end in .png")
+        name = self.controller_name or "run"
+        fig = draw_tracking(
+            {name: {"": self}}, controllers=(name,), references=("",),
+            true_force_of=(name,), show_commands=True,
+            title=title if title is not None else f"Closed loop on the twin: {name}",
+        )
+        return fig if path is None else save_figure(fig, path)
 
 
 def simulate_closed_loop(
@@ -157,6 +205,7 @@ def simulate_closed_loop(
     infos: list[ControllerInfo] = []
     bar = None
     if progress:
+        # lazy: rich only for progress display, which is optional
         from rich.progress import Progress
 
         bar = Progress(transient=True)

@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from flexmpc.errors import InputError
+from flexmpc.ident import NarxNet
+from flexmpc.ident.model_io import sniff_file_kind
 
 __all__ = ["check_npz", "load_model"]
 
@@ -46,6 +48,20 @@ def check_npz(path: str | Path, option: str = "--model") -> list[str]:
         raise InputError(f"{option} {str(p)!r} must be a .npz model file")
     if not p.is_file():
         raise InputError(f"{option} {str(p)!r} does not exist")
+
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(1 << 16)
+    except OSError as exc:
+        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    kind = sniff_file_kind(head)
+    if kind == "pickle":
+        raise InputError(f"{option} {str(p)!r} is a Python pickle; model files never hold pickles")
+    if kind == "npy":
+        raise InputError(f"{option} {str(p)!r} is a single array, not a .npz model archive")
+    if kind != "zip":
+        raise InputError(f"{option} {str(p)!r} is not a .npz (zip) archive"
+                         + (" (it is empty)" if kind == "empty" else ""))
     try:
         with open(p, "rb") as fh:
             data = np.load(fh, allow_pickle=False)
@@ -87,15 +103,9 @@ def load_model(path: str | Path, option: str = "--model") -> Any:
     Raises
     ------
     InputError
-        See :func:`check_npz`; also any refusal of the model's loader, or no loader installed.
+        See :func:`check_npz`; also any refusal of the model's loader.
     """
     check_npz(path, option)
-    try:
-        from flexmpc.ident import NarxNet
-    except ImportError:
-        raise InputError(
-            f"{option}: no model loader is installed (flexmpc.ident.NarxNet)"
-        ) from None
     try:
         return NarxNet.load(path)
     except InputError as exc:
