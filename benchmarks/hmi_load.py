@@ -3,6 +3,9 @@
 Runs ``flexmpc hmi --twin`` (real time, 10 ms) for ``--duration-s`` under each condition, one
 after the other, and reads its JSON summary:
 
+Runs with pages last until the pages (started after the loop) have been watched for
+``--duration-s`` - 25 s, then stop on SIGTERM; the others run ``--duration-s``.
+
 * ``no-hmi``: ``flexmpc run --machine twin`` with the same controller, no HMI at all;
 * ``hmi-0``: the HMI served, no page open;
 * ``hmi-ws-N``: N WebSocket clients (Python, no rendering): the server's own cost;
@@ -39,11 +42,12 @@ TOKEN = "benchmark-token-0123456789"
 
 
 def _start(args, duration_s):
+    """Start the command; ``duration_s`` None: until SIGTERM."""
     env = dict(os.environ, FLEXMPC_HMI_TOKEN=TOKEN)
     tmp = tempfile.mkdtemp(prefix="flexmpc-hmi-bench-")
     out = Path(tmp) / "run.json"
     proc = subprocess.Popen(
-        CLI + args + ["--duration-s", str(duration_s), "--json", str(out)],
+        CLI + args + (["--duration-s", str(duration_s)] if duration_s else []) + ["--json", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
     )
     url = None
@@ -158,10 +162,12 @@ def main() -> None:
     results = {}
     for cond in a.conditions.split(","):
         common = ["--model", a.model, "--controller", a.controller]
+        watched = cond.startswith(("hmi-ws", "hmi-chromium"))
         if cond == "no-hmi":
             proc, url, out = _start(["run", "--machine", "twin", *common], D)
-        else:
-            proc, url, out = _start(["hmi", "--twin", "--port", "0", *common], D)
+        else:  # with pages: until the pages have been watched, then SIGTERM
+            proc, url, out = _start(["hmi", "--twin", "--port", "0", *common],
+                                    None if watched else D)
         row = {}
         t_watch = max(5.0, D - 25.0)
         if cond in ("hmi-ws", "hmi-chromium", "hmi-chromium-nice"):
@@ -176,6 +182,8 @@ def main() -> None:
                 row["chromium_cpu_share"] = round(cpu, 3)
             row["updates_per_s"] = [round(r, 1) for r in rates]
             row["hmi_process_cpu_share"] = round(hcpu, 3)
+            row["run_alive_while_watched"] = proc.poll() is None
+            proc.terminate()  # the run lifts off and writes its JSON
         try:
             proc.wait(timeout=D + 120)
         finally:
