@@ -40,13 +40,16 @@ FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-
               "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
               "--max-std-N", "--setpoint-range-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
-            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu"}
+            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu",
+            "--lags", "--max-evaluations"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
-             "--controllers", "--scheduler", "--reference", "--machine", "--hmi"}
+             "--controllers", "--scheduler", "--reference", "--machine", "--hmi", "--seeds",
+             "--references"}
 IN_FILES = {"--model": ".npz", "--plant": ".toml", "--config": ".toml", "--data": ".csv",
             "--cert": ".der", "--key": ".pem", "--server-cert": ".der", "--trust": ".der",
             "--password-file": ".txt", "--from-results": ".json", "--tare": ".json",
-            "--web-profile": ".csv", "--hmi-cert": ".der", "--hmi-key": ".pem"}
+            "--web-profile": ".csv", "--hmi-cert": ".der", "--hmi-key": ".pem",
+            "--pid-gains": ".json"}
 OUT_FILES = {"--json": ".json", "--log": ".parquet", "--figure": ".png", "--save-data": ".csv"}
 DIR_OUT_COMMANDS = {"certs", "export-c", "reproduce", "demo"}
 
@@ -68,7 +71,12 @@ BASE = {
     "tare": ["--machine", "opc.tcp://127.0.0.1:9", "--insecure", "--timeout-s", "0.2",
              "--out", "{ws}/tare.json"],
     "hmi": ["--twin", "--model", "{ws}/good.npz", "--duration-s", "0.1", "--port", "0"],
+    "tune-pid": ["--json", "{ws}/gains.json", "--controllers", "pid", "--seeds", "0",
+                 "--references", "step", "--duration-s", "0.1", "--max-evaluations", "1"],
 }
+#: The files of the workspace that every example finds there.
+INPUTS = ("good.npz", "good.toml", "profile.csv", "password.txt", "broken.json",
+          "pki/server_cert.der", "pki/server_key.pem")
 #: Suffix of ``--out`` where it is a file.
 OUT_SUFFIX = {"identify": ".npz", "export-onnx": ".onnx", "tare": ".json"}
 
@@ -195,8 +203,8 @@ def _command_line(draw, command: str, ws: Path, port: int):
                         ".pem": ws / "pki" / "server_key.pem", ".csv": ws / "profile.csv",
                         ".parquet": ws / "profile.csv", ".txt": ws / "password.txt",
                         ".json": ws / "broken.json"}[suffix]
-            else:
-                path = draw(st.sampled_from(sorted(ws.glob("*.*"))))
+            else:  # another input of the workspace (a fixed list: outputs come and go)
+                path = ws / draw(st.sampled_from(INPUTS))
             values = [str(path)]
         else:  # an output file or directory
             suffix = OUT_FILES.get(opt, OUT_SUFFIX.get(command, ".npz"))
@@ -280,6 +288,7 @@ def bounded(monkeypatch):
     import flexmpc.runtime.session
     import flexmpc.sim
     import flexmpc.sim.compare
+    import flexmpc.tuning.pid_tuner
 
     real_sim = flexmpc.sim.simulate_closed_loop
 
@@ -325,6 +334,7 @@ def bounded(monkeypatch):
     monkeypatch.setattr(flexmpc.bench, "run_bench", stop)
     monkeypatch.setattr(flexmpc.demo, "run_demo", stop)
     monkeypatch.setattr(flexmpc.cli.reproduce, "_run_with_progress", stop)
+    monkeypatch.setattr(flexmpc.tuning.pid_tuner, "tune_pid_gains", stop)
 
 
 _TEMP = re.compile(r"^\..+\.[0-9a-f]{12}(\.[A-Za-z0-9]+)?$")

@@ -14,6 +14,7 @@ from flexmpc.sim import ConstantReference, SimResult, simulate_closed_loop
 from flexmpc.sim.metrics import (
     SOLVE_TIME_WARMUP_STEPS,
     STEADY_STATE_WINDOW_S,
+    error_metrics,
     input_metrics,
     max_abs_error_N,
     mean_force_N,
@@ -78,6 +79,22 @@ def test_each_tracking_metric_on_a_hand_computed_record():
     json.dumps(m, allow_nan=False)
 
 
+def test_error_metrics_count_only_the_chosen_rows():
+    y = np.array([[12.0, 11.0], [np.nan, 11.0], [11.0, 12.0], [13.0, 12.5]])
+    r = np.full((4, 2), 12.0)
+    rows = np.array([True, False, True, False])
+    m = error_metrics(y, r, rows)
+    assert m["n_samples"] == 2
+    np.testing.assert_allclose(m["rmse_N"], [np.sqrt(0.5), np.sqrt(0.5)])
+    np.testing.assert_allclose(m["max_abs_error_N"], [1.0, 1.0])
+    np.testing.assert_allclose(m["mean_force_N"], [11.5, 11.5])
+    np.testing.assert_allclose(m["peak_to_peak_force_N"], [1.0, 1.0])
+    empty = error_metrics(y, r, np.zeros(4, dtype=bool))
+    assert empty["n_samples"] == 0 and empty["rmse_N"] == [None, None]
+    # every row: the non-finite reading makes the inner figures undefined
+    assert error_metrics(y, r)["rmse_N"][0] is None
+
+
 def test_the_simresult_functions_are_the_array_metrics():
     rng = np.random.default_rng(1)
     y = 12.0 + 0.1 * rng.standard_normal((400, 2))
@@ -137,6 +154,22 @@ def test_input_travel_and_saturation():
     np.testing.assert_allclose(m["late_input_travel_V"], [99 * 2.0, 0.0])
     assert m["saturated_fraction"] == pytest.approx(30 / 300)
     assert "saturated_fraction" not in input_metrics(t, u)
+
+
+def test_true_force_overshoot_is_measured_on_the_true_force():
+    n = 400
+    r = np.full((n, 2), 10.0)
+    r[100:] = 12.0
+    y = np.full((n, 2), 10.0)
+    y[100:] = 12.0  # the filtered reading: no overshoot
+    true = y.copy()
+    true[102:106] = 13.0  # the stamp overdriven by 1 N for 40 ms
+    res = make_result(y, r)
+    res = SimResult(res.time_s, res.y_N, res.u_V, res.reference_N, true, res.info)
+    np.testing.assert_allclose(step_response_metrics(res)[0], 0.0)
+    np.testing.assert_allclose(step_response_metrics(res, true_force=True)[0], 50.0)
+    assert summary(res)["overshoot_true_force_pct"] == [50.0, 50.0]
+    assert "overshoot_true_force_pct" not in summary(make_result(y, r))
 
 
 def test_no_step_gives_undefined_overshoot():

@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "tare",
     "certs",
     "compare",
+    "tune_pid",
     "reproduce",
     "bench",
     "export_c",

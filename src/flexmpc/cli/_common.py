@@ -15,6 +15,7 @@ import numpy as np
 from flexmpc._io import check_distinct, check_writable
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
+from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
 
 __all__ = [
     "check_input_file",
@@ -66,10 +67,16 @@ def _read_toml(path: Path, option: str) -> dict:
         raise InputError(f"{option} {str(path)!r} is not valid TOML: {exc}") from None
 
 
-def load_plant_params(path: Path | None) -> PlantParams:
-    """The plant parameters of ``--plant P.toml`` (defaults if ``None``)."""
+def load_plant_params(path: Path | str | None) -> PlantParams:
+    """The plant parameters of ``--plant``: a variant name (``fast``, ``calibrated``), a TOML
+    file, or the defaults (``fast``) if ``None``."""
     if path is None:
         return PlantParams()
+    if str(path) in PLANT_VARIANTS:
+        return plant_variant(str(path))
+    if not str(path).lower().endswith(".toml"):
+        raise InputError(f"--plant {str(path)!r} is neither a plant variant "
+                         f"({', '.join(PLANT_VARIANTS)}) nor a .toml file")
     check_input_file(path, "--plant", MAX_TOML_BYTES)
     try:
         return PlantParams.from_toml(path)
@@ -77,7 +84,7 @@ def load_plant_params(path: Path | None) -> PlantParams:
         raise InputError(f"--plant: {exc}") from None
 
 
-def make_twin(path: Path | None, seed: int = 0) -> FlexurePrinterTwin:
+def make_twin(path: Path | str | None, seed: int = 0) -> FlexurePrinterTwin:
     """A twin with the parameters of ``--plant``."""
     params = load_plant_params(path)
     try:
@@ -123,7 +130,7 @@ def load_model(path: Path | None, option: str = "--model") -> Any:
     """The model of ``--model M.npz`` (``None`` if not given), checked and never unpickled."""
     if path is None:
         return None
-    from flexmpc.runtime.model_io import load_model as _load
+    from flexmpc.runtime.model_file import load_model as _load
 
     check_input_file(path, option, MAX_MODEL_BYTES)
     return _load(path, option)

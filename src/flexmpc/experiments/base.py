@@ -17,9 +17,12 @@ from typing import Any
 import numpy as np
 
 from flexmpc._json import jsonable
-from flexmpc.experiments.common import ModelSpec, narx_config, round_list
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.model_spec import ModelSpec, narx_config
+from flexmpc.experiments.records import round_list
 from flexmpc.experiments.sweep import SweepRunner, TaskOutcome
+from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
+from flexmpc.plant import FlexurePrinterTwin
 
 __all__ = ["Context", "prepare", "run_module", "task_error", "outcome_value"]
 
@@ -43,7 +46,6 @@ class Context:
     model_metrics : dict
         Test metrics of :attr:`model` (over the working space).
     """
-
     model: Any
     ident_metrics: dict[str, Any]
     fig7: dict[str, Any] = field(default_factory=dict)
@@ -70,9 +72,6 @@ def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
     fig7_seconds : float
         Length of the test-set excerpt kept for Fig. 7, s.
     """
-    from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
-    from flexmpc.plant import FlexurePrinterTwin
-
     t0 = time.perf_counter()
     paper = identify_on_plant(
         FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,

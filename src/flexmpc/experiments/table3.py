@@ -9,20 +9,18 @@ each end, then averaged over the two ends.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import (
-    SIMULATION_PLANT,
-    closed_loop,
-    controller_available,
-    mpc_settings,
-    paper_values,
-    unavailable,
-)
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import controller_available, mpc_settings
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import SIMULATION_PLANT
+from flexmpc.experiments.records import unavailable
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "CONTROLLER"]
@@ -100,8 +98,4 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table III on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

@@ -7,16 +7,19 @@ twin's true contact force.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
-from flexmpc.experiments.base import Context, outcome_value, task_error
-from flexmpc.experiments.common import (
-    closed_loop,
-    controller_available,
-    paper_values,
-    reference_specs,
-)
+from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
+from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
+from flexmpc.experiments.controllers import (
+    baseline_settings,
+    controller_available,
+    pid_gains_document,
+)
+from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "TRACED"]
@@ -37,6 +40,7 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
                 f"table4/{ctrl}/{name}", closed_loop,
                 {"controller": ctrl, "model": context.spec, "reference": spec,
                  "seed": task_seed(config.seed, f"table4/{name}"),
+                 "settings": baseline_settings(config, ctrl),
                  "trace_every_steps": 2 if ctrl in TRACED else 0},
                 cost_s=3.0,
             ))
@@ -72,15 +76,21 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         "references": reference_specs(config),
         "rmse": table,
         "traces": traces,
+        "baselines": baselines_entry(config),
         "paper": paper,
     }
+
+
+def baselines_entry(config: ReproduceConfig) -> dict[str, Any]:
+    """The PID baselines' tuning: objective, command and gains (for the report)."""
+    doc = pid_gains_document(config)
+    return {"objective": doc.get("objective", {}).get("statement"),
+            "command": doc.get("command"), "plant": doc.get("plant"),
+            "gains": {name: {"gains": e["gains"], "score_N": e.get("score_N")}
+                      for name, e in doc["controllers"].items()}}
 
 
 def run(config: ReproduceConfig, context: Context | None = None, runner: Any = None
         ) -> dict[str, Any]:
     """Table IV on its own."""
-    import sys
-
-    from flexmpc.experiments.base import run_module
-
     return run_module(sys.modules[__name__], config, context, runner)

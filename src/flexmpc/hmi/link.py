@@ -176,6 +176,7 @@ class HmiLink:
                 return False, "set point needs inner_N and outer_N"
             if not all(math.isfinite(v) and lo <= v <= hi for v in sp):
                 return False, f"set point {sp} N outside [{lo}, {hi}] N"
+            # lazy: references load only when the operator sets a set point
             from flexmpc.sim.references import ConstantReference
 
             runner.reference = ConstantReference(level_N=sp, duration_s=1e12)

@@ -78,6 +78,7 @@ class HmiOptions:
 
     def start(self, machine):
         """Create the rings and spawn the HMI process; return ``(link, process)``."""
+        # lazy: the HMI machinery loads only when a run asks for the page
         from flexmpc.hmi.link import HmiLink
         from flexmpc.hmi.process import start_hmi
         from flexmpc.hmi.server import HmiConfig

@@ -8,13 +8,20 @@ from standard formulas and documented in ``docs/twin.md``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PlantParams", "PlantParamsError", "PUBLIC_KEYS"]
+from flexmpc._limits import COMMAND_MAX_V, COMMAND_MIN_V
+from flexmpc._validate import check_bool, check_int, check_number
+
+__all__ = ["PlantParams", "PlantParamsError", "PUBLIC_KEYS", "PLANT_VARIANTS", "plant_variant"]
+
+#: Named plant variants: ``fast`` (the defaults of :class:`PlantParams`, the twin as first
+#: built) and those shipped as ``flexmpc/data/plant_<name>.toml`` (``docs/twin.md``).
+PLANT_VARIANTS: tuple[str, ...] = ("fast", "calibrated")
+_DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 
 
 class PlantParamsError(ValueError):
@@ -50,6 +57,8 @@ _RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "temperature_drift_K_per_h": (-20.0, 20.0, True, True),
     "control_period_s": (1e-4, 1.0, True, True),
     "substeps_per_period": (1, 1000, True, True),
+    "command_delay_periods": (0, 10, True, True),
+    "loadcell_filter_time_constant_s": (0.0, 1.0, True, True),
     "n_strips": (1, 200, True, True),
     "amplifier_gain_A_per_V": (1e-3, 10.0, True, True),
     "amplifier_time_constant_s": (1e-6, 0.01, True, True),
@@ -112,7 +121,7 @@ _PAIR_KEYS = frozenset(
         "initial_command_V",
     }
 )
-_INT_KEYS = frozenset({"substeps_per_period", "n_strips"})
+_INT_KEYS = frozenset({"substeps_per_period", "n_strips", "command_delay_periods"})
 _BOOL_KEYS = frozenset({"disturbances"})
 
 #: Gaps at (inner, outer) end that make (4.75 V, 1.0 V) give 13 N at both ends on the nominal
@@ -141,6 +150,8 @@ class PlantParams:
         For a value of the wrong type or out of its range, naming the parameter.
     """
 
+    # Fields are declarations (name: type = default), alike in shape to the other settings
+    # classes' fields; their checks are the one range check of flexmpc._validate.
     # --- public keys (twin.md) ---------------------------------------------------------------
     web_speed_mm_per_s: float = 1.0
     web_tension_N: float = 20.0
@@ -155,6 +166,13 @@ class PlantParams:
     # --- timing --------------------------------------------------------------------------------
     control_period_s: float = 0.01
     substeps_per_period: int = 20
+    #: Whole control periods between the controller's command and the amplifier's input (the
+    #: real-time controller's I/O latency); 0: the command acts over the period it is computed.
+    command_delay_periods: int = 0
+    # --- load-cell signal chain ----------------------------------------------------------------
+    #: First-order low-pass of the load-cell conditioning (bridge amplifier / ADC filter), s; 0:
+    #: none. Applied to the period-mean force before the noise and quantisation of the reading.
+    loadcell_filter_time_constant_s: float = 0.0
     # --- amplifier and voice-coil actuators ----------------------------------------------------
     amplifier_gain_A_per_V: float = 0.1
     amplifier_time_constant_s: float = 2e-4
@@ -162,8 +180,8 @@ class PlantParams:
     vca_coil_factor: Pair = (1.0, 1.0)
     vca_stroke_loss_per_mm2: float = 0.02 / 9.0
     magnet_temp_coeff_per_K: float = -1e-3
-    command_min_V: Pair = (0.0, -3.0)
-    command_max_V: Pair = (7.0, 4.0)
+    command_min_V: Pair = COMMAND_MIN_V
+    command_max_V: Pair = COMMAND_MAX_V
     initial_command_V: Pair = (4.75, 1.0)
     # --- flexures and roller ----------------------------------------------------------------
     flexure_stiffening_length_mm: float = 8.0
@@ -254,6 +272,9 @@ class PlantParams:
     def from_toml(cls, path: str | Path) -> PlantParams:
         """Read a TOML file with a ``[plant]`` table.
 
+        An optional top-level ``variant = "NAME"`` (one of :data:`PLANT_VARIANTS`) starts from
+        that variant; the ``[plant]`` table then overrides its values.
+
         Raises
         ------
         PlantParamsError
@@ -274,16 +295,19 @@ class PlantParams:
             ) from None
         except tomllib.TOMLDecodeError as exc:
             raise PlantParamsError(f"plant file {str(path)!r} is not valid TOML: {exc}") from None
-        unknown_tables = sorted(set(doc) - {"plant"})
+        unknown_tables = sorted(set(doc) - {"plant", "variant"})
         if unknown_tables:
             raise PlantParamsError(
                 f"plant file {str(path)!r}: unknown table or key {unknown_tables[0]!r}; "
-                "only a [plant] table is allowed"
+                "only a [plant] table and a variant = \"NAME\" key are allowed"
             )
         table = doc.get("plant", {})
         if not isinstance(table, dict):
             raise PlantParamsError(f"plant file {str(path)!r}: 'plant' must be a table")
-        return cls.from_mapping(table)
+        if "variant" not in doc:
+            return cls.from_mapping(table)
+        base = plant_variant(doc["variant"])
+        return cls.from_mapping({**base.to_dict(), **table})
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary of every parameter (pairs as lists)."""
@@ -306,41 +330,41 @@ class PlantParams:
         return "\n".join(lines) + "\n"
 
 
-def _check_range(name: str, value: float) -> None:
-    lo, hi, lo_inc, hi_inc = _RANGES[name]
-    ok_lo = value >= lo if lo_inc else value > lo
-    ok_hi = value <= hi if hi_inc else value < hi
-    if not (ok_lo and ok_hi and math.isfinite(value)):
-        lb = "[" if lo_inc else "("
-        rb = "]" if hi_inc else ")"
-        raise PlantParamsError(f"plant parameter {name!r} = {value!r} is out of range {lb}{lo}, {hi}{rb}")
-
-
 def _validated(name: str, value: Any) -> Any:
+    label = f"plant parameter {name!r}"
     if name in _BOOL_KEYS:
-        if not isinstance(value, bool):
-            raise PlantParamsError(f"plant parameter {name!r} must be true or false, got {value!r}")
-        return value
+        return check_bool(name, value, label=label, error=PlantParamsError)
     if name in _INT_KEYS:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise PlantParamsError(f"plant parameter {name!r} must be an integer, got {value!r}")
-        _check_range(name, value)
+        lo, hi, _, _ = _RANGES[name]
+        check_int(name, value, lo, hi, label=label, error=PlantParamsError)
         return value
+    lo, hi, lo_inc, hi_inc = _RANGES[name]
+    bounds = {"low": lo, "high": hi, "low_open": not lo_inc, "high_open": not hi_inc,
+              "label": label, "error": PlantParamsError}
     if name in _PAIR_KEYS:
         if not isinstance(value, (tuple, list)) or len(value) != 2:
             raise PlantParamsError(
                 f"plant parameter {name!r} must be a pair [inner, outer] of numbers, got {value!r}"
             )
-        pair = tuple(_as_float(name, v) for v in value)
-        for v in pair:
-            _check_range(name, v)
-        return pair
-    v = _as_float(name, value)
-    _check_range(name, v)
-    return v
+        return tuple(check_number(name, v, **bounds) for v in value)
+    return check_number(name, value, **bounds)
 
 
-def _as_float(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PlantParamsError(f"plant parameter {name!r} must be a number, got {value!r}")
-    return float(value)
+def plant_variant(name: str) -> PlantParams:
+    """The plant variant called ``name`` (:data:`PLANT_VARIANTS`).
+
+    Raises
+    ------
+    PlantParamsError
+        If ``name`` is not a variant.
+    """
+    if name == "fast":
+        return PlantParams()
+    if not isinstance(name, str) or name not in PLANT_VARIANTS:
+        raise PlantParamsError(
+            f"plant variant {name!r} is not one of {', '.join(PLANT_VARIANTS)}"
+        )
+    path = _DATA_DIR / f"plant_{name}.toml"
+    with path.open("rb") as fh:
+        doc = tomllib.load(fh)
+    return PlantParams.from_mapping(doc["plant"])

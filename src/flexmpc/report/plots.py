@@ -14,6 +14,7 @@ import numpy as np
 
 from flexmpc._io import atomic_path
 from flexmpc.report.figures import END_COLORS, END_NAMES, new_figure, save_figure
+from flexmpc.report.figures_ident import plot_identification
 
 __all__ = [
     "plot_fig7",
@@ -35,6 +36,7 @@ FILM_RANGE_MPA = (0.05, 0.2)
 
 CONTROLLER_LABELS = {
     "pid": "PID",
+    "pid-ff": "PID + reference feedforward",
     "nnmpc": "NN standard MPC",
     "robust": "NN robust MPC",
     "adaptive": "NN adaptive MPC",
@@ -46,6 +48,7 @@ CONTROLLER_LABELS = {
 }
 CONTROLLER_COLORS = {
     "pid": "#7f7f7f",
+    "pid-ff": "#17becf",
     "nnmpc": "#ff7f0e",
     "robust": "#9467bd",
     "adaptive": "#2ca02c",
@@ -67,8 +70,6 @@ def _ok(section: Any) -> bool:
 
 def plot_fig7(table1: dict[str, Any], path: str | Path) -> Path | None:
     """Fig. 7: actual and one-step predicted force on the test data, and the error, both ends."""
-    from flexmpc.report.figures_ident import plot_identification
-
     f7 = table1.get("fig7") if _ok(table1) else None
     if not f7 or not f7.get("time_s"):
         return None
@@ -90,6 +91,7 @@ def _heat(ax: Any, grid: np.ndarray, ms: list[int], ps: list[int], title: str, *
           unstable: np.ndarray | None = None, vmin: float | None = None,
           vmax: float | None = None, fmt: str = "{:.2f}", cmap: str = "viridis",
           cbar_label: str = "") -> None:
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     ax.grid(False)
@@ -184,13 +186,23 @@ def plot_table3_steps(table3: dict[str, Any], path: str | Path) -> Path | None:
     return save_figure(fig, path)
 
 
+def fig8_titles(fig8: dict[str, Any]) -> dict[str, str]:
+    """Panel titles of Fig. 8 from the update each law's controller ran, as recorded in the
+    results (``laws[law]["update"]["label"]``, ``["panel"]``)."""
+    out = {}
+    for law, v in fig8.get("laws", {}).items():
+        v = v if isinstance(v, dict) else {}
+        words = v.get("update", {}).get("label", law)
+        out[law] = f"{v.get('panel', '')} {words} ({v.get('controller', '')})".strip()
+    return out
+
+
 def plot_fig8(fig8: dict[str, Any], path: str | Path) -> Path | None:
     """Fig. 8: force under each update law on the mismatched plant, both ends."""
     laws = {k: v for k, v in fig8.get("laws", {}).items() if isinstance(v, dict) and v.get("trace")}
     if not laws:
         return None
-    titles = {"none": "(a) no update (nnmpc)", "weights_and_biases": "(b) weights and biases",
-              "biases_only_paper": "(c) output bias, gain 1", "biases_only": "(c') output bias, gain 0.1"}
+    titles = fig8_titles(fig8)
     fig, axes = new_figure(len(laws), 1, width_in=11, height_in=2.4 * len(laws) + 0.6)
     for i, (law, v) in enumerate(laws.items()):
         ax = axes[i, 0]
@@ -347,6 +359,7 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
                 panels.append((cond, c, v))
     if not panels:
         return None
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
     lo, hi = fig13.get("film_range_MPa", FILM_RANGE_MPA)
@@ -442,7 +455,12 @@ def plot_monte_carlo(mc: dict[str, Any], path: str | Path) -> Path | None:
     ax.set_xticks(range(1, len(ctrls) + 1), [_label(c) for c in ctrls], fontsize=8)
     ax.axhline(mc.get("bound_N", 0.075), color="k", ls="--", lw=0.8, label="0.075 N")
     ax.set_yscale("log")
-    from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
+    # lazy: matplotlib is slow to import (and the backend is set first)
+    from matplotlib.ticker import (
+        FixedLocator,
+        FormatStrFormatter,
+        NullFormatter,
+    )
 
     allv = np.concatenate(data)
     ticks = [t for t in (0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20)

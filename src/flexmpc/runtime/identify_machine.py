@@ -179,6 +179,7 @@ def excite_machine(machine, exc: MachineExcitation, *, clock=None, engagement=No
 def write_machine_dataset(data: IdentData, path: str | Path) -> Path:
     """Write a machine dataset to Parquet (atomically) with its source in the metadata; the
     file is read back and validated by :func:`flexmpc.ident.read_dataset`."""
+    # lazy: pyarrow only for writing a dataset file
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -271,6 +272,7 @@ def record_on_machine(machine, *, force_range_N, max_split_N: float, ranges_V=No
     IdentData, dict
         The record (its ``source`` says where it came from) and the excitation run's summary.
     """
+    # lazy: the region finder is needed only when no explicit box is given
     from flexmpc.ident.region import find_command_region
 
     clock = clock or default_clock(machine)

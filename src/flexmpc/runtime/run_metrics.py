@@ -1,10 +1,11 @@
-"""The figures of a run, from its trace, by :func:`flexmpc.sim.metrics.tracking_metrics`.
+"""The figures of a run, from its trace, by :func:`flexmpc.sim.metrics.error_metrics`.
 
 The runner keeps the trace in memory (time, force, reference, web: 64 bytes a period, 23 MB an
 hour at 10 ms) and calls :func:`run_metrics` once at the end.  Every tracking figure is the one
 of ``flexmpc simulate`` (same function, same definition) over three windows of the run: the whole
 run (approach included), after the settling time, and while engaged; the web figures are the
-engaged periods within a second of a web speed or tension change.
+engaged periods within a second of a web speed or tension change. Each figure over its periods is
+:func:`flexmpc.sim.metrics.error_metrics`, so a run's RMSE means what a simulation's does.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexmpc._json import jsonable
-from flexmpc.sim.metrics import tracking_metrics
+from flexmpc.sim.metrics import error_metrics
 
 __all__ = ["run_metrics"]
 
@@ -32,14 +33,6 @@ def _changing(x: np.ndarray, n: int, threshold: float) -> np.ndarray:
     out[n:] |= d
     out[:-n] |= d
     return out
-
-
-def _figures(t: np.ndarray, y: np.ndarray, r: np.ndarray, sel: np.ndarray) -> dict:
-    if not sel.any():
-        return {"periods": 0, "rmse_N": [None, None], "max_abs_error_N": [None, None]}
-    m = tracking_metrics(t[sel], y[sel], r[sel])
-    return {"periods": int(sel.sum()), "rmse_N": m["rmse_N"],
-            "max_abs_error_N": m["max_abs_error_N"]}
 
 
 def run_metrics(
@@ -84,28 +77,28 @@ def run_metrics(
     y = np.asarray(y_N, dtype=float).reshape(-1, 2)
     r = np.asarray(reference_N, dtype=float).reshape(-1, 2)
     ok = np.all(np.isfinite(y), axis=1) & np.all(np.isfinite(r), axis=1)
-    eng = ok & (np.ones_like(ok) if engaged is None else np.asarray(engaged, dtype=bool))
-    nan2 = [None, None]
-    whole = tracking_metrics(t[ok], y[ok], r[ok]) if ok.any() else {}
-    settled = ok & (t >= settle_s)
-    e = _figures(t, y, r, eng)
+    eng = ok & (np.asarray(engaged, dtype=bool) if engaged is not None else ok)
+    whole = error_metrics(y, r, ok)
+    engaged_m = error_metrics(y, r, eng)
     out: dict = {
-        "mean_force_N": whole.get("mean_force_N", nan2),
-        "peak_to_peak_force_N": whole.get("peak_to_peak_force_N", nan2),
-        "rmse_N": whole.get("rmse_N", nan2),
-        "max_abs_error_N": whole.get("max_abs_error_N", nan2),
+        "mean_force_N": whole["mean_force_N"],
+        "peak_to_peak_force_N": whole["peak_to_peak_force_N"],
+        "rmse_N": whole["rmse_N"],
+        "max_abs_error_N": whole["max_abs_error_N"],
         "settle_s": float(settle_s),
-        "rmse_settled_N": _figures(t, y, r, settled)["rmse_N"],
-        "rmse_engaged_N": e["rmse_N"],
-        "max_abs_error_engaged_N": e["max_abs_error_N"],
-        "engaged_periods": e["periods"],
+        "rmse_settled_N": error_metrics(y, r, ok & (t >= settle_s))["rmse_N"],
+        "rmse_engaged_N": engaged_m["rmse_N"],
+        "max_abs_error_engaged_N": engaged_m["max_abs_error_N"],
+        "engaged_periods": engaged_m["n_samples"],
     }
     n = max(1, int(round(1.0 / period_s)))
     web = {}
     for name, x, thr in (("speed_changing", web_speed_mm_per_s, SPEED_CHANGE_MM_PER_S),
                          ("tension_changing", web_tension_N, TENSION_CHANGE_N)):
-        if x is not None:
-            sel = eng & _changing(np.asarray(x, dtype=float).reshape(-1), n, thr)
-            web[name] = _figures(t, y, r, sel)
+        if x is None:
+            continue
+        sel = error_metrics(y, r, eng & _changing(np.asarray(x, dtype=float).reshape(-1), n, thr))
+        web[name] = {"periods": sel["n_samples"], "rmse_N": sel["rmse_N"],
+                     "max_abs_error_N": sel["max_abs_error_N"]}
     out["web_transients"] = web
     return jsonable(out)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+from flexmpc.errors import InputError
 from flexmpc.runtime.machine import Machine
-from flexmpc.runtime.realtime import best_scheduling
+from flexmpc.runtime.realtime import scheduled
 from flexmpc.runtime.runlog import RunLogWriter
 from flexmpc.runtime.runner import Backoff, Runner, stop_on_signals
 from flexmpc.runtime.supervisor import InlineCall, Supervisor, SupervisorConfig, ThreadedCall
@@ -30,8 +33,6 @@ def make_fallback(name: str | None, model: Any = None, **options: Any):
     """
     if name is None or name == "none":
         return None
-    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
-    from flexmpc.errors import InputError
 
     if name not in CONTROLLER_NAMES:
         _log.warning("fallback %r is not available; a controller fault goes straight to SAFE", name)
@@ -124,7 +125,6 @@ def run_session(
     try:
         clock = default_clock(machine)
         lock_step = getattr(clock, "simulated", False)
-        granted = best_scheduling(scheduling_cpu) if scheduling and not lock_step else None
         for ctrl in (controller, fallback):
             warm_up(ctrl, machine, reference)
         call = InlineCall(clock.now) if lock_step else ThreadedCall() if threaded else None
@@ -144,7 +144,10 @@ def run_session(
             hmi_proc.stop()
             link.unlink()
         raise
+    sched = contextlib.ExitStack()  # real-time scheduling for the run only, restored after
     try:
+        granted = (sched.enter_context(scheduled(scheduling_cpu)) if scheduling and not lock_step
+                   else None)
         if handle_signals:
             with stop_on_signals(runner):
                 if announce is not None:
@@ -155,6 +158,7 @@ def run_session(
                 announce(_start_line(machine))
             result = runner.run(duration_s)
     finally:
+        sched.close()
         if log is not None:
             log.close()
         machine.close()
