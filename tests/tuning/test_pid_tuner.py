@@ -73,6 +73,15 @@ def test_bad_objective_and_controllers_are_refused():
         tune_pid_gains(lambda s: LagPlant(seed=s), controllers=("pd",))
 
 
+def test_a_variant_brings_its_own_shipped_gains():
+    from flexmpc.tuning.pid_tuner import gains_for_plant
+
+    assert gains_for_plant("calibrated") == "calibrated"
+    assert load_gains(gains_for_plant("calibrated"))["plant"] == "calibrated"
+    assert gains_for_plant("fast") is None and gains_for_plant(None) is None
+    assert gains_for_plant("mismatch.toml") is None
+
+
 def test_load_gains_refuses_other_files(tmp_path):
     f = tmp_path / "g.json"
     f.write_text('{"a": 1}')

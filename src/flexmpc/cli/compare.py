@@ -27,7 +27,7 @@ Examples:
 
 --plant takes a variant name (fast, calibrated) or a TOML file; --pid-gains the JSON of
 flexmpc tune-pid, or fast / calibrated for the shipped gains tuned on that variant (default:
-fast).
+those of the --plant variant, fast for a TOML file).
 """
 
 
@@ -66,14 +66,11 @@ def register(app: typer.Typer) -> None:
                     f"{', '.join(n for n in CONTROLLER_NAMES if n != 'constant')}"
                 )
         params = load_plant_params(plant)
-        configs = None
-        if pid_gains is not None:
-            from flexmpc.tuning.pid_tuner import (  # lazy: only with --pid-gains
-                gains_configs,
-                load_gains,
-            )
+        # lazy: the tuning module loads only when the command runs
+        from flexmpc.tuning.pid_tuner import gains_configs, gains_for_plant, load_gains
 
-            configs = gains_configs(load_gains(pid_gains))
+        gains = pid_gains if pid_gains is not None else gains_for_plant(plant)
+        configs = None if gains is None else gains_configs(load_gains(gains))
         net = load_model(model)
         if net is None:
             raise InputError("--model is required")

@@ -27,7 +27,8 @@ from flexmpc.sim import make_reference, simulate_closed_loop
 from flexmpc.sim.metrics import rmse_N
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
-           "load_gains", "gains_configs", "GAIN_FIELDS", "TUNED_CONTROLLERS", "SHIPPED_GAINS"]
+           "load_gains", "gains_configs", "gains_for_plant", "GAIN_FIELDS", "TUNED_CONTROLLERS",
+           "SHIPPED_GAINS"]
 
 #: The PIDConfig fields a gains file sets (the rest, limits and period, come from the plant).
 GAIN_FIELDS = ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N", "derivative_filter_s",
@@ -272,6 +273,14 @@ SHIPPED_GAINS = {
     "fast": Path(__file__).resolve().parent.parent / "data" / "pid_gains.json",
     "calibrated": Path(__file__).resolve().parent.parent / "data" / "pid_gains_calibrated.json",
 }
+
+
+def gains_for_plant(plant: str | Path | None) -> str | None:
+    """The shipped gains that fit ``--plant`` when no ``--pid-gains`` is given: the variant's
+    own for a variant name with shipped gains other than the registry's (``calibrated``), else
+    ``None`` (the registry's defaults, tuned on the fast twin)."""
+    name = None if plant is None else str(plant)
+    return name if name in SHIPPED_GAINS and name != "fast" else None
 
 
 def load_gains(path: str | Path) -> dict:
