@@ -202,7 +202,7 @@ def test_random_bytes_in_a_model_file_are_not_called_pickles(tmp_path_factory, d
     p = tmp_path_factory.mktemp("rnd") / "m.npz"
     p.write_bytes(data)
     for load in (NarxNet.load, lambda q: __import__(
-            "flexmpc.runtime.model_io", fromlist=["load_model"]).load_model(q)):
+            "flexmpc.runtime.model_file", fromlist=["load_model"]).load_model(q)):
         with pytest.raises(InputError) as err:
             load(p)
         msg = str(err.value)
