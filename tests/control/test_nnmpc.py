@@ -189,8 +189,10 @@ def test_full_online_update_forgets_the_model_and_tracks_worse(model):
 def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model, gd_name, gn_name):
     gd = run(gd_name, model, duration_s=2.0)
     gn = run(gn_name, model, duration_s=2.0)
-    assert np.mean([i.iterations for i in gn.info]) < 10
-    assert np.mean([i.iterations for i in gd.info]) > 90  # (nearly) all of its N = 100
+    n_gn = np.mean([i.iterations for i in gn.info])
+    n_gd = np.mean([i.iterations for i in gd.info])
+    assert n_gn < 10
+    assert n_gd > 3 * n_gn, (n_gd, n_gn)  # gradient descent needs many more iterations
     np.testing.assert_allclose(rmse_N(gn), rmse_N(gd), atol=0.01)
 
 
@@ -226,6 +228,12 @@ def test_recorded_problem_reproduces_the_step(model, name):
     if c.solver == "gn":
         cost, _ = K.solve_gn(*a, c.iterations, GN_INITIAL_DAMPING, c.tolerance, ws.x, ws.hid,
                              ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+    elif c.line_search:
+        from flexmpc.control.problem import ARMIJO_MAX_BACKTRACKS, ARMIJO_SUFFICIENT_DECREASE
+
+        cost, _ = K.solve_gd_armijo(*a, c.iterations, ctrl.eta, c.tolerance,
+                                    ARMIJO_MAX_BACKTRACKS, ARMIJO_SUFFICIENT_DECREASE, ws.grad,
+                                    ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
     else:
         cost, _ = K.solve_gd(*a, c.iterations, ctrl.eta, c.tolerance, ws.grad, ws.x, ws.hid,
                              ws.dlt, ws.gy, ws.ypred)

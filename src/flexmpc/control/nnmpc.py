@@ -14,6 +14,7 @@ from flexmpc import _limits
 from flexmpc.control import kernels as K
 from flexmpc.control.estimator import DisturbanceEstimator
 from flexmpc.control.problem import (
+    LINE_SEARCH_START_FACTOR,
     SETTLE_STEPS,
     SETTLED_OUTPUT_BOUND,
     SINGULAR_GAIN_DETERMINANT,
@@ -84,7 +85,8 @@ class NNMPCConfig:
     line_search : bool
         With the gradient-descent solver (no terminal constraint, not robust): backtrack each
         step from ``eta`` by halving until the cost falls by Armijo's rule
-        (:func:`flexmpc.control.kernels.solve_gd_armijo`); ``False``: the fixed step of (6).
+        (:func:`flexmpc.control.kernels.solve_gd_armijo`); with the automatic ``eta`` the first
+        trial is ``LINE_SEARCH_START_FACTOR`` times it; ``False``: the fixed step of (6).
     learning_rate : float or None
         ``eta``; ``None`` picks ``0.9 / L`` with ``L`` the largest curvature of the cost over the
         model's operating box (:func:`gd_step_size`), so the step suits each model.
@@ -386,7 +388,12 @@ class NNMPC:
         check_sample_period(w.sample_period_s, control_period_s)
         self.problem = problem_from_config(w, c)
         self.preview_steps = self.problem.horizon_steps
-        self.eta = c.learning_rate if c.learning_rate is not None else gd_step_size(w, c)
+        if c.learning_rate is not None:
+            self.eta = c.learning_rate
+        else:
+            # the line search starts above the worst-case stable step and halves down to it
+            start = LINE_SEARCH_START_FACTOR if c.line_search else 1.0
+            self.eta = start * gd_step_size(w, c)
         self.solver = _make_solver(self.problem, c, self.eta, w)
         gain_inv = np.eye(2)
         if c.disturbance_model == "input" and c.bias_gain > 0:

@@ -21,6 +21,7 @@ __all__ = [
     "AL_MULTIPLIER_BOUND",
     "ARMIJO_SUFFICIENT_DECREASE",
     "ARMIJO_MAX_BACKTRACKS",
+    "LINE_SEARCH_START_FACTOR",
     "SETTLE_STEPS",
     "SETTLED_OUTPUT_BOUND",
     "STATIC_GAIN_STEP",
@@ -48,6 +49,13 @@ SETTLED_OUTPUT_BOUND = 3.0
 ARMIJO_SUFFICIENT_DECREASE = 1e-4
 #: Halvings of the step the line search tries before it stops (2^-20 of ``eta`` at the last).
 ARMIJO_MAX_BACKTRACKS = 20
+#: With the line search and the automatic step, each step is first tried at this many times
+#: ``0.9 / L`` (:func:`~flexmpc.control.nnmpc.gd_step_size`): ``L`` is the largest curvature over
+#: the model's whole box, far above the curvature where the controller runs on a model of the
+#: whole working space, and the halvings keep every accepted step a descent.  Measured on the
+#: working-space model (step reference, nominal and mismatched twin): ``adaptive-gd`` 0.122 N
+#: RMSE at 1x, 0.035 N at 8x and 32x, the Gauss-Newton optimum 0.034 N.
+LINE_SEARCH_START_FACTOR = 32.0
 #: Central-difference step of the static input gain, scaled units.
 STATIC_GAIN_STEP = 1e-3
 #: Below this |det G| the static input gain counts as singular.
