@@ -108,17 +108,20 @@ def test_solvers_equal_reference(rng, shape):
 
 
 @pytest.mark.parametrize("edge", [np.inf, 0.5])
-def test_augmented_lagrangian_equals_reference(rng, edge):
+@pytest.mark.parametrize(("eta", "backtracks"), [(0.05, 0), (0.05, 20), (5.0, 20)])
+def test_augmented_lagrangian_equals_reference(rng, edge, eta, backtracks):
     pb, ws = problem(rng, extra_rows=3, edge=edge)
     lo, hi = -np.ones(2), np.ones(2)
     lagr = np.zeros_like(pb["target"])
     U = pb["U"].copy()
     cost, resid, _ = K.solve_gd_al(*args(pb, U), pb["target"], 7, pb["lam"], pb["u_prev"], lo,
-                                   hi, 3, 40, 0.05, 10.0, lagr, ws.target_al, ws.weight_al,
-                                   ws.grad, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
+                                   hi, 3, 40, eta, 10.0, backtracks, 1e-4, lagr, ws.target_al,
+                                   ws.weight_al, ws.grad, ws.trial, ws.x, ws.hid, ws.dlt, ws.gy,
+                                   ws.ypred)
     U_ref, c_ref, r_ref, l_ref = R.solve_gd_al_ref(*args(pb), pb["target"], 7, pb["lam"],
-                                                   pb["u_prev"], lo, hi, 3, 40, 0.05, 10.0,
-                                                   np.zeros_like(pb["target"]))
+                                                   pb["u_prev"], lo, hi, 3, 40, eta, 10.0,
+                                                   np.zeros_like(pb["target"]), backtracks,
+                                                   1e-4)
     np.testing.assert_allclose(U, U_ref, atol=1e-12)
     np.testing.assert_allclose(lagr, l_ref, atol=1e-10)
     assert cost == pytest.approx(c_ref, rel=1e-12)

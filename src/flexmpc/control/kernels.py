@@ -570,9 +570,11 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
 
 @nb.njit(cache=True)
 def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, n_main, lam,
-                u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, lagr, target_al, weight_al,
-                grad, x, hid, dlt, gy, ypred):
-    """Terminal-constrained NN-MPC by an augmented Lagrangian around :func:`solve_gd`.
+                u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, max_backtracks, sigma, lagr,
+                target_al, weight_al, grad, trial, x, hid, dlt, gy, ypred):
+    """Terminal-constrained NN-MPC by an augmented Lagrangian around :func:`solve_gd` (or, with
+    ``max_backtracks > 0``, :func:`solve_gd_armijo` with that many halvings and Armijo factor
+    ``sigma``).
 
     Rows ``0..n_main-1`` of ``target`` are the tracked horizon (weight 1), the rest the equality
     constraints ``target - y = 0`` (14).  ``lagr`` (H, 2) holds the multipliers (warm-started by
@@ -592,9 +594,15 @@ def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, n
                 else:
                     target_al[j, c] = target[j, c] + lagr[j, c] / rho
                     weight_al[j, c] = 0.5 * rho
-        _, it = solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target_al,
-                         weight_al, lam, u_prev, u_lo, u_hi, n_inner, eta_in, 0.0, grad, x, hid,
-                         dlt, gy, ypred)
+        if max_backtracks > 0:
+            _, it = solve_gd_armijo(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U,
+                                    target_al, weight_al, lam, u_prev, u_lo, u_hi, n_inner,
+                                    eta_in, 0.0, max_backtracks, sigma, grad, trial, x, hid,
+                                    dlt, gy, ypred)
+        else:
+            _, it = solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target_al,
+                             weight_al, lam, u_prev, u_lo, u_hi, n_inner, eta_in, 0.0, grad, x,
+                             hid, dlt, gy, ypred)
         total += it
         # h = r - y at the constrained rows; mu <- mu + rho h
         for j in range(n_main, horizon):

@@ -177,8 +177,10 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
 
 
 def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, n_main, lam,
-                    u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, lagr0):
-    """Augmented Lagrangian around :func:`solve_gd_ref`; returns ``(U, cost, resid, lagr)``."""
+                    u_prev, u_lo, u_hi, n_outer, n_inner, eta, rho, lagr0, max_backtracks=0,
+                    sigma=1e-4):
+    """Augmented Lagrangian around :func:`solve_gd_ref` (or, with ``max_backtracks > 0``,
+    :func:`solve_gd_armijo_ref`); returns ``(U, cost, resid, lagr)``."""
     U = np.array(U0, dtype=float)
     lagr = np.array(lagr0, dtype=float)
     horizon = target.shape[0]
@@ -187,8 +189,12 @@ def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, targ
     args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)
     for _ in range(n_outer):
         t_al = np.where(main[:, None], target, target + lagr / rho)
-        U, _, _ = solve_gd_ref(*args, U, t_al, weight, lam, u_prev, u_lo, u_hi, n_inner,
-                               eta / (1.0 + rho), 0.0)
+        if max_backtracks > 0:
+            U, _, _ = solve_gd_armijo_ref(*args, U, t_al, weight, lam, u_prev, u_lo, u_hi,
+                                          n_inner, eta / (1.0 + rho), 0.0, max_backtracks, sigma)
+        else:
+            U, _, _ = solve_gd_ref(*args, U, t_al, weight, lam, u_prev, u_lo, u_hi, n_inner,
+                                   eta / (1.0 + rho), 0.0)
         y, _, _ = rollout_ref(*args, U, horizon)
         lagr[~main] += rho * (target - y)[~main]
     y, _, _ = rollout_ref(*args, U, horizon)

@@ -83,7 +83,8 @@ class NNMPCConfig:
     iterations : int
         ``N``: gradient-descent iterations (or LM iterations) per period.
     line_search : bool
-        With the gradient-descent solver (no terminal constraint, not robust): backtrack each
+        With the gradient-descent solver (also inside the terminal constraint's augmented
+        Lagrangian; not robust): backtrack each
         step from ``eta`` by halving until the cost falls by Armijo's rule
         (:func:`flexmpc.control.kernels.solve_gd_armijo`); with the automatic ``eta`` the first
         trial is ``LINE_SEARCH_START_FACTOR`` times it; ``False``: the fixed step of (6).
@@ -341,7 +342,7 @@ def _make_solver(problem: MPCProblem, c: NNMPCConfig, eta: float, weights: NarxW
     if c.terminal:
         return AugmentedLagrangian(problem, eta=eta, iterations=c.iterations,
                                    outer_iterations=c.terminal_outer_iterations,
-                                   penalty=c.terminal_penalty)
+                                   penalty=c.terminal_penalty, line_search=c.line_search)
     if c.robust_bias_N > 0:
         corners = np.array([[0.0, 0.0], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
         return MinMax(problem, eta=eta, iterations=c.iterations,

@@ -55,7 +55,7 @@ _NNMPC_DEFAULTS: dict[str, NNMPCConfig] = {
     "adaptive": ADAPTIVE,
     "adaptive-gd": replace(ADAPTIVE_GD, **LINE_SEARCH),
     "adaptive-paper": NNMPCConfig(bias_gain=1.0, iterations=100, **LINE_SEARCH),
-    "adaptive-terminal": replace(ADAPTIVE_GD, terminal=True),
+    "adaptive-terminal": replace(ADAPTIVE_GD, terminal=True, **LINE_SEARCH),
     "full-update": NNMPCConfig(bias_gain=0.0, online_rate=0.05, iterations=100),
     # the box is set per model from its identification residuals (robust_box_N); 0.3 N only
     # for a model without recorded metrics

@@ -121,7 +121,8 @@ class GaussNewton:
 
 
 class AugmentedLagrangian:
-    """The terminal constraint (14) by an augmented Lagrangian around gradient descent.
+    """The terminal constraint (14) by an augmented Lagrangian around gradient descent (with
+    ``line_search``, its Armijo form).
 
     ``outer_iterations`` multiplier updates per period, ``iterations`` split among them, penalty
     ``rho``; the multipliers are warm-started from the previous period, bounded by
@@ -129,8 +130,9 @@ class AugmentedLagrangian:
     """
 
     def __init__(self, problem: MPCProblem, *, eta: float, iterations: int,
-                 outer_iterations: int, penalty: float):
+                 outer_iterations: int, penalty: float, line_search: bool = False):
         self.eta, self.penalty = float(eta), float(penalty)
+        self.line_search = bool(line_search)
         self.outer_iterations = int(outer_iterations)
         self.inner_iterations = max(1, int(iterations) // self.outer_iterations)
         self.workspace = _workspace(problem)
@@ -147,8 +149,9 @@ class AugmentedLagrangian:
             data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
             data.n_fix, data.edge, plan, data.target, p, data.lam, data.u_prev, data.u_lo,
             data.u_hi,
-            self.outer_iterations, self.inner_iterations, self.eta, self.penalty, lagr,
-            ws.target_al, ws.weight_al, ws.grad, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred,
+            self.outer_iterations, self.inner_iterations, self.eta, self.penalty,
+            ARMIJO_MAX_BACKTRACKS if self.line_search else 0, ARMIJO_SUFFICIENT_DECREASE, lagr,
+            ws.target_al, ws.weight_al, ws.grad, ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred,
         )
         np.clip(lagr, -AL_MULTIPLIER_BOUND, AL_MULTIPLIER_BOUND, out=lagr)
         return SolveResult(cost, it, resid)
