@@ -188,9 +188,9 @@ calls = {
                                                        np.zeros(2), 0.01, hid1)),
     "step_flags": (K.step_flags, (np.array([0.5, 1.0]), lo, hi, x1, 1e-9, np.zeros(2))),
     "disturbance_update": (K.disturbance_update, (w.b2.copy(), np.zeros(2), np.eye(2),
-                                                  np.ones(2), np.zeros(2), 0.3, True,
+                                                  np.eye(2), np.ones(2), np.zeros(2), 0.3, True,
                                                   np.array([1.0, 0.0]), w.b2.copy(),
-                                                  np.full(2, 2.0))),
+                                                  np.full(2, 2.0), np.zeros(2))),
 }
 missing = sorted(set(K.__all__) - {"Workspace"} - set(calls))
 print("missing", missing)

@@ -175,16 +175,19 @@ def test_gd_respects_the_box_and_lowers_the_cost(rng):
 @pytest.mark.parametrize("input_model", [False, True])
 @pytest.mark.parametrize("at_limit", [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)])
 def test_disturbance_update_equals_reference(rng, input_model, at_limit):
-    for _ in range(20):
+    for _ in range(40):
         b2, d_u = rng.normal(size=2), rng.normal(size=2)
         gain_inv, y_s, pred = rng.normal(size=(2, 2)), rng.normal(size=2), rng.normal(size=2)
+        to_bias = rng.normal(size=(2, 2))
         b2_ref, bound, at = rng.normal(size=2), np.array([1.5, 0.8]), np.array(at_limit)
+        u_last = rng.uniform(-1.6, 1.6, size=2)
         d_u = np.clip(d_u, -bound, bound)
-        b_ref, d_ref = R.disturbance_update_ref(b2, d_u, gain_inv, y_s, pred, 0.3, input_model,
-                                                at, b2_ref, bound)
+        b_ref, d_ref = R.disturbance_update_ref(b2, d_u, gain_inv, to_bias, y_s, pred, 0.3,
+                                                input_model, at, b2_ref, bound, u_last)
         b_old, d_old = b2.copy(), d_u.copy()
-        K.disturbance_update(b2, d_u, gain_inv, y_s, pred, 0.3, input_model, at, b2_ref, bound)
-        np.testing.assert_allclose(b2, b_ref, atol=1e-15)
+        K.disturbance_update(b2, d_u, gain_inv, to_bias, y_s, pred, 0.3, input_model, at,
+                             b2_ref, bound, u_last)
+        np.testing.assert_allclose(b2, b_ref, atol=1e-14)
         np.testing.assert_allclose(d_u, d_ref, atol=1e-15)
         # anti-windup: a channel at its limit never grows; the offset stays within its bound
         for c in range(2):
@@ -192,6 +195,26 @@ def test_disturbance_update_equals_reference(rng, input_model, at_limit):
                 assert abs(d_u[c]) <= abs(d_old[c]) + 1e-15
                 assert abs(b2[c] - b2_ref[c]) <= abs(b_old[c] - b2_ref[c]) + 1e-15
         assert np.all(np.abs(d_u) <= bound)
+        if input_model:
+            # the network's input goes no further beyond its box than it was
+            out_new = np.maximum(np.abs(u_last + d_u) - 1.0, 0.0)
+            out_old = np.maximum(np.abs(u_last + d_old) - 1.0, 0.0)
+            assert np.all(out_new <= out_old + 1e-15)
+
+
+def test_the_correction_the_offset_cannot_take_goes_into_the_output_bias():
+    """With the network's input at or beyond the edge of its box, the part of the correction
+    the offset cannot take goes into the output bias through the static gain ``G``: ``G d + b2``
+    moves by exactly ``g e`` whatever the split (nothing of the error is dropped), and the
+    network's input goes no further out."""
+    gain = np.array([[2.0, 0.6], [0.5, 1.8]])
+    e = np.array([0.05, -0.02])
+    for u_last in (np.array([0.2, -0.3]), np.array([0.99, -0.99]), np.array([1.3, 0.0])):
+        b2, d_u = np.zeros(2), np.zeros(2)
+        K.disturbance_update(b2, d_u, np.linalg.inv(gain), gain, e, np.zeros(2), 0.3, True,
+                             np.zeros(2), np.zeros(2), np.full(2, 2.0), u_last)
+        np.testing.assert_allclose(gain @ d_u + b2, 0.3 * e, atol=1e-15)
+        assert np.all(np.abs(u_last + d_u) <= np.maximum(np.abs(u_last), 1.0) + 1e-15)
 
 
 @pytest.mark.parametrize("shape", [dict(), dict(n_fix=1), dict(edge=0.5),

@@ -36,12 +36,19 @@ def _closed_loop(model, reference, duration_s, *, name="adaptive", settle_s=2.0)
                          ids=["8N", "18N", "10-15N"])
 def test_offset_free_beyond_the_identification_box(model, level_N):
     """The test model's box (paper's command box) maps to about 9-17 N: 8 N, 18 N and the
-    unequal pair lie beyond it, and each is held."""
+    unequal pair lie beyond it, and each is held.  At 8 and 18 N the measured forces the
+    network reads lie beyond its box, so it extrapolates and says so; the unequal pair needs
+    commands beyond the box while its forces are inside it, so the output bias carries what
+    the input offset cannot (the network's inputs stay in its box)."""
     res = _closed_loop(model, ConstantReference(level_N=level_N), 6.0)
     err = steady_state_error_N(res)
     assert np.all(np.abs(err) < OFFSET_FREE_N), err
     statuses = Counter(i.status for i in res.info)
-    assert set(statuses) == {"extrapolating"}, statuses  # beyond the box: never a silent "ok"
+    if isinstance(level_N, float):
+        assert set(statuses) == {"extrapolating"}, statuses  # beyond the box: never "ok"
+    else:
+        assert "saturated" not in statuses, statuses
+        assert np.max(np.abs(res.info[-1].output_bias - res.info[0].output_bias)) > 0.01
 
 
 def test_status_says_extrapolating_and_saturated_and_never_ok_then(model):

@@ -27,7 +27,7 @@ CASES = {
         ["custom_reference_pid.png", "custom_reference_adaptive.png"],
     ),
     "own_plant.py": (
-        ["--samples", "3000"],
+        ["--samples", "5000"],  # 3000 samples fit the stiff stamp's model to only 0.094 N
         [r"stamp 3\.0 MPa, runout 25\.0 um", r"sine reference: RMSE 0\.0\d\d / 0\.0\d\d N"],
         ["own_plant.png", "my_plant.toml"],
     ),

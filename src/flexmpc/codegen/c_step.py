@@ -277,6 +277,8 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
         "U_LO": _vec(lo),
         "U_HI": _vec(hi),
         "GAIN_INV": _mat(gain_inv),
+        "OFFSET_TO_BIAS": _mat(np.asarray(snap.offset_to_bias, dtype=float)),
+        "BIAS_TO_OFFSET": _mat(np.linalg.inv(np.asarray(snap.offset_to_bias, dtype=float))),
         "Y0": _vec(np.zeros(2)),
         "U0": _vec(np.zeros(2)),
         "ETA": _num(snap.eta),

@@ -25,6 +25,11 @@ class DisturbanceEstimator:
         ``d <- d + g G^-1 e`` added to every command the network sees.
     gain_inv : ndarray, shape (2, 2)
         ``G^-1``, the inverse static input gain (identity for the output bias).
+    offset_to_bias : ndarray, shape (2, 2), optional
+        ``G``, the static input gain: the part ``delta`` of an input-offset correction that
+        would take the network's input beyond its box goes into the output bias as
+        ``G delta`` (the paper's output-bias update, with the same gain, for that part of the
+        error; default identity).
     online_rate : float
         Step of the per-sample gradient update of every weight (0: none).
     offset_bound_s : ndarray, shape (2,), optional
@@ -41,11 +46,16 @@ class DisturbanceEstimator:
 
     def __init__(self, weights: NarxWeights, *, bias_gain: float, input_model: bool,
                  gain_inv: np.ndarray, online_rate: float,
-                 offset_bound_s: np.ndarray | None = None):
+                 offset_bound_s: np.ndarray | None = None,
+                 offset_to_bias: np.ndarray | None = None):
         self.weights = weights
         self.bias_gain = float(bias_gain)
         self.input_model = bool(input_model)
         self.gain_inv = np.array(gain_inv, dtype=float)
+        self.offset_to_bias = (np.eye(2) if offset_to_bias is None
+                               else np.array(offset_to_bias, dtype=float))
+        #: maps an output-bias change back to the input offset it stands in for
+        self.bias_to_offset = np.linalg.inv(self.offset_to_bias)
         self.online_rate = float(online_rate)
         self.w1, self.b1 = weights.w1.copy(), weights.b1.copy()
         self.w2, self.b2 = weights.w2.copy(), weights.b2.copy()
@@ -68,20 +78,24 @@ class DisturbanceEstimator:
         self.w1[:], self.b1[:], self.w2[:], self.b2[:] = w.w1, w.b1, w.w2, w.b2
         self.offset_s[:] = 0.0
 
-    def update(self, y_s: np.ndarray, pred_s: np.ndarray, at_limit: np.ndarray) -> None:
+    def update(self, y_s: np.ndarray, pred_s: np.ndarray, at_limit: np.ndarray,
+               u_last_s: np.ndarray) -> None:
         """Correct by the error of the last one-step prediction ``pred_s`` of ``y_s`` (scaled).
 
         ``at_limit`` (2,) is nonzero for each channel whose command (the one the prediction was
-        made with) sat at a limit: there the estimate does not grow (anti-windup, see
-        :func:`flexmpc.control.kernels.disturbance_update`).
+        made with) sat at a limit: there the estimate does not grow (anti-windup).
+        ``u_last_s`` (2,) is that command, scaled: the input offset never takes the network's
+        input beyond its box further than it already is, and the rest of the correction goes
+        into the output bias (:func:`flexmpc.control.kernels.disturbance_update`).
         """
         if self._online:
             K.online_weight_step(self.w1, self.b1, self.w2, self.b2, self._x_last, y_s,
                                  self.online_rate, self._hid)
         if self._adapt:
-            K.disturbance_update(self.b2, self.offset_s, self.gain_inv, y_s, pred_s,
+            K.disturbance_update(self.b2, self.offset_s, self.gain_inv, self.offset_to_bias,
+                                 y_s, pred_s,
                                  self.bias_gain, self.input_model, at_limit, self.weights.b2,
-                                 self.offset_bound_s)
+                                 self.offset_bound_s, u_last_s)
 
     def record(self, x_s: np.ndarray) -> None:
         """Keep the features of the prediction just made (for the online update)."""

@@ -708,31 +708,59 @@ def online_weight_step(w1, b1, w2, b2, x_s, y_s, rate, hid):
 
 
 @nb.njit(cache=True)
-def disturbance_update(b2, d_u, gain_inv, y_s, pred_s, gain, input_model, at_limit, b2_ref,
-                       d_bound):
-    """Algorithm 1 lines 10-12 with gain ``gain``, and anti-windup.
+def disturbance_update(b2, d_u, gain_inv, offset_to_bias, y_s, pred_s, gain, input_model,
+                       at_limit, b2_ref, d_bound, u_last_s):
+    """Algorithm 1 lines 10-12 with gain ``gain``, anti-windup, and the model's box.
 
     The one-step error ``e = y_s - pred_s`` goes into the output bias (``b2 += gain e``) or,
     with ``input_model``, into the input-offset estimate (``d_u += gain gain_inv e``).  While
     the command of channel ``c`` sits at a limit (``at_limit[c]`` nonzero) that channel's
     estimate never grows in magnitude (``|d_u[c]|``, or ``|b2[c] - b2_ref[c]|``); ``|d_u[c]|``
     never exceeds ``d_bound[c]`` (the span of the command box: no larger offset can be
-    compensated).  Updates in place.
+    compensated).  With ``input_model`` the offset also never takes the network's input
+    ``u_last_s[c] + d_u[c]`` (the last command, scaled) further beyond the model's box
+    ``[-1, 1]`` than it already is: there the network is only extrapolated, and an offset that
+    keeps growing where the extrapolated network is flat never removes the error.  The part
+    ``delta`` of the correction the offset cannot take goes into the output bias as
+    ``offset_to_bias @ delta`` (``offset_to_bias`` the static gain ``G``: so ``b2`` takes
+    ``gain`` times that part of the error, Algorithm 1's own output-bias update), which acts on
+    the prediction everywhere.
+    Updates in place.
     """
     e0 = y_s[0] - pred_s[0]
     e1 = y_s[1] - pred_s[1]
     if input_model:
         n0 = d_u[0] + gain * (gain_inv[0, 0] * e0 + gain_inv[0, 1] * e1)
         n1 = d_u[1] + gain * (gain_inv[1, 0] * e0 + gain_inv[1, 1] * e1)
+        left0 = 0.0
+        left1 = 0.0
         for c in range(2):
-            v = n0 if c == 0 else n1
+            n = n0 if c == 0 else n1
+            v = n
             if at_limit[c] != 0.0 and abs(v) > abs(d_u[c]):
-                continue
+                v = d_u[c]
             if v > d_bound[c]:
                 v = d_bound[c]
             elif v < -d_bound[c]:
                 v = -d_bound[c]
+            hi = max(1.0 - u_last_s[c], d_u[c])
+            lo = min(-1.0 - u_last_s[c], d_u[c])
+            if v > hi:
+                v = hi
+            elif v < lo:
+                v = lo
+            if c == 0:
+                left0 = n - v
+            else:
+                left1 = n - v
             d_u[c] = v
+        o0 = offset_to_bias[0, 0] * left0 + offset_to_bias[0, 1] * left1
+        o1 = offset_to_bias[1, 0] * left0 + offset_to_bias[1, 1] * left1
+        for c in range(2):
+            v = b2[c] + (o0 if c == 0 else o1)
+            if at_limit[c] != 0.0 and abs(v - b2_ref[c]) > abs(b2[c] - b2_ref[c]):
+                continue
+            b2[c] = v
     else:
         for c in range(2):
             v = b2[c] + gain * (e0 if c == 0 else e1)

@@ -239,17 +239,23 @@ def online_weight_step_ref(w1, b1, w2, b2, x_s, y_s, rate):
     )
 
 
-def disturbance_update_ref(b2, d_u, gain_inv, y_s, pred_s, gain, input_model, at_limit, b2_ref,
-                           d_bound):
-    """New ``(b2, d_u)`` after Algorithm 1's update with anti-windup (see the compiled
-    kernel)."""
+def disturbance_update_ref(b2, d_u, gain_inv, offset_to_bias, y_s, pred_s, gain, input_model,
+                           at_limit, b2_ref, d_bound, u_last_s):
+    """New ``(b2, d_u)`` after Algorithm 1's update with anti-windup and the model's box (see
+    the compiled kernel)."""
     e = np.asarray(y_s) - np.asarray(pred_s)
     at = np.asarray(at_limit) != 0
     b2, d_u = np.array(b2, dtype=float), np.array(d_u, dtype=float)
+    b2_ref = np.asarray(b2_ref, dtype=float)
     if input_model:
-        new = d_u + gain * (gain_inv @ e)
-        keep = at & (np.abs(new) > np.abs(d_u))
-        return b2, np.where(keep, d_u, np.clip(new, -d_bound, d_bound))
+        proposed = d_u + gain * (np.asarray(gain_inv) @ e)
+        new = np.where(at & (np.abs(proposed) > np.abs(d_u)), d_u, proposed)
+        new = np.clip(new, -np.asarray(d_bound), np.asarray(d_bound))
+        u_last = np.asarray(u_last_s, dtype=float)
+        new = np.clip(new, np.minimum(-1.0 - u_last, d_u), np.maximum(1.0 - u_last, d_u))
+        bias = b2 + np.asarray(offset_to_bias) @ (proposed - new)
+        keep = at & (np.abs(bias - b2_ref) > np.abs(b2 - b2_ref))
+        return np.where(keep, b2, bias), new
     new = b2 + gain * e
     keep = at & (np.abs(new - b2_ref) > np.abs(b2 - b2_ref))
     return np.where(keep, b2, new), d_u

@@ -321,6 +321,9 @@ class NNMPCSnapshot:
         The command limits, scaled.
     gain_inv : ndarray, shape (2, 2)
         ``G^-1`` of the input-offset update (identity with the output bias).
+    offset_to_bias : ndarray, shape (2, 2)
+        ``G``, the static input gain, that carries the part of an input-offset correction
+        beyond the model's box into the output bias (identity with the output bias).
     """
 
     name: str
@@ -330,6 +333,7 @@ class NNMPCSnapshot:
     u_lo_s: np.ndarray
     u_hi_s: np.ndarray
     gain_inv: np.ndarray
+    offset_to_bias: np.ndarray
 
     @property
     def weights(self) -> NarxWeights:
@@ -396,16 +400,16 @@ class NNMPC:
             start = LINE_SEARCH_START_FACTOR if c.line_search else 1.0
             self.eta = start * gd_step_size(w, c)
         self.solver = _make_solver(self.problem, c, self.eta, w)
-        gain_inv = np.eye(2)
+        gain_inv = offset_to_bias = np.eye(2)
         if c.disturbance_model == "input" and c.bias_gain > 0:
             g = static_input_gain(w)
             if not np.all(np.isfinite(g)) or abs(np.linalg.det(g)) < SINGULAR_GAIN_DETERMINANT:
                 raise InputError("the model's static input gain is singular; use "
                                  "disturbance_model = 'output'")
-            gain_inv = np.linalg.inv(g)
+            gain_inv, offset_to_bias = np.linalg.inv(g), g
         self.estimator = DisturbanceEstimator(
             w, bias_gain=c.bias_gain, input_model=c.disturbance_model == "input",
-            gain_inv=gain_inv, online_rate=c.online_rate,
+            gain_inv=gain_inv, offset_to_bias=offset_to_bias, online_rate=c.online_rate,
             offset_bound_s=self.problem.u_hi_s - self.problem.u_lo_s)
         m = c.control_horizon_steps
         self._ws = self.solver.workspace
@@ -461,6 +465,7 @@ class NNMPC:
             name=self.name, config=self.config, problem=self.problem, eta=float(self.eta),
             u_lo_s=self.problem.u_lo_s, u_hi_s=self.problem.u_hi_s,
             gain_inv=self.estimator.gain_inv.copy(),
+            offset_to_bias=self.estimator.offset_to_bias.copy(),
         )
 
     @property
@@ -525,7 +530,7 @@ class NNMPC:
         ys = (y - self._y_min) * self._y_gain - 1.0
         # Algorithm 1 lines 10-12: prediction error of y(k) into the estimate
         if self._have_pred:
-            est.update(ys, self._pred_s, self._at_limit)
+            est.update(ys, self._pred_s, self._at_limit, self._u_hist[0])
         # shift the output history: y_hist[0] = y(k)
         yh = self._y_hist
         for i in range(yh.shape[0] - 1, 0, -1):
@@ -582,7 +587,10 @@ class NNMPC:
         if extrapolating:
             extra["extrapolating"] = True
         if self._input_model:
-            extra["input_disturbance_V"] = (d / self._u_gain).tolist()
+            # the whole estimate as an equivalent input offset: the offset, and what the
+            # output bias carries (beyond the model's box) back through the static gain
+            d_total = d + est.bias_to_offset @ (est.b2 - est.weights.b2)
+            extra["input_disturbance_V"] = (d_total / self._u_gain).tolist()
         if c.terminal:
             extra["terminal_residual_N"] = float(resid / self._y_gain_min)
         out = self._out_s
