@@ -13,7 +13,7 @@ from flexmpc.control.registry import CONTROLLER_NAMES, default_config, make_cont
 from flexmpc.errors import InputError
 from flexmpc.narx import NarxWeights
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
-from flexmpc.sim import ConstantReference, simulate_closed_loop
+from flexmpc.sim import ConstantReference, StepReference, simulate_closed_loop
 from flexmpc.sim.metrics import rmse_N, steady_state_error_N
 
 MISMATCHED = dataclasses.replace(PlantParams(), flexure_stiffness_N_per_mm=12.0,
@@ -262,28 +262,64 @@ def test_input_disturbance_estimate_converges_to_the_mismatch(model):
     assert np.max(np.abs(d_end)) > 0.1  # the mismatch is about 0.4 V on the inner end
 
 
+#: The nominal twin and six that differ from the model: each part of the mismatch alone, both
+#: (Fig. 8), and a misaligned roller.  (The ``calibrated`` signal chain is a mismatch of the
+#: dynamics, which a model identified on the fast twin does not describe: there the loop of
+#: ``adaptive-paper`` limit-cycles although every period's step still lowers the cost; its
+#: runs use a model identified on that chain, docs/reproduce.md.)
+DIVERGENCE_PLANTS = {
+    "nominal": PlantParams(),
+    "flexure+20%": dataclasses.replace(PlantParams(), flexure_stiffness_N_per_mm=12.0),
+    "flexure-20%": dataclasses.replace(PlantParams(), flexure_stiffness_N_per_mm=8.0),
+    "stamp+30%": dataclasses.replace(PlantParams(), stamp_modulus_MPa=1.95),
+    "stamp-30%": dataclasses.replace(PlantParams(), stamp_modulus_MPa=1.05),
+    "fig8-mismatch": MISMATCHED,
+    "misaligned+0.1mm": dataclasses.replace(
+        PlantParams(), misalignment_mm=tuple(v + 0.1 for v in PlantParams().misalignment_mm)),
+}
+
+
+class _ProblemRecorder:
+    """A controller that keeps each period's optimisation problem and cost of the one it wraps."""
+
+    def __init__(self, ctrl):
+        self._ctrl = ctrl
+        ctrl.record_problems = True
+        self.problems, self.costs = [], []
+
+    def __getattr__(self, name):
+        return getattr(self._ctrl, name)
+
+    def step(self, *args, **kwargs):
+        u = self._ctrl.step(*args, **kwargs)
+        self.problems.append(self._ctrl.last_problem)
+        self.costs.append(self._ctrl.last_info.cost)
+        return u
+
+
 @pytest.mark.parametrize("name", ["adaptive-gd", "adaptive-paper"])
-@pytest.mark.parametrize("params", [PlantParams(), MISMATCHED], ids=["nominal", "mismatched"])
-def test_paper_gradient_descent_never_diverges(model, name, params):
-    """The paper's optimiser with a step stable for the local curvature (Armijo): in every period
-    the cost reached is at most the cost of the plan it started from, and the loop stays bounded
-    (the fixed step diverged to a limit cycle between the input limits on the mismatched plant,
+@pytest.mark.parametrize("plant", list(DIVERGENCE_PLANTS))
+def test_paper_gradient_descent_never_diverges(model, name, plant):
+    """The paper's optimiser with a step stable for the local curvature (Armijo), on the nominal
+    and six mismatched twins, seeds 0-4: in every period the cost reached is at most the cost
+    of the plan it started from, and the loop comes to rest by the Table II criterion (the
+    fixed step diverged to a limit cycle between the input limits on the mismatched plant,
     6.2 N RMSE; docs/control.md)."""
     from flexmpc.control import kernels_ref as R
+    from flexmpc.experiments.table2 import instability_reasons
+    from flexmpc.sim.metrics import summary
 
     assert default_config(name).line_search
-    twin = FlexurePrinterTwin(params, seed=0)
-    ctrl = make_controller(name, model=model, input_limits_V=twin.input_limits_V)
-    ctrl.record_problems = True
-    problems, costs = [], []
-    y = twin.reset(seed=0)
-    ctrl.reset(np.tile(y, (4, 1)), np.tile(twin.initial_command_V, (4, 1)))
-    for k in range(300):
-        u = ctrl.step(y, np.full((7, 2), 12.0 + (k >= 150)))
-        problems.append(ctrl.last_problem)
-        costs.append(ctrl.last_info.cost)
-        y = twin.step(u)
-    for pb, cost in zip(problems[::10], costs[::10], strict=True):
-        U0 = np.clip(pb.U0, pb.u_lo, pb.u_hi)
-        c0 = R.cost_ref(*pb.model_args(), U0, pb.target, pb.weight, pb.lam, pb.u_prev)
-        assert np.isfinite(cost) and cost <= c0 + 1e-12
+    for seed in range(5):
+        twin = FlexurePrinterTwin(DIVERGENCE_PLANTS[plant], seed=seed)
+        ctrl = _ProblemRecorder(make_controller(name, model=model,
+                                                input_limits_V=twin.input_limits_V))
+        ref = StepReference(levels_N=(12.0, 13.0), hold_s=1.5)
+        res = simulate_closed_loop(twin, ctrl, ref, 3.0, seed=seed)
+        for k in range(5, len(ctrl.problems), 25):
+            pb, cost = ctrl.problems[k], ctrl.costs[k]
+            U0 = np.clip(pb.U0, pb.u_lo, pb.u_hi)
+            c0 = R.cost_ref(*pb.model_args(), U0, pb.target, pb.weight, pb.lam, pb.u_prev)
+            assert np.isfinite(cost) and cost <= c0 + 1e-12, (plant, seed, k)
+        run = summary(res, window_s=1.0, limits_V=twin.input_limits_V)
+        assert instability_reasons(run) == [], (plant, seed, instability_reasons(run))
