@@ -5,14 +5,23 @@ The asyncua client runs on its own event loop in a background thread; each :meth
 :meth:`write` is one OPC UA request, bounded by ``timeout_s``.  Any failure (timeout, closed
 socket, bad status) raises :class:`~flexmpc.runtime.machine.MachineConnectionError`, which the
 runner answers by disarming and reconnecting.  Node names: :mod:`flexmpc.runtime.opcua_server`.
+
+On a real-time machine a command's write returns once the request is signed, encrypted and on
+the socket; the server's answer is awaited in the background (each answer's latency is kept in
+:attr:`OpcUaMachine.ack_latencies_s`), and a refused or lost command raises at the next write.
+So a period's deadline never waits for the server's round trip, and a server that stops
+answering is still found within ``timeout_s``.  Lock-step machines wait for the answer (the
+reading depends on it).
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import logging
 import threading
+import time
 from urllib.parse import urlparse
 
 import numpy as np
@@ -89,6 +98,16 @@ class OpcUaMachine:
         On a real-time machine, receive the forces by a subscription at the control period (no
         request per read: :meth:`read` returns the latest notification) instead of polling;
         lock-step machines are always polled (the reading is ready when the write returns).
+    pipeline_writes : bool
+        On a real-time machine, return from :meth:`write` once the request is sent and check
+        the server's answer in the background (module notes); ``False``: wait for it.
+
+    Attributes
+    ----------
+    ack_latencies_s : collections.deque of float
+        Time from sending each pipelined command to the server's answer, s (the latest 100,000).
+    late_acks : int
+        Pipelined commands whose answer came more than one control period after they were sent.
 
     Notes
     -----
@@ -100,9 +119,14 @@ class OpcUaMachine:
     output_names = ("force_inner_N", "force_outer_N")
 
     def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0,
-                 subscribe: bool = True) -> None:
+                 subscribe: bool = True, pipeline_writes: bool = True) -> None:
         self.url = check_machine_url(url)
         self.subscribe = bool(subscribe)
+        self.pipeline_writes = bool(pipeline_writes)
+        self.ack_latencies_s: collections.deque[float] = collections.deque(maxlen=100_000)
+        self.late_acks = 0
+        self._in_flight: dict = {}  # task -> time sent (perf_counter), on the loop's thread
+        self._write_failure: str | None = None
         self.subscribed = False
         self._latest: dict = {}
         self.security = security
@@ -241,6 +265,10 @@ class OpcUaMachine:
             )
 
     async def _disconnect(self) -> None:
+        for task in list(self._in_flight):
+            task.cancel()
+        self._in_flight.clear()
+        self._write_failure = None
         client, self._client = self._client, None
         if client is not None:
             try:
@@ -277,6 +305,50 @@ class OpcUaMachine:
             [ua.Variant([float(u[0]), float(u[1])], ua.VariantType.Double),
              ua.Variant(seq % 2**32, ua.VariantType.UInt32)],
         )
+
+    async def _send_write(self, u: np.ndarray, seq: int) -> None:
+        """Send a command and return once it is on the socket; its answer is checked by
+        :meth:`_answered` (pipelined writes)."""
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import ua
+
+        if self._client is None:
+            raise MachineConnectionError(f"{self.url}: not connected")
+        n = self._nodes
+        task = asyncio.ensure_future(self._client.write_values(
+            [n["CommandVoltage_V"], n["CommandSeq"]],
+            [ua.Variant([float(u[0]), float(u[1])], ua.VariantType.Double),
+             ua.Variant(seq % 2**32, ua.VariantType.UInt32)],
+        ))
+        self._in_flight[task] = time.perf_counter()
+        task.add_done_callback(self._answered)
+        # one turn of the loop: the task encodes, signs, encrypts and sends the request (it
+        # suspends only to wait for the answer)
+        await asyncio.sleep(0)
+
+    def _answered(self, task: asyncio.Future) -> None:
+        sent = self._in_flight.pop(task, None)
+        if task.cancelled() or sent is None:
+            return
+        latency = time.perf_counter() - sent
+        self.ack_latencies_s.append(latency)
+        if latency > self.control_period_s:
+            self.late_acks += 1
+        exc = task.exception()
+        if exc is not None and self._write_failure is None:
+            self._write_failure = f"{type(exc).__name__}: {exc}"
+
+    def _check_writes(self) -> None:
+        """Raise for a pipelined command the server refused, or has not answered within
+        ``timeout_s``."""
+        failure = self._write_failure
+        if failure is not None:
+            self._write_failure = None
+            raise MachineConnectionError(f"{self.url}: a command was not accepted: {failure}")
+        sent = list(self._in_flight.values())
+        if sent and time.perf_counter() - min(sent) > self.timeout_s:
+            raise MachineConnectionError(
+                f"{self.url}: no answer to a command within {self.timeout_s} s")
 
     async def _status(self) -> dict:
         if self._client is None:
@@ -330,10 +402,15 @@ class OpcUaMachine:
         return self._run(self._read())
 
     def write(self, u_V: np.ndarray) -> None:
-        """Send a command (with the next command counter)."""
+        """Send a command (with the next command counter); on a real-time machine with
+        ``pipeline_writes``, return once it is sent (the answer is checked at the next write)."""
         u = np.asarray(u_V, dtype=float).reshape(2)
         self._seq += 1
-        self._run(self._write(u, self._seq))
+        if self.pipeline_writes and self.mode == "realtime":
+            self._check_writes()
+            self._run(self._send_write(u, self._seq))
+        else:
+            self._run(self._write(u, self._seq))
 
     def close(self) -> None:
         """Disconnect and stop the client's event loop."""

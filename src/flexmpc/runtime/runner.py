@@ -47,6 +47,14 @@ _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
 
 
+def _percentiles(v: np.ndarray) -> dict | None:
+    """``{p50, p99, max}`` of ``v`` (None when empty)."""
+    if not v.size:
+        return None
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+            "max": float(v.max())}
+
+
 class RunAborted(RuntimeError):
     """The run could not go on (the machine stayed unreachable)."""
 
@@ -342,12 +350,17 @@ class Runner:
             self._budget[key].append(v * 1e3)
 
     def _latency_budget(self) -> dict:
-        """p50, p99 and max of each part of a period, ms (the run's periods before the lift-off)."""
+        """p50, p99 and max of each part of a period, ms (the run's periods before the lift-off);
+        with a machine that pipelines its writes, also the server's answer to each command
+        (``write_answer_ms``, after the period's write returned) and ``late_answers`` (answers
+        more than one period after the command was sent)."""
         out = {}
         for key, buf in self._budget.items():
-            v = buf.values()
-            out[key] = ({"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
-                         "max": float(v.max())} if v.size else None)
+            out[key] = _percentiles(buf.values())
+        acks = getattr(self.machine, "ack_latencies_s", None)
+        if acks:
+            out["write_answer_ms"] = _percentiles(1e3 * np.fromiter(acks, dtype=float))
+            out["late_answers"] = int(getattr(self.machine, "late_acks", 0))
         return out
 
     def _result(self, stop_cause: str) -> RunResult:
