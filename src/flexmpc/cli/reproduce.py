@@ -30,6 +30,8 @@ Examples:
   flexmpc reproduce --from-results repro_full/results.json --out repro_full
 
   flexmpc reproduce --quick --pid-gains gains.json --out repro_quick
+
+  flexmpc reproduce --plant calibrated --workers 2 --out repro_calibrated
 """
 )
 
@@ -58,8 +60,17 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option(help="write into an existing directory flexmpc did not make")
         ] = False,
         pid_gains: Annotated[
-            Path | None, typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON")
+            Path | None,
+            typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON, or fast / "
+                              "calibrated for the shipped ones (default: the --plant's)"),
         ] = None,
+        plant: Annotated[
+            str, typer.Option(help="the twin every experiment runs on: fast or calibrated")
+        ] = "fast",
+        lags: Annotated[
+            str, typer.Option(help="NARX lag orders of the controllers' model: 'auto' chooses "
+                                   "among 2,3,4 by measurement; N or a list 'N,M' to choose from")
+        ] = "auto",
     ) -> None:
         from flexmpc._io import prepare_output_dir, write_json
         from flexmpc.cli._common import check_input_file
@@ -79,13 +90,18 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"report: {paths['report.html']} ({len(paths) - 2} figures)")
             return
         from flexmpc.experiments.config import full_config, quick_config
+        from flexmpc.plant.params import PLANT_VARIANTS
+        from flexmpc.tuning.pid_tuner import gains_for_plant, load_gains
 
+        if plant not in PLANT_VARIANTS:
+            raise InputError(f"--plant must be one of {', '.join(PLANT_VARIANTS)}, got {plant!r}")
+        lag_orders = _parse_lags(lags)
         gains = None
-        if pid_gains is not None:
-            from flexmpc.tuning.pid_tuner import load_gains  # lazy: only with --pid-gains
-
-            gains = load_gains(pid_gains)
-        config = (quick_config if quick else full_config)(seed=seed, pid_gains=gains)
+        gains_source = pid_gains if pid_gains is not None else gains_for_plant(plant)
+        if gains_source is not None:
+            gains = load_gains(gains_source)
+        config = (quick_config if quick else full_config)(
+            seed=seed, pid_gains=gains, plant_variant=plant, ident_lags=lag_orders)
         prepare_output_dir(out, "--out", force=force)
         results = _run_with_progress(config, workers, scheduler)
         write_json(out / "results.json", results)
@@ -103,6 +119,21 @@ def register(app: typer.Typer) -> None:
                 typer.echo(f"failed: {key}: {err.splitlines()[0]}", err=True)
             typer.echo(f"flexmpc: {len(failed)} task(s) failed (see results.json meta)", err=True)
             raise SystemExit(1)
+
+
+def _parse_lags(text: str) -> tuple[int, ...]:
+    """``--lags``: ``auto`` (2, 3, 4), one order, or a comma-separated list of orders in
+    [1, 20]."""
+    if text.strip() == "auto":
+        return (2, 3, 4)
+    try:
+        orders = sorted({int(v) for v in text.split(",")})
+    except ValueError:
+        orders = []
+    if not orders or any(not 1 <= v <= 20 for v in orders):
+        raise InputError(f"--lags must be 'auto', an order or a list of orders in [1, 20] "
+                         f"such as 2,3,4, got {text!r}")
+    return tuple(orders)
 
 
 def _run_with_progress(config, workers: int, scheduler: str | None) -> dict:

@@ -9,6 +9,7 @@ keys, so the orchestrator runs each once.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from types import ModuleType
@@ -19,12 +20,12 @@ import numpy as np
 from flexmpc._json import jsonable
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.model_spec import ModelSpec, narx_config
+from flexmpc.experiments.plants import SIMULATION_SECTIONS, make_plant, twin_words
 from flexmpc.experiments.records import round_list
 from flexmpc.experiments.sweep import SweepRunner, TaskOutcome
 from flexmpc.ident import PAPER_RANGES_V, identify_on_plant
-from flexmpc.plant import FlexurePrinterTwin
 
-__all__ = ["Context", "prepare", "run_module", "task_error", "outcome_value"]
+__all__ = ["Context", "prepare", "run_module", "task_error", "outcome_value", "label_twin"]
 
 
 @dataclass
@@ -34,11 +35,14 @@ class Context:
     Attributes
     ----------
     model : NarxNet
-        The network the controllers use: identified on the nominal twin over the default
-        working space (6-20 N, splits up to 4 N), as ``flexmpc identify`` does.
+        The network the controllers use: identified on the run's twin
+        (``config.plant_variant``) over the default working space (6-20 N, splits up to
+        4 N), as ``flexmpc identify`` does, with the lag order of ``config.ident_lags``
+        (chosen by measurement where it lists several).
     ident_metrics : dict
         Test metrics (one-step, multi-step, free-run RMSE; fit and predict times) of the
-        network identified in the paper's box (inner 4-5.5 V, outer 0.5-1.5 V): Table I's row.
+        network identified in the paper's box (inner 4-5.5 V, outer 0.5-1.5 V) at the paper's
+        lags (2): Table I's row, beside comparison models with the same lags.
     fig7 : dict
         Test-set traces of that network for Fig. 7: ``time_s``, ``y_N`` (actual),
         ``prediction_N`` (one step ahead), downsampled.
@@ -61,7 +65,7 @@ class Context:
 
 
 def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
-    """Identify on the nominal twin: the controllers' model over the working space (as
+    """Identify on the run's twin (``config.plant_variant``): the controllers' model over the working space (as
     ``flexmpc identify`` does by default), and Table I's in the paper's box, keeping the Fig. 7
     traces of its test split.
 
@@ -74,12 +78,17 @@ def prepare(config: ReproduceConfig, *, fig7_seconds: float = 20.0) -> Context:
     """
     t0 = time.perf_counter()
     paper = identify_on_plant(
-        FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,
-        config=narx_config(config), ranges_V=PAPER_RANGES_V)
+        make_plant(config.plant(), seed=config.seed), n_samples=config.ident_samples,
+        seed=config.seed, config=narx_config(config), ranges_V=PAPER_RANGES_V)
     fig7 = _fig7_traces(paper.model, paper.test, fig7_seconds)
+    cfg = narx_config(config)
+    if len(config.ident_lags) == 1:
+        lag = config.ident_lags[0]
+        cfg = dataclasses.replace(cfg, n_u=lag, n_y=lag)
     ws = identify_on_plant(
-        FlexurePrinterTwin(seed=config.seed), n_samples=config.ident_samples, seed=config.seed,
-        config=narx_config(config))
+        make_plant(config.plant(), seed=config.seed), n_samples=config.ident_samples,
+        seed=config.seed, config=cfg,
+        lag_candidates=config.ident_lags if len(config.ident_lags) > 1 else None)
     return Context(model=ws.model, ident_metrics=jsonable(paper.metrics), fig7=fig7,
                    prepare_time_s=time.perf_counter() - t0, model_metrics=jsonable(ws.metrics))
 
@@ -139,4 +148,13 @@ def run_module(
             outcomes = serial.run(tasks, label=module.KEY)
     else:
         outcomes = runner.run(tasks, label=module.KEY)
-    return module.assemble(config, context, outcomes)
+    return label_twin(module.assemble(config, context, outcomes), module.KEY, config)
+
+
+def label_twin(section: Any, key: str, config: ReproduceConfig) -> Any:
+    """Record in the results section ``key`` the twin it ran on, in words (``twin``:
+    :func:`~flexmpc.experiments.plants.twin_words` of ``config.plant_variant``), which the
+    labels of its figures and the report's text name; returns the section."""
+    if isinstance(section, dict):
+        section["twin"] = twin_words(config.plant_variant, simulation=key in SIMULATION_SECTIONS)
+    return section

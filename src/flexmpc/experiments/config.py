@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from flexmpc.errors import InputError
+from flexmpc.plant.params import PLANT_VARIANTS
 
 __all__ = ["ReproduceConfig", "quick_config", "full_config", "one_revolution_s"]
 
@@ -108,6 +109,15 @@ class ReproduceConfig:
     pid_gains : dict or None
         A gains document of ``flexmpc tune-pid`` for ``pid`` / ``pid-ff`` (None: the shipped
         gains, ``flexmpc/data/pid_gains.json``).
+    plant_variant : str
+        The twin every experiment runs on (``flexmpc.plant.PLANT_VARIANTS``: ``fast``, the
+        default twin, or ``calibrated``, with the bench's signal chain; docs/twin.md); the
+        experiments' own changes (the simulation twin, the Fig. 8 mismatch, the Monte Carlo
+        draws) are made to it.
+    ident_lags : tuple of int
+        NARX lag orders (``n_u = n_y``) to choose from by measurement
+        (:func:`flexmpc.ident.select_lags`: the smallest 7-step prediction error on a
+        validation part of the training record); one order: that order, no choice.
     """
     name: str = "full"
     seed: int = 0
@@ -154,6 +164,8 @@ class ReproduceConfig:
     speed_duration_s: float = 20.0
     skip_s: float = 1.0
     pid_gains: dict | None = None
+    plant_variant: str = "fast"
+    ident_lags: tuple[int, ...] = (2, 3, 4)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -172,6 +184,10 @@ class ReproduceConfig:
                     "sine_frequency_Hz", "table3_hold_s", "fig8_duration_s", "fig12_duration_s",
                     "table5_duration_s", "mc_duration_s", "speed_duration_s"):
             _check_positive(key, getattr(self, key))
+        if self.plant_variant not in PLANT_VARIANTS:
+            raise InputError(f"plant_variant must be one of {', '.join(PLANT_VARIANTS)}, "
+                             f"got {self.plant_variant!r}")
+        _check_int_tuple("ident_lags", self.ident_lags, 1, 20)
         _check_int_tuple("grid_M", self.grid_M, 1, 50)
         _check_int_tuple("grid_P", self.grid_P, 1, 100)
         _check_int_tuple("timing_M", self.timing_M, 1, 50)
@@ -191,6 +207,14 @@ class ReproduceConfig:
             raise InputError(f"skip_s must be a non-negative number of seconds, got {self.skip_s!r}")
         if min(self.mc_duration_s, self.fig12_duration_s, self.table5_duration_s) <= self.skip_s:
             raise InputError("mc_duration_s, fig12_duration_s and table5_duration_s must exceed skip_s")
+
+    def plant(self, overrides: dict[str, Any] | None = None) -> dict[str, Any] | None:
+        """The plant of a task: ``PlantParams`` keys ``overrides`` changed from
+        :attr:`plant_variant` (a ``variant`` key where it is not the default twin, read by
+        :func:`flexmpc.experiments.plants.make_plant`)."""
+        if self.plant_variant == "fast":
+            return None if overrides is None else dict(overrides)
+        return {"variant": self.plant_variant, **(overrides or {})}
 
     @property
     def grid_cells(self) -> list[tuple[int, int]]:

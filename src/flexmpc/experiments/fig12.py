@@ -15,6 +15,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig, one_revolution_s
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import twin_words
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "CONTROLLERS", "LEVEL_N", "BOUND_N"]
@@ -34,7 +35,7 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
         Task(f"fig12/{ctrl}", closed_loop,
              {"controller": ctrl, "model": context.spec, "reference": ref,
               "seed": task_seed(config.seed, "fig12"), "skip_s": config.skip_s,
-              "trace_every_steps": 10, "pressure_every_steps": config.pressure_every_steps},
+              "plant": config.plant(), "trace_every_steps": 10, "pressure_every_steps": config.pressure_every_steps},
              cost_s=config.fig12_duration_s * 0.3)
         for ctrl in CONTROLLERS if controller_available(ctrl)
     ]
@@ -58,7 +59,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             v["within_bound"] = bool(max(v["rmse_N"]) <= BOUND_N)
         runs[ctrl] = v
     return {
-        "caption": "Contact force over one print-roller revolution at 12 N and 1 mm/s (default twin)",
+        "caption": ("Contact force over one print-roller revolution at 12 N and 1 mm/s "
+                    f"({twin_words(config.plant_variant)})"),
         "level_N": LEVEL_N,
         "duration_s": config.fig12_duration_s,
         "one_revolution_s": one_revolution_s(1.0),

@@ -24,6 +24,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import twin_words
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "portion_pressures"]
@@ -69,7 +70,7 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
         Task(f"fig13/mismatch/{ctrl}", closed_loop,
              {"controller": ctrl, "model": context.spec, "reference": ref,
               "seed": task_seed(config.seed, "fig12"), "skip_s": config.skip_s,
-              "plant": dict(config.fig8_plant),
+              "plant": config.plant(config.fig8_plant),
               "pressure_every_steps": config.pressure_every_steps},
              cost_s=config.fig12_duration_s * 0.3)
         for ctrl in fig12.CONTROLLERS if controller_available(ctrl)
@@ -101,11 +102,12 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         conditions[cond] = maps
     # the record of a nominal and a mismatched twin, laid out as Table V's (alike in shape)
     return {
-        "caption": "Pressure across the width along the printed length (12 N, 1 mm/s, default twin)",
+        "caption": ("Pressure across the width along the printed length (12 N, 1 mm/s, "
+                    f"{twin_words(config.plant_variant)})"),
         "film_range_MPa": [0.05, 0.2],
         "skip_s": config.skip_s,
         "maps": conditions["nominal"],
-        "mismatch": {"plant": dict(config.fig8_plant), "maps": conditions["mismatch"]},
+        "mismatch": {"plant": config.plant(config.fig8_plant), "maps": conditions["mismatch"]},
         "paper": paper_values()["fig13"],
     }
 

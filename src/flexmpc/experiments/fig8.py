@@ -22,7 +22,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import SIMULATION_PLANT
+from flexmpc.experiments.plants import SIMULATION_PLANT, twin_words
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.experiments.table2 import instability_reasons
 
@@ -64,7 +64,7 @@ def update_label(update: dict[str, Any]) -> str:
 
 def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
     """One task per update law (the same plant seed for all)."""
-    plant = {**SIMULATION_PLANT, **config.fig8_plant}
+    plant = config.plant({**SIMULATION_PLANT, **config.fig8_plant})
     ref = {"kind": "constant", "level_N": LEVEL_N, "duration_s": config.fig8_duration_s}
     return [
         Task(f"fig8/{law}", closed_loop,
@@ -95,8 +95,9 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons,
                          "update": update_of(ctrl), "panel": LAW_LETTERS.get(law, "")}
     return {
-        "caption": "Update laws under a model mismatch (simulation twin, constant 12 N)",
-        "plant": {**SIMULATION_PLANT, **config.fig8_plant},
+        "caption": ("Update laws under a model mismatch "
+                    f"({twin_words(config.plant_variant, simulation=True)}, constant 12 N)"),
+        "plant": config.plant({**SIMULATION_PLANT, **config.fig8_plant}),
         "level_N": LEVEL_N,
         "laws": laws,
         "paper": paper_values()["fig8"],

@@ -20,6 +20,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import baseline_settings, controller_available
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import twin_words
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "draw_variant", "RANGES", "BOUND_N"]
@@ -55,7 +56,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
             if controller_available(ctrl):
                 out.append(Task(f"monte_carlo/draw{i}/{ctrl}", closed_loop,
                                 {"controller": ctrl, "model": context.spec, "reference": ref,
-                                 "seed": seed, "plant": plant, "skip_s": config.skip_s,
+                                 "seed": seed, "plant": config.plant(plant),
+                                 "skip_s": config.skip_s,
                                  "settings": baseline_settings(config, ctrl)},
                                 cost_s=config.mc_duration_s * 0.3))
     if controller_available(SPEED_CONTROLLER):
@@ -64,7 +66,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
             out.append(Task(f"monte_carlo/speed_{v:g}", closed_loop,
                             {"controller": SPEED_CONTROLLER, "model": context.spec,
                              "reference": ref_s, "seed": task_seed(config.seed, "monte_carlo/speed"),
-                             "plant": {"web_speed_mm_per_s": float(v)}, "skip_s": config.skip_s},
+                             "plant": config.plant({"web_speed_mm_per_s": float(v)}),
+                             "skip_s": config.skip_s},
                             cost_s=config.speed_duration_s * 0.3))
     return out
 
@@ -113,7 +116,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             break
         limit = s["web_speed_mm_per_s"]
     return {
-        "caption": "RMSE over plant variants with the nominal model (constant 12 N, default twin)",
+        "caption": ("RMSE over plant variants with the nominal model (constant 12 N, "
+                    f"{twin_words(config.plant_variant)})"),
         "ranges": RANGES,
         "level_N": LEVEL_N,
         "duration_s": config.mc_duration_s,

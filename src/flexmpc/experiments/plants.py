@@ -8,17 +8,32 @@ from typing import Any
 import numpy as np
 
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.plant.params import plant_variant
 
-__all__ = ["SIMULATION_PLANT", "make_plant", "PressureRecorder"]
+__all__ = ["SIMULATION_PLANT", "SIMULATION_SECTIONS", "make_plant", "twin_words",
+           "PressureRecorder"]
 
 #: The twin of the paper's simulations (Tables II-III, Fig. 8): no runout, tension ripple,
 #: drift or noise, and no quantisation.
 SIMULATION_PLANT: dict[str, Any] = {"disturbances": False, "loadcell_resolution_N": 0.0}
+#: The results sections that run on :data:`SIMULATION_PLANT`.
+SIMULATION_SECTIONS: tuple[str, ...] = ("table2", "table3", "fig8")
+
+
+def twin_words(variant: str, *, simulation: bool = False) -> str:
+    """The twin of a run in words, as captions and figure labels name it: ``"default twin"``
+    or ``"calibrated twin"``; with ``simulation``, its disturbance-free form
+    (:data:`SIMULATION_PLANT`)."""
+    name = "default" if variant == "fast" else variant
+    return f"{name} simulation twin" if simulation else f"{name} twin"
 
 
 def make_plant(overrides: dict[str, Any] | None = None, seed: int = 0) -> Any:
-    """The twin with ``PlantParams`` keys ``overrides`` changed from the nominal values."""
-    params = PlantParams.from_mapping(dict(overrides or {}))
+    """The twin with ``PlantParams`` keys ``overrides`` changed from the nominal values, or from
+    those of the variant named by the key ``variant`` (``flexmpc.plant.PLANT_VARIANTS``)."""
+    changes = dict(overrides or {})
+    variant = changes.pop("variant", "fast")
+    params = PlantParams.from_mapping({**plant_variant(variant).to_dict(), **changes})
     return FlexurePrinterTwin(params, seed=seed)
 
 

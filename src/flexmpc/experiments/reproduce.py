@@ -25,10 +25,11 @@ from flexmpc.experiments import (
     table5,
     table6_7,
 )
-from flexmpc.experiments.base import Context, prepare
+from flexmpc.experiments.base import Context, label_twin, prepare
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import available_controllers
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.phenomena import judge_all
 from flexmpc.experiments.sweep import ProgressCallback, SweepRunner, Task
 
 __all__ = ["RESULT_KEYS", "run_reproduction", "SIMULATION_MODULES"]
@@ -107,6 +108,11 @@ def run_reproduction(
         results[m.KEY] = m.assemble(config, context, outcomes)
     results["table6"] = table6_7.assemble(config, context, outcomes)
     results["table7"] = table6_7.assemble_table7(config, context, outcomes)
+    for key, section in results.items():
+        label_twin(section, key, config)
+    for key, verdict in judge_all(results).items():
+        if isinstance(results.get(key), dict):
+            results[key]["phenomenon"] = verdict
     failed = {k: o.error for k, o in outcomes.items() if not o.ok}
     times["total_s"] = time.perf_counter() - t_start
     task_time = sum(o.elapsed_s for o in outcomes.values())

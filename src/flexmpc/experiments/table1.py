@@ -16,11 +16,11 @@ from flexmpc.errors import InputError
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import make_plant
 from flexmpc.experiments.sweep import Task, TaskOutcome
 from flexmpc.ident import comparison_models as cm
 from flexmpc.ident import excitation_data
 from flexmpc.ident.comparison import fit_and_evaluate
-from flexmpc.plant import FlexurePrinterTwin
 
 __all__ = ["KEY", "tasks", "assemble", "run", "compare_model"]
 
@@ -48,7 +48,8 @@ def _make_model(name: str, seed: int, kernel_subset: int, gmr_subset: int | None
 
 
 def compare_model(name: str, n_samples: int, seed: int, gp_subset: int,
-                  gmr_subset: int | None = None) -> dict[str, Any]:
+                  gmr_subset: int | None = None, plant: dict[str, Any] | None = None
+                  ) -> dict[str, Any]:
     """Fit comparison model ``name`` on the seeded pulse-train record and test it (a task).
 
     The record, split (80/20, chronological), lags and scaling are those of the NN.  Kernel
@@ -64,7 +65,7 @@ def compare_model(name: str, n_samples: int, seed: int, gp_subset: int,
     """
     model = _make_model(name, seed, gp_subset, gmr_subset)
 
-    data = excitation_data(FlexurePrinterTwin(seed=seed), n_samples=n_samples, seed=seed)
+    data = excitation_data(make_plant(plant, seed=seed), n_samples=n_samples, seed=seed)
     train, test = data.split(0.2)
     t0 = time.perf_counter()
     model.fit(train.u, train.y)
@@ -83,7 +84,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
     return [
         Task(f"table1/{name}", compare_model,
              {"name": name, "n_samples": config.ident_samples, "seed": config.seed,
-              "gp_subset": config.table1_gp_subset, "gmr_subset": config.table1_gmr_subset},
+              "gp_subset": config.table1_gp_subset, "gmr_subset": config.table1_gmr_subset,
+              "plant": config.plant()},
              cost_s={"gp": 60.0, "gmr": 30.0, "msvr": 20.0}.get(name, 3.0))
         for name in config.table1_models
     ]

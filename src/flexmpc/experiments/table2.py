@@ -18,7 +18,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available, mpc_settings
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import SIMULATION_PLANT
+from flexmpc.experiments.plants import SIMULATION_PLANT, twin_words
 from flexmpc.experiments.records import unavailable
 from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
@@ -77,10 +77,11 @@ def instability_reasons(run: dict[str, Any] | None) -> list[str]:
     return reasons
 
 
-def run_cell(controller: str, model: Any, M: int, P: int, reference: dict[str, Any], seed: int
-             ) -> dict[str, Any]:
-    """One (M, P) cell on one reference (a task)."""
-    out = closed_loop(controller, model, reference, seed=seed, plant=SIMULATION_PLANT,
+def run_cell(controller: str, model: Any, M: int, P: int, reference: dict[str, Any], seed: int,
+             plant: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One (M, P) cell on one reference (a task), on ``plant`` (default: the simulation twin)."""
+    plant = SIMULATION_PLANT if plant is None else plant
+    out = closed_loop(controller, model, reference, seed=seed, plant=plant,
                       settings=mpc_settings(M=M, P=P), late_s=LATE_S)
     out.pop("trace", None)
     return out
@@ -98,7 +99,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
             out.append(Task(
                 f"table2/M{M}_P{P}/{name}", run_cell,
                 {"controller": config.grid_controller, "model": context.spec, "M": M, "P": P,
-                 "reference": spec, "seed": task_seed(config.seed, f"table2/{name}")},
+                 "reference": spec, "seed": task_seed(config.seed, f"table2/{name}"),
+                 "plant": config.plant(SIMULATION_PLANT)},
                 cost_s=0.05 * M * P + 1.0,
             ))
     return out
@@ -141,9 +143,10 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
     best = min(stable, key=lambda c: c["mean_rmse_N"]) if stable else None
     chosen = next((c for c in cells if c["M"] == 2 and c["P"] == 7), None)
     return {
-        "caption": "Mean RMSE (N) over step, ramp and sine for M x P (simulation twin)",
+        "caption": ("Mean RMSE (N) over step, ramp and sine for M x P "
+                    f"({twin_words(config.plant_variant, simulation=True)})"),
         "controller": config.grid_controller,
-        "plant": SIMULATION_PLANT,
+        "plant": config.plant(SIMULATION_PLANT),
         "M": list(config.grid_M),
         "P": list(config.grid_P),
         "cells": cells,

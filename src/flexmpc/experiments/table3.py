@@ -29,11 +29,13 @@ KEY = "table3"
 CONTROLLER = "adaptive"
 
 
-def run_lambda(model: Any, lam: float, step_N: list[float], hold_s: float, seed: int
-               ) -> dict[str, Any]:
-    """One move weight (a task): the step run and its overshoot and rise time."""
+def run_lambda(model: Any, lam: float, step_N: list[float], hold_s: float, seed: int,
+               plant: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One move weight (a task): the step run and its overshoot and rise time, on ``plant``
+    (default: the simulation twin)."""
+    plant = SIMULATION_PLANT if plant is None else plant
     ref = {"kind": "step", "levels_N": list(step_N), "hold_s": hold_s}
-    out = closed_loop(CONTROLLER, model, ref, seed=seed, plant=SIMULATION_PLANT,
+    out = closed_loop(CONTROLLER, model, ref, seed=seed, plant=plant,
                       settings=mpc_settings(lam=lam), trace_every_steps=1)
     if not out.get("finite", False):
         return out
@@ -51,7 +53,8 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
     return [
         Task(f"table3/lambda_{lam:g}", run_lambda,
              {"model": context.spec, "lam": float(lam), "step_N": list(config.table3_step_N),
-              "hold_s": config.table3_hold_s, "seed": task_seed(config.seed, "table3")},
+              "hold_s": config.table3_hold_s, "seed": task_seed(config.seed, "table3"),
+              "plant": config.plant(SIMULATION_PLANT)},
              cost_s=2.0 * config.table3_hold_s)
         for lam in config.lambdas
     ]
@@ -89,7 +92,7 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         "caption": "Overshoot and 10-90 % rise time of a step for the move weight lambda",
         "controller": CONTROLLER,
         "step_N": list(config.table3_step_N),
-        "plant": SIMULATION_PLANT,
+        "plant": config.plant(SIMULATION_PLANT),
         "rows": rows,
         "paper": paper,
     }

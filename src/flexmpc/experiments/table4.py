@@ -19,6 +19,7 @@ from flexmpc.experiments.controllers import (
     pid_gains_document,
 )
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import twin_words
 from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
@@ -40,7 +41,7 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
                 f"table4/{ctrl}/{name}", closed_loop,
                 {"controller": ctrl, "model": context.spec, "reference": spec,
                  "seed": task_seed(config.seed, f"table4/{name}"),
-                 "settings": baseline_settings(config, ctrl),
+                 "settings": baseline_settings(config, ctrl), "plant": config.plant(),
                  "trace_every_steps": 2 if ctrl in TRACED else 0},
                 cost_s=3.0,
             ))
@@ -72,7 +73,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             row[name] = v
         table[ctrl] = row
     return {
-        "caption": "RMSE (N) of the measured force for each controller and reference (default twin)",
+        "caption": ("RMSE (N) of the measured force for each controller and reference "
+                    f"({twin_words(config.plant_variant)})"),
         "references": reference_specs(config),
         "rmse": table,
         "traces": traces,

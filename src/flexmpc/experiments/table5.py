@@ -30,6 +30,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
+from flexmpc.experiments.plants import twin_words
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
 
@@ -118,7 +119,7 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
     """The nominal pressure, and one 15 N print per controller."""
     ref = {"kind": "constant", "level_N": FORCE_N, "duration_s": config.table5_duration_s}
     out = [Task("table5/p0", nominal_pressure_MPa, {"force_N": FORCE_N}, cost_s=0.5)]
-    for cond, plant in (("nominal", None), ("mismatch", dict(config.fig8_plant))):
+    for cond, plant in (("nominal", config.plant()), ("mismatch", config.plant(config.fig8_plant))):
         out += [
             Task(f"table5/{cond}/{ctrl}", closed_loop,
                  {"controller": ctrl, "model": context.spec, "reference": ref,
@@ -156,13 +157,14 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         by_condition[cond] = rows
     # the record of a nominal and a mismatched twin, laid out as Fig. 13's (alike in shape)
     return {
-        "caption": "Modelled line width at the inner and outer portion (15 N, 1 mm/s, default twin)",
+        "caption": ("Modelled line width at the inner and outer portion (15 N, 1 mm/s, "
+                    f"{twin_words(config.plant_variant)})"),
         "force_N": FORCE_N,
         "duration_s": config.table5_duration_s,
         "model": model,
         "nominal": nominal,
         "rows": by_condition["nominal"],
-        "mismatch": {"plant": dict(config.fig8_plant), "rows": by_condition["mismatch"]},
+        "mismatch": {"plant": config.plant(config.fig8_plant), "rows": by_condition["mismatch"]},
         "paper": paper_values()["table5"],
     }
 

@@ -56,11 +56,12 @@ def _timed_controller() -> tuple[str, dict[str, Any]]:
     return FALLBACK_CONTROLLER, {"solver": "gd", "tolerance": 0.0}
 
 
-def time_cell(model: Any, M: int, P: int, steps: int, seed: int) -> dict[str, Any]:
+def time_cell(model: Any, M: int, P: int, steps: int, seed: int,
+              plant: dict[str, Any] | None = None) -> dict[str, Any]:
     """Median step time of the controller with horizons (M, P) (a task)."""
     ref = {"kind": "constant", "level_N": 12.0, "duration_s": steps * 0.01}
     name, fixed = _timed_controller()
-    out = closed_loop(name, model, ref, seed=seed,
+    out = closed_loop(name, model, ref, seed=seed, plant=plant,
                       settings={**mpc_settings(M=M, P=P, iterations=ITERATIONS), **fixed})
     return {"M": M, "P": P, "solve_time_us": out.get("solve_time_us"),
             "finite": out.get("finite")}
@@ -114,9 +115,10 @@ def _per_call_s(loop: Any, args: tuple, calls: int = 20_000, repeats: int = 5) -
     return float(np.median(times))
 
 
-def routine_shares(model: Any, steps: int, seed: int, M: int = 2, P: int = 7) -> dict[str, Any]:
+def routine_shares(model: Any, steps: int, seed: int, M: int = 2, P: int = 7,
+                   plant: dict[str, Any] | None = None) -> dict[str, Any]:
     """Table VII (a task): shares of the step in gradient, prediction and the rest."""
-    twin = make_plant(None, seed=seed)
+    twin = make_plant(plant, seed=seed)
     name, fixed = _timed_controller()
     ctrl = build_controller(name, model,
                             {**mpc_settings(M=M, P=P, iterations=ITERATIONS), **fixed}, plant=twin)
@@ -195,10 +197,11 @@ def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
     seed = task_seed(config.seed, "table6")
     out = [Task(f"table6/M{M}_P{P}", time_cell,
                 {"model": context.spec, "M": M, "P": P, "steps": config.timing_steps,
-                 "seed": seed}, cost_s=0.01 * M * P + 0.5)
+                 "seed": seed, "plant": config.plant()}, cost_s=0.01 * M * P + 0.5)
            for M, P in config.timing_cells]
     out.append(Task("table7", routine_shares,
-                    {"model": context.spec, "steps": config.timing_steps, "seed": seed},
+                    {"model": context.spec, "steps": config.timing_steps, "seed": seed,
+                     "plant": config.plant()},
                     cost_s=3.0))
     return out
 

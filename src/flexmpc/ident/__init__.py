@@ -13,7 +13,13 @@ from flexmpc.ident.dataset import (
 )
 from flexmpc.ident.evaluation import evaluate_narx, rmse_summary
 from flexmpc.ident.excitation import PAPER_RANGES_V, pulse_train
-from flexmpc.ident.identify import IdentResult, excitation_data, identify_on_data, identify_on_plant
+from flexmpc.ident.identify import (
+    IdentResult,
+    excitation_data,
+    identify_on_data,
+    identify_on_plant,
+    select_lags,
+)
 from flexmpc.ident.lm import LMResult, levenberg_marquardt, normal_equations_from_jacobian
 from flexmpc.ident.narx import NarxNet
 from flexmpc.ident.scaling import MinMaxScaler
@@ -34,6 +40,7 @@ __all__ = [
     "excitation_data",
     "identify_on_data",
     "identify_on_plant",
+    "select_lags",
     "levenberg_marquardt",
     "normal_equations_from_jacobian",
     "pulse_train",

@@ -3,7 +3,9 @@ fit, and its test metrics."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,6 +31,7 @@ __all__ = [
     "identify_on_data",
     "excitation_data",
     "data_region",
+    "select_lags",
 ]
 
 
@@ -199,6 +202,7 @@ def identify_on_plant(
     max_split_N: float = DEFAULT_MAX_SPLIT_N,
     progress: bool = False,
     callback: FitCallback | None = None,
+    lag_candidates: Sequence[int] | None = None,
 ) -> IdentResult:
     """Identification on a plant: pulse train, 80/20 split, NARX fit, test metrics.
 
@@ -228,6 +232,9 @@ def identify_on_plant(
         Show a progress bar over the LM iterations.
     callback : callable, optional
         Passed to :meth:`NarxNet.fit`.
+    lag_candidates : sequence of int, optional
+        Choose the lag order among these by measurement (:func:`select_lags`; ``metrics``
+        then holds ``lag_selection``) instead of ``config``'s.
 
     Returns
     -------
@@ -247,10 +254,92 @@ def identify_on_plant(
                            ranges_V=ranges_V if ranges_V is not None else PAPER_RANGES_V,
                            region=region)
     collect_time_s = time.perf_counter() - t0
-    res = identify_on_data(
-        data, config=config, test_fraction=test_fraction, callback=callback, progress=progress
-    )
+    if lag_candidates is not None:
+        res, _ = select_lags(data, lag_candidates, config=config, test_fraction=test_fraction,
+                             progress=progress)
+    else:
+        res = identify_on_data(
+            data, config=config, test_fraction=test_fraction, callback=callback,
+            progress=progress
+        )
     res.metrics["collect_time_s"] = collect_time_s
     return res
 
 
+
+
+def select_lags(
+    data: IdentData,
+    candidates: Sequence[int],
+    *,
+    config: NarxConfig | None = None,
+    test_fraction: float = 0.2,
+    validation_fraction: float = 0.25,
+    progress: bool = False,
+) -> tuple[IdentResult, dict[str, Any]]:
+    """Choose the NARX lag order by measurement, then fit with it.
+
+    For each candidate ``L`` (``n_u = n_y = L``) a network is fitted on the first part of the
+    training split and scored on its last ``validation_fraction`` by the
+    ``config.horizon_steps``-step prediction RMSE (the error the MPC's prediction horizon
+    feels; mean of the two ends); the test split is never seen by the choice.  The chosen
+    order is then fitted on the whole training split, as :func:`identify_on_data` does.
+
+    Parameters
+    ----------
+    data : IdentData
+        The identification record.
+    candidates : sequence of int
+        Lag orders to try, each in [1, 20].
+    config : NarxConfig, optional
+        Network and training settings; its ``n_u`` and ``n_y`` are replaced.
+    test_fraction : float
+        Final fraction kept for testing, as :func:`identify_on_data`.
+    validation_fraction : float
+        Share of the training split that scores the candidates, in (0, 0.5].
+    progress : bool
+        Progress bars over the fits.
+
+    Returns
+    -------
+    result : IdentResult
+        The fit with the chosen order (``metrics["lag_selection"]`` holds the choice).
+    selection : dict
+        ``candidates``, ``validation_multi_step_rmse_N`` (per candidate, N), ``horizon_steps``,
+        ``chosen`` and ``criterion``.
+
+    Raises
+    ------
+    InputError
+        If ``candidates`` is empty or holds an order outside [1, 20], or
+        ``validation_fraction`` is outside (0, 0.5].
+    """
+    config = config or NarxConfig()
+    lags = [int(v) for v in candidates]
+    if not lags or any(not 1 <= v <= 20 for v in lags) or len(set(lags)) != len(lags):
+        raise InputError(f"candidates must be distinct lag orders in [1, 20], got {list(candidates)!r}",
+                         param="candidates")
+    if not 0.0 < validation_fraction <= 0.5:
+        raise InputError(f"validation_fraction must be in (0, 0.5], got {validation_fraction!r}",
+                         param="validation_fraction")
+    train, _ = data.split(test_fraction)
+    scores: dict[int, float] = {}
+    for lag in lags:
+        cfg = dataclasses.replace(config, n_u=lag, n_y=lag)
+        res = identify_on_data(train, config=cfg, test_fraction=validation_fraction,
+                               progress=progress)
+        scores[lag] = float(res.metrics["multi_step_rmse_N"]["mean"])
+    chosen = min(lags, key=lambda v: (scores[v], v))
+    selection = {
+        "candidates": lags,
+        "validation_multi_step_rmse_N": {str(k): v for k, v in scores.items()},
+        "horizon_steps": int(config.horizon_steps),
+        "chosen": chosen,
+        "criterion": (f"smallest {config.horizon_steps}-step prediction RMSE on the last "
+                      f"{validation_fraction:.0%} of the training split"),
+    }
+    result = identify_on_data(data, config=dataclasses.replace(config, n_u=chosen, n_y=chosen),
+                              test_fraction=test_fraction, progress=progress)
+    result.metrics["lag_selection"] = selection
+    result.model.metadata_["metrics"] = result.metrics
+    return result, selection

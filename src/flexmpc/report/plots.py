@@ -29,6 +29,7 @@ __all__ = [
     "plot_monte_carlo",
     "CONTROLLER_LABELS",
     "FILM_RANGE_MPA",
+    "twin_name",
 ]
 
 #: Film range of the paper's pressure-sensitive film (Fujifilm Prescale), MPa.
@@ -64,6 +65,15 @@ def _label(name: str) -> str:
     return CONTROLLER_LABELS.get(name, name)
 
 
+def twin_name(section: Any, *, simulation: bool = False) -> str:
+    """The twin a section ran on, in words: its ``twin`` field (set by the reproduction from
+    its ``plant_variant``), or the default twin's words for results written before it."""
+    words = section.get("twin") if isinstance(section, dict) else None
+    if isinstance(words, str) and words:
+        return words
+    return "default simulation twin" if simulation else "default twin"
+
+
 def _ok(section: Any) -> bool:
     return isinstance(section, dict) and section.get("status") not in ("unavailable", "error")
 
@@ -75,7 +85,7 @@ def plot_fig7(table1: dict[str, Any], path: str | Path) -> Path | None:
         return None
     return plot_identification(
         np.asarray(f7["time_s"]), np.asarray(f7["y_N"]), np.asarray(f7["prediction_N"]), path,
-        lag=0, title="Fig. 7 on the twin: NARX network on the test data",
+        lag=0, title=f"Fig. 7 on the {twin_name(table1)}: NARX network on the test data",
     )
 
 
@@ -146,13 +156,14 @@ def plot_table2_heatmap(table2: dict[str, Any], path: str | Path) -> Path | None
     finite = ours[np.isfinite(ours)]
     vmax = float(np.percentile(finite, 95)) if finite.size else None
     _heat(axes[0, 0], ours, ms, ps,
-          f"ours: {table2['controller']} on the simulation twin (grey: not run; red –: "
+          f"ours: {table2['controller']} on the {twin_name(table2, simulation=True)} (grey: not run; red –: "
           f"unstable, {table2['n_unstable']} of {len(cells)} cells)",
           unstable=unstable, vmin=float(finite.min()) if finite.size else None, vmax=vmax,
           fmt="{:.3f}", cbar_label="mean RMSE (N)")
     _heat(axes[1, 0], paper, ms, ps, "paper Table II (red –: not stable)", unstable=p_unst,
           cbar_label="mean RMSE (N)")
-    fig.suptitle("Table II: mean RMSE over step, ramp and sine references")
+    fig.suptitle("Table II: mean RMSE over step, ramp and sine references "
+                 f"({twin_name(table2, simulation=True)})")
     return save_figure(fig, path)
 
 
@@ -182,7 +193,8 @@ def plot_table3_steps(table3: dict[str, Any], path: str | Path) -> Path | None:
         ax.set_xlabel("time (s)")
         ax.set_ylabel("force (N)")
         ax.legend(fontsize=8)
-    fig.suptitle(f"Table III: step response of {table3['controller']} for each λ (simulation twin)")
+    fig.suptitle(f"Table III: step response of {table3['controller']} for each λ "
+                 f"({twin_name(table3, simulation=True)})")
     return save_figure(fig, path)
 
 
@@ -220,7 +232,8 @@ def plot_fig8(fig8: dict[str, Any], path: str | Path) -> Path | None:
         ax.set_ylim(min(lo, 11.0) - 0.2, max(hi, 13.0) + 0.2)
         ax.legend(loc="upper right", fontsize=8, ncol=3)
     axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle("Fig. 8 on the twin: update laws under a model mismatch")
+    fig.suptitle(f"Fig. 8 on the {twin_name(fig8, simulation=True)}: update laws under a "
+                 "model mismatch")
     return save_figure(fig, path)
 
 
@@ -244,7 +257,7 @@ def plot_tracking(table4: dict[str, Any], path: str | Path, reference: str,
         ax.set_ylabel("force (N)")
         ax.legend(fontsize=8, loc="upper right")
     axes[1, 0].set_xlabel("time (s)")
-    fig.suptitle(f"{fig_label} on the twin: {reference} reference")
+    fig.suptitle(f"{fig_label} on the {twin_name(table4)}: {reference} reference")
     return save_figure(fig, path)
 
 
@@ -280,8 +293,8 @@ def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
         axes[0, 0].set_ylim(0, top)
     axes[0, 0].set_xticks(np.arange(3) + 0.4 - width / 2, refs)
     axes[0, 0].set_ylabel("RMSE (N)")
-    axes[0, 0].set_title("ours (default twin; RMS over both ends; clipped bars give their value)",
-                         fontsize=10)
+    axes[0, 0].set_title(f"ours ({twin_name(table4)}; mean of the two ends' RMSEs; clipped bars "
+                         "give their value)", fontsize=10)
     axes[0, 0].legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     paper = table4["paper"]["rmse_N"]
     pc = list(paper)
@@ -292,7 +305,7 @@ def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
     axes[0, 1].set_xticks(np.arange(3) + 0.4 - w2 / 2, refs)
     axes[0, 1].set_title("paper Table IV (experiments)")
     axes[0, 1].legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.08))
-    fig.suptitle("Table IV: tracking RMSE per controller and reference")
+    fig.suptitle(f"Table IV: tracking RMSE per controller and reference ({twin_name(table4)})")
     return save_figure(fig, path)
 
 
@@ -333,7 +346,7 @@ def plot_fig12(fig12: dict[str, Any], path: str | Path) -> Path | None:
     axes[1, 0].set_xlabel("time (s)")
     rev = fig12.get("one_revolution_s")
     frac = fig12["duration_s"] / rev if rev else None
-    fig.suptitle(f"Fig. 12 on the twin: 12 N at 1 mm/s, {fig12['duration_s']:.1f} s"
+    fig.suptitle(f"Fig. 12 on the {twin_name(fig12)}: 12 N at 1 mm/s, {fig12['duration_s']:.1f} s"
                  + (f" ({frac:.2f} revolution)" if frac else ""))
     return save_figure(fig, path)
 
@@ -351,8 +364,9 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     each controller on the nominal and the mismatched twin; below, the mean pressure of the
     inner and outer half along the length."""
     panels = []
-    for cond, maps in (("nominal twin", fig13.get("maps", {})),
-                       ("mismatched twin", fig13.get("mismatch", {}).get("maps", {}))):
+    for cond, maps in ((f"nominal {twin_name(fig13)}", fig13.get("maps", {})),
+                       (f"mismatched {twin_name(fig13)}",
+                        fig13.get("mismatch", {}).get("maps", {}))):
         for c in ("nnmpc", "adaptive"):
             v = maps.get(c)
             if isinstance(v, dict) and v.get("map"):
@@ -389,7 +403,7 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
         cb = fig.colorbar(im, cax=cax)
         cb.set_label("pressure (MPa), film range 0.05-0.2", fontsize=8)
     ax = fig.add_subplot(gs[n, 0])
-    styles = {"nominal twin": "-", "mismatched twin": "--"}
+    styles = {f"nominal {twin_name(fig13)}": "-", f"mismatched {twin_name(fig13)}": "--"}
     for cond, c, v in panels:
         length, inner, outer = _half_means(v["map"])
         col = CONTROLLER_COLORS.get(c)
@@ -404,7 +418,7 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.32))
     pv = fig13["paper"]["inner_outer_difference_MPa"]
-    fig.suptitle(f"Fig. 13 on the twin: pressure film (paper: difference {pv['nnmpc']} MPa "
+    fig.suptitle(f"Fig. 13 on the {twin_name(fig13)}: pressure film (paper: difference {pv['nnmpc']} MPa "
                  f"standard, {pv['adaptive']} MPa adaptive)")
     # the grid is laid out by hand: save without tight_layout
     path = Path(path)
@@ -434,7 +448,7 @@ def plot_table6(table6: dict[str, Any], path: str | Path) -> Path | None:
     _heat(axes[1, 0], paper, ms, ps, "paper Table VI: NI cRIO-9049, Intel Atom E3940 (ms)",
           fmt="{:.1f}", cmap="magma", cbar_label="ms")
     fig.suptitle(f"Table VI: computation time of {table6['controller']}, "
-                 f"{table6['iterations']} iterations")
+                 f"{table6['iterations']} iterations, in closed loop on the {twin_name(table6)}")
     return save_figure(fig, path)
 
 
@@ -469,7 +483,8 @@ def plot_monte_carlo(mc: dict[str, Any], path: str | Path) -> Path | None:
     ax.yaxis.set_major_formatter(FormatStrFormatter("%.3g"))
     ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_ylabel("RMSE of the worse end (N)")
-    ax.set_title(f"{len(mc.get('draws', []))} plant variants, nominal model", fontsize=10)
+    ax.set_title(f"{len(mc.get('draws', []))} variants of the {twin_name(mc)}, its nominal "
+                 "model", fontsize=10)
     ax.legend(fontsize=8)
     ax = axes[0, 1]
     sweep = mc.get("speed_sweep", {})
@@ -484,8 +499,10 @@ def plot_monte_carlo(mc: dict[str, Any], path: str | Path) -> Path | None:
         ax.set_xscale("log")
         ax.set_xlabel("web speed (mm/s)")
         ax.set_ylabel("RMSE (N)")
-        ax.set_title(f"{_label(sweep.get('controller', 'adaptive'))} on the nominal twin: holds "
+        ax.set_title(f"{_label(sweep.get('controller', 'adaptive'))} on the nominal "
+                     f"{twin_name(mc)}: holds "
                      f"0.075 N up to {lim if lim is not None else '—'} mm/s", fontsize=10)
         ax.legend(fontsize=8)
-    fig.suptitle("Beyond the paper: RMSE over plant variants and web speed (constant 12 N)")
+    fig.suptitle("Beyond the paper: RMSE over plant variants and web speed (constant 12 N, "
+                 f"{twin_name(mc)})")
     return save_figure(fig, path)

@@ -112,8 +112,8 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
         "Every number below was measured on flexmpc's digital twin of the printing module, not "
         "on the paper's machine; the paper's values stand beside ours for comparison. Tables II "
         "and III and Fig. 8 were simulations in the paper and run here on the twin without "
-        "disturbances; the rest ran on the default twin (runout, web-tension ripple, drift, "
-        "load-cell noise and 0.03 N quantisation).")))
+        "disturbances; the rest ran on the twin with runout, web-tension ripple, drift, "
+        f"load-cell noise and 0.03 N quantisation. Twin: {_variant_words(cfg)}.")))
     rows = [
         ["configuration", str(cfg.get("name", "—"))],
         ["runner", f"{runner.get('mode', '—')}, {runner.get('workers', '—')} worker(s)"],
@@ -123,6 +123,7 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
         ["total", _f(times.get("total_s"), 1, "s")],
         ["tasks", f"{meta.get('n_tasks', '—')} ({_f(meta.get('task_time_s'), 0, 's')} of task time)"],
         ["identification samples", str(cfg.get("ident_samples", "—"))],
+        ["NARX lags of the controllers' model", _lags_words(meta)],
         ["seed", str(cfg.get("seed", "—"))],
     ]
     out.append(("table", ["run", ""], rows))
@@ -132,6 +133,25 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
         out.append(("table", ["task", "error"],
                     [[k, v.splitlines()[0] if v else ""] for k, v in list(failed.items())[:30]]))
     return out
+
+
+def _variant_words(cfg: dict[str, Any]) -> str:
+    variant = cfg.get("plant_variant", "fast")
+    if variant == "fast":
+        return "the default (fast) twin"
+    return (f"the {variant} twin (docs/twin.md: the default twin with the bench's signal chain "
+            "of that variant)")
+
+
+def _lags_words(meta: dict[str, Any]) -> str:
+    metrics = (meta.get("control_model") or {}).get("metrics") or {}
+    sel = metrics.get("lag_selection")
+    if not isinstance(sel, dict):
+        lags = (meta.get("config") or {}).get("ident_lags") or ["—"]
+        return f"n_u = n_y = {lags[0]}"
+    scores = ", ".join(f"{k}: {_f(v, 4)} N" for k, v in sel["validation_multi_step_rmse_N"].items())
+    return (f"n_u = n_y = {sel['chosen']}, chosen among {', '.join(map(str, sel['candidates']))} "
+            f"by the {sel['criterion']} ({scores})")
 
 
 def _table1_blocks(t1: dict[str, Any]) -> list[Block]:
@@ -193,7 +213,7 @@ def _table2_blocks(t2: dict[str, Any]) -> list[Block]:
     best = t2.get("best") or {}
     chosen = t2.get("paper_choice", {})
     out.append(("p", (
-        f"Controller `{t2['controller']}` on the simulation twin; each cell is the mean of the "
+        f"Controller `{t2['controller']}` on the {plots.twin_name(t2, simulation=True)}; each cell is the mean of the "
         f"average RMSE of the two ends over the step, ramp and sine references. {t2['n_unstable']} of "
         f"{len(t2['cells'])} cells are unstable. Best stable cell: M = {best.get('M', '—')}, "
         f"P = {best.get('P', '—')} ({_f(best.get('mean_rmse_N'), 4)} N); the paper's choice "
@@ -228,9 +248,9 @@ def _table3_blocks(t3: dict[str, Any]) -> list[Block]:
                           "paper overshoot", "paper rise time"], rows))
     out.append(("p", (
         f"Step {t3['step_N'][0]:g} → {t3['step_N'][1]:g} N at both ends, `{t3['controller']}`, "
-        "simulation twin; the mean of the two ends. The twin's force follows the actuator "
-        "within one or two periods (docs/twin.md), so rise times are short; a negative time to "
-        "90 % means the MPC, previewing the reference, got there before the step.")))
+        f"{plots.twin_name(t3, simulation=True)}; the mean of the two ends (docs/twin.md gives "
+        "the twin's dynamics); a negative time to 90 % means the MPC, previewing the reference, "
+        "got there before the step.")))
     out.append(("img", "table3_steps.png", "Step responses for each λ"))
     return out
 
@@ -255,7 +275,8 @@ def _fig8_blocks(f8: dict[str, Any]) -> list[Block]:
     out.append(("table", ["update law", "controller", "RMSE in/out (N)",
                           "steady-state error in/out (N)", "stable (Table II criterion)",
                           "paper"], rows))
-    out.append(("p", f"Constant {f8['level_N']:g} N on the simulation twin with {plant}."))
+    out.append(("p", f"Constant {f8['level_N']:g} N on the "
+                     f"{plots.twin_name(f8, simulation=True)} with {plant}."))
     out.append(("img", "fig8_update_laws.png", "Fig. 8: the update laws"))
     return out
 
@@ -284,10 +305,22 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
             continue
         true_rows.append([_label(c), *[_pair(row.get(r, {}).get("rmse_true_force_N")) for r in refs]])
     out.append(("p", (
-        "RMSE (N) of the measured force on the default twin: RMS over both ends, and in "
-        "brackets inner / outer. The load cells also carry the web-wrap load of the tension "
-        "ripple; against the twin's true contact force the RMSE (inner / outer) is:")))
+        f"RMSE (N) of the measured force on the {plots.twin_name(t4)}: the mean of the two "
+        "ends' RMSEs, and in brackets inner / outer. The load cells also carry the web-wrap "
+        "load of the tension ripple (and, on the calibrated twin, their signal chain's filter); "
+        "against the twin's true contact force the RMSE (inner / outer) is:")))
     out.append(("table", ["controller", "step", "ramp", "sine"], true_rows))
+    over_rows = []
+    for c, row in t4["rmse"].items():
+        step = row.get("step", {}) if not row.get("status") else {}
+        if step:
+            over_rows.append([_label(c), _pair(step.get("overshoot_pct"), 1),
+                              _pair(step.get("overshoot_true_force_pct"), 1)])
+    out.append(("p", (
+        "Overshoot on the step reference, in % of the step (inner / outer): of the measured "
+        "force, which the controllers see, and of the true contact force, which the print "
+        "feels. A controller that wins on the reading by overdriving the stamp has not won.")))
+    out.append(("table", ["controller", "measured force", "true contact force"], over_rows))
     base = t4.get("baselines")
     if base:
         out.append(("p", (
@@ -322,7 +355,7 @@ def _fig12_blocks(f12: dict[str, Any]) -> list[Block]:
     out.append(("table", ["controller", "RMSE in/out (N)", "mean error, last 1 s (N)",
                           "within 0.075 N", "paper RMSE (N)"], rows))
     out.append(("p", (
-        f"Default twin, {f12['duration_s']:.1f} s (one revolution is "
+        f"The {plots.twin_name(f12)}, {f12['duration_s']:.1f} s (one revolution is "
         f"{f12['one_revolution_s']:.1f} s), the first {f12['skip_s']:g} s left out.")))
     out.append(("img", "fig12_one_revolution.png", "Fig. 12: force over the run"))
     return out
@@ -454,7 +487,8 @@ def _mc_blocks(mc: dict[str, Any]) -> list[Block]:
                           "worst (N)", "within 0.075 N"], rows))
     out.append(("p", (
         f"{len(mc['draws'])} draws, uniform in {ranges}; constant {mc['level_N']:g} N for "
-        f"{mc['duration_s']:g} s each, the model identified on the nominal twin; the RMSE of "
+        f"{mc['duration_s']:g} s each, the model identified on the nominal "
+        f"{plots.twin_name(mc)}; the RMSE of "
         "the worse end of each run.")))
     sw = mc["speed_sweep"]
     srows = [[_f(r["web_speed_mm_per_s"], 1), _pair(r.get("rmse_N"), 4), _f(r["within_bound"])]
@@ -462,7 +496,8 @@ def _mc_blocks(mc: dict[str, Any]) -> list[Block]:
     out.append(("table", ["web speed (mm/s)", "RMSE in/out (N)", "within 0.075 N"], srows))
     lim = sw.get("highest_speed_within_bound_mm_per_s")
     out.append(("p", (
-        f"`{sw['controller']}` on the nominal twin, {sw['duration_s']:g} s per speed: it holds "
+        f"`{sw['controller']}` on the nominal {plots.twin_name(mc)}, {sw['duration_s']:g} s per "
+        "speed: it holds "
         f"0.075 N at both ends up to {_f(lim, 1, 'mm/s')} (the highest tested speed below which "
         "every tested speed holds it).")))
     out.append(("img", "monte_carlo.png", "Monte Carlo and web-speed sweep"))
@@ -474,20 +509,20 @@ def build_blocks(results: dict[str, Any]) -> list[Block]:
     ``("img", png_name, caption)``."""
     _check_results(results, "results")
     blocks = _meta_blocks(results)
-    sections: list[tuple[str, Callable[[], list[Block]]]] = [
-        ("Table I", lambda: _table1_blocks(results["table1"])),
-        ("Table II", lambda: _table2_blocks(results["table2"])),
-        ("Table III", lambda: _table3_blocks(results["table3"])),
-        ("Fig. 8", lambda: _fig8_blocks(results["fig8"])),
-        ("Table IV", lambda: _table4_blocks(results["table4"])),
-        ("Fig. 12", lambda: _fig12_blocks(results["fig12"])),
-        ("Fig. 13", lambda: _fig13_blocks(results["fig13"])),
-        ("Table V", lambda: _table5_blocks(results["table5"])),
-        ("Tables VI and VII", lambda: _table6_blocks(results["table6"], results["table7"],
-                                                     results.get("meta", {}))),
-        ("Monte Carlo", lambda: _mc_blocks(results["monte_carlo"])),
+    sections: list[tuple[str, tuple[str, ...], Callable[[], list[Block]]]] = [
+        ("Table I", ("table1",), lambda: _table1_blocks(results["table1"])),
+        ("Table II", ("table2",), lambda: _table2_blocks(results["table2"])),
+        ("Table III", ("table3",), lambda: _table3_blocks(results["table3"])),
+        ("Fig. 8", ("fig8",), lambda: _fig8_blocks(results["fig8"])),
+        ("Table IV", ("table4",), lambda: _table4_blocks(results["table4"])),
+        ("Fig. 12", ("fig12",), lambda: _fig12_blocks(results["fig12"])),
+        ("Fig. 13", ("fig13",), lambda: _fig13_blocks(results["fig13"])),
+        ("Table V", ("table5",), lambda: _table5_blocks(results["table5"])),
+        ("Tables VI and VII", ("table6", "table7"),
+         lambda: _table6_blocks(results["table6"], results["table7"], results.get("meta", {}))),
+        ("Monte Carlo", ("monte_carlo",), lambda: _mc_blocks(results["monte_carlo"])),
     ]
-    for title, build in sections:
+    for title, keys, build in sections:
         try:
             blocks += build()
         except (KeyError, TypeError, IndexError, AttributeError) as exc:
@@ -495,7 +530,21 @@ def build_blocks(results: dict[str, Any]) -> list[Block]:
             blocks += [("h2", title),
                        ("p", f"This section's results are incomplete ({type(exc).__name__}: "
                              f"{exc}); see results.json.")]
+        blocks += [("p", line) for key in keys if (line := _phenomenon_line(results.get(key)))]
     return blocks
+
+
+def _phenomenon_line(section: Any) -> str | None:
+    """The section's verdict (``phenomenon``, written by the reproduction) as one line."""
+    v = section.get("phenomenon") if isinstance(section, dict) else None
+    if not isinstance(v, dict) or "paper" not in v:
+        return None
+    verdict = {True: "appears here", False: "does not appear here"}.get(v.get("appears"),
+                                                                       "could not be judged")
+    line = f"**The paper's phenomenon {verdict}** ({v['paper']}): {v.get('evidence', '')}."
+    if v.get("missing"):
+        line += f" Missing: {v['missing']}."
+    return line + " Mechanism: docs/reproduce.md."
 
 
 # -------------------------------------------------------------------------------- rendering

@@ -1,0 +1,82 @@
+"""The verdicts "the paper's phenomenon appears / does not appear here", on hand-made results."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from flexmpc.experiments.phenomena import PHENOMENA, THRESHOLDS, judge_all
+from tests.experiments.test_report import synthetic_results
+
+
+def _table4(adaptive: float, pid: float) -> dict:
+    runs = {"adaptive": adaptive, "pid": pid, "nnmpc": 0.2, "robust": 0.3}
+    return {"rmse": {c: {r: {"rmse_mean_N": v} for r in ("step", "ramp", "sine")}
+                     for c, v in runs.items()}}
+
+
+def test_every_section_gets_a_verdict_and_a_failed_one_is_not_judged():
+    res = synthetic_results()
+    out = judge_all(res)
+    assert set(out) == set(PHENOMENA)
+    assert out["table3"]["appears"] is None  # the synthetic table3 is unavailable
+    assert out["table7"]["appears"] is None
+    for v in out.values():
+        assert v["paper"] and isinstance(v["evidence"], str)
+
+
+@pytest.mark.parametrize("adaptive, pid, appears", [(0.03, 0.05, True), (0.05, 0.03, False),
+                                                    (0.04, 0.04, False)])
+def test_table4_appears_only_when_adaptive_beats_every_baseline(adaptive, pid, appears):
+    res = synthetic_results()
+    res["table4"] = _table4(adaptive, pid)
+    v = judge_all(res)["table4"]
+    assert v["appears"] is appears
+    if not appears:
+        assert "pid" in v["missing"]
+
+
+def _table3(rise_ms, overshoot_pct):
+    return {"rows": [{"lambda": lam, "rise_time_ms": r, "overshoot_pct": o,
+                      "paper_rise_time_ms": p}
+                     for lam, r, o, p in zip((0.01, 0.1, 1.0), rise_ms, overshoot_pct,
+                                             (40, 50, 65), strict=True)]}
+
+
+@pytest.mark.parametrize("rise, over, appears, missing", [
+    ((42, 48, 70), (0.3, 0.3, 0.3), True, ""),
+    ((13, 21, 56), (0.3, 0.3, 0.3), False, "within"),
+    ((42, 48, 70), (2.0, 0.3, 0.3), False, "overshoot"),
+    ((48, 42, 70), (0.3, 0.3, 0.3), False, "grow"),
+])
+def test_table3_needs_the_trend_the_overshoot_and_the_magnitude(rise, over, appears, missing):
+    res = synthetic_results()
+    res["table3"] = _table3(rise, over)
+    v = judge_all(res)["table3"]
+    assert v["appears"] is appears
+    assert missing in v.get("missing", "")
+
+
+def test_fig8_needs_all_three_parts():
+    res = synthetic_results()
+    laws = {"none": {"finite": True, "stable": True, "steady_state_error_N": [1.2, -1.0]},
+            "weights_and_biases": {"finite": True, "stable": False,
+                                   "steady_state_error_N": [0.0, 0.0]},
+            "biases_only": {"finite": True, "stable": True, "steady_state_error_N": [1e-3, 0.0]}}
+    res["fig8"] = {"laws": copy.deepcopy(laws)}
+    assert judge_all(res)["fig8"]["appears"] is True
+    laws["weights_and_biases"]["stable"] = True  # the full update holds the reference here
+    res["fig8"] = {"laws": laws}
+    v = judge_all(res)["fig8"]
+    assert v["appears"] is False and "every weight" in v["missing"]
+
+
+def test_imbalance_verdicts_use_the_stated_ratio():
+    res = synthetic_results()
+    ratio = THRESHOLDS["imbalance_ratio"]
+    maps = {"nnmpc": {"abs_difference_MPa": 0.02}, "adaptive": {"abs_difference_MPa": 0.0}}
+    res["fig13"] = {"mismatch": {"maps": maps}}
+    assert judge_all(res)["fig13"]["appears"] is True
+    maps["adaptive"]["abs_difference_MPa"] = 0.02 / ratio
+    assert judge_all(res)["fig13"]["appears"] is False
