@@ -26,7 +26,7 @@ import math
 import numba as nb
 import numpy as np
 
-from flexmpc.narx.rollout import hidden_unit, outside, rollout
+from flexmpc.narx.rollout import outside, rollout, rollout_steps
 from flexmpc.narx.rollout import tanh as _tanh
 
 __all__ = [
@@ -81,6 +81,48 @@ class Workspace:
         self.weight_al = np.zeros((h, 2))
 
 
+@nb.njit(cache=True, inline="always")
+def _decision_row(i, n_fix, m_h):
+    """Row of ``U`` that input ``u(k+i)`` is (held at ``M - 1`` beyond the control horizon), or
+    -1 where it is not a decision (``i < n_fix``: a past or already decided input)."""
+    if i < n_fix:
+        return -1
+    m = i - n_fix
+    return m_h - 1 if m > m_h - 1 else m
+
+
+@nb.njit(cache=True, inline="always")
+def _add_move_cost(cost, U, u_prev, lam):
+    """``cost + lam sum_m ||U[m] - U[m-1]||^2`` (``U[-1] = u_prev``), added term by term."""
+    for m in range(U.shape[0]):
+        for c in range(2):
+            prev = u_prev[c] if m == 0 else U[m - 1, c]
+            d = U[m, c] - prev
+            cost += lam * d * d
+    return cost
+
+
+@nb.njit(cache=True, inline="always")
+def _cost_terms(target, weight, lam, u_prev, U, ypred, gy, grad):
+    """Cost (4) of the predictions ``ypred``; ``gy`` (H, 2) receives dJ/dy and ``grad`` (M, 2)
+    the gradient of the move penalty (the backpropagation then adds the tracking part)."""
+    cost = 0.0
+    for j in range(ypred.shape[0]):
+        for c in range(2):
+            e = target[j, c] - ypred[j, c]
+            cost += weight[j, c] * e * e
+            gy[j, c] = -2.0 * weight[j, c] * e
+    for m in range(U.shape[0]):
+        for c in range(2):
+            prev = u_prev[c] if m == 0 else U[m - 1, c]
+            d = U[m, c] - prev
+            cost += lam * d * d
+            grad[m, c] = 2.0 * lam * d
+            if m > 0:
+                grad[m - 1, c] -= 2.0 * lam * d
+    return cost
+
+
 @nb.njit(cache=True)
 def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
               u_prev, grad, x, hid, dlt, gy, ypred):
@@ -94,20 +136,7 @@ def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, wei
     hn = w1.shape[0]
     horizon = ypred.shape[0]
     m_h = U.shape[0]
-    cost = 0.0
-    for j in range(horizon):
-        for c in range(2):
-            e = target[j, c] - ypred[j, c]
-            cost += weight[j, c] * e * e
-            gy[j, c] = -2.0 * weight[j, c] * e
-    for m in range(m_h):
-        for c in range(2):
-            prev = u_prev[c] if m == 0 else U[m - 1, c]
-            d = U[m, c] - prev
-            cost += lam * d * d
-            grad[m, c] = 2.0 * lam * d
-            if m > 0:
-                grad[m - 1, c] -= 2.0 * lam * d
+    cost = _cost_terms(target, weight, lam, u_prev, U, ypred, gy, grad)
     for j in range(horizon - 1, -1, -1):
         ext = outside(x, j, edge)
         for h in range(hn):
@@ -126,11 +155,8 @@ def cost_grad(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, wei
                         dd = d_out if (v > edge or v < -edge) else d
                         gy[idx, c] += w1[h, col] * dd
             for lag in range(1, n_u + 1):
-                i = j + 1 - lag
-                if i >= n_fix:
-                    m = i - n_fix
-                    if m > m_h - 1:
-                        m = m_h - 1
+                m = _decision_row(j + 1 - lag, n_fix, m_h)
+                if m >= 0:
                     for c in range(2):
                         col = 2 * (n_y + lag - 1) + c
                         v = x[j, col]
@@ -165,11 +191,8 @@ def jacobian(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt,
                     for q in range(nc):
                         dx[2 * (lag - 1) + c, q] = sens[idx, c, q]
         for lag in range(1, n_u + 1):
-            i = j + 1 - lag
-            if i >= n_fix:
-                m = i - n_fix
-                if m > m_h - 1:
-                    m = m_h - 1
+            m = _decision_row(j + 1 - lag, n_fix, m_h)
+            if m >= 0:
                 for c in range(2):
                     dx[2 * (n_y + lag - 1) + c, 2 * m + c] = 1.0
         ext = outside(x, j, edge)
@@ -224,18 +247,17 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
     scratch).  The plan starts projected onto the box, so every plan returned lies in it.
     Returns ``(cost, iterations)``.
 
-    A deliberate exception to "one rollout": the rollout, cost and backpropagation of
-    :func:`rollout` and :func:`cost_grad` are written out here in one function (calling them
-    costs a reference count per array argument per call, which doubled the time of this, the
-    default step of ``adaptive-gd``); the backpropagation sums over the hidden units before
-    accumulating, which changes only the rounding.  ``tests/control/test_kernels.py`` holds it
-    equal to the reference inside and beyond the box.  The exported C step
-    (:mod:`flexmpc.codegen`) does the same operations in the same order.
+    The rollout and cost are those of :func:`cost_grad`, inlined
+    (:func:`~flexmpc.narx.rollout.rollout_steps`: a call costs a reference count per array
+    argument per call, which doubled the time of this, the default step of ``adaptive-gd``).
+    The backpropagation is its own: it sums over the hidden units before accumulating, which
+    changes only the rounding.  ``tests/control/test_kernels.py`` holds it equal to the
+    reference inside and beyond the box.  The exported C step (:mod:`flexmpc.codegen`) does the
+    same operations in the same order.
     """
     n_y = y_hist.shape[0]
     n_u = u_hist.shape[0]
     hn = w1.shape[0]
-    n_in = w1.shape[1]
     horizon = ypred.shape[0]
     m_h = U.shape[0]
     it = 0
@@ -243,67 +265,16 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
     cost = 0.0
     _clip(U, u_lo, u_hi)
     for sweep in range(n_iter + 1):
-        # rollout (7) of the current U
-        for j in range(horizon):
-            for lag in range(1, n_y + 1):
-                idx = j - lag
-                for c in range(2):
-                    x[j, 2 * (lag - 1) + c] = ypred[idx, c] if idx >= 0 else y_hist[-idx - 1, c]
-            for lag in range(1, n_u + 1):
-                i = j + 1 - lag
-                for c in range(2):
-                    if i < 0:
-                        v = u_hist[-i - 1, c]
-                    elif i < n_fix:
-                        v = u_fix[i, c]
-                    else:
-                        m = i - n_fix
-                        if m > m_h - 1:
-                            m = m_h - 1
-                        v = U[m, c]
-                    x[j, 2 * (n_y + lag - 1) + c] = v
-            if outside(x, j, edge):  # the first-order extension (flexmpc.narx.rollout)
-                for h in range(hn):
-                    t, dl = hidden_unit(w1, b1, x, j, h, edge)
-                    hid[j, h] = t
-                    dlt[j, h] = dl
-                for c in range(2):
-                    s = b2[c]
-                    for h in range(hn):
-                        t = hid[j, h]
-                        s += w2[c, h] * (t + (1.0 - t * t) * dlt[j, h])
-                    ypred[j, c] = s
-                continue
-            for h in range(hn):
-                s = b1[h]
-                for i in range(n_in):
-                    s += w1[h, i] * x[j, i]
-                hid[j, h] = _tanh(s)
-            for c in range(2):
-                s = b2[c]
-                for h in range(hn):
-                    s += w2[c, h] * hid[j, h]
-                ypred[j, c] = s
-        # cost (4) and its gradient
-        cost = 0.0
-        for j in range(horizon):
-            for c in range(2):
-                e = target[j, c] - ypred[j, c]
-                cost += weight[j, c] * e * e
-                gy[j, c] = -2.0 * weight[j, c] * e
-        for m in range(m_h):
-            for c in range(2):
-                prev = u_prev[c] if m == 0 else U[m - 1, c]
-                d = U[m, c] - prev
-                cost += lam * d * d
-                grad[m, c] = 2.0 * lam * d
-                if m > 0:
-                    grad[m - 1, c] -= 2.0 * lam * d
+        # rollout (7) of the current U, cost (4) and its gradient
+        rollout_steps(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
+        cost = _cost_terms(target, weight, lam, u_prev, U, ypred, gy, grad)
         if sweep == n_iter or stop:
             break
         # backpropagation; hid[j] becomes dJ/d(pre-activation) once step j is done with it,
         # and each feature's sum over the hidden units is formed before it is added (a short
-        # chain of additions into grad instead of one through every step and unit)
+        # chain of additions into grad instead of one through every step and unit).  The sum
+        # is written out twice on purpose, for the output lags (into gy) and the inputs (into
+        # grad): an inlined helper for it made this step 20 to 70 % slower (measured).
         for j in range(horizon - 1, -1, -1):
             g0 = gy[j, 0]
             g1 = gy[j, 1]
@@ -335,11 +306,8 @@ def solve_gd(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
                                 s += w1[h, col] * hid[j, h]
                         gy[idx, c] += s
             for lag in range(1, n_u + 1):
-                i = j + 1 - lag
-                if i >= n_fix:
-                    m = i - n_fix
-                    if m > m_h - 1:
-                        m = m_h - 1
+                m = _decision_row(j + 1 - lag, n_fix, m_h)
+                if m >= 0:
                     for c in range(2):
                         col = 2 * (n_y + lag - 1) + c
                         s = 0.0
@@ -378,12 +346,7 @@ def _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, we
         for c in range(2):
             e = target[j, c] - ypred[j, c]
             cost += weight[j, c] * e * e
-    for m in range(U.shape[0]):
-        for c in range(2):
-            prev = u_prev[c] if m == 0 else U[m - 1, c]
-            d = U[m, c] - prev
-            cost += lam * d * d
-    return cost
+    return _add_move_cost(cost, U, u_prev, lam)
 
 
 @nb.njit(cache=True)
@@ -530,6 +493,9 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
                 jtj[p, q] = jtj[q, p]
         accepted = False
         moved = 0.0
+        # The damping schedule below stands again in solve_gn_ref (kernels_ref.py) on purpose:
+        # the compiled kernel and its numpy reference are two implementations, held equal by
+        # tests/control/test_kernels.py::test_solvers_equal_reference.
         for _ in range(8):
             # the factorisation overwrites its matrix: damp a copy
             for p in range(nc):
@@ -617,12 +583,7 @@ def solve_gd_al(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, n
                 cost += e * e
             else:
                 resid = max(resid, abs(e))
-    for m in range(U.shape[0]):
-        for c in range(2):
-            prev = u_prev[c] if m == 0 else U[m - 1, c]
-            d = U[m, c] - prev
-            cost += lam * d * d
-    return cost, resid, total
+    return _add_move_cost(cost, U, u_prev, lam), resid, total
 
 
 @nb.njit(cache=True)

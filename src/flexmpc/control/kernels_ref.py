@@ -155,6 +155,8 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
         jtr = -(sens.T @ (wv * ev)) + lam * d_mat.T @ du
         jtj = sens.T @ (wv[:, None] * sens) + lam * d_mat.T @ d_mat
         accepted, moved = False, 0.0
+        # The damping schedule of solve_gn (kernels.py), written again on purpose: the reference
+        # is a second implementation, held equal by test_kernels.py::test_solvers_equal_reference.
         for _ in range(8):
             damped = jtj + mu * np.diag(1.0 + np.diag(jtj))
             try:

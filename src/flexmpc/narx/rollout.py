@@ -18,8 +18,8 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["tanh", "hidden_unit", "outside", "rollout", "input_sequence", "network_ref",
-           "rollout_ref", "free_run"]
+__all__ = ["tanh", "hidden_unit", "outside", "rollout", "rollout_steps", "input_sequence",
+           "network_ref", "rollout_ref", "free_run"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -40,19 +40,6 @@ def tanh(x):
     else:
         r = 1.0 - 2.0 / (math.exp(2.0 * a) + 1.0)
     return r if x > 0 else -r
-
-
-@nb.njit(cache=True, inline="always")
-def _u_at(i, u_hist, u_fix, n_fix, U):
-    """Row index source for input time ``k+i``: returns (array id, row)."""
-    if i < 0:
-        return 0, -i - 1
-    if i < n_fix:
-        return 1, i
-    m = i - n_fix
-    if m > U.shape[0] - 1:
-        m = U.shape[0] - 1
-    return 2, m
 
 
 @nb.njit(cache=True, inline="always")
@@ -87,37 +74,39 @@ def outside(x, j, edge):
     return False
 
 
-@nb.njit(cache=True)
-def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred):
-    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` (as given, not
-    clipped), ``hid`` (H, hidden) with ``tanh`` at the clipped features and ``dlt`` (H, hidden)
-    with the first-order extension's ``delta`` on the steps where a feature lies beyond the box
-    (:func:`outside`; the other rows of ``dlt`` are left as they were and are not read).
+@nb.njit(cache=True, inline="always")
+def rollout_steps(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred):
+    """The body of :func:`rollout`, inlined into its compiled callers.
 
-    Beyond ``[-edge, edge]`` (scaled; ``inf``: nowhere) the network is its first-order Taylor
-    extension at the nearest point ``c`` of the box: ``y(x) = y(c) + J(c) (x - c)``; value and
-    gradient are continuous at the boundary.
+    A compiled caller that runs the rollout on every iteration (``solve_gd`` of
+    :mod:`flexmpc.control.kernels`) calls this instead of :func:`rollout`: the inlining spares
+    the call's reference count per array argument, which doubled the time of that step.
     """
     n_y = y_hist.shape[0]
     n_u = u_hist.shape[0]
     hn = w1.shape[0]
     n_in = w1.shape[1]
     horizon = ypred.shape[0]
+    m_h = U.shape[0]
     for j in range(horizon):
         # y lags: y(k+1+j-l), l = 1..n_y; index into ypred is j-l, into y_hist l-j-1
         for lag in range(1, n_y + 1):
             idx = j - lag
             for c in range(2):
                 x[j, 2 * (lag - 1) + c] = ypred[idx, c] if idx >= 0 else y_hist[-idx - 1, c]
+        # u lags: u(k+i), i = j+1-l; from u_hist (i < 0), u_fix (i < n_fix), else U (held)
         for lag in range(1, n_u + 1):
-            which, row = _u_at(j + 1 - lag, u_hist, u_fix, n_fix, U)
+            i = j + 1 - lag
             for c in range(2):
-                if which == 0:
-                    v = u_hist[row, c]
-                elif which == 1:
-                    v = u_fix[row, c]
+                if i < 0:
+                    v = u_hist[-i - 1, c]
+                elif i < n_fix:
+                    v = u_fix[i, c]
                 else:
-                    v = U[row, c]
+                    m = i - n_fix
+                    if m > m_h - 1:
+                        m = m_h - 1
+                    v = U[m, c]
                 x[j, 2 * (n_y + lag - 1) + c] = v
         if outside(x, j, edge):
             for h in range(hn):
@@ -141,6 +130,20 @@ def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, 
             for h in range(hn):
                 s += w2[c, h] * hid[j, h]
             ypred[j, c] = s
+
+
+@nb.njit(cache=True)
+def rollout(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred):
+    """Multistep prediction (7): fills ``ypred`` (H, 2), features ``x`` (as given, not
+    clipped), ``hid`` (H, hidden) with ``tanh`` at the clipped features and ``dlt`` (H, hidden)
+    with the first-order extension's ``delta`` on the steps where a feature lies beyond the box
+    (:func:`outside`; the other rows of ``dlt`` are left as they were and are not read).
+
+    Beyond ``[-edge, edge]`` (scaled; ``inf``: nowhere) the network is its first-order Taylor
+    extension at the nearest point ``c`` of the box: ``y(x) = y(c) + J(c) (x - c)``; value and
+    gradient are continuous at the boundary.
+    """
+    rollout_steps(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid, dlt, ypred)
 
 
 def input_sequence(u_hist, u_fix, n_fix, U, horizon):
