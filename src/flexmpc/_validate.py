@@ -2,18 +2,25 @@
 names the setting, the value and what is allowed.
 
 Used by the ``__post_init__`` of every frozen settings class (``PlantParams``, ``NarxConfig``,
-``BenchConfig``, ``SupervisorConfig``).
+``BenchConfig``, ``SupervisorConfig``, ``NNMPCConfig``, ``PIDConfig``, ``EngagementConfig``,
+``TareLimits``), and :func:`replace_from_mapping` by their ``from_mapping``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+import numpy as np
 
 from flexmpc.errors import InputError
 
-__all__ = ["check_number", "check_int", "check_bool"]
+__all__ = ["check_number", "check_int", "check_bool", "check_limit_pairs", "replace_from_mapping"]
+
+_Settings = TypeVar("_Settings")
 
 
 def _allowed(low: float, high: float, low_open: bool, high_open: bool) -> str:
@@ -114,3 +121,55 @@ def check_bool(name: str, value: Any, *, label: str | None = None,
     if not isinstance(value, bool):
         raise error(f"{label or name} must be true or false, got {value!r}")
     return value
+
+
+def check_limit_pairs(name: str, value: Any, *, error: type[Exception] = InputError
+                      ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``value`` as two ``(low, high)`` pairs of finite floats with ``low < high`` (a box of the
+    two commands, e.g. ``input_limits_V``).
+
+    Returns
+    -------
+    tuple of two (float, float)
+        Shape (2, 2): row ``c`` is ``(low, high)`` of channel ``c``.
+
+    Raises
+    ------
+    error
+        ``"<name> must be two (low, high) pairs with low < high, got <value>"``.
+    """
+    try:
+        lim = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        lim = np.zeros(0)
+    if lim.shape != (2, 2) or not np.all(np.isfinite(lim)) or np.any(lim[:, 0] >= lim[:, 1]):
+        raise error(f"{name} must be two (low, high) pairs with low < high, got {value!r}")
+    return tuple(map(tuple, lim.tolist()))
+
+
+def replace_from_mapping(cls: type[_Settings], values: Mapping[str, Any],
+                         base: _Settings | None = None, *, what: str) -> _Settings:
+    """``base`` (default ``cls()``) with the settings of ``values`` (a TOML table) replaced.
+
+    Parameters
+    ----------
+    cls : dataclass type
+    values : mapping of str to object
+        Setting names (fields of ``cls``) to values.
+    base : cls, optional
+    what : str
+        What the settings are, for the message (``"controller"``, ``"PID"``).
+
+    Raises
+    ------
+    InputError
+        ``"unknown <what> setting(s) <names>; allowed: <fields>"`` for a key that is not a
+        field; the checks of ``cls`` for the values.
+    """
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise InputError(
+            f"unknown {what} setting(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
+        )
+    return dataclasses.replace(base or cls(), **values)

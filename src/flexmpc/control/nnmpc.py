@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from flexmpc import _limits
+from flexmpc._validate import check_int, check_limit_pairs, check_number, replace_from_mapping
 from flexmpc.control import kernels as K
 from flexmpc.control.estimator import DisturbanceEstimator
 from flexmpc.control.problem import (
@@ -152,14 +153,10 @@ class NNMPCConfig:
 
     def __post_init__(self) -> None:
         def _int(name: str, lo: int, hi: int) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-                raise InputError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+            check_int(name, getattr(self, name), lo, hi)
 
         def _float(name: str, lo: float, hi: float) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
-                raise InputError(f"{name} must be a number in [{lo}, {hi}], got {v!r}")
+            check_number(name, getattr(self, name), lo, hi)
 
         _int("prediction_horizon_steps", 1, 100)
         _int("control_horizon_steps", 1, 100)
@@ -202,13 +199,8 @@ class NNMPCConfig:
             )
         _float("robust_bias_N", 0.0, 100.0)
         _float("online_rate", 0.0, 10.0)
-        lim = np.asarray(self.input_limits_V, dtype=float)
-        if lim.shape != (2, 2) or not np.all(np.isfinite(lim)) or np.any(lim[:, 0] >= lim[:, 1]):
-            raise InputError(
-                f"input_limits_V must be two (low, high) pairs with low < high, got "
-                f"{self.input_limits_V!r}"
-            )
-        object.__setattr__(self, "input_limits_V", tuple(map(tuple, lim.tolist())))
+        object.__setattr__(self, "input_limits_V",
+                           check_limit_pairs("input_limits_V", self.input_limits_V))
         if self.terminal and self.robust_bias_N > 0:
             raise InputError("terminal and robust_bias_N > 0 cannot be combined")
         if self.solver == "gn" and (self.terminal or self.robust_bias_N > 0):
@@ -217,13 +209,7 @@ class NNMPCConfig:
     @classmethod
     def from_mapping(cls, values: dict[str, Any], base: NNMPCConfig | None = None) -> NNMPCConfig:
         """Config from a mapping (a TOML ``[controller]`` table); unknown keys are refused."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - names)
-        if unknown:
-            raise InputError(
-                f"unknown controller setting(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
-            )
-        return replace(base or cls(), **values)
+        return replace_from_mapping(cls, values, base, what="controller")
 
 
 def problem_from_config(weights: NarxWeights, config: NNMPCConfig) -> MPCProblem:

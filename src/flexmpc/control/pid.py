@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from flexmpc._limits import DEFAULT_INPUT_LIMITS_V
+from flexmpc._validate import check_limit_pairs, replace_from_mapping
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
 
@@ -68,12 +69,8 @@ class PIDConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < 1e3):
                 raise InputError(f"{name} must be a positive time in s, got {v!r}")
-        lim = np.asarray(self.input_limits_V, dtype=float)
-        if lim.shape != (2, 2) or not np.all(np.isfinite(lim)) or np.any(lim[:, 0] >= lim[:, 1]):
-            raise InputError(
-                f"input_limits_V must be two (low, high) pairs, got {self.input_limits_V!r}"
-            )
-        object.__setattr__(self, "input_limits_V", tuple(map(tuple, lim.tolist())))
+        object.__setattr__(self, "input_limits_V",
+                           check_limit_pairs("input_limits_V", self.input_limits_V))
         if self.static_gain_N_per_V is not None:
             g = np.asarray(self.static_gain_N_per_V, dtype=float)
             bad = g.shape != (2, 2) or not np.all(np.isfinite(g))
@@ -87,15 +84,9 @@ class PIDConfig:
     @classmethod
     def from_mapping(cls, values: dict[str, Any], base: PIDConfig | None = None) -> PIDConfig:
         """Config from a mapping (a TOML ``[controller]`` table); unknown keys are refused."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - names)
-        if unknown:
-            raise InputError(
-                f"unknown PID setting(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
-            )
         vals = {k: (tuple(tuple(x) if isinstance(x, list) else x for x in v)
                     if isinstance(v, list) else v) for k, v in values.items()}
-        return replace(base or cls(), **vals)
+        return replace_from_mapping(cls, vals, base, what="PID")
 
 
 class PIDController:

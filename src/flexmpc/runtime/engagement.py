@@ -14,11 +14,11 @@ below ``loss_N`` for ``loss_periods`` periods is a loss of contact (a web break)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from flexmpc._validate import check_int, check_number
 from flexmpc.errors import InputError
 
 __all__ = ["EngagementConfig", "Approach", "SetpointShaper", "default_handover_N"]
@@ -76,13 +76,9 @@ class EngagementConfig:
         for name in ("approach_rate_V_per_s", "contact_N", "hold_gain_V_per_N_s", "handover_N",
                      "handover_tolerance_N", "setpoint_rate_N_per_s", "liftoff_N", "liftoff_wait_s", "loss_N",
                      "approach_timeout_s"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be a positive finite number, got {v!r}")
+            check_number(name, getattr(self, name), 0.0, low_open=True)
         for name in ("contact_periods", "loss_periods"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise InputError(f"{name} must be an integer >= 1, got {v!r}")
+            check_int(name, getattr(self, name), 1)
         if not self.loss_N < self.contact_N <= self.handover_N:
             raise InputError(
                 f"need loss_N < contact_N <= handover_N, got {self.loss_N}, {self.contact_N}, "

@@ -11,12 +11,13 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from flexmpc._io import write_json
+from flexmpc._validate import check_number
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import limit_command
 from flexmpc.runtime.machine import machine_extras
@@ -54,9 +55,8 @@ class TareLimits:
     max_tension_std_N: float = 0.5
 
     def __post_init__(self) -> None:
-        for k, v in asdict(self).items():
-            if not (math.isfinite(float(v)) and float(v) > 0):
-                raise InputError(f"{k} must be positive, got {v!r}")
+        for f in fields(self):
+            check_number(f.name, getattr(self, f.name), 0.0, low_open=True)
 
 
 @dataclass(frozen=True)
