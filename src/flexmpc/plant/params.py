@@ -44,89 +44,16 @@ PUBLIC_KEYS: tuple[str, ...] = (
 
 Pair = tuple[float, float]
 
-# (low, high, low_inclusive, high_inclusive) for scalar floats; pairs are checked element-wise.
-_RANGES: dict[str, tuple[float, float, bool, bool]] = {
-    "web_speed_mm_per_s": (0.0, 100.0, False, True),
-    "web_tension_N": (1.0, 200.0, True, True),
-    "flexure_stiffness_N_per_mm": (1.0, 100.0, True, True),
-    "stamp_modulus_MPa": (0.1, 20.0, True, True),
-    "runout_um": (0.0, 200.0, True, True),
-    "misalignment_mm": (-2.9, 2.9, True, True),
-    "loadcell_noise_N": (0.0, 5.0, True, True),
-    "loadcell_resolution_N": (0.0, 1.0, True, True),
-    "temperature_drift_K_per_h": (-20.0, 20.0, True, True),
-    "control_period_s": (1e-4, 1.0, True, True),
-    "substeps_per_period": (1, 1000, True, True),
-    "command_delay_periods": (0, 10, True, True),
-    "loadcell_filter_time_constant_s": (0.0, 1.0, True, True),
-    "n_strips": (1, 200, True, True),
-    "amplifier_gain_A_per_V": (1e-3, 10.0, True, True),
-    "amplifier_time_constant_s": (1e-6, 0.01, True, True),
-    "vca_force_constant_N_per_A": (1.0, 500.0, True, True),
-    "vca_coil_factor": (0.5, 1.5, True, True),
-    "vca_stroke_loss_per_mm2": (0.0, 0.05, True, True),
-    "magnet_temp_coeff_per_K": (-0.01, 0.01, True, True),
-    "flexure_stiffening_length_mm": (1.0, 1000.0, True, True),
-    "flexure_damping_N_s_per_mm": (0.0, 10.0, True, True),
-    "flexure_range_mm": (0.5, 20.0, True, True),
-    "hard_stop_stiffness_N_per_mm": (10.0, 5000.0, True, True),
-    "end_mass_kg": (0.01, 20.0, True, True),
-    "roller_mass_kg": (0.01, 50.0, True, True),
-    "roller_length_mm": (10.0, 2000.0, True, True),
-    "flexure_span_mm": (10.0, 2000.0, True, True),
-    "print_roller_radius_mm": (5.0, 500.0, True, True),
-    "impression_roller_radius_mm": (5.0, 500.0, True, True),
-    "contact_width_mm": (1.0, 2000.0, True, True),
-    "stamp_thickness_mm": (0.1, 20.0, True, True),
-    "contact_exponent": (1.0, 2.0, True, True),
-    "stamp_damping_N_s_per_mm": (0.0, 10.0, True, True),
-    "stamp_damping_ref_indentation_mm": (1e-3, 1.0, True, True),
-    "viscoelastic_time_constant_s": (1e-3, 100.0, True, True),
-    "viscoelastic_ratio": (0.0, 2.0, True, True),
-    "stamp_modulus_temp_coeff_per_K": (-0.05, 0.05, True, True),
-    "runout_2x_ratio": (0.0, 2.0, True, True),
-    "runout_tilt_ratio": (0.0, 2.0, True, True),
-    "impression_runout_um": (0.0, 200.0, True, True),
-    "wrap_angle_deg": (0.0, 180.0, True, True),
-    "loadcell_zero_drift_N_per_K": (-1.0, 1.0, True, True),
-    "web_modulus_MPa": (10.0, 500_000.0, True, True),
-    "web_width_mm": (1.0, 5000.0, True, True),
-    "web_thickness_mm": (1e-3, 5.0, True, True),
-    "span_length_mm": (10.0, 20_000.0, True, True),
-    "winder_radius_mm": (5.0, 2000.0, True, True),
-    "winder_inertia_kg_m2": (1e-5, 100.0, True, True),
-    "winder_friction_N_m_s": (0.0, 10.0, True, True),
-    "rewind_eccentricity_um": (0.0, 1000.0, True, True),
-    "speed_loop_kp_N_m_s_per_m": (0.0, 1e4, True, True),
-    "speed_loop_ki_N_m_per_m": (0.0, 1e5, True, True),
-    "tension_loop_kp_m": (0.0, 10.0, True, True),
-    "tension_loop_ki_m_per_s": (0.0, 100.0, True, True),
-    "tension_loop_kd_N_m_s_per_m": (0.0, 1e4, True, True),
-    "tension_sensor_noise_N": (0.0, 10.0, True, True),
-    "rewind_torque_noise_N_m": (0.0, 10.0, True, True),
-    "rewind_torque_noise_time_constant_s": (1e-3, 1000.0, True, True),
-    "initial_temperature_offset_K": (-50.0, 50.0, True, True),
-    "command_min_V": (-10.0, 10.0, True, True),
-    "command_max_V": (-10.0, 10.0, True, True),
-    "initial_command_V": (-10.0, 10.0, True, True),
-}
-
-_PAIR_KEYS = frozenset(
-    {
-        "misalignment_mm",
-        "vca_coil_factor",
-        "loadcell_zero_drift_N_per_K",
-        "command_min_V",
-        "command_max_V",
-        "initial_command_V",
-    }
-)
-_INT_KEYS = frozenset({"substeps_per_period", "n_strips", "command_delay_periods"})
-_BOOL_KEYS = frozenset({"disturbances"})
 
 #: Gaps at (inner, outer) end that make (4.75 V, 1.0 V) give 13 N at both ends on the nominal
 #: twin (calibrated with :func:`flexmpc.plant.equilibrium.calibrate_misalignment_mm`).
 DEFAULT_MISALIGNMENT_MM: Pair = (1.3514, -0.8159)
+
+
+def _param(default: Any, low: float, high: float, *, low_open: bool = False) -> Any:
+    """A parameter's field: its default and the range it is checked against, ``[low, high]``
+    (``(low, high]`` with ``low_open``); a pair's elements are each checked against it."""
+    return dataclasses.field(default=default, metadata={"range": (low, high, low_open)})
 
 
 @dataclass(frozen=True)
@@ -150,89 +77,89 @@ class PlantParams:
         For a value of the wrong type or out of its range, naming the parameter.
     """
 
-    # Fields are declarations (name: type = default), alike in shape to the other settings
-    # classes' fields; their checks are the one range check of flexmpc._validate.
+    # One declaration a parameter: its type, its default and its range (_param); the checks are
+    # the one range check of flexmpc._validate (_validated).
     # --- public keys (twin.md) ---------------------------------------------------------------
-    web_speed_mm_per_s: float = 1.0
-    web_tension_N: float = 20.0
-    flexure_stiffness_N_per_mm: float = 10.0
-    stamp_modulus_MPa: float = 1.5
-    runout_um: float = 10.0
-    misalignment_mm: Pair = DEFAULT_MISALIGNMENT_MM
-    loadcell_noise_N: float = 0.015
-    loadcell_resolution_N: float = 0.03
-    temperature_drift_K_per_h: float = 1.0
+    web_speed_mm_per_s: float = _param(1.0, 0.0, 100.0, low_open=True)
+    web_tension_N: float = _param(20.0, 1.0, 200.0)
+    flexure_stiffness_N_per_mm: float = _param(10.0, 1.0, 100.0)
+    stamp_modulus_MPa: float = _param(1.5, 0.1, 20.0)
+    runout_um: float = _param(10.0, 0.0, 200.0)
+    misalignment_mm: Pair = _param(DEFAULT_MISALIGNMENT_MM, -2.9, 2.9)
+    loadcell_noise_N: float = _param(0.015, 0.0, 5.0)
+    loadcell_resolution_N: float = _param(0.03, 0.0, 1.0)
+    temperature_drift_K_per_h: float = _param(1.0, -20.0, 20.0)
     disturbances: bool = True
     # --- timing --------------------------------------------------------------------------------
-    control_period_s: float = 0.01
-    substeps_per_period: int = 20
+    control_period_s: float = _param(0.01, 1e-4, 1.0)
+    substeps_per_period: int = _param(20, 1, 1000)
     #: Whole control periods between the controller's command and the amplifier's input (the
     #: real-time controller's I/O latency); 0: the command acts over the period it is computed.
-    command_delay_periods: int = 0
+    command_delay_periods: int = _param(0, 0, 10)
     # --- load-cell signal chain ----------------------------------------------------------------
     #: First-order low-pass of the load-cell conditioning (bridge amplifier / ADC filter), s; 0:
     #: none. Applied to the period-mean force before the noise and quantisation of the reading.
-    loadcell_filter_time_constant_s: float = 0.0
+    loadcell_filter_time_constant_s: float = _param(0.0, 0.0, 1.0)
     # --- amplifier and voice-coil actuators ----------------------------------------------------
-    amplifier_gain_A_per_V: float = 0.1
-    amplifier_time_constant_s: float = 2e-4
-    vca_force_constant_N_per_A: float = 59.6
-    vca_coil_factor: Pair = (1.0, 1.0)
-    vca_stroke_loss_per_mm2: float = 0.02 / 9.0
-    magnet_temp_coeff_per_K: float = -1e-3
-    command_min_V: Pair = COMMAND_MIN_V
-    command_max_V: Pair = COMMAND_MAX_V
-    initial_command_V: Pair = (4.75, 1.0)
+    amplifier_gain_A_per_V: float = _param(0.1, 1e-3, 10.0)
+    amplifier_time_constant_s: float = _param(2e-4, 1e-6, 0.01)
+    vca_force_constant_N_per_A: float = _param(59.6, 1.0, 500.0)
+    vca_coil_factor: Pair = _param((1.0, 1.0), 0.5, 1.5)
+    vca_stroke_loss_per_mm2: float = _param(0.02 / 9.0, 0.0, 0.05)
+    magnet_temp_coeff_per_K: float = _param(-1e-3, -0.01, 0.01)
+    command_min_V: Pair = _param(COMMAND_MIN_V, -10.0, 10.0)
+    command_max_V: Pair = _param(COMMAND_MAX_V, -10.0, 10.0)
+    initial_command_V: Pair = _param((4.75, 1.0), -10.0, 10.0)
     # --- flexures and roller ----------------------------------------------------------------
-    flexure_stiffening_length_mm: float = 8.0
-    flexure_damping_N_s_per_mm: float = 0.02
-    flexure_range_mm: float = 3.0
-    hard_stop_stiffness_N_per_mm: float = 300.0
-    end_mass_kg: float = 0.25
-    roller_mass_kg: float = 0.9
-    roller_length_mm: float = 120.0
-    flexure_span_mm: float = 200.0
-    print_roller_radius_mm: float = 27.0
-    impression_roller_radius_mm: float = 27.5
+    flexure_stiffening_length_mm: float = _param(8.0, 1.0, 1000.0)
+    flexure_damping_N_s_per_mm: float = _param(0.02, 0.0, 10.0)
+    flexure_range_mm: float = _param(3.0, 0.5, 20.0)
+    hard_stop_stiffness_N_per_mm: float = _param(300.0, 10.0, 5000.0)
+    end_mass_kg: float = _param(0.25, 0.01, 20.0)
+    roller_mass_kg: float = _param(0.9, 0.01, 50.0)
+    roller_length_mm: float = _param(120.0, 10.0, 2000.0)
+    flexure_span_mm: float = _param(200.0, 10.0, 2000.0)
+    print_roller_radius_mm: float = _param(27.0, 5.0, 500.0)
+    impression_roller_radius_mm: float = _param(27.5, 5.0, 500.0)
     # --- stamp-web contact ------------------------------------------------------------------
-    contact_width_mm: float = 88.9
-    n_strips: int = 8
-    stamp_thickness_mm: float = 2.0
-    contact_exponent: float = 1.5
-    stamp_damping_N_s_per_mm: float = 0.2
-    stamp_damping_ref_indentation_mm: float = 0.12
-    viscoelastic_time_constant_s: float = 0.15
-    viscoelastic_ratio: float = 0.15
-    stamp_modulus_temp_coeff_per_K: float = 3e-3
+    contact_width_mm: float = _param(88.9, 1.0, 2000.0)
+    n_strips: int = _param(8, 1, 200)
+    stamp_thickness_mm: float = _param(2.0, 0.1, 20.0)
+    contact_exponent: float = _param(1.5, 1.0, 2.0)
+    stamp_damping_N_s_per_mm: float = _param(0.2, 0.0, 10.0)
+    stamp_damping_ref_indentation_mm: float = _param(0.12, 1e-3, 1.0)
+    viscoelastic_time_constant_s: float = _param(0.15, 1e-3, 100.0)
+    viscoelastic_ratio: float = _param(0.15, 0.0, 2.0)
+    stamp_modulus_temp_coeff_per_K: float = _param(3e-3, -0.05, 0.05)
     # --- disturbances -------------------------------------------------------------------------
-    runout_2x_ratio: float = 0.3
-    runout_tilt_ratio: float = 0.3
-    impression_runout_um: float = 5.0
-    wrap_angle_deg: float = 30.0
-    loadcell_zero_drift_N_per_K: Pair = (0.02, 0.01)
-    initial_temperature_offset_K: float = 0.0
+    runout_2x_ratio: float = _param(0.3, 0.0, 2.0)
+    runout_tilt_ratio: float = _param(0.3, 0.0, 2.0)
+    impression_runout_um: float = _param(5.0, 0.0, 200.0)
+    wrap_angle_deg: float = _param(30.0, 0.0, 180.0)
+    loadcell_zero_drift_N_per_K: Pair = _param((0.02, 0.01), -1.0, 1.0)
+    initial_temperature_offset_K: float = _param(0.0, -50.0, 50.0)
     # --- web transport --------------------------------------------------------------------------
-    web_modulus_MPa: float = 4000.0
-    web_width_mm: float = 100.0
-    web_thickness_mm: float = 0.1
-    span_length_mm: float = 800.0
-    winder_radius_mm: float = 50.0
-    winder_inertia_kg_m2: float = 0.02
-    winder_friction_N_m_s: float = 1e-4
-    rewind_eccentricity_um: float = 20.0
-    speed_loop_kp_N_m_s_per_m: float = 40.0
-    speed_loop_ki_N_m_per_m: float = 1000.0
-    tension_loop_kp_m: float = 0.05
-    tension_loop_ki_m_per_s: float = 0.5
-    tension_loop_kd_N_m_s_per_m: float = 20.0
-    tension_sensor_noise_N: float = 0.05
-    rewind_torque_noise_N_m: float = 0.04
-    rewind_torque_noise_time_constant_s: float = 0.5
+    web_modulus_MPa: float = _param(4000.0, 10.0, 500_000.0)
+    web_width_mm: float = _param(100.0, 1.0, 5000.0)
+    web_thickness_mm: float = _param(0.1, 1e-3, 5.0)
+    span_length_mm: float = _param(800.0, 10.0, 20_000.0)
+    winder_radius_mm: float = _param(50.0, 5.0, 2000.0)
+    winder_inertia_kg_m2: float = _param(0.02, 1e-5, 100.0)
+    winder_friction_N_m_s: float = _param(1e-4, 0.0, 10.0)
+    rewind_eccentricity_um: float = _param(20.0, 0.0, 1000.0)
+    speed_loop_kp_N_m_s_per_m: float = _param(40.0, 0.0, 1e4)
+    speed_loop_ki_N_m_per_m: float = _param(1000.0, 0.0, 1e5)
+    tension_loop_kp_m: float = _param(0.05, 0.0, 10.0)
+    tension_loop_ki_m_per_s: float = _param(0.5, 0.0, 100.0)
+    tension_loop_kd_N_m_s_per_m: float = _param(20.0, 0.0, 1e4)
+    tension_sensor_noise_N: float = _param(0.05, 0.0, 10.0)
+    rewind_torque_noise_N_m: float = _param(0.04, 0.0, 10.0)
+    rewind_torque_noise_time_constant_s: float = _param(0.5, 1e-3, 1000.0)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            object.__setattr__(self, f.name, _validated(f.name, value))
+            object.__setattr__(self, f.name, _validated(f, value))
         for k in range(2):
             if not self.command_min_V[k] < self.command_max_V[k]:
                 raise PlantParamsError(
@@ -261,9 +188,10 @@ class PlantParams:
                 f"unknown plant parameter {unknown[0]!r}; known keys include "
                 f"{', '.join(PUBLIC_KEYS)} (see docs/twin.md for all)"
             )
+        pairs = {f.name for f in dataclasses.fields(cls) if f.type == "Pair"}
         converted = {}
         for key, value in values.items():
-            if key in _PAIR_KEYS and isinstance(value, list):
+            if key in pairs and isinstance(value, list):
                 value = tuple(value)
             converted[key] = value
         return cls(**converted)
@@ -330,18 +258,20 @@ class PlantParams:
         return "\n".join(lines) + "\n"
 
 
-def _validated(name: str, value: Any) -> Any:
+def _validated(f: dataclasses.Field, value: Any) -> Any:
+    """``value`` of parameter ``f`` checked against its type (``f.type``: ``bool``, ``int``,
+    ``Pair`` or ``float``) and its range (``f.metadata["range"]``, :func:`_param`)."""
+    name = f.name
     label = f"plant parameter {name!r}"
-    if name in _BOOL_KEYS:
+    if f.type == "bool":
         return check_bool(name, value, label=label, error=PlantParamsError)
-    if name in _INT_KEYS:
-        lo, hi, _, _ = _RANGES[name]
+    lo, hi, lo_open = f.metadata["range"]
+    if f.type == "int":
         check_int(name, value, lo, hi, label=label, error=PlantParamsError)
         return value
-    lo, hi, lo_inc, hi_inc = _RANGES[name]
-    bounds = {"low": lo, "high": hi, "low_open": not lo_inc, "high_open": not hi_inc,
-              "label": label, "error": PlantParamsError}
-    if name in _PAIR_KEYS:
+    bounds = {"low": lo, "high": hi, "low_open": lo_open, "label": label,
+              "error": PlantParamsError}
+    if f.type == "Pair":
         if not isinstance(value, (tuple, list)) or len(value) != 2:
             raise PlantParamsError(
                 f"plant parameter {name!r} must be a pair [inner, outer] of numbers, got {value!r}"
