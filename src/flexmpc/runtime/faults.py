@@ -15,7 +15,7 @@ import numpy as np
 
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
-from flexmpc.runtime.machine import machine_extras
+from flexmpc.runtime.machine import MachineWrapper
 
 __all__ = [
     "Fault",
@@ -80,7 +80,7 @@ def _cells(fault: Fault) -> list[int]:
     return [0, 1] if fault.cell is None else [fault.cell]
 
 
-class FaultyMachine:
+class FaultyMachine(MachineWrapper):
     """A machine whose readings are corrupted by a list of measurement :class:`Fault`.
 
     Parameters
@@ -90,41 +90,11 @@ class FaultyMachine:
     """
 
     def __init__(self, machine, faults=()) -> None:
-        self.machine = machine
+        super().__init__(machine)
         self.faults = [f for f in faults if f.kind in MEASUREMENT_FAULTS]
         self._k = -1
         self._frozen: np.ndarray | None = None
         self._seq_hold: int | None = None
-
-    def connect(self) -> np.ndarray:
-        """Connect the wrapped machine; the command it applies, V."""
-        return self.machine.connect()
-
-    @property
-    def control_period_s(self) -> float:
-        """The wrapped machine's period, s."""
-        return self.machine.control_period_s
-
-    @property
-    def input_limits_V(self) -> np.ndarray:
-        """The wrapped machine's limits, V, shape (2, 2)."""
-        return self.machine.input_limits_V
-
-    def reconnect(self) -> np.ndarray:
-        """Reconnect the wrapped machine; the command it applies, V."""
-        return self.machine.reconnect()
-
-    def write(self, u_V: np.ndarray) -> None:
-        """Pass the command on, V."""
-        self.machine.write(u_V)
-
-    def extras(self) -> dict:
-        """What the wrapped machine reports beside the forces."""
-        return machine_extras(self.machine)
-
-    def close(self) -> None:
-        """Close the wrapped machine."""
-        self.machine.close()
 
     def read(self) -> tuple[np.ndarray, int]:
         """The machine's reading with the faults active now applied."""
@@ -202,7 +172,7 @@ class FaultyController:
         return u
 
 
-class RecordingMachine:
+class RecordingMachine(MachineWrapper):
     """Passes everything through to ``machine`` and records each command written.
 
     Attributes
@@ -214,31 +184,17 @@ class RecordingMachine:
     """
 
     def __init__(self, machine, timer: Callable[[], float] | None = None) -> None:
-        self.machine = machine
+        super().__init__(machine)
         self.timer = timer or time.perf_counter
         self.commands_V: list[np.ndarray] = []
         self.write_times_s: list[float] = []
         self.reads = 0
-
-    @property
-    def control_period_s(self) -> float:
-        """The wrapped machine's period, s."""
-        return self.machine.control_period_s
-
-    @property
-    def input_limits_V(self) -> np.ndarray:
-        """The wrapped machine's limits, V, shape (2, 2)."""
-        return self.machine.input_limits_V
 
     def connect(self) -> np.ndarray:
         """Connect the wrapped machine and remember the command it applies, V."""
         u = self.machine.connect()
         self.initial_command_V = np.asarray(u, dtype=float).copy()
         return u
-
-    def reconnect(self) -> np.ndarray:
-        """Reconnect the wrapped machine; the command it applies, V."""
-        return self.machine.reconnect()
 
     def read(self) -> tuple[np.ndarray, int]:
         """The wrapped machine's reading, N, and counter."""
@@ -250,14 +206,6 @@ class RecordingMachine:
         self.commands_V.append(np.array(u_V, dtype=float, copy=True))
         self.write_times_s.append(self.timer())
         self.machine.write(u_V)
-
-    def extras(self) -> dict:
-        """What the wrapped machine reports beside the forces."""
-        return machine_extras(self.machine)
-
-    def close(self) -> None:
-        """Close the wrapped machine."""
-        self.machine.close()
 
 
 def random_faults(

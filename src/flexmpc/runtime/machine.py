@@ -13,7 +13,7 @@ import numpy as np
 
 from flexmpc.plant.protocol import Plant
 
-__all__ = ["Machine", "MachineConnectionError", "SimulatedMachine", "machine_extras"]
+__all__ = ["Machine", "MachineConnectionError", "MachineWrapper", "SimulatedMachine", "machine_extras"]
 
 
 class MachineConnectionError(ConnectionError):
@@ -137,3 +137,54 @@ def machine_extras(machine) -> dict:
     none), ``web_speed_mm_per_s``, ``web_tension_N`` (absent where it does not report them)."""
     extras = getattr(machine, "extras", None)
     return extras() if extras is not None else {}
+
+
+class MachineWrapper:
+    """A :class:`Machine` that passes every call on to the machine it wraps.
+
+    The base of the wrappers that change one part of a machine (the fault injection and the
+    recorder of :mod:`flexmpc.runtime.faults`, the tare's offsets of
+    :class:`~flexmpc.runtime.tare.TaredMachine`): they override what they change.
+
+    Parameters
+    ----------
+    machine : Machine
+        The wrapped machine (attribute ``machine``).
+    """
+
+    def __init__(self, machine) -> None:
+        self.machine = machine
+
+    @property
+    def control_period_s(self) -> float:
+        """The wrapped machine's period, s."""
+        return self.machine.control_period_s
+
+    @property
+    def input_limits_V(self) -> np.ndarray:
+        """The wrapped machine's limits, V, shape (2, 2)."""
+        return self.machine.input_limits_V
+
+    def connect(self) -> np.ndarray:
+        """Connect the wrapped machine; the command it applies, V."""
+        return self.machine.connect()
+
+    def reconnect(self) -> np.ndarray:
+        """Reconnect the wrapped machine; the command it applies, V."""
+        return self.machine.reconnect()
+
+    def read(self) -> tuple[np.ndarray, int]:
+        """The wrapped machine's reading, N, and counter."""
+        return self.machine.read()
+
+    def write(self, u_V: np.ndarray) -> None:
+        """Pass the command on, V."""
+        self.machine.write(u_V)
+
+    def extras(self) -> dict:
+        """What the wrapped machine reports beside the forces."""
+        return machine_extras(self.machine)
+
+    def close(self) -> None:
+        """Close the wrapped machine."""
+        self.machine.close()

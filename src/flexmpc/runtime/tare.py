@@ -20,7 +20,7 @@ from flexmpc._io import write_json
 from flexmpc._validate import check_number
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import limit_command
-from flexmpc.runtime.machine import machine_extras
+from flexmpc.runtime.machine import MachineWrapper, machine_extras
 from flexmpc.runtime.timing import default_clock
 
 __all__ = ["Tare", "TareLimits", "TaredMachine", "measure_tare"]
@@ -185,21 +185,13 @@ def measure_tare(machine, *, limits: TareLimits | None = None, retract_V=(0.0, -
     )
 
 
-class TaredMachine:
+class TaredMachine(MachineWrapper):
     """A machine whose readings have the tare's offsets subtracted."""
 
     def __init__(self, machine, tare: Tare) -> None:
-        self.machine = machine
+        super().__init__(machine)
         self.tare = tare
         self._off = np.asarray(tare.offsets_N, dtype=float)
-
-    @property
-    def control_period_s(self) -> float:
-        return self.machine.control_period_s
-
-    @property
-    def input_limits_V(self) -> np.ndarray:
-        return self.machine.input_limits_V
 
     @property
     def initial_command_V(self) -> np.ndarray:
@@ -209,12 +201,6 @@ class TaredMachine:
     def mode(self) -> str:
         return getattr(self.machine, "mode", "")
 
-    def connect(self) -> np.ndarray:
-        return self.machine.connect()
-
-    def reconnect(self) -> np.ndarray:
-        return self.machine.reconnect()
-
     def reconnect_within(self, timeout_s: float) -> np.ndarray:
         within = getattr(self.machine, "reconnect_within", None)
         return within(timeout_s) if within is not None else self.machine.reconnect()
@@ -223,11 +209,3 @@ class TaredMachine:
         y, seq = self.machine.read()
         return np.asarray(y, dtype=float) - self._off, seq
 
-    def write(self, u_V: np.ndarray) -> None:
-        self.machine.write(u_V)
-
-    def extras(self) -> dict:
-        return machine_extras(self.machine)
-
-    def close(self) -> None:
-        self.machine.close()
