@@ -1,7 +1,7 @@
 """Closed-loop simulation, reference signals and metrics."""
 
-# The re-exports below repeat the names of the modules' own import lists and __all__ (a
-# duplicated-code report pairs them): deliberate, the package's public face.
+# The re-exports below repeat names of the modules' own __all__: deliberate, the package's
+# public face.
 
 from flexmpc.sim.closed_loop import TRACE_COLUMNS, SimResult, simulate_closed_loop
 from flexmpc.sim.references import (
@@ -14,15 +14,5 @@ from flexmpc.sim.references import (
     make_reference,
 )
 
-__all__ = [
-    "TRACE_COLUMNS",
-    "SimResult",
-    "simulate_closed_loop",
-    "Reference",
-    "ConstantReference",
-    "StepReference",
-    "RampReference",
-    "SineReference",
-    "ProfileReference",
-    "make_reference",
-]
+__all__ = ["TRACE_COLUMNS", "SimResult", "simulate_closed_loop", "Reference", "ConstantReference",
+           "StepReference", "RampReference", "SineReference", "ProfileReference", "make_reference"]

@@ -14,14 +14,7 @@ from flexmpc.narx import check_sample_period
 from flexmpc.plant.protocol import Plant
 from flexmpc.report.figures import save_figure
 from flexmpc.report.tracking import draw_tracking
-from flexmpc.sim.references import (
-    ConstantReference,
-    ProfileReference,
-    RampReference,
-    Reference,
-    SineReference,
-    StepReference,
-)
+from flexmpc.sim.references import BUILTIN_REFERENCES, Reference
 
 __all__ = ["SimResult", "simulate_closed_loop", "TRACE_COLUMNS"]
 
@@ -31,7 +24,6 @@ TRACE_COLUMNS = ("time_s", "u_inner_V", "u_outer_V", "force_inner_N", "force_out
 #: Periods whose reference previews are sampled in one call.
 _PREVIEW_BLOCK = 1024
 #: References whose ``values_N`` is elementwise in time (and ``preview`` the base class's).
-_ELEMENTWISE = (ConstantReference, StepReference, RampReference, SineReference, ProfileReference)
 
 
 @dataclass(frozen=True)
@@ -214,7 +206,7 @@ def simulate_closed_loop(
     # the built-in references' previews r(k+1..k+P) for a block of periods at once: the same
     # times as ``reference.preview(t[k], preview, dt)`` (t[k] + dt j, the same operations) and,
     # their values_N being elementwise in time, the same values
-    batched = type(reference) in _ELEMENTWISE
+    batched = type(reference) in BUILTIN_REFERENCES
     offsets = dt * np.arange(1, preview + 1)
     block = _PREVIEW_BLOCK
     previews = None

@@ -17,6 +17,7 @@ __all__ = [
     "SineReference",
     "ProfileReference",
     "make_reference",
+    "BUILTIN_REFERENCES",
     "check_reference_forces",
     "MAX_FORCE_N",
     "MAX_PROFILE_TIME_S",
@@ -267,6 +268,13 @@ class ProfileReference(Reference):
         t = np.asarray(t_s, dtype=float)
         idx = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, self._t.size - 1)
         return self._v[idx]
+
+
+#: The built-in references: their ``values_N`` are elementwise in time, so the previews of a block
+#: of periods can be sampled at once (:func:`~flexmpc.sim.simulate_closed_loop`).
+BUILTIN_REFERENCES: tuple[type[Reference], ...] = (
+    ConstantReference, StepReference, RampReference, SineReference, ProfileReference
+)
 
 
 def check_reference_forces(ref: Reference, max_force_N, *, name: str = "reference",
