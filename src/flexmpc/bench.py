@@ -16,19 +16,28 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import json
 import os
 import platform
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import resources
 from typing import Any
 
+import numba
 import numpy as np
 
 from flexmpc._validate import check_int, check_number
+from flexmpc.codegen import CompiledStep, find_compiler
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
 from flexmpc.control.problem import GN_INITIAL_DAMPING, ProblemSnapshot
+from flexmpc.control.registry import make_controller
+from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.sim import StepReference, simulate_closed_loop
 
 __all__ = [
     "BenchConfig",
@@ -126,8 +135,6 @@ class _NoGC:
 
 def machine_info() -> dict[str, Any]:
     """The machine and the versions the figures belong to."""
-    import numba
-
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
@@ -145,18 +152,14 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     try:
-        import casadi
+        import casadi  # lazy: optional, slow-to-import dependency (flexmpc[bench])
 
         info["casadi"] = casadi.__version__
     except ImportError:
         info["casadi"] = None
-    from flexmpc.codegen import find_compiler
-
     cc = find_compiler()
     info["c_compiler"] = None
     if cc is not None:
-        import subprocess
-
         proc = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
         info["c_compiler"] = (proc.stdout.splitlines() or [cc])[0]
     return info
@@ -165,9 +168,6 @@ def machine_info() -> dict[str, Any]:
 def _model(model: Any, config: BenchConfig):
     if model is not None:
         return model
-    from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
-    from flexmpc.plant import FlexurePrinterTwin
-
     res = identify_on_plant(FlexurePrinterTwin(seed=config.seed),
                             n_samples=config.identify_samples, seed=config.seed,
                             config=NarxConfig(restarts=1, seed=config.seed), ranges_V=PAPER_RANGES_V)
@@ -204,9 +204,6 @@ def record_problems(controller: Any, periods: int, *, seed: int = 0) -> Record:
     -------
     Record
     """
-    from flexmpc.plant import FlexurePrinterTwin
-    from flexmpc.sim import StepReference
-
     twin = FlexurePrinterTwin(seed=seed)
     ref = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0), hold_s=2.0)
     dt = twin.control_period_s
@@ -244,28 +241,38 @@ def _common(pb: ProblemSnapshot) -> tuple:
 
 
 # ------------------------------------------------------------------------------------ methods
-def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gd`."""
+def _time_kernel(problems: list[ProblemSnapshot], solve: Callable, settings: tuple,
+                 buffers: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of the compiled solver ``solve``, called as
+    ``solve(*model_args, U, *cost_args, *settings, *workspace buffers)`` (the buffers named by
+    ``buffers``, attributes of :class:`~flexmpc.control.kernels.Workspace`), after a warm-up on
+    the first 20 problems, garbage collection off."""
     pb0 = problems[0]
     ws = K.Workspace(pb0.w1.shape[0], pb0.y_hist.shape[0], pb0.u_hist.shape[0],
                      pb0.target.shape[0], pb0.U0.shape[0])
+    tail = (*settings, *(getattr(ws, name) for name in buffers))
     U = np.zeros_like(pb0.U0)
     ns = np.zeros(len(problems), dtype=np.int64)
     cost = np.zeros(len(problems))
-    solve, clock = K.solve_gd, time.perf_counter_ns
+    clock = time.perf_counter_ns
     for warm in (True, False):
         with _NoGC():
             for i, pb in enumerate(problems[:20] if warm else problems):
                 U[:] = pb.U0
                 a, c = _args(pb), _common(pb)
                 t0 = clock()
-                cst, _ = solve(*a, U, *c, n_iter, eta, tol, ws.grad, ws.x, ws.hid, ws.dlt,
-                               ws.gy, ws.ypred)
+                cst, _ = solve(*a, U, *c, *tail)
                 t1 = clock()
                 if not warm:
                     ns[i], cost[i] = t1 - t0, cst
     return ns, cost
+
+
+def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gd`."""
+    return _time_kernel(problems, K.solve_gd, (n_iter, eta, tol),
+                        ("grad", "x", "hid", "dlt", "gy", "ypred"))
 
 
 def time_numpy(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float, *,
@@ -294,26 +301,9 @@ def time_gauss_newton(problems: list[ProblemSnapshot], n_iter: int = _GN_ITER, t
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gn`
     (default: the settings of ``adaptive`` and ``nnmpc-gn``)."""
-    pb0 = problems[0]
-    ws = K.Workspace(pb0.w1.shape[0], pb0.y_hist.shape[0], pb0.u_hist.shape[0],
-                     pb0.target.shape[0], pb0.U0.shape[0])
-    U = np.zeros_like(pb0.U0)
-    ns = np.zeros(len(problems), dtype=np.int64)
-    cost = np.zeros(len(problems))
-    solve, clock = K.solve_gn, time.perf_counter_ns
-    for warm in (True, False):
-        with _NoGC():
-            for i, pb in enumerate(problems[:20] if warm else problems):
-                U[:] = pb.U0
-                a, c = _args(pb), _common(pb)
-                t0 = clock()
-                cst, _ = solve(*a, U, *c, n_iter, _GN_MU0, tol, ws.x, ws.hid, ws.dlt, ws.ypred,
-                               ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step,
-                               ws.trial)
-                t1 = clock()
-                if not warm:
-                    ns[i], cost[i] = t1 - t0, cst
-    return ns, cost
+    return _time_kernel(problems, K.solve_gn, (n_iter, _GN_MU0, tol),
+                        ("x", "hid", "dlt", "ypred", "sens", "dx", "a", "jtj", "jtj_d", "jtr",
+                         "step", "trial"))
 
 
 def time_default(problems: list[ProblemSnapshot], config: Any, eta: float
@@ -349,7 +339,7 @@ class IpoptSolver:
 
     def __init__(self, pb: ProblemSnapshot, *, tol: float = 1e-8) -> None:
         try:
-            import casadi as ca
+            import casadi as ca  # lazy: optional, slow-to-import dependency (flexmpc[bench])
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise ImportError("the IPOPT comparison needs casadi: pip install 'flexmpc[bench]'"
                               ) from exc
@@ -453,8 +443,6 @@ def time_c(controller: Any, record: Record) -> tuple[np.ndarray, np.ndarray]:
     The C controller starts as the recorded one did and reads the same measurements and
     previews, so its problems are the recorded ones.
     """
-    from flexmpc.codegen import CompiledStep
-
     cstep = CompiledStep(controller)
     y0 = record.y_N[0]
     for _ in range(2):  # warm-up, then the timed replay from the same start
@@ -466,8 +454,6 @@ def time_c(controller: Any, record: Record) -> tuple[np.ndarray, np.ndarray]:
 def twin_periods_per_s(periods: int, *, seed: int = 0) -> tuple[float, float]:
     """Periods of the twin alone per second of wall time, and per second of this thread's CPU
     time (a command held near equilibrium)."""
-    from flexmpc.plant import FlexurePrinterTwin
-
     twin = FlexurePrinterTwin(seed=seed)
     twin.reset(seed=seed)
     u = np.asarray(twin.initial_command_V, dtype=float)
@@ -487,10 +473,6 @@ def closed_loop_periods_per_s(model: Any, duration_s: float, *, seed: int = 0,
     ``simulate_closed_loop`` with the twin and an NN-MPC (default: ``adaptive`` with its
     default settings; step reference).  On a machine shared with other work the CPU-time
     figure is the one that does not depend on the others' load."""
-    from flexmpc.control.registry import make_controller
-    from flexmpc.plant import FlexurePrinterTwin
-    from flexmpc.sim import StepReference, simulate_closed_loop
-
     ref = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0), hold_s=2.0)
     twin = FlexurePrinterTwin(seed=seed)
     ctrl = make_controller(controller, model=model, input_limits_V=twin.input_limits_V)
@@ -504,9 +486,6 @@ def closed_loop_periods_per_s(model: Any, duration_s: float, *, seed: int = 0,
 
 
 def _paper_table6() -> dict[tuple[int, int], float]:
-    import json
-    from importlib import resources
-
     data = json.loads(resources.files("flexmpc.data").joinpath("paper_values.json")
                       .read_text(encoding="utf-8"))
     rows = data["table6"]["rows_from_P_equals_M_ms"]
@@ -590,9 +569,6 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
         ``adaptive-gd`` replaying the same measurements and previews — its own problems, as its
         commands differ slightly).
     """
-    from flexmpc.control.registry import make_controller
-    from flexmpc.plant import FlexurePrinterTwin
-
     cfg = config or BenchConfig()
     say = progress or (lambda _msg: None)
     say("model")
@@ -638,8 +614,6 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
         skipped["ipopt"] = str(exc)
     say("exported C step")
     try:
-        from flexmpc.codegen import find_compiler
-
         if find_compiler() is None:
             raise RuntimeError("no C compiler found (set CC or install cc)")
         ns, cost = time_c(ctrl, rec)

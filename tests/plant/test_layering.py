@@ -59,8 +59,6 @@ ALLOWED: dict[str, frozenset[str]] = {
 DEFERRED_MODULES: dict[str, str] = {
     "flexmpc.cli": "CLI start-up time: each command imports its work when it runs, so "
                    "`flexmpc --help` and argument errors stay fast",
-    "flexmpc.bench": "pending: bench.py is reworked with the solver interface of issue 14",
-    "flexmpc.codegen": "pending: the C export moves to template files in issue 14",
 }
 
 #: A stated reason on an import line inside a function: ``# lazy: why`` (at least 10 chars).

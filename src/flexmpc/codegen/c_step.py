@@ -20,6 +20,7 @@ from string import Template
 
 import numpy as np
 
+from flexmpc._io import atomic_open
 from flexmpc.control.nnmpc import LIMIT_TOLERANCE, NNMPC, NNMPCSnapshot
 from flexmpc.control.problem import (
     ARMIJO_MAX_BACKTRACKS,
@@ -323,8 +324,6 @@ def write_c(controller: NNMPC, out_dir: str | Path, *, model_name: str = "a flex
     list of Path
         The files written.
     """
-    from flexmpc._io import atomic_open
-
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"out_dir {str(out)!r} exists and is not a directory", param="out_dir")

@@ -25,14 +25,20 @@ only when a function here needs them.
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flexmpc import __version__
 from flexmpc._io import atomic_open
 from flexmpc.errors import InputError
+from flexmpc.ident import NarxNet
+from flexmpc.ident.features import lagged_features
+from flexmpc.ident.model_io import arrays_sha256
+from flexmpc.ident.scaling import as_signal
 
 __all__ = [
     "ONNX_FORMAT",
@@ -58,8 +64,6 @@ _IR_VERSION = 8  # readable by every onnxruntime since 1.10
 
 
 def _need(module: str):
-    import importlib
-
     try:
         return importlib.import_module(module)
     except ImportError:
@@ -70,8 +74,6 @@ def _need(module: str):
 
 
 def _fitted(net: Any) -> None:
-    from flexmpc.ident import NarxNet
-
     if not isinstance(net, NarxNet):
         raise InputError(f"model must be a fitted NarxNet, got {type(net).__name__}")
     net.weights_  # raises InputError if not fitted  # noqa: B018
@@ -96,9 +98,6 @@ def narx_windows(u_V: np.ndarray, y_N: np.ndarray, n_y: int, n_u: int) -> tuple[
     u_past_V : ndarray, shape (n - max(n_y, n_u), 2 n_u)
         ``u(k-1), ..., u(k-n_u)``, V.
     """
-    from flexmpc.ident.features import lagged_features
-    from flexmpc.ident.scaling import as_signal
-
     lag = max(n_y, n_u)
     u = as_signal("u_V", u_V, min_rows=lag + 1)
     y = as_signal("y_N", y_N, min_rows=lag + 1)
@@ -124,7 +123,7 @@ def narx_onnx_model(net: Any):
     """
     _fitted(net)
     onnx = _need("onnx")
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import TensorProto, helper, numpy_helper  # lazy: optional dependency onnx
 
     w1, b1, w2, b2 = (np.asarray(a, dtype=np.float64) for a in net.weights_)
     sc = net.scaler_
@@ -181,9 +180,6 @@ def narx_onnx_model(net: Any):
             "y_next_N = y(k) inner, outer in N."
         ),
     )
-    from flexmpc import __version__
-    from flexmpc.ident.model_io import arrays_sha256
-
     model = helper.make_model(
         graph,
         producer_name="flexmpc",
