@@ -53,6 +53,7 @@ def register(app: typer.Typer) -> None:
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
     ) -> None:
+        from flexmpc.cli._machine import ClientOptions
         from flexmpc.cli.run import execute
         from flexmpc.hmi.process import check_port
 
@@ -64,8 +65,7 @@ def register(app: typer.Typer) -> None:
         execute(
             machine="twin", controller=controller, model=model, u_v=None, fallback=fallback,
             reference=reference, level_n=level_n, duration_s=duration_s, retract_v=(0.0, -2.0),
-            hold_periods=5, max_rate=50.0, cert=None, key=None, server_cert=None, user=None,
-            password_file=None, insecure=False, timeout_s=1.0, tare=None, engage=True,
+            hold_periods=5, max_rate=50.0, client=ClientOptions(), tare=None, engage=True,
             handover_n=None, fit_check=True, scheduling=True, cpu=None, subscribe=True,
             plant=plant, seed=seed,
             settle_s=2.0, json_out=json_out, log=log, host=host, port=port,

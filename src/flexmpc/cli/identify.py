@@ -7,16 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._machine import (
-    CertOpt,
-    InsecureOpt,
-    KeyOpt,
-    PasswordFileOpt,
-    ServerCertOpt,
-    TareOpt,
-    TimeoutOpt,
-    UserOpt,
-)
+from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
 from flexmpc.cli._options import SEED_MAX, PlantOpt, finite
 from flexmpc.errors import InputError
 from flexmpc.ident.excitation import PAPER_RANGES_V
@@ -51,6 +42,7 @@ Examples:
 
 def register(app: typer.Typer) -> None:
     @app.command("identify", help=HELP)
+    @client_options
     def identify(
         out: Annotated[Path, typer.Option(help="model file to write, .npz")],
         plant: PlantOpt = None,
@@ -118,13 +110,7 @@ def register(app: typer.Typer) -> None:
             str | None, typer.Option(help="identify on this machine, opc.tcp://HOST:PORT: the "
                                           "excitation runs under the supervisor")
         ] = None,
-        cert: CertOpt = None,
-        key: KeyOpt = None,
-        server_cert: ServerCertOpt = None,
-        user: UserOpt = None,
-        password_file: PasswordFileOpt = None,
-        insecure: InsecureOpt = False,
-        timeout_s: TimeoutOpt = 1.0,
+        client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
         tare: TareOpt = None,
     ) -> None:
         import dataclasses
@@ -163,9 +149,7 @@ def register(app: typer.Typer) -> None:
                 (inner_range_v or PAPER_RANGES_V[0], outer_range_v or PAPER_RANGES_V[1]),
                 samples=samples, seed=seed,
                 save_data=save_data or out.with_name(f"{out.stem}.data.parquet"),
-                connection={"cert": cert, "key": key, "server_cert": server_cert, "user": user,
-                            "password_file": password_file, "insecure": insecure,
-                            "timeout_s": timeout_s},
+                client=client,
             )
             save_data = None  # written, validated, by the machine record
         else:
@@ -245,7 +229,7 @@ def register(app: typer.Typer) -> None:
 
 
 def _record_on_machine(url, *, tare, force_range_n, max_split_n, ranges, samples, seed, save_data,
-                       connection):
+                       client):
     """The identification record of ``identify --machine``, written as a validated dataset."""
     from flexmpc.cli._machine import open_machine
     from flexmpc.runtime.identify_machine import record_on_machine, write_machine_dataset
@@ -256,7 +240,7 @@ def _record_on_machine(url, *, tare, force_range_n, max_split_n, ranges, samples
     if not (0.5 <= lo_n < hi_n <= 100.0):
         raise InputError(f"--force-range-N {lo_n} {hi_n} must satisfy 0.5 <= LOW < HIGH <= 100 N")
     tare_record = Tare.load(tare) if tare is not None else None
-    target = open_machine(url, **connection)
+    target = open_machine(url, client)
     if tare_record is not None:
         target = TaredMachine(target, tare_record)
     try:

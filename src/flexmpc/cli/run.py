@@ -9,14 +9,10 @@ import typer
 
 from flexmpc._limits import RETRACT_V
 from flexmpc.cli._machine import (
-    CertOpt,
-    InsecureOpt,
-    KeyOpt,
-    PasswordFileOpt,
-    ServerCertOpt,
+    DEFAULT_CLIENT,
+    ClientOptions,
     TareOpt,
-    TimeoutOpt,
-    UserOpt,
+    client_options,
     open_machine,
 )
 from flexmpc.cli._options import (
@@ -50,6 +46,7 @@ Examples:
 
 def register(app: typer.Typer) -> None:
     @app.command("run", help=HELP)
+    @client_options
     def run(
         machine: Annotated[str, typer.Option(help="opc.tcp://HOST:PORT or twin")],
         controller: ControllerOpt = "constant",
@@ -68,13 +65,7 @@ def register(app: typer.Typer) -> None:
             float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s (at most 1e4)",
                                 callback=finite("--max-rate-V-per-s", 0.0, 1e4, lo_open=True))
         ] = 50.0,
-        cert: CertOpt = None,
-        key: KeyOpt = None,
-        server_cert: ServerCertOpt = None,
-        user: UserOpt = None,
-        password_file: PasswordFileOpt = None,
-        insecure: InsecureOpt = False,
-        timeout_s: TimeoutOpt = 1.0,
+        client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
         tare: TareOpt = None,
         engage: Annotated[
             bool, typer.Option("--engage/--no-engage",
@@ -134,9 +125,8 @@ def register(app: typer.Typer) -> None:
 
 def execute(
     *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
-    hold_periods, max_rate, cert, key, server_cert, user, password_file, insecure, timeout_s,
-    plant, seed, settle_s, json_out, log, host, port, setpoint_range_n, hmi_cert, hmi_key,
-    insecure_http, tare=None, engage=True, handover_n=None, fit_check=True, scheduling=True,
+    hold_periods, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
+    setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None, fit_check=True, scheduling=True,
     cpu=None, subscribe=True,
 ) -> None:
     """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
@@ -165,8 +155,7 @@ def execute(
     # every option and file is checked here, before anything connects
     profile = Path(reference) if reference.lower().endswith(".csv") else None
     check_outputs(
-        {"--model": model, "--plant": plant, "--reference": profile, "--cert": cert,
-         "--key": key, "--server-cert": server_cert, "--password-file": password_file,
+        {"--model": model, "--plant": plant, "--reference": profile, **client.files,
          "--tare": tare},
         {"--json": (json_out, (".json",)), "--log": (log, (".parquet",))},
     )
@@ -205,9 +194,7 @@ def execute(
     if twin is not None:
         target = SimulatedMachine(twin, seed=seed)
     else:
-        target = open_machine(machine, cert=cert, key=key, server_cert=server_cert, user=user,
-                              password_file=password_file, insecure=insecure,
-                              timeout_s=timeout_s, subscribe=subscribe)
+        target = open_machine(machine, client, subscribe=subscribe)
     if tare_record is not None:
         target = TaredMachine(target, tare_record)
     head = {"controller": controller, "reference": reference, "machine": machine,

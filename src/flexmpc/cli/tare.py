@@ -7,16 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._machine import (
-    CertOpt,
-    InsecureOpt,
-    KeyOpt,
-    PasswordFileOpt,
-    ServerCertOpt,
-    TimeoutOpt,
-    UserOpt,
-    open_machine,
-)
+from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, client_options, open_machine
 from flexmpc.cli._options import RetractOpt, finite
 
 HELP = """Zero the load cells: with the roller retracted and the web at running tension, average the readings and store the offsets (with the time and the web tension) for `flexmpc run --tare`.
@@ -31,6 +22,7 @@ Example:
 
 def register(app: typer.Typer) -> None:
     @app.command("tare", help=HELP)
+    @client_options
     def tare(
         machine: Annotated[str, typer.Option(help="opc.tcp://HOST:PORT")],
         out: Annotated[Path, typer.Option(help="tare file to write, .json")],
@@ -43,22 +35,14 @@ def register(app: typer.Typer) -> None:
                                 callback=finite("--max-std-N", 0.0, 5.0, lo_open=True))
         ] = 0.1,
         retract_v: RetractOpt = (0.0, -2.0),
-        cert: CertOpt = None,
-        key: KeyOpt = None,
-        server_cert: ServerCertOpt = None,
-        user: UserOpt = None,
-        password_file: PasswordFileOpt = None,
-        insecure: InsecureOpt = False,
-        timeout_s: TimeoutOpt = 1.0,
+        client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
     ) -> None:
         from flexmpc.cli._common import check_outputs
         from flexmpc.runtime.machine import MachineConnectionError
         from flexmpc.runtime.tare import TareLimits, measure_tare
 
-        check_outputs({"--cert": cert, "--key": key, "--server-cert": server_cert,
-                       "--password-file": password_file}, {"--out": (out, (".json",))})
-        target = open_machine(machine, cert=cert, key=key, server_cert=server_cert, user=user,
-                              password_file=password_file, insecure=insecure, timeout_s=timeout_s)
+        check_outputs(client.files, {"--out": (out, (".json",))})
+        target = open_machine(machine, client)
         try:
             t = measure_tare(target, limits=TareLimits(duration_s=average_s, max_std_N=max_std_n),
                              retract_V=retract_v, name=machine)
