@@ -25,6 +25,7 @@ __all__ = [
     "load_model",
     "load_plant_params",
     "load_reference",
+    "reference_file",
     "make_twin",
     "reachable_force_N",
 ]
@@ -136,12 +137,18 @@ def load_model(path: Path | None, option: str = "--model") -> Any:
     return _load(path, option)
 
 
+def reference_file(name: str) -> Path | None:
+    """The CSV profile ``--reference`` names, or ``None`` for a built-in reference."""
+    return Path(name) if name.lower().endswith(".csv") else None
+
+
 def load_reference(name: str, level_N: float, max_force_N) -> Any:
     """The reference of ``--reference`` (a name or a CSV profile), its forces within reach."""
     from flexmpc.sim import make_reference
 
-    if name.lower().endswith(".csv"):
-        check_input_file(Path(name), "--reference", MAX_PROFILE_BYTES)
+    profile = reference_file(name)
+    if profile is not None:
+        check_input_file(profile, "--reference", MAX_PROFILE_BYTES)
     return make_reference(name, level_N=level_N, max_force_N=max_force_N)
 
 

@@ -32,6 +32,8 @@ __all__ = [
     "duration_opt",
     "finite",
     "settle_opt",
+    "switch_opt",
+    "voltage_pair_opt",
 ]
 
 #: Largest seed (the twin's and numpy's generators take 32-bit seeds without surprise).
@@ -109,6 +111,19 @@ def settle_opt(help: str):
         float,
         typer.Option("--settle-s", help=f"{help} (at most {MAX_SETTLE_S:g} s)",
                      callback=finite("--settle-s", 0.0, MAX_SETTLE_S)),
+    ]
+
+
+def switch_opt(flags: str, help: str):
+    """An on/off switch, ``flags`` ``"--name/--no-name"``."""
+    return Annotated[bool, typer.Option(flags, help=help)]
+
+
+def voltage_pair_opt(option: str, help: str):
+    """An optional pair of commands (INNER OUTER or LOW HIGH), each in [-10, 10] V."""
+    return Annotated[
+        tuple[float, float] | None,
+        typer.Option(option, help=help, callback=finite(option, -MAX_COMMAND_V, MAX_COMMAND_V)),
     ]
 
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
-from flexmpc.cli._options import SEED_MAX, PlantOpt, finite
+from flexmpc.cli._options import SEED_MAX, PlantOpt, finite, voltage_pair_opt
 from flexmpc.errors import InputError
 from flexmpc.ident.excitation import PAPER_RANGES_V
 from flexmpc.ident.region import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, find_command_region
@@ -93,18 +93,12 @@ def register(app: typer.Typer) -> None:
             float,
             typer.Option("--max-split-N", help="largest difference between the two ends, N"),
         ] = DEFAULT_MAX_SPLIT_N,
-        inner_range_v: Annotated[
-            tuple[float, float] | None,
-            typer.Option("--inner-range-V",
-                         help="explicit pulse amplitudes of the inner VCA, LOW HIGH, V (no sweep)",
-                         callback=finite("--inner-range-V", -10.0, 10.0)),
-        ] = None,
-        outer_range_v: Annotated[
-            tuple[float, float] | None,
-            typer.Option("--outer-range-V",
-                         help="explicit pulse amplitudes of the outer VCA, LOW HIGH, V (no sweep)",
-                         callback=finite("--outer-range-V", -10.0, 10.0)),
-        ] = None,
+        inner_range_v: voltage_pair_opt(
+            "--inner-range-V", "explicit pulse amplitudes of the inner VCA, LOW HIGH, V (no sweep)"
+        ) = None,
+        outer_range_v: voltage_pair_opt(
+            "--outer-range-V", "explicit pulse amplitudes of the outer VCA, LOW HIGH, V (no sweep)"
+        ) = None,
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
         machine: Annotated[
             str | None, typer.Option(help="identify on this machine, opc.tcp://HOST:PORT: the "

@@ -27,6 +27,7 @@ from flexmpc.cli._options import (
     duration_opt,
     finite,
     settle_opt,
+    switch_opt,
 )
 from flexmpc.errors import InputError
 
@@ -67,35 +68,27 @@ def register(app: typer.Typer) -> None:
         ] = 50.0,
         client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
         tare: TareOpt = None,
-        engage: Annotated[
-            bool, typer.Option("--engage/--no-engage",
-                               help="arm through touchdown and a bumpless hand-over; lift off at "
-                                    "the end (--no-engage: hand over at once, as in contact)")
-        ] = True,
+        engage: switch_opt("--engage/--no-engage",
+                           "arm through touchdown and a bumpless hand-over; lift off at the end "
+                           "(--no-engage: hand over at once, as in contact)") = True,
         handover_n: Annotated[
             float | None,
             typer.Option("--handover-N", help="force both ends are brought to before the "
                          "controller takes over, N (default: inside the model's force range, "
                          "or 1 N without a model)", callback=finite("--handover-N", 0.5, 100.0)),
         ] = None,
-        fit_check: Annotated[
-            bool, typer.Option("--fit-check/--no-fit-check",
-                               help="refuse a model whose one-step error on the first contact is "
-                                    "far above its identification accuracy")
-        ] = True,
-        scheduling: Annotated[
-            bool, typer.Option("--scheduling/--no-scheduling",
-                               help="ask the OS for real-time scheduling where it grants it")
-        ] = True,
+        fit_check: switch_opt("--fit-check/--no-fit-check",
+                              "refuse a model whose one-step error on the first contact is far "
+                              "above its identification accuracy") = True,
+        scheduling: switch_opt("--scheduling/--no-scheduling",
+                               "ask the OS for real-time scheduling where it grants it") = True,
         cpu: Annotated[
             int | None, typer.Option(help="pin the loop to this CPU, where the OS allows",
                                      min=0, max=4095)
         ] = None,
-        subscribe: Annotated[
-            bool, typer.Option("--subscribe/--poll",
-                               help="receive the forces by an OPC UA subscription (real-time "
-                                    "machines) or poll them with a read each period")
-        ] = True,
+        subscribe: switch_opt("--subscribe/--poll",
+                              "receive the forces by an OPC UA subscription (real-time machines) "
+                              "or poll them with a read each period") = True,
         plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
         seed: SeedOpt = 0,
         settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
@@ -126,8 +119,8 @@ def register(app: typer.Typer) -> None:
 def execute(
     *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
     hold_periods, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
-    setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None, fit_check=True, scheduling=True,
-    cpu=None, subscribe=True,
+    setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None,
+    fit_check=True, scheduling=True, cpu=None, subscribe=True,
 ) -> None:
     """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
     the JSON is written on every exit path after the checks."""
@@ -140,6 +133,7 @@ def execute(
         load_reference,
         make_twin,
         reachable_force_N,
+        reference_file,
     )
     from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
     from flexmpc.runtime.checks import MeasurementLimits
@@ -153,9 +147,9 @@ def execute(
     from flexmpc.runtime.tare import Tare, TaredMachine
 
     # every option and file is checked here, before anything connects
-    profile = Path(reference) if reference.lower().endswith(".csv") else None
     check_outputs(
-        {"--model": model, "--plant": plant, "--reference": profile, **client.files,
+        {"--model": model, "--plant": plant, "--reference": reference_file(reference),
+         **client.files,
          "--tare": tare},
         {"--json": (json_out, (".json",)), "--log": (log, (".parquet",))},
     )

@@ -66,15 +66,16 @@ def register(app: typer.Typer) -> None:
             load_reference,
             make_twin,
             reachable_force_N,
+            reference_file,
         )
         from flexmpc.control.registry import make_controller
         from flexmpc.sim import simulate_closed_loop
         from flexmpc.sim.metrics import summary
         from flexmpc.sim.trace_io import write_trace
 
-        profile = Path(reference) if reference.lower().endswith(".csv") else None
         check_outputs(
-            {"--model": model, "--plant": plant, "--config": config, "--reference": profile},
+            {"--model": model, "--plant": plant, "--config": config,
+             "--reference": reference_file(reference)},
             {"--json": (json_out, (".json",)), "--log": (log, (".parquet", ".csv"))},
         )
         twin = make_twin(plant, seed=seed)

@@ -84,10 +84,8 @@ def narx_windows(u_V: np.ndarray, y_N: np.ndarray, n_y: int, n_u: int) -> tuple[
 
     Parameters
     ----------
-    u_V : ndarray, shape (n, 2)
-        Commands, V.
-    y_N : ndarray, shape (n, 2)
-        Measured forces, N.
+    u_V, y_N : ndarray, shape (n, 2)
+        The record: commands, V, and measured forces, N.
     n_y, n_u : int
         Output and input lags of the model.
 

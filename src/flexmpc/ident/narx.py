@@ -25,6 +25,11 @@ __all__ = ["NarxNet"]
 FitCallback = Callable[[str, int, int, float, float | None, float], None]
 
 
+def _of_config(name: str, doc: str) -> property:
+    """A read-only property of :class:`NarxNet` that is ``config.<name>`` (an int)."""
+    return property(lambda self: getattr(self.config, name), doc=doc)
+
+
 class NarxNet:
     """NARX network ``y_s(k) = w2 tanh(w1 x(k) + b1) + b2`` (paper eqs. 1-2).
 
@@ -65,30 +70,11 @@ class NarxNet:
         self.metadata_: dict[str, Any] = {}
 
     # ---------------------------------------------------------------------------- properties
-    @property
-    def n_y(self) -> int:
-        """Output lags."""
-        return self.config.n_y
-
-    @property
-    def n_u(self) -> int:
-        """Input lags."""
-        return self.config.n_u
-
-    @property
-    def hidden(self) -> int:
-        """Hidden nodes."""
-        return self.config.hidden
-
-    @property
-    def max_lag(self) -> int:
-        """``max(n_y, n_u)``."""
-        return self.config.max_lag
-
-    @property
-    def n_in(self) -> int:
-        """Feature length ``2 n_y + 2 n_u``."""
-        return self.config.n_in
+    n_y = _of_config("n_y", "Output lags.")
+    n_u = _of_config("n_u", "Input lags.")
+    hidden = _of_config("hidden", "Hidden nodes.")
+    max_lag = _of_config("max_lag", "``max(n_y, n_u)``.")
+    n_in = _of_config("n_in", "Feature length ``2 n_y + 2 n_u``.")
 
     @property
     def sample_period_s(self) -> float | None:
@@ -166,9 +152,7 @@ class NarxNet:
         ndarray, shape (2,) or (m, 2)
             Scaled outputs.
         """
-        x, single = self._as_features(x_scaled)
-        y, _ = nw.forward(self.weights_, x)
-        return y[0] if single else y
+        return self._on_features(lambda w, x: nw.forward(w, x)[0], x_scaled)
 
     def jacobian_inputs(self, x_scaled: np.ndarray) -> np.ndarray:
         """Derivative of the scaled outputs with respect to the scaled features.
@@ -182,9 +166,7 @@ class NarxNet:
         ndarray, shape (2, n_in) or (m, 2, n_in)
             ``w2 diag(1 - tanh(w1 x + b1)**2) w1``.
         """
-        x, single = self._as_features(x_scaled)
-        jac = nw.jacobian_inputs(self.weights_, x)
-        return jac[0] if single else jac
+        return self._on_features(nw.jacobian_inputs, x_scaled)
 
     def jacobian_weights(self, x_scaled: np.ndarray) -> np.ndarray:
         """Derivative of the scaled outputs with respect to the weight vector :attr:`theta_`.
@@ -197,9 +179,15 @@ class NarxNet:
         -------
         ndarray, shape (2, n_weights) or (m, 2, n_weights)
         """
+        return self._on_features(nw.jacobian_weights, x_scaled)
+
+    def _on_features(self, fn: Callable[[nw.Weights, np.ndarray], np.ndarray],
+                     x_scaled: np.ndarray) -> np.ndarray:
+        """``fn(weights, x)`` at scaled features ``x_scaled``, shape (n_in,) or (m, n_in): one
+        result for one row, a batch for a batch."""
         x, single = self._as_features(x_scaled)
-        jac = nw.jacobian_weights(self.weights_, x)
-        return jac[0] if single else jac
+        out = fn(self.weights_, x)
+        return out[0] if single else out
 
     def _as_features(self, x_scaled: np.ndarray) -> tuple[np.ndarray, bool]:
         self._check_fitted()

@@ -87,7 +87,7 @@ def rollout_steps(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid,
     hn = w1.shape[0]
     n_in = w1.shape[1]
     horizon = ypred.shape[0]
-    m_h = U.shape[0]
+    m_last = U.shape[0] - 1  # inputs beyond the control horizon hold U[M-1]
     for j in range(horizon):
         # y lags: y(k+1+j-l), l = 1..n_y; index into ypred is j-l, into y_hist l-j-1
         for lag in range(1, n_y + 1):
@@ -104,8 +104,8 @@ def rollout_steps(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, x, hid,
                     v = u_fix[i, c]
                 else:
                     m = i - n_fix
-                    if m > m_h - 1:
-                        m = m_h - 1
+                    if m > m_last:
+                        m = m_last
                     v = U[m, c]
                 x[j, 2 * (n_y + lag - 1) + c] = v
         if outside(x, j, edge):

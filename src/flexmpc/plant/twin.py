@@ -15,6 +15,38 @@ from flexmpc.plant.params import PlantParams
 
 __all__ = ["FlexurePrinterTwin", "TwinState"]
 
+#: The kernel's constants that are a parameter as it is: (index in :mod:`flexmpc.plant.layout`,
+#: :class:`PlantParams` field); the others are computed in ``_constants``.
+_AS_GIVEN: tuple[tuple[int, str], ...] = (
+    (L.C_KF, "flexure_stiffness_N_per_mm"),
+    (L.C_YS, "flexure_stiffening_length_mm"),
+    (L.C_CF, "flexure_damping_N_s_per_mm"),
+    (L.C_RANGE, "flexure_range_mm"),
+    (L.C_KSTOP, "hard_stop_stiffness_N_per_mm"),
+    (L.C_KAPPA, "vca_stroke_loss_per_mm2"),
+    (L.C_ALPHA_T, "magnet_temp_coeff_per_K"),
+    (L.C_G, "amplifier_gain_A_per_V"),
+    (L.C_TAU_A, "amplifier_time_constant_s"),
+    (L.C_LA, "flexure_span_mm"),
+    (L.C_N, "contact_exponent"),
+    (L.C_CZ, "stamp_damping_N_s_per_mm"),
+    (L.C_DREF, "stamp_damping_ref_indentation_mm"),
+    (L.C_TAUV, "viscoelastic_time_constant_s"),
+    (L.C_BETA, "viscoelastic_ratio"),
+    (L.C_ALPHA_E, "stamp_modulus_temp_coeff_per_K"),
+    (L.C_RP, "print_roller_radius_mm"),
+    (L.C_RI, "impression_roller_radius_mm"),
+    (L.C_THETA0, "initial_temperature_offset_K"),
+    (L.C_JW, "winder_inertia_kg_m2"),
+    (L.C_BW, "winder_friction_N_m_s"),
+    (L.C_TREF, "web_tension_N"),
+    (L.C_KPV, "speed_loop_kp_N_m_s_per_m"),
+    (L.C_KIV, "speed_loop_ki_N_m_per_m"),
+    (L.C_KPT, "tension_loop_kp_m"),
+    (L.C_KIT, "tension_loop_ki_m_per_s"),
+    (L.C_KDT, "tension_loop_kd_N_m_s_per_m"),
+)
+
 
 @dataclass(frozen=True)
 class TwinState:
@@ -141,55 +173,29 @@ class FlexurePrinterTwin:
             + j_r / la_m**2 * np.array([[1.0, -1.0], [-1.0, 1.0]])
         )
         minv = np.linalg.inv(mass)
-        c[L.C_KF] = p.flexure_stiffness_N_per_mm
-        c[L.C_YS] = p.flexure_stiffening_length_mm
-        c[L.C_CF] = p.flexure_damping_N_s_per_mm
-        c[L.C_RANGE] = p.flexure_range_mm
-        c[L.C_KSTOP] = p.hard_stop_stiffness_N_per_mm
+        for index, name in _AS_GIVEN:
+            c[index] = getattr(p, name)
         c[L.C_MI11], c[L.C_MI12], c[L.C_MI22] = minv[0, 0], minv[0, 1], minv[1, 1]
         c[L.C_KT1] = p.vca_force_constant_N_per_A * p.vca_coil_factor[0]
         c[L.C_KT2] = p.vca_force_constant_N_per_A * p.vca_coil_factor[1]
-        c[L.C_KAPPA] = p.vca_stroke_loss_per_mm2
-        c[L.C_ALPHA_T] = p.magnet_temp_coeff_per_K
-        # One assignment per constant of the kernel's layout (alike in shape, not logic).
-        c[L.C_G] = p.amplifier_gain_A_per_V
-        c[L.C_TAU_A] = p.amplifier_time_constant_s
         c[L.C_GAP1], c[L.C_GAP2] = p.misalignment_mm
-        c[L.C_LA] = p.flexure_span_mm
         c[L.C_KS0] = (
             4.0 / 3.0 * p.stamp_modulus_MPa / p.stamp_thickness_mm
             * math.sqrt(2.0 * p.print_roller_radius_mm) * self._strip_width_mm
         )
-        c[L.C_N] = p.contact_exponent
-        c[L.C_CZ] = p.stamp_damping_N_s_per_mm
-        c[L.C_DREF] = p.stamp_damping_ref_indentation_mm
-        c[L.C_TAUV] = p.viscoelastic_time_constant_s
-        c[L.C_BETA] = p.viscoelastic_ratio
-        c[L.C_ALPHA_E] = p.stamp_modulus_temp_coeff_per_K
         e1 = on * p.runout_um / 1000.0
         c[L.C_E1] = e1
         c[L.C_E2] = p.runout_2x_ratio * e1
         c[L.C_ET] = p.runout_tilt_ratio * e1
         c[L.C_EI] = on * p.impression_runout_um / 1000.0
-        c[L.C_RP] = p.print_roller_radius_mm
-        c[L.C_RI] = p.impression_roller_radius_mm
         c[L.C_XC] = p.flexure_span_mm / 2.0
         c[L.C_HALFW] = p.contact_width_mm / 2.0
-        c[L.C_THETA0] = p.initial_temperature_offset_K
         c[L.C_DRIFT] = on * p.temperature_drift_K_per_h / 3600.0
         c[L.C_AE] = p.web_modulus_MPa * p.web_width_mm * p.web_thickness_mm
         c[L.C_LSPAN] = p.span_length_mm / 1000.0
         c[L.C_RW] = p.winder_radius_mm / 1000.0
-        c[L.C_JW] = p.winder_inertia_kg_m2
-        c[L.C_BW] = p.winder_friction_N_m_s
         c[L.C_ER] = on * p.rewind_eccentricity_um * 1e-6
         c[L.C_VREF] = p.web_speed_mm_per_s / 1000.0
-        c[L.C_TREF] = p.web_tension_N
-        c[L.C_KPV] = p.speed_loop_kp_N_m_s_per_m
-        c[L.C_KIV] = p.speed_loop_ki_N_m_per_m
-        c[L.C_KPT] = p.tension_loop_kp_m
-        c[L.C_KIT] = p.tension_loop_ki_m_per_s
-        c[L.C_KDT] = p.tension_loop_kd_N_m_s_per_m
         return c
 
     # ------------------------------------------------------------------------------- protocol
