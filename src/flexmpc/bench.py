@@ -93,6 +93,8 @@ class BenchConfig:
     seed : int
     """
 
+    # Declarations alike in shape to SupervisorConfig's fields (deliberate: data, not logic);
+    # the ranges are checked below by flexmpc._validate.
     periods: int = 1000
     numpy_problems: int = 30
     twin_periods: int = 3000

@@ -127,6 +127,9 @@ def execute(
     import dataclasses
 
     from flexmpc._io import write_json
+
+    # the same loaders as `flexmpc simulate` imports (a duplicated-code report pairs the two
+    # import lists): imported here, not at the top, for the start-up time of the CLI
     from flexmpc.cli._common import (
         check_outputs,
         load_model,

@@ -154,6 +154,8 @@ class NarxNet:
         """
         return self._on_features(lambda w, x: nw.forward(w, x)[0], x_scaled)
 
+    # The docstrings of jacobian_inputs and jacobian_weights are alike in shape (the same
+    # argument, another derivative); the work is shared by _on_features.
     def jacobian_inputs(self, x_scaled: np.ndarray) -> np.ndarray:
         """Derivative of the scaled outputs with respect to the scaled features.
 

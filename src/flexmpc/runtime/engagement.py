@@ -24,6 +24,7 @@ from flexmpc.errors import InputError
 __all__ = ["EngagementConfig", "Approach", "SetpointShaper", "default_handover_N"]
 
 
+# A settings class laid out like TareLimits (tare.py): alike in shape, not in content.
 @dataclass(frozen=True)
 class EngagementConfig:
     """Settings of touchdown, hand-over and lift-off.

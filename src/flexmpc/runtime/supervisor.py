@@ -149,6 +149,8 @@ class SupervisorConfig:
         Touchdown, hand-over and lift-off (``None``: arming hands over at once, as before).
     """
 
+    # Declarations alike in shape to BenchConfig's fields (deliberate: data, not logic); the
+    # ranges are checked below by flexmpc._validate.
     measurement: MeasurementLimits = field(default_factory=MeasurementLimits)
     max_rate_V_per_s: float = 50.0
     retract_V: tuple[float, float] = DEFAULT_RETRACT_V
