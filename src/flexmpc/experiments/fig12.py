@@ -15,7 +15,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig, one_revolution_s
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import twin_words
+from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "CONTROLLERS", "LEVEL_N", "BOUND_N"]
@@ -59,8 +59,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             v["within_bound"] = bool(max(v["rmse_N"]) <= BOUND_N)
         runs[ctrl] = v
     return {
-        "caption": ("Contact force over one print-roller revolution at 12 N and 1 mm/s "
-                    f"({twin_words(config.plant_variant)})"),
+        "caption": twin_caption("Contact force over one print-roller revolution at 12 N and "
+                                "1 mm/s", config.plant_variant),
         "level_N": LEVEL_N,
         "duration_s": config.fig12_duration_s,
         "one_revolution_s": one_revolution_s(1.0),

@@ -24,7 +24,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import twin_words
+from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "portion_pressures"]
@@ -102,8 +102,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         conditions[cond] = maps
     # the record of a nominal and a mismatched twin, laid out as Table V's (alike in shape)
     return {
-        "caption": ("Pressure across the width along the printed length (12 N, 1 mm/s, "
-                    f"{twin_words(config.plant_variant)})"),
+        "caption": twin_caption("Pressure across the width along the printed length",
+                                config.plant_variant, "12 N, 1 mm/s"),
         "film_range_MPa": [0.05, 0.2],
         "skip_s": config.skip_s,
         "maps": conditions["nominal"],

@@ -22,7 +22,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import SIMULATION_PLANT, twin_words
+from flexmpc.experiments.plants import SIMULATION_PLANT, twin_caption
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.experiments.table2 import instability_reasons
 
@@ -95,8 +95,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             laws[law] = {"controller": ctrl, **v, "stable": not reasons, "unstable_reasons": reasons,
                          "update": update_of(ctrl), "panel": LAW_LETTERS.get(law, "")}
     return {
-        "caption": ("Update laws under a model mismatch "
-                    f"({twin_words(config.plant_variant, simulation=True)}, constant 12 N)"),
+        "caption": twin_caption("Update laws under a model mismatch, constant 12 N",
+                                config.plant_variant, simulation=True),
         "plant": config.plant({**SIMULATION_PLANT, **config.fig8_plant}),
         "level_N": LEVEL_N,
         "laws": laws,

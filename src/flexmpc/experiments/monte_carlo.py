@@ -20,7 +20,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import baseline_settings, controller_available
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import twin_words
+from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
 __all__ = ["KEY", "tasks", "assemble", "run", "draw_variant", "RANGES", "BOUND_N"]
@@ -116,8 +116,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             break
         limit = s["web_speed_mm_per_s"]
     return {
-        "caption": ("RMSE over plant variants with the nominal model (constant 12 N, "
-                    f"{twin_words(config.plant_variant)})"),
+        "caption": twin_caption("RMSE over plant variants with the nominal model",
+                                config.plant_variant, "constant 12 N"),
         "ranges": RANGES,
         "level_N": LEVEL_N,
         "duration_s": config.mc_duration_s,

@@ -11,7 +11,7 @@ from flexmpc.plant import FlexurePrinterTwin, PlantParams
 from flexmpc.plant.params import plant_variant
 
 __all__ = ["SIMULATION_PLANT", "SIMULATION_SECTIONS", "make_plant", "twin_words",
-           "PressureRecorder"]
+           "twin_caption", "PressureRecorder"]
 
 #: The twin of the paper's simulations (Tables II-III, Fig. 8): no runout, tension ripple,
 #: drift or noise, and no quantisation.
@@ -26,6 +26,14 @@ def twin_words(variant: str, *, simulation: bool = False) -> str:
     (:data:`SIMULATION_PLANT`)."""
     name = "default" if variant == "fast" else variant
     return f"{name} simulation twin" if simulation else f"{name} twin"
+
+
+def twin_caption(what: str, variant: str, conditions: str = "", *,
+                 simulation: bool = False) -> str:
+    """A results section's caption: ``what (conditions, <twin>)``, the twin by
+    :func:`twin_words`."""
+    words = twin_words(variant, simulation=simulation)
+    return f"{what} ({conditions}, {words})" if conditions else f"{what} ({words})"
 
 
 def make_plant(overrides: dict[str, Any] | None = None, seed: int = 0) -> Any:

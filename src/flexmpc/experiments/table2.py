@@ -18,7 +18,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available, mpc_settings
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import SIMULATION_PLANT, twin_words
+from flexmpc.experiments.plants import SIMULATION_PLANT, twin_caption
 from flexmpc.experiments.records import unavailable
 from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
@@ -143,8 +143,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
     best = min(stable, key=lambda c: c["mean_rmse_N"]) if stable else None
     chosen = next((c for c in cells if c["M"] == 2 and c["P"] == 7), None)
     return {
-        "caption": ("Mean RMSE (N) over step, ramp and sine for M x P "
-                    f"({twin_words(config.plant_variant, simulation=True)})"),
+        "caption": twin_caption("Mean RMSE (N) over step, ramp and sine for M x P",
+                                config.plant_variant, simulation=True),
         "controller": config.grid_controller,
         "plant": config.plant(SIMULATION_PLANT),
         "M": list(config.grid_M),

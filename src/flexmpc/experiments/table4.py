@@ -19,7 +19,7 @@ from flexmpc.experiments.controllers import (
     pid_gains_document,
 )
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import twin_words
+from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
@@ -73,8 +73,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             row[name] = v
         table[ctrl] = row
     return {
-        "caption": ("RMSE (N) of the measured force for each controller and reference "
-                    f"({twin_words(config.plant_variant)})"),
+        "caption": twin_caption("RMSE (N) of the measured force for each controller and "
+                                "reference", config.plant_variant),
         "references": reference_specs(config),
         "rmse": table,
         "traces": traces,

@@ -30,7 +30,7 @@ from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
 from flexmpc.experiments.paper import paper_values
-from flexmpc.experiments.plants import twin_words
+from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
 
@@ -157,8 +157,8 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         by_condition[cond] = rows
     # the record of a nominal and a mismatched twin, laid out as Fig. 13's (alike in shape)
     return {
-        "caption": ("Modelled line width at the inner and outer portion (15 N, 1 mm/s, "
-                    f"{twin_words(config.plant_variant)})"),
+        "caption": twin_caption("Modelled line width at the inner and outer portion",
+                                config.plant_variant, "15 N, 1 mm/s"),
         "force_N": FORCE_N,
         "duration_s": config.table5_duration_s,
         "model": model,
