@@ -90,7 +90,9 @@ def _table2(r: dict[str, Any]) -> Verdict:
     t2 = r["table2"]
     n_bad, n = int(t2.get("n_unstable", 0)), len(t2["cells"])
     best, chosen = t2.get("best", {}), t2.get("paper_choice", {})
-    ev = (f"{n_bad} of {n} cells unstable; best M = {best.get('M')}, P = {best.get('P')} "
+    bad = [f"M = {c['M']}, P = {c['P']}" for c in t2["cells"] if not c.get("stable", True)]
+    where = f" ({'; '.join(bad[:6])}{'; ...' if len(bad) > 6 else ''})" if bad else ""
+    ev = (f"{n_bad} of {n} cells unstable{where}; best M = {best.get('M')}, P = {best.get('P')} "
           f"({_num(best.get('mean_rmse_N')):.4f} N); M = 2, P = 7: "
           f"{_num(chosen.get('mean_rmse_N')):.4f} N")
     return _v("table2", n_bad > 0, ev, "no cell is unstable")

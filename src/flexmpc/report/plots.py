@@ -7,6 +7,7 @@ holds nothing to draw (a part that was unavailable or failed).
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +55,7 @@ CONTROLLER_COLORS = {
     "robust": "#9467bd",
     "adaptive": "#2ca02c",
     "adaptive-gd": "#98df8a",
-    "adaptive-paper": "#17becf",
+    "adaptive-paper": "#e377c2",
     "adaptive-terminal": "#8c564b",
     "full-update": "#d62728",
     "nnmpc-gn": "#bcbd22",
@@ -466,7 +467,8 @@ def plot_monte_carlo(mc: dict[str, Any], path: str | Path) -> Path | None:
     for i, (c, d) in enumerate(zip(ctrls, data, strict=True)):
         ax.scatter(i + 1 + rng.uniform(-0.12, 0.12, d.size), d, s=12,
                    color=CONTROLLER_COLORS.get(c), alpha=0.7, zorder=3)
-    ax.set_xticks(range(1, len(ctrls) + 1), [_label(c) for c in ctrls], fontsize=8)
+    ax.set_xticks(range(1, len(ctrls) + 1), [textwrap.fill(_label(c), 16) for c in ctrls],
+                  fontsize=8)
     ax.axhline(mc.get("bound_N", 0.075), color="k", ls="--", lw=0.8, label="0.075 N")
     ax.set_yscale("log")
     # lazy: matplotlib is slow to import (and the backend is set first)
