@@ -265,6 +265,10 @@ class OpcUaMachine:
             )
 
     async def _disconnect(self) -> None:
+        pending = list(self._in_flight)
+        if pending and self._client is not None:
+            # the last commands (a lift-off's retract) are answered before the session closes
+            await asyncio.wait(pending, timeout=self.timeout_s)
         for task in list(self._in_flight):
             task.cancel()
         self._in_flight.clear()
