@@ -21,6 +21,7 @@ env = gym.make("flexmpc.gym:flexmpc/FlexurePrinter-v0", reference="sine", episod
 print("observation:", env.observation_space)
 print("action:     ", env.action_space)
 
+env.action_space.seed(0)  # the random agent's actions: the same run every time
 for episode in range(args.episodes):
     obs, info = env.reset(seed=episode)
     total, steps = 0.0, 0
