@@ -38,9 +38,9 @@ EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", "6"))
 FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
               "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
-              "--max-std-N", "--setpoint-range-N"}
+              "--max-std-N", "--setpoint-range-N", "--hold-s", "--max-rmse-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
-            "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu",
+            "--port", "--watchdog-periods", "--extra-delay-periods", "--days", "--workers", "--cpu",
             "--lags", "--max-evaluations"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
              "--controllers", "--scheduler", "--reference", "--machine", "--hmi", "--seeds",

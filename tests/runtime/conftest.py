@@ -56,7 +56,12 @@ class Harness:
         self.recorder = RecordingMachine(
             FaultyMachine(SimulatedMachine(twin, seed=seed), faults), timer=self.clock.now
         )
-        primary = primary if primary is not None else ConstantController(U0_V)
+        # a constant command holds the force it gives: that force is the set point it "tracks"
+        level = 12.0
+        if primary is None:
+            primary = ConstantController(U0_V)
+            y0 = FlexurePrinterTwin(seed=seed).reset(seed=seed)
+            level = tuple(float(v) for v in y0)
         self.primary = FaultyController(primary, faults, advance=self.clock.advance)
         self.config = config or SupervisorConfig()
         self.supervisor = Supervisor(
@@ -64,7 +69,7 @@ class Harness:
             config=self.config, call=InlineCall(self.clock.now), timer=self.clock.now,
         )
         self.runner = Runner(
-            self.recorder, self.supervisor, ConstantReference(12.0, duration_s=1e6),
+            self.recorder, self.supervisor, ConstantReference(level, duration_s=1e6),
             clock=self.clock,
         )
 

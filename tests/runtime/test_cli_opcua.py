@@ -57,7 +57,7 @@ def test_certs_serve_twin_and_run_close_the_loop_secure(tmp_path, port):
                    "--server-cert", str(pki / "server_cert.der"), "--user", "operator",
                    "--controller", "constant", "--u-V", "4.75", "1.0", "--fallback", "none",
                    # a shared 2-core test box stalls processes for tens of ms: tolerate 0.5 s
-                   "--hold-periods", "50",
+                   "--hold-s", "0.5",
                    "--duration-s", "2", "--json", str(out), "--log", str(log)],
             capture_output=True, text=True, timeout=90, env=env,
         )

@@ -107,7 +107,7 @@ def test_server_death_ends_the_run_within_its_duration_with_a_json(tmp_path, por
         t0 = time.monotonic()
         code = main(["run", "--machine", f"opc.tcp://127.0.0.1:{port}", "--insecure",
                      "--controller", "pid", "--no-engage", "--no-scheduling",
-                     "--hold-periods", "50", "--duration-s", "5",
+                     "--hold-s", "0.5", "--duration-s", "5",
                      "--json", str(out), "--log", str(log)])
         wall = time.monotonic() - t0
         killer.join()

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexmpc.runtime import State
+from flexmpc.runtime import State, SupervisorConfig
 from flexmpc.runtime.faults import Fault
 
 RETRACT = np.array([0.0, -2.0])
+#: Bad periods ridden through by default at 10 ms (``hold_s`` 0.1 s: ten).
+HOLD = SupervisorConfig().hold_periods_at(0.01)
 
 
 def _states_after(h, k):
@@ -47,7 +49,8 @@ def test_persistent_nonfinite_on_both_cells_goes_safe_and_stays(make_harness, ch
     assert tr[1] == ("RUNNING", "DEGRADED", "measurement: both not finite")
     assert tr[2][:2] == ("DEGRADED", "SAFE") and "both not finite" in tr[2][2]
     k_safe = h.states.index("SAFE")
-    assert k_safe == 104  # five bad periods: 100..104
+    assert HOLD == 10
+    assert k_safe == 100 + HOLD - 1  # ten bad periods (0.1 s): 100..109
     assert _states_after(h, k_safe) == {"SAFE"}, "the supervisor re-armed by itself"
     u = np.asarray(h.recorder.commands_V)
     assert np.array_equal(u[-1], RETRACT)
@@ -77,7 +80,7 @@ def test_out_of_range_goes_safe(make_harness, check_commands):
     tr = h.transitions()
     assert tr[1] == ("RUNNING", "DEGRADED", "measurement: outer out of range")
     assert tr[2][:2] == ("DEGRADED", "SAFE")
-    assert _states_after(h, 105) == {"SAFE"}
+    assert _states_after(h, 100 + HOLD) == {"SAFE"}
 
 
 def test_single_spike_is_held_over_and_not_used(make_harness, check_commands, make_pi):
@@ -118,7 +121,7 @@ def test_solver_nan_persistent_goes_to_fallback_and_stays(make_harness, check_co
     tr = h.transitions()
     assert [t[:2] for t in tr[1:3]] == [("RUNNING", "DEGRADED"), ("DEGRADED", "FALLBACK")]
     k = h.states.index("FALLBACK")
-    assert k == 104
+    assert k == 100 + HOLD - 1
     assert fallback.resets == 1
     # the primary works again after period 150, but only an operator can arm it
     assert _states_after(h, k) == {"FALLBACK"}

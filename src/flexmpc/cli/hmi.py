@@ -65,8 +65,8 @@ def register(app: typer.Typer) -> None:
         execute(
             machine="twin", controller=controller, model=model, u_v=None, fallback=fallback,
             reference=reference, level_n=level_n, duration_s=duration_s, retract_v=(0.0, -2.0),
-            hold_periods=5, max_rate=50.0, client=ClientOptions(), tare=None, engage=True,
-            handover_n=None, fit_check=True, scheduling=True, cpu=None, subscribe=True,
+            hold_s=0.1, max_rate=50.0, client=ClientOptions(), tare=None, engage=True,
+            handover_n=None, fit_check=True, scheduling=True, cpu=None, subscribe=False,
             plant=plant, seed=seed,
             settle_s=2.0, json_out=json_out, log=log, host=host, port=port,
             setpoint_range_n=setpoint_range_n, hmi_cert=hmi_cert, hmi_key=hmi_key,

@@ -35,7 +35,9 @@ HELP = """The supervised real-time loop against an OPC UA machine (or the twin).
 
 One checked command per period; on faults hold, fallback and a ramp to the retract command; the retract command last on SIGINT/SIGTERM. After a reconnect the run stays disarmed until SIGUSR1 arms it.
 
---machine is opc.tcp://HOST:PORT (--cert/--key of this client, --server-cert to pin the server, --user with the password in $FLEXMPC_OPCUA_PASSWORD) or "twin" for the embedded twin on the wall clock. The JSON has the keys of `flexmpc simulate` plus period_ms {p50, p99, max}, missed_deadline_share, the transitions and the final state.
+--machine is opc.tcp://HOST:PORT (--cert/--key of this client, --server-cert to pin the server, --user with the password in $FLEXMPC_OPCUA_PASSWORD) or "twin" for the embedded twin on the wall clock. The loop delay is measured every period (the machine's AppliedCommandSeq); a model identified at another delay is refused before arming. The JSON has the keys of `flexmpc simulate` plus period_ms {p50, p99, max}, missed_deadline_share, loop_delay_periods, the transitions, the final state and the outcome.
+
+Exit status: 0 held; 1 a fault (FALLBACK or SAFE) or the machine lost; 2 bad input or a model of another loop delay; 3 RMSE after engagement above --max-rmse-N; 4 the lift-off ended by its timeout.
 
 Examples:
 
@@ -58,10 +60,17 @@ def register(app: typer.Typer) -> None:
         level_n: LevelOpt = 12.0,
         duration_s: duration_opt("run time, s (default: until Ctrl-C)", MAX_RUN_S) = None,
         retract_v: RetractOpt = RETRACT_V,
-        hold_periods: Annotated[
-            int, typer.Option(help="bad periods held over before fallback or safe state",
-                              min=1, max=1000)
-        ] = 5,
+        hold_s: Annotated[
+            float, typer.Option("--hold-s", help="time of bad periods (a stale or implausible "
+                                "reading, a failed step) ridden through on the last good "
+                                "command before fallback or safe state, s",
+                                callback=finite("--hold-s", 0.0, 10.0, lo_open=True))
+        ] = 0.1,
+        max_rmse_n: Annotated[
+            float, typer.Option("--max-rmse-N", help="RMSE after engagement above which the "
+                                "run exits with status 3, N",
+                                callback=finite("--max-rmse-N", 0.0, 100.0, lo_open=True))
+        ] = 0.5,
         max_rate: Annotated[
             float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s (at most 1e4)",
                                 callback=finite("--max-rate-V-per-s", 0.0, 1e4, lo_open=True))
@@ -87,8 +96,9 @@ def register(app: typer.Typer) -> None:
                                      min=0, max=4095)
         ] = None,
         subscribe: switch_opt("--subscribe/--poll",
-                              "receive the forces by an OPC UA subscription (real-time machines) "
-                              "or poll them with a read each period") = True,
+                              "receive the forces by an OPC UA subscription (its own timer: the "
+                              "loop delay may vary) or poll them phase-locked to the machine's "
+                              "measurement counter (a fixed delay)") = False,
         plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
         seed: SeedOpt = 0,
         settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
@@ -118,9 +128,9 @@ def register(app: typer.Typer) -> None:
 
 def execute(
     *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
-    hold_periods, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
+    hold_s, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
     setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None,
-    fit_check=True, scheduling=True, cpu=None, subscribe=True,
+    fit_check=True, scheduling=True, cpu=None, subscribe=False, max_rmse_n=0.5,
 ) -> None:
     """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
     the JSON is written on every exit path after the checks."""
@@ -138,11 +148,12 @@ def execute(
         reachable_force_N,
         reference_file,
     )
-    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller
+    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller, model_loop_delay
     from flexmpc.runtime.checks import MeasurementLimits
     from flexmpc.runtime.engagement import EngagementConfig, default_handover_N
     from flexmpc.runtime.machine import MachineConnectionError, SimulatedMachine
     from flexmpc.runtime.model_fit import ModelFitCheck
+    from flexmpc.runtime.outcome import EXIT_BAD_INPUT, run_outcome
     from flexmpc.runtime.runlog import check_new_run_log
     from flexmpc.runtime.runner import RunAborted
     from flexmpc.runtime.session import make_fallback, run_session
@@ -180,10 +191,12 @@ def execute(
         )
     elif setpoint_range_n is not None or hmi_cert or hmi_key or insecure_http:
         raise InputError("--setpoint-range-N, --hmi-cert, --hmi-key and --insecure-http need --hmi")
-    make_controller(controller, model=net, u_V=u_v)  # refused now, not after connecting
+    # the twin's loop delay is known before connecting: its own I/O delay and one period
+    twin_delay = None if twin is None else 1 + int(twin.params.command_delay_periods)
+    # refused now, not after connecting
+    make_controller(controller, model=net, u_V=u_v, loop_delay_periods=twin_delay)
     config = SupervisorConfig(
-        measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v,
-        hold_periods=hold_periods,
+        measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v, hold_s=hold_s,
     )
     if log is not None:
         check_new_run_log(log)
@@ -197,13 +210,15 @@ def execute(
     head = {"controller": controller, "reference": reference, "machine": machine,
             "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
 
-    def fail(cause: str) -> None:
+    def fail(cause: str, status: int = 1) -> None:
         """Every exit path leaves the JSON: here the run could not start or go on."""
-        typer.echo(f"flexmpc: run failed: {cause}", err=True)
+        typer.echo(f"flexmpc: run {'refused' if status == EXIT_BAD_INPUT else 'failed'}: "
+                   f"{cause}", err=True)
         if json_out is not None:
             write_json(json_out, {**head, "final_state": "DISARMED", "stop_cause": cause,
-                                  "aborted": True, "periods": 0, "transitions": []})
-        raise SystemExit(1)
+                                  "aborted": True, "periods": 0, "transitions": [],
+                                  "outcome": {"exit_status": status, "reason": cause}})
+        raise SystemExit(status)
 
     try:
         target.connect()  # the machine's limits and period shape the controllers
@@ -234,10 +249,12 @@ def execute(
             target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
             log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
             hmi=hmi_options, fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
+            design_delay_periods=model_loop_delay(net) if net is not None else None,
         )
     except (MachineConnectionError, RunAborted) as exc:
         fail(str(exc))
     out = {**head, **summary}
+    out["outcome"] = run_outcome(out, max_rmse_N=max_rmse_n)
     if json_out is not None:
         write_json(json_out, out)
     pm = out["period_ms"]
@@ -247,12 +264,12 @@ def execute(
         f"{pm['p50']} ms, p99 {pm['p99']} ms, max {pm['max']} ms; missed deadlines "
         f"{100 * out['missed_deadline_share']:.3f} %"
     )
+    delay = out["loop_delay_periods"]
+    typer.echo(f"loop delay: design {delay['design_periods']} period(s) "
+               f"({delay['design_source']}); periods by delay {delay['histogram']}", err=True)
     for w in out.get("warnings", []):
         typer.echo(f"warning at {w['time_s']:.2f} s: {w['message']}", err=True)
-    faulted = out.get("aborted") or any(
-        t["to"] in ("SAFE", "FALLBACK") and t["cause"] != out["stop_cause"]
-        and not t["cause"].startswith("operator ")
-        for t in out["transitions"]
-    )
-    if faulted:
-        raise SystemExit(1)
+    status = out["outcome"]["exit_status"]
+    if status:
+        typer.echo(f"flexmpc: run exit status {status}: {out['outcome']['reason']}", err=True)
+        raise SystemExit(status)

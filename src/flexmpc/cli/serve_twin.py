@@ -66,6 +66,11 @@ def register(app: typer.Typer) -> None:
             int | None, typer.Option(help="pin the server to this CPU, where the OS allows",
                                      min=0, max=4095)
         ] = None,
+        extra_delay_periods: Annotated[
+            int, typer.Option(help="periods every command waits before the twin gets it, on "
+                                   "top of the twin's own delay (tests, what-ifs)", min=0,
+                              max=10)
+        ] = 0,
     ) -> None:
         from flexmpc.cli._common import make_twin
         from flexmpc.runtime.opcua_server import TwinServer
@@ -106,6 +111,7 @@ def register(app: typer.Typer) -> None:
             twin, host=host, port=port, security=security, lock_step=lock_step,
             watchdog_periods=watchdog_periods, retract_V=retract_v, seed=seed,
             web_profile=profile, start_V=retract_v if start_retracted else None,
+            extra_delay_periods=extra_delay_periods,
         )
         if cpu is not None and not lock_step:
             from flexmpc.runtime.realtime import best_scheduling

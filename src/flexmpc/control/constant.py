@@ -20,6 +20,9 @@ class ConstantController:
     """
 
     preview_steps = 1
+    #: An open-loop command follows no reference: the supervisor judges no tracking of it and
+    #: lifts off by the retract ramp alone.
+    tracks_reference = False
 
     def __init__(self, u_V) -> None:
         u = np.asarray(u_V, dtype=float)

@@ -125,6 +125,31 @@ def _limits_pairs(value: Any, name: str) -> tuple[tuple[float, float], tuple[flo
     return tuple(tuple(float(v) for v in row) for row in lim)  # type: ignore[return-value]
 
 
+def model_loop_delay(model: Any) -> int | None:
+    """The loop delay a model was identified at (its ``metadata_["loop_delay_periods"]``),
+    periods; ``None`` where it does not say."""
+    meta = getattr(model, "metadata_", None)
+    d = meta.get("loop_delay_periods") if isinstance(meta, dict) else None
+    return None if d is None else int(d)
+
+
+def check_model_delay(model_delay_periods: int | None, loop_delay_periods: int | None) -> None:
+    """Refuse a model identified at another loop delay than the loop it is to control.
+
+    Raises
+    ------
+    InputError
+        Naming both delays (``None`` on either side: not checked).
+    """
+    if model_delay_periods is None or loop_delay_periods is None:
+        return
+    if int(model_delay_periods) != int(loop_delay_periods):
+        raise InputError(
+            f"the model was identified at a loop delay of {int(model_delay_periods)} "
+            f"period(s), but the loop has {int(loop_delay_periods)}: identify it on this loop "
+            "(the same --plant, or identify --machine)", param="model")
+
+
 def make_controller(name: str, *, model: Any = None, config: dict | None = None, **options: Any):
     """Build the controller called ``name``.
 
@@ -141,7 +166,9 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
     **options
         ``u_V`` for ``constant``; ``input_limits_V`` (the plant's) and ``control_period_s`` (the
         loop's, s) for the others; a model-based controller refuses a ``control_period_s`` other
-        than the model's sample period.
+        than the model's sample period, and a ``loop_delay_periods`` (the loop's delay,
+        periods) other than the one the model was identified at (its file's
+        ``loop_delay_periods``; not checked for older files).
 
     Returns
     -------
@@ -181,6 +208,7 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
             box = robust_box_N(model)
             if box is not None:
                 base = replace(base, robust_bias_N=box)
+        check_model_delay(model_loop_delay(model), options.get("loop_delay_periods"))
         period = options.get("control_period_s")
         return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name,
                      control_period_s=None if period is None else float(period))

@@ -4,6 +4,7 @@ fit, and its test metrics."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,6 +15,7 @@ import numpy as np
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.dataset import IdentData, check_excitation, collect
+from flexmpc.ident.delay import estimate_loop_delay
 from flexmpc.ident.evaluation import evaluate_narx, rmse_by_force_band
 from flexmpc.ident.excitation import PAPER_RANGES_V, pulse_train
 from flexmpc.ident.narx import FitCallback, NarxNet
@@ -24,6 +26,8 @@ from flexmpc.ident.region import (
     CommandRegion,
     find_command_region,
 )
+
+_log = logging.getLogger("flexmpc.ident")
 
 __all__ = [
     "IdentResult",
@@ -140,6 +144,8 @@ def identify_on_data(
         raise InputError(f"config must be a NarxConfig, got {type(config).__name__}")
     check_excitation(data.u, data.y, config.n_y, config.n_u,
                      name=str(data.source.get("file", "data")))
+    delay = data_loop_delay(data)
+    check_lags_cover_delay(config.n_u, delay["periods"])
     train, test = data.split(test_fraction)
     if test.n_samples <= config.max_lag + config.horizon_steps:
         raise InputError(
@@ -171,11 +177,55 @@ def identify_on_data(
         "sample_period_s": data.period_s,
         "metrics": metrics,
         "region": data.source.get("region") or data_region(data).to_dict(),
+        "loop_delay_periods": delay["periods"],
     }
+    metrics["loop_delay"] = delay
     if "plant_params" in data.source:
         meta["plant_params"] = data.source["plant_params"]
     net.metadata_.update(meta)
     return IdentResult(data, train, test, net, metrics)
+
+
+def data_loop_delay(data: IdentData) -> dict[str, Any]:
+    """The loop delay of a record: the one it carries (``source["loop_delay_periods"]``: a
+    machine's, measured every period; the twin's own, from its parameters) beside the estimate
+    from the data (:func:`~flexmpc.ident.delay.estimate_loop_delay`).
+
+    Returns
+    -------
+    dict
+        ``periods`` (the recorded value where there is one, else the estimate; ``None`` when
+        neither is known), ``recorded``, ``estimated``.
+    """
+    recorded = data.source.get("loop_delay_periods")
+    if recorded is not None and (isinstance(recorded, bool) or not isinstance(recorded, int)
+                                 or not 1 <= recorded <= 100):
+        _log.warning("ignoring the record's loop_delay_periods %r (not an integer from 1 to "
+                     "100)", recorded)
+        recorded = None
+    params = data.source.get("plant_params")
+    if recorded is None and isinstance(params, dict) and "command_delay_periods" in params:
+        recorded = 1 + int(params["command_delay_periods"])
+    try:
+        estimated: int | None = estimate_loop_delay(data.u, data.y)
+    except InputError:
+        estimated = None
+    periods = int(recorded) if recorded is not None else estimated
+    if recorded is not None and estimated is not None and estimated != int(recorded):
+        _log.warning("the record says its loop delay is %s period(s), the data show %s",
+                     recorded, estimated)
+    return {"periods": periods, "recorded": None if recorded is None else int(recorded),
+            "estimated": estimated}
+
+
+def check_lags_cover_delay(n_u: int, delay_periods: int | None) -> None:
+    """Refuse input lags shorter than the loop delay (the model would never see the command
+    that moves the reading it predicts)."""
+    if delay_periods is not None and int(n_u) < int(delay_periods):
+        raise InputError(
+            f"lags (n_u) {n_u} is shorter than the record's loop delay of {delay_periods} "
+            f"period(s): the model would not see the command that acts; use lags >= "
+            f"{delay_periods}", param="lags")
 
 
 def _chain(a: FitCallback | None, b: FitCallback | None) -> FitCallback | None:
@@ -319,6 +369,10 @@ def select_lags(
     if not lags or any(not 1 <= v <= 20 for v in lags) or len(set(lags)) != len(lags):
         raise InputError(f"candidates must be distinct lag orders in [1, 20], got {list(candidates)!r}",
                          param="candidates")
+    delay = data_loop_delay(data)["periods"]
+    if delay is not None:
+        check_lags_cover_delay(max(lags), delay)
+        lags = [v for v in lags if v >= delay]  # shorter input lags cannot see the command
     if not 0.0 < validation_fraction <= 0.5:
         raise InputError(f"validation_fraction must be in (0, 0.5], got {validation_fraction!r}",
                          param="validation_fraction")

@@ -1,11 +1,12 @@
 """Model files of :class:`~flexmpc.ident.NarxNet`: ``.npz`` without pickle, JSON metadata.
 
-Layout (format ``flexmpc-narx``, version 2): float64 arrays ``w1`` (hidden, n_in), ``b1``
+Layout (format ``flexmpc-narx``, version 3): float64 arrays ``w1`` (hidden, n_in), ``b1``
 (hidden,), ``w2`` (2, hidden), ``b2`` (2,), ``u_min``, ``u_max``, ``y_min``, ``y_max`` (2,);
 int64 ``lags`` = [n_y, n_u]; and ``metadata``, a 0-d unicode array holding a JSON object with
 ``format``, ``format_version``, ``n_y``, ``n_u``, ``hidden``, ``scaling``, ``config``,
-``region`` (version 2), ``arrays_sha256`` (of the arrays above) and optional ``training_data_sha256``,
-``plant_params``, ``metrics`` and ``fit_info``.
+``region`` (version 2), ``loop_delay_periods`` (version 3: the loop delay of the record it was
+fitted on, periods; ``null`` where unknown), ``arrays_sha256`` (of the arrays above) and optional
+``training_data_sha256``, ``plant_params``, ``metrics`` and ``fit_info``.
 """
 
 from __future__ import annotations
@@ -31,9 +32,10 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "NarxFile", "save_narx", "read_narx", "ar
 FORMAT = "flexmpc-narx"
 #: Version 2 adds ``region`` (the command box and the force range it covers, see
 #: :class:`~flexmpc.ident.region.CommandRegion`); version 1 files still load, their region
-#: taken from the scaling.
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+#: taken from the scaling.  Version 3 adds ``loop_delay_periods`` (older files: not known, so
+#: not checked against the loop).
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 _FLOAT_KEYS = ("w1", "b1", "w2", "b2", "u_min", "u_max", "y_min", "y_max")
 _KEYS = frozenset(_FLOAT_KEYS + ("lags", "metadata"))
 
@@ -81,6 +83,7 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
         meta.update(metadata)
     if meta.get("region") is None:
         meta["region"] = model_region(net).to_dict()
+    meta.setdefault("loop_delay_periods", None)
     if getattr(net, "fit_info_", None) is not None and "fit_info" not in meta:
         meta["fit_info"] = net.fit_info_
     meta.update(
@@ -221,6 +224,11 @@ def read_narx(path: str | Path) -> NarxFile:
         raise _bad(path, f"invalid config ({exc})") from None
     if (config.n_y, config.n_u) != (n_y, n_u) or meta.get("n_y") != n_y or meta.get("n_u") != n_u:
         raise _bad(path, f"lags {[n_y, n_u]} disagree with the metadata")
+    delay = meta.get("loop_delay_periods")
+    if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int)
+                              or not 1 <= delay <= n_u):
+        raise _bad(path, f"loop_delay_periods {delay!r} must be null or an integer from 1 to the "
+                         f"input lags {n_u}")
     if meta.get("hidden") != config.hidden:
         raise _bad(path, f"hidden {meta.get('hidden')!r} disagrees with config {config.hidden}")
     hidden, n_in = config.hidden, config.n_in

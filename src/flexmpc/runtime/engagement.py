@@ -48,8 +48,12 @@ class EngagementConfig:
         Rate of every set-point move of engagement and lift-off, N/s.
     liftoff_N : float
         Force the set point is brought down to before the retract ramp, N; the retract ramp
-        begins when the force is within ``handover_tolerance_N`` of it, or ``liftoff_wait_s``
-        after the set point got there.
+        begins when both ends have stayed within ``handover_tolerance_N`` of it for
+        ``liftoff_hold_periods`` periods in a row (the lift-off is complete), or
+        ``liftoff_wait_s`` after the set point got there (a warning: ended by its timeout).
+    liftoff_hold_periods : int
+        Periods in a row both ends must stay near ``liftoff_N`` (10: a force passing through it
+        in an oscillation is not a lift-off).
     liftoff_wait_s : float
         Longest wait for the force to follow the lift-off set point, s.
     loss_N : float
@@ -68,6 +72,7 @@ class EngagementConfig:
     handover_tolerance_N: float = 0.3
     setpoint_rate_N_per_s: float = 10.0
     liftoff_N: float = 1.5
+    liftoff_hold_periods: int = 10
     liftoff_wait_s: float = 1.0
     loss_N: float = 0.3
     loss_periods: int = 5
@@ -78,7 +83,7 @@ class EngagementConfig:
                      "handover_tolerance_N", "setpoint_rate_N_per_s", "liftoff_N", "liftoff_wait_s", "loss_N",
                      "approach_timeout_s"):
             check_number(name, getattr(self, name), 0.0, low_open=True)
-        for name in ("contact_periods", "loss_periods"):
+        for name in ("contact_periods", "loss_periods", "liftoff_hold_periods"):
             check_int(name, getattr(self, name), 1)
         if not self.loss_N < self.contact_N <= self.handover_N:
             raise InputError(

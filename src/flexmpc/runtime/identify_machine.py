@@ -168,6 +168,8 @@ def excite_machine(machine, exc: MachineExcitation, *, clock=None, engagement=No
         "command_region_V": [list(map(float, r)) for r in exc.ranges_V],
         "force_range_N": [float(v) for v in exc.force_range_N],
         "seed": exc.seed, "pulse_s": exc.pulse_s,
+        # measured every period (AppliedCommandSeq); the model file carries it to the run
+        "loop_delay_periods": s["loop_delay_periods"]["design_periods"],
     }
     data = IdentData(np.arange(Y.shape[0]) * T, U, Y, T, source)
     region = exc.region if exc.region is not None else data_region(

@@ -119,9 +119,13 @@ class SimulatedMachine:
         return self._u.copy()
 
     def extras(self) -> dict:
-        """The plant's faults (``"stroke_limit"``) and, for the twin, the web's speed and
-        tension."""
-        out = {"fault": ", ".join(getattr(self.plant, "faults", ()))}
+        """The plant's faults (``"stroke_limit"``), for the twin the web's speed and tension,
+        and the command counters: ``command_seq`` (the last command written, counted from 1)
+        and ``applied_command_seq`` (the command the plant's last period applied, after its
+        own I/O delay; 0 for none yet), as an OPC UA machine reports them."""
+        own = int(getattr(getattr(self.plant, "params", None), "command_delay_periods", 0) or 0)
+        out = {"fault": ", ".join(getattr(self.plant, "faults", ())),
+               "command_seq": self._seq, "applied_command_seq": max(0, self._seq - own)}
         for name in ("web_speed_mm_per_s", "web_tension_N"):
             v = getattr(self.plant, name, None)
             if v is not None:

@@ -6,8 +6,15 @@ The asyncua client runs on its own event loop in a background thread; each :meth
 socket, bad status) raises :class:`~flexmpc.runtime.machine.MachineConnectionError`, which the
 runner answers by disarming and reconnecting.  Node names: :mod:`flexmpc.runtime.opcua_server`.
 
-On a real-time machine a command's write returns once the request is signed, encrypted and on
-the socket; the server's answer is awaited in the background (each answer's latency is kept in
+On a real-time machine the client is phase-locked to the machine's measurement counter: each
+:meth:`OpcUaMachine.read` polls (one Read of the forces, ``MeasurementSeq`` and
+``AppliedCommandSeq``) until the counter has advanced past the last reading returned, and reports
+in :attr:`OpcUaMachine.read_phase_s` how long after the start of the read the new measurement
+appeared, from which the runner moves its period onto the machine's (the command then reaches the
+machine well before its next tick, every period: a fixed loop delay).  A subscription
+(``subscribe=True``) samples the forces on a third timer and gives no such guarantee.
+
+A command's write returns once the request is signed, encrypted and on the socket; the server's answer is awaited in the background (each answer's latency is kept in
 :attr:`OpcUaMachine.ack_latencies_s`), and a refused or lost command raises at the next write.
 So a period's deadline never waits for the server's round trip, and a server that stops
 answering is still found within ``timeout_s``.  Lock-step machines wait for the answer (the
@@ -36,14 +43,19 @@ from flexmpc.runtime.security import (
     cert_fingerprint,
     check_host_name,
 )
+from flexmpc.runtime.seq import SEQ_MODULUS, next_seq
 
 __all__ = ["MachineSecurityError", "OpcUaMachine", "check_machine_url"]
 
 _log = logging.getLogger("flexmpc.runtime.client")
 
 #: Nodes read with the forces where the machine publishes them, and their key in :meth:`extras`.
-_OPTIONAL_NODES = {"Faults": "fault", "WebSpeed_mm_per_s": "web_speed_mm_per_s",
-                   "WebTension_N": "web_tension_N"}
+_OPTIONAL_NODES = {"AppliedCommandSeq": "applied_command_seq", "Faults": "fault",
+                   "WebSpeed_mm_per_s": "web_speed_mm_per_s", "WebTension_N": "web_tension_N"}
+#: Pause between two polls of a phase-locked read that found no new measurement, s.
+POLL_GAP_S = 2e-4
+#: A phase-locked read waits for a new measurement at most this share of the period.
+MAX_WAIT_SHARE = 0.6
 
 
 class MachineSecurityError(MachineConnectionError):
@@ -96,7 +108,8 @@ class OpcUaMachine:
         Bound on each request and on connecting, s.
     subscribe : bool
         On a real-time machine, receive the forces by a subscription at the control period (no
-        request per read: :meth:`read` returns the latest notification) instead of polling;
+        request per read: :meth:`read` returns the latest notification, on the subscription's
+        own timer: the loop delay then varies) instead of the phase-locked poll (default);
         lock-step machines are always polled (the reading is ready when the write returns).
     pipeline_writes : bool
         On a real-time machine, return from :meth:`write` once the request is sent and check
@@ -108,6 +121,12 @@ class OpcUaMachine:
         Time from sending each pipelined command to the server's answer, s (the latest 100,000).
     late_acks : int
         Pipelined commands whose answer came more than one control period after they were sent.
+    read_phase_s : float or None
+        Phase-locked reads: how long after the start of the last :meth:`read` the new
+        measurement appeared (the start of the poll that found it), s; ``None`` when the first
+        poll already found it (the read began after the machine's tick, by an unknown time).
+    read_polls : int
+        Polls the last read took.
 
     Notes
     -----
@@ -119,8 +138,11 @@ class OpcUaMachine:
     output_names = ("force_inner_N", "force_outer_N")
 
     def __init__(self, url: str, *, security: ClientSecurity, timeout_s: float = 1.0,
-                 subscribe: bool = True, pipeline_writes: bool = True) -> None:
+                 subscribe: bool = False, pipeline_writes: bool = True) -> None:
         self.url = check_machine_url(url)
+        self.read_phase_s: float | None = None
+        self.read_polls = 0
+        self._mseq_returned: int | None = None
         self.subscribe = bool(subscribe)
         self.pipeline_writes = bool(pipeline_writes)
         self.ack_latencies_s: collections.deque[float] = collections.deque(maxlen=100_000)
@@ -225,7 +247,9 @@ class OpcUaMachine:
         self.control_period_s = float(period)
         self.input_limits_V = np.asarray(limits, dtype=float).reshape(2, 2)
         self.mode = str(mode)
-        self._seq = max(self._seq, int(seq))
+        # go on from the machine's counter (it takes only counters ahead of it, RFC 1982)
+        self._seq = int(seq) % SEQ_MODULUS
+        self._mseq_returned = None
         self._applied = np.asarray(applied, dtype=float)
         return self._applied.copy()
 
@@ -289,11 +313,32 @@ class OpcUaMachine:
         values = await self._client.read_values(self._read_nodes)
         return self._take(values)
 
+    async def _read_fresh(self) -> tuple[np.ndarray, int]:
+        """Phase-locked read: poll until the measurement counter has advanced past the last
+        reading returned (at most ``MAX_WAIT_SHARE`` of the period; a stalled machine's stale
+        reading is then returned, and the supervisor counts it)."""
+        t_start = time.perf_counter()
+        y, mseq = await self._read()
+        polls, phase = 1, None
+        wait_s = MAX_WAIT_SHARE * self.control_period_s
+        while mseq == self._mseq_returned and time.perf_counter() - t_start < wait_s:
+            await asyncio.sleep(POLL_GAP_S)
+            t_poll = time.perf_counter()
+            y, mseq = await self._read()
+            polls += 1
+            if mseq != self._mseq_returned:
+                phase = t_poll - t_start
+        self.read_polls, self.read_phase_s = polls, phase
+        self._mseq_returned = mseq
+        return y, mseq
+
     def _take(self, values) -> tuple[np.ndarray, int]:
         y, mseq = values[0], values[1]
         extras: dict = {}
         for name, v in zip(self._optional, values[2:], strict=True):
-            extras[_OPTIONAL_NODES[name]] = str(v) if name == "Faults" else float(v)
+            key = _OPTIONAL_NODES[name]
+            extras[key] = (str(v) if name == "Faults" else int(v) if name == "AppliedCommandSeq"
+                           else float(v))
         self._extras = extras
         return np.asarray(y, dtype=float), int(mseq)
 
@@ -307,7 +352,7 @@ class OpcUaMachine:
         await self._client.write_values(
             [n["CommandVoltage_V"], n["CommandSeq"]],
             [ua.Variant([float(u[0]), float(u[1])], ua.VariantType.Double),
-             ua.Variant(seq % 2**32, ua.VariantType.UInt32)],
+             ua.Variant(seq % SEQ_MODULUS, ua.VariantType.UInt32)],
         )
 
     async def _send_write(self, u: np.ndarray, seq: int) -> None:
@@ -322,7 +367,7 @@ class OpcUaMachine:
         task = asyncio.ensure_future(self._client.write_values(
             [n["CommandVoltage_V"], n["CommandSeq"]],
             [ua.Variant([float(u[0]), float(u[1])], ua.VariantType.Double),
-             ua.Variant(seq % 2**32, ua.VariantType.UInt32)],
+             ua.Variant(seq % SEQ_MODULUS, ua.VariantType.UInt32)],
         ))
         self._in_flight[task] = time.perf_counter()
         task.add_done_callback(self._answered)
@@ -393,23 +438,33 @@ class OpcUaMachine:
 
     def extras(self) -> dict:
         """What the machine reported with the last forces: ``fault``, ``web_speed_mm_per_s``,
-        ``web_tension_N`` (those it publishes)."""
-        return dict(self._extras)
+        ``web_tension_N``, ``applied_command_seq`` (those it publishes), and ``command_seq``,
+        the counter of the last command sent."""
+        return {**self._extras, "command_seq": self._seq}
+
+    @property
+    def phase_locked(self) -> bool:
+        """Whether :meth:`read` is phase-locked to the machine's counter (a real-time machine,
+        polled)."""
+        return self.mode == "realtime" and not self.subscribed
 
     def read(self) -> tuple[np.ndarray, int]:
-        """Latest forces, N, and the measurement counter (from the subscription, or a read)."""
+        """Latest forces, N, and the measurement counter (phase-locked poll, a subscription's
+        latest notification, or one read on a lock-step machine)."""
         if self.subscribed and self._client is not None:
             latest = self._latest
             values = [latest.get(n.nodeid) for n in self._read_nodes]
             if all(v is not None for v in values):
                 return self._take(values)
+        if self.phase_locked:
+            return self._run(self._read_fresh())
         return self._run(self._read())
 
     def write(self, u_V: np.ndarray) -> None:
         """Send a command (with the next command counter); on a real-time machine with
         ``pipeline_writes``, return once it is sent (the answer is checked at the next write)."""
         u = np.asarray(u_V, dtype=float).reshape(2)
-        self._seq += 1
+        self._seq = next_seq(self._seq)
         if self.pipeline_writes and self.mode == "realtime":
             self._check_writes()
             self._run(self._send_write(u, self._seq))

@@ -8,6 +8,8 @@ node                   type        access  meaning
 ``CommandSeq``         UInt32      write   the client's command counter (written with it)
 ``Force_N``            Double[2]   read    load-cell forces (inner, outer), N
 ``MeasurementSeq``     UInt32      read    advances with each new measurement
+``AppliedCommandSeq``  UInt32      read    ``CommandSeq`` of the command the tick that made
+                                           ``Force_N`` applied (0: none yet)
 ``AppliedCommand_V``   Double[2]   read    the command the machine applies now, V
 ``Heartbeat``          UInt32      read    advances every period while the server lives
 ``Status``             String      read    ``ok``, ``watchdog: retracting``, ``rejected: ...``
@@ -27,11 +29,24 @@ In ``realtime`` mode the twin steps every period on absolute deadlines with the 
 when no new command has come for ``watchdog_periods`` periods it ramps to the retract command by
 itself.  In ``lockstep`` mode (for tests) it steps once per new ``CommandSeq``, inside the write,
 so the measurement is ready when the write returns.
+
+A command is taken only when its ``CommandSeq`` is ahead of the last one taken in serial-number
+arithmetic (RFC 1982, :mod:`flexmpc.runtime.seq`): an older or repeated counter is refused
+(``Status``), so a late or replayed command is never applied.  ``AppliedCommandSeq`` follows each
+command through the server's extra delay line (``extra_delay_periods``, for tests and what-ifs)
+and the twin's own I/O delay, so a client reads with every measurement which of its commands
+that measurement shows: the loop delay, measured every period.
+
+The real-time loop keeps the garbage collector out of its ticks (a young-generation pass after
+each publish, none inside a tick) and keeps the tick statistics (:attr:`TwinServer.tick_stats`):
+a tick more than 30 ms late is logged with the collections that ran since the last one.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
+import gc
 import hmac
 import logging
 import math
@@ -41,7 +56,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexmpc._validate import check_int
 from flexmpc.errors import InputError
+from flexmpc.runtime.realtime import gc_out_of_the_period
 from flexmpc.runtime.security import (
     ServerSecurity,
     application_uri_of,
@@ -49,6 +66,7 @@ from flexmpc.runtime.security import (
     check_host_name,
     uris_of,
 )
+from flexmpc.runtime.seq import serial_ahead
 from flexmpc.runtime.supervisor import DEFAULT_RETRACT_V
 
 __all__ = ["NAMESPACE_URI", "OBJECT_NAME", "TwinServer", "serve_twin"]
@@ -57,6 +75,11 @@ NAMESPACE_URI = "urn:flexmpc:machine"
 OBJECT_NAME = "FlexurePrinter"
 
 _log = logging.getLogger("flexmpc.runtime.server")
+
+#: A real-time tick later than this is a stall: logged, with the collections since the last one.
+STALL_MS = 30.0
+#: The largest extra delay ``serve-twin --extra-delay-periods`` adds, periods.
+MAX_EXTRA_DELAY_PERIODS = 10
 
 
 def _check_host_port(host: str, port: int) -> None:
@@ -120,6 +143,7 @@ class _Nodes:
     command_seq: object
     force: object
     measurement_seq: object
+    applied_seq: object
     applied: object
     heartbeat: object
     status: object
@@ -150,11 +174,18 @@ class TwinServer:
         Web speed and tension set points over the twin's time.
     start_V : tuple of float, optional
         The command the twin starts at (default its ``initial_command_V``), V.
+    extra_delay_periods : int
+        Periods by which the server delays every command before the twin gets it, on top of
+        the twin's own delay (0 to 10; tests and what-ifs of a slower link).
 
     Attributes
     ----------
     steps : int
         Twin periods stepped.
+    tick_stats : dict
+        Real-time mode: ``ticks``, ``late_ticks`` (more than ``STALL_MS`` late), ``max_late_ms``,
+        ``dropped_ticks`` (periods lost to a late tick, never burst), ``gc_ms_max`` (the longest
+        collection seen).
     record_commands : bool
         Keep every accepted command in ``commands_received`` (tests; off by default).
     commands_received : list of ndarray
@@ -173,8 +204,11 @@ class TwinServer:
         seed: int | None = 0,
         web_profile=None,
         start_V: tuple[float, float] | None = None,
+        extra_delay_periods: int = 0,
     ) -> None:
         _check_host_port(host, port)
+        check_int("extra_delay_periods", extra_delay_periods, 0, MAX_EXTRA_DELAY_PERIODS)
+        self.extra_delay_periods = int(extra_delay_periods)
         self.web_profile = web_profile
         if watchdog_periods < 1:
             raise InputError(f"watchdog_periods must be >= 1, got {watchdog_periods}",
@@ -200,12 +234,27 @@ class TwinServer:
         )
         self._reset_kw = {} if start_V is None else {"u0_V": self._u.copy()}
         self._y = np.zeros(2)
-        self._seq_seen = 0
+        self._seq_seen = 0  # CommandSeq of the last command taken
+        self._seq_looked = 0  # the last CommandSeq value looked at (taken or refused)
+        self._u_seq = 0  # CommandSeq of self._u
+        self._applied_seq = 0
+        self._lines_reset()
+        self.tick_stats = {"ticks": 0, "late_ticks": 0, "max_late_ms": 0.0, "dropped_ticks": 0,
+                           "gc_ms_max": 0.0}
+        self._gc_ms: list[float] = []
+        self._gc_t0 = 0.0
         self._mseq = 0
         self._beat = 0
         self._since_command = 0
         self._status = "ok"
         self._step_lock = asyncio.Lock()
+
+    def _lines_reset(self) -> None:
+        """The delay lines at rest: the start command, no client command applied yet."""
+        own = int(getattr(getattr(self.twin, "params", None), "command_delay_periods", 0) or 0)
+        self._extra_line = collections.deque(
+            [(self._u.copy(), 0)] * self.extra_delay_periods)
+        self._own_line = collections.deque([0] * own)
 
     @property
     def endpoint(self) -> str:
@@ -242,6 +291,7 @@ class TwinServer:
         self.twin.step(self._u)  # compile the twin's kernel now, not inside a client's write
         y0 = np.asarray(self.twin.reset(seed=self.seed, **self._reset_kw), dtype=float)
         self._y = y0
+        self._lines_reset()
 
         async def var(name, value, vtype):
             return await obj.add_variable(idx, name, ua.Variant(value, vtype))
@@ -252,6 +302,7 @@ class TwinServer:
             command_seq=await var("CommandSeq", 0, u32),
             force=await var("Force_N", [float(v) for v in y0], d),
             measurement_seq=await var("MeasurementSeq", 0, u32),
+            applied_seq=await var("AppliedCommandSeq", 0, u32),
             applied=await var("AppliedCommand_V", [float(v) for v in self._u], d),
             heartbeat=await var("Heartbeat", 0, u32),
             status=await var("Status", "ok", s),
@@ -305,6 +356,25 @@ class TwinServer:
     def _read(self, node):
         return self._server.iserver.read_attribute_value(node.nodeid).Value.Value
 
+    def _take_new_command(self) -> bool:
+        """Look at ``CommandSeq``: a counter ahead of the last one taken brings a new command
+        (taken if it is two finite voltages, clipped to the limits); an older or repeated one
+        is refused.  Whether a new command was taken."""
+        seq = int(self._read(self._nodes.command_seq))
+        if seq == self._seq_looked:
+            return False
+        self._seq_looked = seq
+        if not serial_ahead(seq, self._seq_seen):
+            self._status = (f"rejected: CommandSeq {seq} does not advance on {self._seq_seen} "
+                            "(RFC 1982 serial order)")
+            _log.warning("%s", self._status)
+            return False
+        self._seq_seen = seq
+        if self._accept(self._read(self._nodes.command)):
+            self._u_seq = seq
+            return True
+        return False
+
     def _accept(self, raw) -> bool:
         """Take a client's command if it is two finite voltages; clip it to the limits."""
         try:
@@ -327,10 +397,20 @@ class TwinServer:
                 float(getattr(tw, "web_tension_N", float("nan"))))
 
     def _step_twin(self) -> None:
-        """One twin period under the current command, the web profile applied first."""
+        """One twin period under the current command (after the extra delay line), the web
+        profile applied first; ``AppliedCommandSeq`` follows the command through the twin's own
+        delay."""
         if self.web_profile is not None:
             self.web_profile.apply(self.twin, self.steps * self.period_s)
-        self._y = np.asarray(self.twin.step(self._u), dtype=float)
+        u, seq = self._u, self._u_seq
+        if self._extra_line:
+            self._extra_line.append((self._u.copy(), self._u_seq))
+            u, seq = self._extra_line.popleft()
+        if self._own_line:
+            self._own_line.append(seq)
+            seq = self._own_line.popleft()
+        self._y = np.asarray(self.twin.step(u), dtype=float)
+        self._applied_seq = seq
         self.steps += 1
 
     async def _publish(self) -> None:
@@ -346,19 +426,19 @@ class TwinServer:
                           ua.VariantType.String)
         await self._write(n.force, [float(v) for v in self._y], d)
         await self._write(n.applied, [float(v) for v in self._u], d)
+        # before the counter: a client that sees the new counter sees what it shows
+        await self._write(n.applied_seq, self._applied_seq % 2**32, ua.VariantType.UInt32)
         await self._write(n.measurement_seq, self._mseq % 2**32, ua.VariantType.UInt32)
         await self._write(n.heartbeat, self._beat % 2**32, ua.VariantType.UInt32)
         await self._write(n.status, self._status, ua.VariantType.String)
 
     async def _step_from_command(self) -> None:
         async with self._step_lock:
-            seq = int(self._read(self._nodes.command_seq))
-            if seq == self._seq_seen:
+            if self._seq_looked == int(self._read(self._nodes.command_seq)):
                 return
-            self._seq_seen = seq
-            if self._accept(self._read(self._nodes.command)):
+            if self._take_new_command():
                 self._step_twin()
-                self._mseq = seq
+                self._mseq = self._seq_seen
                 self._beat += 1
             await self._publish()
 
@@ -370,23 +450,67 @@ class TwinServer:
             except TimeoutError:
                 pass
 
+    def _on_gc(self, phase: str, info: dict) -> None:
+        """``gc.callbacks`` hook: the duration of each collection, ms (the stall trace)."""
+        if phase == "start":
+            self._gc_t0 = time.perf_counter()
+        else:
+            ms = 1e3 * (time.perf_counter() - self._gc_t0)
+            self._gc_ms.append(ms)
+            self.tick_stats["gc_ms_max"] = max(self.tick_stats["gc_ms_max"], ms)
+
     async def _realtime_loop(self, stop: asyncio.Event, duration_s: float | None) -> None:
+        gc.callbacks.append(self._on_gc)
+        try:
+            with gc_out_of_the_period() as collect:
+                await self._realtime_ticks(stop, duration_s, collect)
+        finally:
+            gc.callbacks.remove(self._on_gc)
+        st = self.tick_stats
+        _log.info("real-time ticks: %d, %d more than %g ms late (max %.1f ms), %d dropped; "
+                  "longest collection %.1f ms", st["ticks"], st["late_ticks"], STALL_MS,
+                  st["max_late_ms"], st["dropped_ticks"], st["gc_ms_max"])
+
+    async def _realtime_ticks(self, stop: asyncio.Event, duration_s: float | None,
+                              collect) -> None:
         T = self.period_s
         t0 = time.monotonic()
         k = 0
         n = None if duration_s is None else int(math.ceil(duration_s / T))
+        st = self.tick_stats
+        st.setdefault("stalls", [])
+        last_wall, last_cpu = time.monotonic(), time.thread_time()
         while not stop.is_set() and (n is None or k < n):
             k += 1
             delay = t0 + k * T - time.monotonic()
             if delay > 0:
                 await asyncio.sleep(delay)
-            elif delay < -T:  # fell behind: drop lost periods instead of bursting
-                k += int(-delay // T)
-            seq = int(self._read(self._nodes.command_seq))
-            if seq != self._seq_seen:
-                self._seq_seen = seq
+            now, cpu = time.monotonic(), time.thread_time()
+            late_ms = 1e3 * (now - (t0 + k * T))
+            st["ticks"] += 1
+            st["max_late_ms"] = max(st["max_late_ms"], late_ms)
+            if late_ms > STALL_MS:
+                # the trace that names a stall's cause: the server's own work (its thread ran
+                # for most of the gap), a collection, or the OS running something else
+                gap_ms, ran_ms = 1e3 * (now - last_wall), 1e3 * (cpu - last_cpu)
+                cause = ("collection" if sum(self._gc_ms) > 0.5 * late_ms else
+                         "own work" if ran_ms > 0.5 * gap_ms else "not scheduled (preempted)")
+                st["late_ticks"] += 1
+                if len(st["stalls"]) < 100:
+                    st["stalls"].append({"tick": k, "late_ms": round(late_ms, 2),
+                                         "gap_ms": round(gap_ms, 2), "ran_ms": round(ran_ms, 2),
+                                         "gc_ms": round(sum(self._gc_ms), 2), "cause": cause})
+                _log.warning("tick %d was %.1f ms late: %s (the server thread ran %.1f of the "
+                             "%.1f ms since the last tick; collections %s ms)", k, late_ms, cause,
+                             ran_ms, gap_ms, [round(v, 1) for v in self._gc_ms] or "none")
+            self._gc_ms.clear()
+            last_wall, last_cpu = now, cpu
+            if late_ms > 1e3 * T:  # fell behind: drop lost periods instead of bursting
+                lost = int(late_ms // (1e3 * T))
+                k += lost
+                st["dropped_ticks"] += lost
+            if self._take_new_command():
                 self._since_command = 0
-                self._accept(self._read(self._nodes.command))
             else:
                 self._since_command += 1
                 if self._since_command >= self.watchdog_periods:
@@ -397,6 +521,11 @@ class TwinServer:
             self._mseq += 1
             self._beat += 1
             await self._publish()
+            if k % 50 == 0:  # after the publish, in the tick's slack
+                if k % 1000 == 0:
+                    gc.collect(1)
+                else:
+                    collect()
 
 
 def serve_twin(server: TwinServer, duration_s: float | None = None, announce=None) -> None:

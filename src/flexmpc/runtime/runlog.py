@@ -60,13 +60,19 @@ RUN_LOG_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("web_speed_mm_per_s", pa.float64()),
     ("web_tension_N", pa.float64()),
     ("missed_deadline", pa.bool_()),
+    # version 2: the measured loop delay of the period's reading, periods (-1: not measured)
+    ("loop_delay_periods", pa.int16()),
 )
+#: Version of the columns above (2: ``loop_delay_periods`` added at the end).
+RUN_LOG_VERSION = 2
 _N_COLS = len(RUN_LOG_COLUMNS)
 _RUN_ID_KEY = b"flexmpc.run_id"
+_VERSION_KEY = b"flexmpc.run_log_version"
 
 
 def _schema(run_id: str) -> pa.Schema:
-    return pa.schema(list(RUN_LOG_COLUMNS), metadata={_RUN_ID_KEY: run_id.encode()})
+    return pa.schema(list(RUN_LOG_COLUMNS), metadata={
+        _RUN_ID_KEY: run_id.encode(), _VERSION_KEY: str(RUN_LOG_VERSION).encode()})
 
 
 def _parquet_part(path: Path, index: int) -> Path:

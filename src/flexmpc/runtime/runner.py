@@ -19,12 +19,14 @@ import logging
 import math
 import signal
 import threading
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from flexmpc.errors import InputError
+from flexmpc.runtime.loop_delay import measured_delay
 from flexmpc.runtime.machine import Machine, MachineConnectionError, machine_extras
 from flexmpc.runtime.realtime import gc_out_of_the_period
 from flexmpc.runtime.run_metrics import run_metrics
@@ -45,6 +47,13 @@ _BUDGET_KEYS = ("wake_ms", "read_ms", "supervisor_and_controller_ms", "write_ms"
 _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
+#: Phase lock: a read that waited for the machine's tick moves the next wake-up this long past
+#: the tick, s (room for the wake-up's jitter; the command still reaches the machine ~8 ms
+#: before its next tick at 10 ms).
+PHASE_LEAD_S = 1e-3
+#: Phase lock: a read that found the new measurement at once moves the next wake-up this much
+#: earlier, s (one extra poll about every PHASE_LEAD_S / PHASE_CREEP_S periods).
+PHASE_CREEP_S = 5e-5
 
 
 def _percentiles(v: np.ndarray) -> dict | None:
@@ -144,6 +153,11 @@ class Runner:
     arm_at_start : bool
         Arm in the first period (default) or start ``DISARMED`` and wait for
         :meth:`request_arm`.
+    design_delay_periods : int, optional
+        The loop delay the controllers were designed for (the model's ``loop_delay_periods``),
+        periods; a loop whose delay, measured over its first periods, differs is stopped at
+        once (SAFE; the summary's ``loop_delay_periods["mismatch"]``).  ``None``: the delay the
+        loop shows at its start is the design delay.
     telemetry : object, optional
         Called once per recorded period, after its command went out, as
         ``telemetry.period(runner, k, t_s, y, u, r, wake, prev_wake, deadline, done, missed,
@@ -165,7 +179,9 @@ class Runner:
         settle_s: float = 2.0,
         arm_at_start: bool = True,
         telemetry=None,
+        design_delay_periods: int | None = None,
     ) -> None:
+        self.design_delay_periods = design_delay_periods
         self.on_period = on_period
         self.telemetry = telemetry
         self.arm_at_start = bool(arm_at_start)
@@ -208,7 +224,9 @@ class Runner:
 
         Whatever happens (the machine lost for good, an exception), the summary is built; a run
         that could not go on has ``aborted`` true and its cause in ``stop_cause`` (a
-        :class:`RunAborted` from :meth:`run` only where the first connect failed).
+        :class:`RunAborted` from :meth:`run` only where the first connect failed).  A loop whose
+        delay, measured over its first periods, is not the one the controllers were designed
+        for stops at once, SAFE, with ``loop_delay_periods["mismatch"]`` saying so.
 
         Parameters
         ----------
@@ -231,16 +249,20 @@ class Runner:
         self._trace = {key: GrowingBuffer((n or 60_000) + 16) for key in _TRACE_KEYS}
         self._budget = {key: GrowingBuffer((n or 60_000) + 16) for key in _BUDGET_KEYS}
         self._states: list[str] = []
-        y0, last_seq = self.machine.read()
-        sup.start(y0, u0, armed=self.arm_at_start)
-        preview = sup.preview_steps
-        stale = 0
-        k = 0
+        self._engaged_delays: Counter = Counter()
+        self._phase_locked = (bool(getattr(self.machine, "phase_locked", False))
+                              and not getattr(clock, "simulated", False))
         stack = contextlib.ExitStack()
         self._collect = None
         if not getattr(clock, "simulated", False):  # the collector runs in the slack only
             self._collect = stack.enter_context(gc_out_of_the_period())
-        t0 = clock.now()
+        sup.loop_delay.expect(self.design_delay_periods)
+        y0, self._last_seq = self.machine.read()
+        sup.start(y0, u0, armed=self.arm_at_start)
+        self._preview = sup.preview_steps
+        self._stale = 0
+        k = 0
+        t0 = self._t0 = clock.now()
         self._t_end = None if duration_s is None else t0 + duration_s
         self._prev_wake = None
         self._n_logged = 0
@@ -248,7 +270,7 @@ class Runner:
         self._liftoff_from = 0
         try:
             while not self._stop.is_set() and (n is None or k < n):
-                deadline = t0 + k * T
+                deadline = self._t0 + k * T
                 clock.sleep_until(deadline)
                 wake = clock.now()
                 if wake > deadline + T:
@@ -257,40 +279,29 @@ class Runner:
                         lost = min(lost, n - k)  # periods past the end are not lost, just over
                     k += lost
                     stats.skipped += lost
-                    deadline = t0 + k * T
+                    deadline = self._t0 + k * T
                     if n is not None and k >= n:
                         break
                 t_run = k * T
                 if self._arm.is_set():
                     self._arm.clear()
                     sup.arm(t_run, "operator armed")
-                rr = self.reference.preview(t_run - T, preview + 1, T)
                 try:
-                    y, seq = self.machine.read()
-                    t_read = clock.now()
-                    extras = machine_extras(self.machine)
-                    stale = stale + 1 if seq == last_seq else 0
-                    last_seq = seq
-                    u = sup.step(t_run, y, rr[1:], stale_periods=stale,
-                                 machine_fault=extras.get("fault", ""))
-                    t_step = clock.now()
-                    self.machine.write(u)
-                    self._budget_add(wake - deadline, t_read - wake, t_step - t_read,
-                                     clock.now() - t_step)
+                    self._period(k, t_run, wake, deadline)
                 except MachineConnectionError as exc:
                     # the period whose read or write failed is logged and counted (missed), with
                     # the transition to SAFE, before the reconnect attempts
                     sup.disarm(t_run, f"connection lost: {exc}")
                     nan2 = np.full(2, np.nan)
+                    rr = self.reference.preview(t_run - T, self._preview + 1, T)
                     self._record(k, t_run, nan2, sup.last_command_V, rr[0], wake, deadline, {},
                                  missed=True)
                     k += 1
-                    k, t0, last_seq = self._reconnect(k, t_run, exc, stats)
-                    stale = 0
+                    k, self._t0, self._last_seq = self._reconnect(k, t_run, exc, stats)
+                    self._stale = 0
                     if self._aborted:
                         break
                     continue
-                self._record(k, t_run, y, u, rr[0], wake, deadline, extras)
                 k += 1
                 if self.on_period is not None:
                     self.on_period(self, t_run)
@@ -302,7 +313,7 @@ class Runner:
         stop_cause = self._aborted or self._stop_cause or "run finished"
         try:
             if not self._aborted:
-                self._lift_off(stop_cause, k, t0)
+                self._lift_off(stop_cause, k)
             else:
                 self._liftoff_from = stats.n_periods
                 sup.disarm(k * T, stop_cause)
@@ -311,8 +322,50 @@ class Runner:
             stack.close()
         return self._result(stop_cause)
 
+    def _period(self, k: int, t_run: float, wake: float, deadline: float, *,
+                budget: bool = True) -> None:
+        """One period, the same in the hold and the lift-off: read ``y(k)`` with the machine's
+        counters, measure the loop delay, let the supervisor choose ``u(k)``, write it, keep
+        the period on the machine's phase, record it."""
+        T = self.period_s
+        clock, sup = self.clock, self.supervisor
+        rr = self.reference.preview(t_run - T, self._preview + 1, T)
+        y, seq = self.machine.read()
+        t_read = clock.now()
+        extras = machine_extras(self.machine)
+        self._stale = self._stale + 1 if seq == self._last_seq else 0
+        self._last_seq = seq
+        delay = measured_delay(extras)
+        u = sup.step(t_run, y, rr[1:], stale_periods=self._stale,
+                     machine_fault=extras.get("fault", ""), loop_delay_periods=delay)
+        t_step = clock.now()
+        self.machine.write(u)
+        if budget:  # the latency budget covers the periods before the lift-off
+            self._budget_add(wake - deadline, t_read - wake, t_step - t_read,
+                             clock.now() - t_step)
+        self._follow_phase()
+        self._record(k, t_run, y, u, rr[0], wake, deadline, extras, delay=delay)
+        if sup.loop_delay.mismatch and not self._stop.is_set():
+            self.request_stop(sup.loop_delay.mismatch)
+
+    def _follow_phase(self) -> None:
+        """Keep the periods on the machine's: a phase-locked read that had to wait for the
+        machine's tick moves the next wake-up to just after it (by the wait plus
+        ``PHASE_LEAD_S``); one that found the new measurement at once moves it
+        ``PHASE_CREEP_S`` earlier, so the wake-up never drifts away from the tick.  The command
+        then reaches the machine well before its next tick: the loop delay stays fixed."""
+        if not self._phase_locked:
+            return
+        polls = int(getattr(self.machine, "read_polls", 1))
+        phase = getattr(self.machine, "read_phase_s", None)
+        if phase is not None:
+            self._t0 += min(float(phase) + PHASE_LEAD_S, 0.5 * self.period_s)
+        elif polls <= 1:
+            self._t0 -= PHASE_CREEP_S
+
     # ------------------------------------------------------------------------------ helpers
-    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras, missed=None) -> None:
+    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras, missed=None,
+                delay=None) -> None:
         """Count and log one period (every logged row is a counted period)."""
         done = self.clock.now()
         if missed is None:
@@ -329,6 +382,8 @@ class Runner:
         engaged = "engaged_s" in sup.engagement_record if sup.engagement is not None else \
             state == "RUNNING"
         engaged = engaged and state in _ENGAGED_STATES
+        if engaged:
+            self._engaged_delays["unknown" if delay is None else int(delay)] += 1
         for key, v in (("t", t_run), ("y0", y[0]), ("y1", y[1]), ("r0", r_now[0]),
                        ("r1", r_now[1]), ("engaged", float(engaged)), ("speed", speed),
                        ("tension", tension)):
@@ -337,7 +392,8 @@ class Runner:
         if self.keep_trace:
             self._u_trace.append(np.asarray(u, dtype=float).copy())
         if self.log is not None:
-            self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension)
+            self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension,
+                          delay)
         if self.telemetry is not None:
             self.telemetry.period(self, k, t_run, y, u, r_now, wake, self._prev_wake, deadline,
                                   done, missed, engaged)
@@ -399,6 +455,8 @@ class Runner:
             "fault_counts": dict(sup.fault_counts),
             "status_counts": dict(sup.status_counts),
             "engagement": eng,
+            "loop_delay_periods": self._delay_summary(),
+            "tracks_reference": sup.tracks,
             "warnings": list(sup.warnings),
             "transitions": [
                 {"time_s": tr_.time_s, "from": tr_.from_state.value, "to": tr_.to_state.value,
@@ -416,7 +474,23 @@ class Runner:
             )
         return RunResult(summary, tuple(sup.transitions))
 
-    def _log_row(self, t_run, y, u, r, sp, wake, deadline, done, missed, speed, tension) -> None:
+    def _delay_summary(self) -> dict:
+        """The run's loop delay: the design value and where it came from, the histogram of
+        every period (probe included) and of the engaged periods, and their shares at the
+        design delay."""
+        out = dict(self.supervisor.loop_delay.summary())
+        design = out["design_periods"]
+        eng = self._engaged_delays
+        total = sum(eng.values())
+        ints = sorted(k for k in eng if k != "unknown")
+        out["engaged_histogram"] = {str(k): eng[k] for k in ints} | (
+            {"unknown": eng["unknown"]} if "unknown" in eng else {})
+        out["engaged_share_at_design"] = (eng.get(design, 0) / total
+                                          if total and design is not None else None)
+        return out
+
+    def _log_row(self, t_run, y, u, r, sp, wake, deadline, done, missed, speed, tension,
+                 delay) -> None:
         sup = self.supervisor
         new = sup.transitions[self._n_logged :]
         self._n_logged = len(sup.transitions)
@@ -433,6 +507,7 @@ class Runner:
             (wake - prev_wake) * 1e3 if prev_wake is not None else math.nan,
             (wake - deadline) * 1e3, (done - wake) * 1e3, sup.last_solve_time_s * 1e6,
             float(bias[0]), float(bias[1]), speed, tension, bool(missed),
+            -1 if delay is None else int(delay),
         ))
 
     def _wait(self, dt_s: float) -> None:
@@ -448,6 +523,7 @@ class Runner:
         """Reconnect with back-off, within the run's time; sets ``_aborted`` when it gives up."""
         sup = self.supervisor
         sup.disarm(t_run, f"connection lost: {exc}")
+        sup.loop_delay.clear_window()
         stats.break_sequence()
         self._prev_wake = None
         began = self.clock.now()
@@ -494,9 +570,10 @@ class Runner:
             seq = -1
         return k, t0, seq
 
-    def _lift_off(self, cause: str, k: int, t0: float) -> None:
+    def _lift_off(self, cause: str, k: int) -> None:
         """Commanded stop: lift off (set point down, then the retract ramp), paced; the retract
-        command is written last.  Every period is counted and logged like the others."""
+        command is written last.  Every period is the same period body as the hold's, counted
+        and logged like the others."""
         sup = self.supervisor
         T = self.period_s
         sup.lift_off(k * T, cause)
@@ -505,27 +582,22 @@ class Runner:
         sp = sup.last_setpoint_N
         span_N = float(np.nanmax(np.abs(sp))) if np.any(np.isfinite(sp)) else 0.0
         ramp_N = span_N / eng.setpoint_rate_N_per_s / T if eng is not None else 0.0
+        wait = (eng.liftoff_wait_s / T) if eng is not None else 0.0
         span_V = float(np.max(np.abs(sup.limits_V[:, 1] - sup.limits_V[:, 0])))
-        max_periods = int(math.ceil(ramp_N + span_V / max(sup.retract_step_V[0], 1e-12))) + 200
-        preview = sup.preview_steps
+        max_periods = int(math.ceil(ramp_N + wait + span_V / max(sup.retract_step_V[0], 1e-12)))
+        max_periods += 200
         try:
             for _ in range(max_periods):
                 if sup.state in (State.SAFE, State.DISARMED) and sup.at_retract:
                     break
-                deadline = t0 + k * T
+                deadline = self._t0 + k * T
                 self.clock.sleep_until(deadline)
                 wake = self.clock.now()
-                t_run = k * T
-                y, _ = self.machine.read()
-                extras = machine_extras(self.machine)
-                rr = self.reference.preview(t_run - T, preview + 1, T)
-                u = sup.step(t_run, y, rr[1:], machine_fault=extras.get("fault", ""))
-                self.machine.write(u)
-                self._record(k, t_run, y, u, rr[0], wake, deadline, extras)
+                self._period(k, k * T, wake, deadline, budget=False)
                 k += 1
             if not (sup.state in (State.SAFE, State.DISARMED) and sup.at_retract):
                 sup.disarm(k * T, "lift-off did not finish; retracting", fault=True)
-            self.clock.sleep_until(t0 + k * T)
+            self.clock.sleep_until(self._t0 + k * T)
             self.machine.write(sup.retract_V.copy())
         except MachineConnectionError as exc:
             _log.error("could not write the retract command: %s", exc)

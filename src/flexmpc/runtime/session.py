@@ -62,6 +62,7 @@ def run_session(
     scheduling: bool = False,
     scheduling_cpu: int | None = None,
     hmi=None,
+    design_delay_periods: int | None = None,
 ) -> dict:
     """Connect, run the supervised loop, stop safely; return the summary.
 
@@ -98,6 +99,10 @@ def run_session(
         With ``scheduling``, the CPU to pin the process to.
     hmi : flexmpc.hmi.HmiOptions, optional
         Serve the operator's page (its own process) for this run; its address is announced.
+    design_delay_periods : int, optional
+        The loop delay the controller was designed for (the model's); a loop measured at
+        another delay before arming is refused
+        (:class:`~flexmpc.runtime.loop_delay.LoopDelayMismatch`).
 
     Returns
     -------
@@ -136,6 +141,7 @@ def run_session(
         runner = Runner(
             machine, sup, reference, clock=clock, log=log, keep_trace=False,
             backoff=backoff, settle_s=settle_s, telemetry=link,
+            design_delay_periods=design_delay_periods,
         )
     except BaseException:
         machine.close()

@@ -6,13 +6,15 @@ command and sends one command, always finite, within the limits and within the r
 * ``RUNNING``: the primary controller drives.
 * ``DEGRADED``: a bad measurement or a failed controller step (exception, non-finite command,
   deadline overrun); the last good command is held.  Back to ``RUNNING`` after
-  ``recover_periods`` good periods; after ``hold_periods`` bad periods in a row, a controller fault
+  ``recover_periods`` good periods; after ``hold_s`` of bad periods in a row, a controller fault
   leads to ``FALLBACK`` (or ``SAFE`` without a fallback) and a measurement fault to ``SAFE``.
-  Persistent tracking loss (|error| above ``tracking_error_N`` at an end for ``tracking_time_s``,
-  counted only while the set point has not moved for ``tracking_quiet_s``) goes through
+  Tracking loss (the RMS error of an end over the last ``tracking_time_s`` above
+  ``tracking_error_N``, also while the set point moves) and a loop delay off its design value
+  (more than ``loop_delay.max_off`` of the last ``loop_delay.window`` periods) go through
   ``DEGRADED`` straight to ``FALLBACK``.
 * ``FALLBACK``: the fallback controller (a PID) drives; it stays there until an operator arms;
-  ``hold_periods`` bad periods in a row lead to ``SAFE``.
+  ``hold_s`` of bad periods in a row, tracking loss or the loop delay still off lead to
+  ``SAFE``.
 * ``SAFE``: after a fault, a ramp at ``retract_rate_V_per_s`` to the retract command, which lifts
   the roller off the web.  Only :meth:`Supervisor.arm` leaves it: the supervisor never re-arms by
   itself.
@@ -51,7 +53,9 @@ from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import MeasurementLimits, check_measurement, limit_command
 from flexmpc.runtime.engagement import Approach, EngagementConfig, SetpointShaper
+from flexmpc.runtime.loop_delay import LoopDelayWatch, LoopDelayWindow
 from flexmpc.runtime.model_fit import ModelFitCheck
+from flexmpc.runtime.tracking import TrackingWindow
 
 __all__ = [
     "State",
@@ -121,8 +125,13 @@ class SupervisorConfig:
         Command of the safe state (inner, outer), V; must lie within the machine's limits.
     retract_rate_V_per_s : float
         Slew of the ramp to ``retract_V``, V/s (never above ``max_rate_V_per_s``).
-    hold_periods : int
-        Bad periods in a row tolerated by holding the last good command.
+    hold_s : float
+        Time of bad periods in a row (a stale, stalled or implausible measurement, a failed
+        controller step) ridden through by holding the last good command, s (0.1 s: ten
+        periods at 10 ms, longer than a stall of the link a healthy machine shows, short
+        against the time a held command takes to spoil a print).
+    hold_periods : int, optional
+        The same as a number of periods; overrides ``hold_s`` where given.
     recover_periods : int
         Good periods in a row that bring ``DEGRADED`` back to ``RUNNING``.
     compute_budget_fraction : float
@@ -130,14 +139,13 @@ class SupervisorConfig:
     history : int
         Rows of past data given to a controller's ``reset``.
     tracking_error_N : float
-        Tracking loss: |set point - force| above this at an end, N (0.5 N: four times the
-        0.12 N a printed line tolerates in the paper's Table II spread, far above the noise).
+        Tracking loss: the RMS of (set point - force) at an end over the last
+        ``tracking_time_s`` above this, N (0.5 N: four times the 0.12 N a printed line
+        tolerates in the paper's Table II spread, far above the noise).  Judged in ``RUNNING``
+        and ``FALLBACK``, also while the set point moves; never in ``APPROACH`` or ``LIFTOFF``.
     tracking_time_s : float
-        ... for longer than this, s (1 s: a hundred periods, longer than any settling of a
-        working controller after a disturbance, short enough to save the print run).
-    tracking_quiet_s : float
-        Tracking loss is only counted once the set point has not moved for this long, s (and
-        never during ``APPROACH`` and ``LIFTOFF``), so a move is not taken for a loss.
+        The window, s (1 s: a hundred periods, longer than a working controller's error after a
+        rate-limited set-point move, short enough to catch an oscillation within 2 s).
     tracking_loss : bool
         Whether tracking loss is a fault at all (off for benchmarks that must see it).
     reidentify_share : float
@@ -145,6 +153,9 @@ class SupervisorConfig:
         share of an actuator's range (0.25: a quarter of the 7 V span, 1.75 V, is far beyond the
         temperature drift of a shift, and a stamp that changed that much prints wrong before the
         controller runs out of authority).
+    loop_delay : LoopDelayWindow
+        The rule on the measured loop delay (more than ``max_off`` of the last ``window``
+        periods off the design delay is a fault).
     engagement : EngagementConfig, optional
         Touchdown, hand-over and lift-off (``None``: arming hands over at once, as before).
     """
@@ -155,26 +166,39 @@ class SupervisorConfig:
     max_rate_V_per_s: float = 50.0
     retract_V: tuple[float, float] = DEFAULT_RETRACT_V
     retract_rate_V_per_s: float = 20.0
-    hold_periods: int = 5
+    hold_s: float = 0.1
+    hold_periods: int | None = None
     recover_periods: int = 10
     compute_budget_fraction: float = 0.8
     history: int = 4
     tracking_error_N: float = 0.5
     tracking_time_s: float = 1.0
-    tracking_quiet_s: float = 1.0
     tracking_loss: bool = True
     reidentify_share: float = 0.25
+    loop_delay: LoopDelayWindow = field(default_factory=LoopDelayWindow)
     engagement: EngagementConfig | None = None
 
     def __post_init__(self) -> None:
-        for name in ("tracking_error_N", "tracking_time_s", "tracking_quiet_s",
+        for name in ("tracking_error_N", "tracking_time_s", "hold_s",
                      "max_rate_V_per_s", "retract_rate_V_per_s"):
             check_number(name, getattr(self, name), 0.0, low_open=True)
         r = np.asarray(self.retract_V, dtype=float)
         if r.shape != (2,) or not np.all(np.isfinite(r)):
             raise InputError(f"retract_V must be two finite voltages (inner, outer), got {self.retract_V!r}")
-        for name in ("hold_periods", "recover_periods", "history"):
+        for name in ("recover_periods", "history"):
             check_int(name, getattr(self, name), 1)
+        if self.hold_periods is not None:
+            check_int("hold_periods", self.hold_periods, 1)
+        if not isinstance(self.loop_delay, LoopDelayWindow):
+            raise InputError(f"loop_delay must be a LoopDelayWindow, got {self.loop_delay!r}",
+                             param="loop_delay")
+
+    def hold_periods_at(self, period_s: float) -> int:
+        """Bad periods in a row ridden through at the period ``period_s``: ``hold_periods``
+        where given, else ``hold_s`` in periods (at least 1)."""
+        if self.hold_periods is not None:
+            return int(self.hold_periods)
+        return max(1, int(round(self.hold_s / period_s)))
         check_number("compute_budget_fraction", self.compute_budget_fraction, 0.0, 1.0,
                      low_open=True)
 
@@ -328,6 +352,10 @@ class Supervisor:
             2, min(self.config.retract_rate_V_per_s, self.config.max_rate_V_per_s) * self.period_s
         )
         self.budget_s = self.config.compute_budget_fraction * self.period_s
+        self.hold_periods = self.config.hold_periods_at(self.period_s)
+        #: The measured loop delay: design, histogram and fault rule (the controller's design
+        #: delay set by the runner, :meth:`LoopDelayWatch.expect`).
+        self.loop_delay = LoopDelayWatch(None, self.config.loop_delay)
         self.engagement = self.config.engagement
         self._call = call or InlineCall()
         self._fallback_call = InlineCall(timer)
@@ -359,11 +387,11 @@ class Supervisor:
         self._approach: Approach | None = None
         self._shaper: SetpointShaper | None = None
         self._liftoff_cause = ""
-        self._last_move_s = 0.0
-        self._last_target: np.ndarray | None = None
-        self._track_periods = np.zeros(2, dtype=int)
+        self._tracking = TrackingWindow(
+            max(1, int(round(self.config.tracking_time_s / self.period_s))))
         self._lost_periods = 0
         self._liftoff_reached_s: float | None = None
+        self._liftoff_near = 0
         self._drift_warned = False
         self._liftoff_fb = False
         self.warnings: list[dict] = []
@@ -441,8 +469,8 @@ class Supervisor:
             _log.warning("arm refused at %.3f s: %s", t_s, refusal)
             return False
         self._bad = self._good = 0
-        self._track_periods[:] = 0
-        self._last_move_s = float(t_s)
+        self._tracking.clear()
+        self.loop_delay.clear_window()
         self._set_state(t_s, State.RUNNING, cause)
         return True
 
@@ -472,7 +500,7 @@ class Supervisor:
         """
         if self.engagement is None or self.state not in (
             State.RUNNING, State.DEGRADED, State.FALLBACK
-        ):
+        ) or (self.state is not State.FALLBACK and not self.tracks):
             self.disarm(t_s, cause, fault=False)
             return False
         if self._shaper is None:
@@ -497,6 +525,12 @@ class Supervisor:
         """Record an event that leaves the state as it is (e.g. a reconnect while ``SAFE``)."""
         self.transitions.append(Transition(float(t_s), self.period, self.state, self.state, cause))
         _log.warning("%.3f s: %s: %s", t_s, self.state, cause)
+
+    @property
+    def tracks(self) -> bool:
+        """Whether the primary controller follows the reference (an open-loop constant command
+        does not: no tracking is judged, and it lifts off by the retract ramp alone)."""
+        return bool(getattr(self.primary, "tracks_reference", True))
 
     @property
     def preview_steps(self) -> int:
@@ -528,7 +562,7 @@ class Supervisor:
     # ---------------------------------------------------------------------------------- step
     def step(
         self, t_s: float, y_N: np.ndarray, reference_future_N: np.ndarray, *,
-        stale_periods: int = 0, machine_fault: str = "",
+        stale_periods: int = 0, machine_fault: str = "", loop_delay_periods: int | None = None,
     ) -> np.ndarray:
         """One period: check ``y_N``, choose and check the command.
 
@@ -544,6 +578,9 @@ class Supervisor:
             Periods the machine's measurement counter has not advanced.
         machine_fault : str
             A fault the machine reports (e.g. ``"stroke_limit"``); ``""`` when none.
+        loop_delay_periods : int or None
+            This reading's measured loop delay (:mod:`flexmpc.runtime.loop_delay`), periods;
+            ``None`` where not measured.
 
         Returns
         -------
@@ -573,6 +610,17 @@ class Supervisor:
         if machine_fault and self.state is not State.SAFE:
             self.fault_counts["machine"] = self.fault_counts.get("machine", 0) + 1
             self._set_state(t_s, State.SAFE, f"machine fault: {machine_fault}")
+        delay_fault = self.loop_delay.update(loop_delay_periods)
+        if delay_fault and self.loop_delay.mismatch:
+            self.fault_counts["loop_delay_mismatch"] = 1
+            self.last_fault = delay_fault
+            if self.state is not State.SAFE:
+                self._set_state(t_s, State.SAFE, delay_fault)
+        elif delay_fault and self.state not in (*_RETRACTING, State.LIFTOFF):
+            self.fault_counts["loop_delay"] = self.fault_counts.get("loop_delay", 0) + 1
+            self.loop_delay.clear_window()
+            self.last_fault = delay_fault
+            self._escalate(t_s, delay_fault)
         lo, hi = cfg.measurement.range_N
         if self.state in _IN_CONTACT and np.all(np.isfinite(y)) and np.all((y >= lo) & (y <= hi)):
             self._check_contact(t_s, y)  # a plausible drop to zero is a loss, not a spike
@@ -694,8 +742,7 @@ class Supervisor:
         rec["handover_s"] = float(t_s)
         rec["handover_force_N"] = [float(v) for v in y]
         self._bad = self._good = 0
-        self._track_periods[:] = 0
-        self._last_move_s = float(t_s)
+        self._tracking.clear()
         self._set_state(t_s, State.RUNNING, (
             f"hand-over at {y[0]:.2f} / {y[1]:.2f} N (contact at "
             f"{ap.contact_s[0]:.2f} / {ap.contact_s[1]:.2f} s)"
@@ -711,7 +758,6 @@ class Supervisor:
             if self.state is State.LIFTOFF:
                 r = np.full_like(r, eng.liftoff_N)
             rs = self._shaper.shape(r)
-            moved = self._shaper.moved
             if "engaged_s" not in self.engagement_record and "handover_s" in self.engagement_record \
                     and self._shaper.reached(r[0]) and self.state is not State.LIFTOFF:
                 rec = self.engagement_record
@@ -719,10 +765,6 @@ class Supervisor:
                 rec["engagement_time_s"] = float(t_s - rec["armed_s"])
         else:
             rs = r
-            moved = self._last_target is None or bool(np.any(np.abs(r[0] - self._last_target) > 1e-12))
-        self._last_target = r[0].copy()
-        if moved:
-            self._last_move_s = float(t_s)
         self.last_setpoint_N = rs[0].copy()
         return rs
 
@@ -751,7 +793,7 @@ class Supervisor:
         self._on_good(t_s)
         self.last_source = "primary" if ctrl is self.primary else "fallback"
         self._last_good_u = limit_command(u, self._last_sent, self.limits_V, self.max_step_V)
-        if self.state is State.RUNNING:
+        if self.state in (State.RUNNING, State.FALLBACK):
             self._check_tracking(t_s, y, target_now)
         elif self.state is State.LIFTOFF:
             self._check_liftoff(t_s, y)
@@ -765,12 +807,19 @@ class Supervisor:
             return
         if self._liftoff_reached_s is None:
             self._liftoff_reached_s = float(t_s)
-        near = np.all(y <= eng.liftoff_N + eng.handover_tolerance_N)
-        if near or t_s - self._liftoff_reached_s >= eng.liftoff_wait_s:
-            self._set_state(t_s, State.DISARMED, f"lifted off: {self._liftoff_cause}" + (
-                "" if near else f" (force {y[0]:.2f} / {y[1]:.2f} N did not follow the set "
-                f"point within {eng.liftoff_wait_s} s)"
-            ))
+            self._liftoff_near = 0
+        near = bool(np.all(np.abs(y - eng.liftoff_N) <= eng.handover_tolerance_N))
+        self._liftoff_near = self._liftoff_near + 1 if near else 0
+        if self._liftoff_near >= eng.liftoff_hold_periods:
+            self._set_state(t_s, State.DISARMED, f"lifted off: {self._liftoff_cause}")
+        elif t_s - self._liftoff_reached_s >= eng.liftoff_wait_s:
+            msg = (f"lift-off ended by its timeout: the force {y[0]:.2f} / {y[1]:.2f} N did not "
+                   f"stay within {eng.handover_tolerance_N} N of {eng.liftoff_N} N for "
+                   f"{eng.liftoff_hold_periods} periods within {eng.liftoff_wait_s} s")
+            self.warnings.append({"time_s": float(t_s), "kind": "lift-off timeout",
+                                  "message": msg})
+            _log.warning("%.3f s: %s", t_s, msg)
+            self._set_state(t_s, State.DISARMED, f"lifted off: {self._liftoff_cause} ({msg})")
 
     def _check_drift(self, t_s: float) -> None:
         """Warn once when the controller's input-disturbance estimate passes
@@ -795,29 +844,36 @@ class Supervisor:
             _log.warning("%.3f s: %s", t_s, msg)
 
     def _check_tracking(self, t_s: float, y: np.ndarray, target_N: np.ndarray) -> None:
+        """Tracking loss: the RMS error of an end over the last ``tracking_time_s`` above
+        ``tracking_error_N`` (RUNNING: to FALLBACK; FALLBACK: to SAFE)."""
         cfg = self.config
-        if not cfg.tracking_loss or not np.all(np.isfinite(target_N)):
+        if not cfg.tracking_loss or not np.all(np.isfinite(target_N)) or not self.tracks:
             return
-        if t_s - self._last_move_s < cfg.tracking_quiet_s:
-            self._track_periods[:] = 0
+        rms = self._tracking.update(target_N - y)
+        if rms is None or not np.any(rms > cfg.tracking_error_N):
             return
-        err = target_N - y
-        self._track_periods = np.where(np.abs(err) > cfg.tracking_error_N,
-                                       self._track_periods + 1, 0)
-        n = int(round(cfg.tracking_time_s / self.period_s))
-        if np.any(self._track_periods >= n):
-            self.fault_counts["tracking_loss"] = self.fault_counts.get("tracking_loss", 0) + 1
-            cause = (
-                f"tracking loss: |error| {abs(err[0]):.2f} / {abs(err[1]):.2f} N above "
-                f"{cfg.tracking_error_N} N for {cfg.tracking_time_s} s"
-            )
-            self.last_fault = cause
-            self._track_periods[:] = 0
+        self.fault_counts["tracking_loss"] = self.fault_counts.get("tracking_loss", 0) + 1
+        cause = (
+            f"tracking loss: RMS error {rms[0]:.2f} / {rms[1]:.2f} N over the last "
+            f"{cfg.tracking_time_s} s, above {cfg.tracking_error_N} N"
+        )
+        self.last_fault = cause
+        self._tracking.clear()
+        self._escalate(t_s, cause)
+
+    def _escalate(self, t_s: float, cause: str) -> None:
+        """A fault the fallback may ride out (tracking loss, the loop delay): from RUNNING
+        through DEGRADED to FALLBACK (SAFE without one); from any other state SAFE."""
+        if self.state is State.RUNNING:
             self._set_state(t_s, State.DEGRADED, cause)
             if self.fallback is not None:
                 self._enter_fallback(t_s, cause)
             else:
                 self._set_state(t_s, State.SAFE, f"{cause}; no fallback")
+        elif self.state is State.FALLBACK:
+            self._set_state(t_s, State.SAFE, f"{cause}; the fallback did not help")
+        else:
+            self._set_state(t_s, State.SAFE, cause)
 
     def _on_good(self, t_s: float) -> None:
         self._bad = 0
@@ -833,7 +889,7 @@ class Supervisor:
         self.last_source = "hold"
         if self.state is State.RUNNING:
             self._set_state(t_s, State.DEGRADED, cause)
-        elif self._bad >= self.config.hold_periods:
+        elif self._bad >= self.hold_periods:
             why = f"{cause} ({self._bad} bad periods in a row)"
             if self.state is State.DEGRADED and not measurement and self.fallback is not None:
                 self._enter_fallback(t_s, why)
@@ -856,6 +912,7 @@ class Supervisor:
             return
         self._bad = self._good = 0
         self._slipped = False
+        self._tracking.clear()
         self._set_state(t_s, State.FALLBACK, cause)
 
     def _set_state(self, t_s: float, new: State, cause: str) -> None:
