@@ -356,19 +356,26 @@ class TwinServer:
     def _read(self, node):
         return self._server.iserver.read_attribute_value(node.nodeid).Value.Value
 
-    def _take_new_command(self) -> bool:
+    async def _take_new_command(self) -> bool:
         """Look at ``CommandSeq``: a counter ahead of the last one taken brings a new command
         (taken if it is two finite voltages, clipped to the limits); an older or repeated one
-        is refused.  Whether a new command was taken."""
+        is refused, and the node set back to the last counter taken (so a client that reads it
+        to go on, after a reconnect, goes on from there).  Whether a new command was taken."""
+        # lazy: asyncua is slow to import; only the OPC UA path needs it
+        from asyncua import ua
+
         seq = int(self._read(self._nodes.command_seq))
         if seq == self._seq_looked:
             return False
-        self._seq_looked = seq
         if not serial_ahead(seq, self._seq_seen):
             self._status = (f"rejected: CommandSeq {seq} does not advance on {self._seq_seen} "
                             "(RFC 1982 serial order)")
             _log.warning("%s", self._status)
+            self._seq_looked = self._seq_seen
+            await self._write(self._nodes.command_seq, self._seq_seen % 2**32,
+                              ua.VariantType.UInt32)
             return False
+        self._seq_looked = seq
         self._seq_seen = seq
         if self._accept(self._read(self._nodes.command)):
             self._u_seq = seq
@@ -433,10 +440,12 @@ class TwinServer:
         await self._write(n.status, self._status, ua.VariantType.String)
 
     async def _step_from_command(self) -> None:
+        # before the lock: the refusal's own write-back of CommandSeq calls this again,
+        # inside the first call, and must return at once
+        if self._seq_looked == int(self._read(self._nodes.command_seq)):
+            return
         async with self._step_lock:
-            if self._seq_looked == int(self._read(self._nodes.command_seq)):
-                return
-            if self._take_new_command():
+            if await self._take_new_command():
                 self._step_twin()
                 self._mseq = self._seq_seen
                 self._beat += 1
@@ -509,7 +518,7 @@ class TwinServer:
                 lost = int(late_ms // (1e3 * T))
                 k += lost
                 st["dropped_ticks"] += lost
-            if self._take_new_command():
+            if await self._take_new_command():
                 self._since_command = 0
             else:
                 self._since_command += 1

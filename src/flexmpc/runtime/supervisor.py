@@ -192,6 +192,8 @@ class SupervisorConfig:
         if not isinstance(self.loop_delay, LoopDelayWindow):
             raise InputError(f"loop_delay must be a LoopDelayWindow, got {self.loop_delay!r}",
                              param="loop_delay")
+        check_number("compute_budget_fraction", self.compute_budget_fraction, 0.0, 1.0,
+                     low_open=True)
 
     def hold_periods_at(self, period_s: float) -> int:
         """Bad periods in a row ridden through at the period ``period_s``: ``hold_periods``
@@ -199,8 +201,6 @@ class SupervisorConfig:
         if self.hold_periods is not None:
             return int(self.hold_periods)
         return max(1, int(round(self.hold_s / period_s)))
-        check_number("compute_budget_fraction", self.compute_budget_fraction, 0.0, 1.0,
-                     low_open=True)
 
 
 CallResult = tuple["np.ndarray | None", str, float]
