@@ -100,6 +100,9 @@ def register(app: typer.Typer) -> None:
                               "loop delay may vary) or poll them phase-locked to the machine's "
                               "measurement counter (a fixed delay)") = False,
         plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
+        simulated_time: switch_opt("--simulated-time/--wall-clock",
+                                   "--machine twin: step the twin in simulated time, as fast as "
+                                   "it computes (the same supervised run, not real time)") = False,
         seed: SeedOpt = 0,
         settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
@@ -131,6 +134,7 @@ def execute(
     hold_s, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
     setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None,
     fit_check=True, scheduling=True, cpu=None, subscribe=False, max_rmse_n=0.5,
+    simulated_time=False,
 ) -> None:
     """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
     the JSON is written on every exit path after the checks."""
@@ -201,8 +205,10 @@ def execute(
     if log is not None:
         check_new_run_log(log)
     tare_record = Tare.load(tare) if tare is not None else None
+    if simulated_time and twin is None:
+        raise InputError("--simulated-time needs --machine twin (a machine runs in real time)")
     if twin is not None:
-        target = SimulatedMachine(twin, seed=seed)
+        target = SimulatedMachine(twin, seed=seed, simulated_time=simulated_time)
     else:
         target = open_machine(machine, client, subscribe=subscribe)
     if tare_record is not None:

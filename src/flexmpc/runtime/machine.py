@@ -67,10 +67,15 @@ class SimulatedMachine:
     start_V : array_like, shape (2,), optional
         The command the plant starts at (e.g. the retract command: the roller off the web);
         default the plant's ``initial_command_V``.
+    simulated_time : bool
+        Run the loop in simulated time (``mode`` ``"lockstep"``: each write steps the plant,
+        as fast as it computes) instead of on the wall clock (``"realtime"``).
     """
 
-    def __init__(self, plant: Plant, *, seed: int | None = None, start_V=None) -> None:
+    def __init__(self, plant: Plant, *, seed: int | None = None, start_V=None,
+                 simulated_time: bool = False) -> None:
         self.plant = plant
+        self.mode = "lockstep" if simulated_time else "realtime"
         self.seed = seed
         self.control_period_s = float(plant.control_period_s)
         self.input_limits_V = np.asarray(plant.input_limits_V, dtype=float)
