@@ -17,16 +17,28 @@ certificates and private keys) goes through :class:`AtomicFile`:
 Directories flexmpc creates get 0700 when they hold secrets and 0777 less the umask, never
 world-writable, otherwise (:func:`ensure_dir`).  :func:`prepare_output_dir` guards a directory
 given as an output: one flexmpc did not make (it carries no :data:`MARKER`) and that is not
-empty is not written into without ``force``.
+empty is not written into without ``force``.  A stream written while a run goes on (the run log's
+parts) is created by :func:`open_exclusive` with the same flags and modes, and renamed nowhere.
+
+It is also the one reader of input files: :func:`read_bounded` opens a path without blocking
+(a FIFO never hangs the command), refuses anything but a regular file and reads at most the cap
+of its kind (:data:`MAX_JSON_BYTES`, :data:`MAX_TOML_BYTES`, ...), and :func:`load_npz` reads an
+``.npz`` archive from those bytes without pickle, checking each member's inflated size and each
+``.npy`` header's shape against the cap before anything of that size is allocated.  Every path
+passes :func:`check_path` first (length and name limits of the file system, no NUL).  Every
+refusal is an :class:`~flexmpc.errors.InputError` naming the option or parameter, the path and
+what is allowed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import secrets as _secrets
 import stat
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -35,14 +47,27 @@ from flexmpc.errors import InputError
 
 __all__ = [
     "MARKER",
+    "MAX_DATASET_BYTES",
+    "MAX_JSON_BYTES",
+    "MAX_NPZ_BYTES",
+    "MAX_NPZ_MEMBER_BYTES",
+    "MAX_PROFILE_BYTES",
+    "MAX_RESULTS_BYTES",
+    "MAX_TOML_BYTES",
+    "MAX_WEB_PROFILE_BYTES",
     "AtomicFile",
     "atomic_open",
     "atomic_path",
     "check_distinct",
+    "check_path",
     "check_writable",
     "ensure_dir",
     "file_mode",
+    "load_npz",
+    "open_exclusive",
     "prepare_output_dir",
+    "read_bounded",
+    "read_text_bounded",
     "write_bytes",
     "write_json",
     "write_text",
@@ -53,6 +78,31 @@ MARKER = ".flexmpc-output"
 
 _SECRET_FILE_MODE = 0o600
 _SECRET_DIR_MODE = 0o700
+
+# Caps of the input files (module constants: a test lowers them instead of writing gigabytes).
+#: Largest JSON input (tare, PID gains, results), bytes: a tare file is a few hundred bytes.
+MAX_JSON_BYTES = 1 << 20
+#: Largest results file (``reproduce --from-results``), bytes: a full reproduction's is 2 MB.
+MAX_RESULTS_BYTES = 64 << 20
+#: Largest TOML input (plant parameters, controller settings), bytes.
+MAX_TOML_BYTES = 1 << 20
+#: Largest model file (``.npz``), bytes; a paper-sized model is a few kB.
+MAX_NPZ_BYTES = 64 << 20
+#: Largest inflated member of an ``.npz`` archive (and largest array its ``.npy`` header may
+#: declare), bytes: a small archive never inflates into more than this.
+MAX_NPZ_MEMBER_BYTES = 64 << 20
+#: Largest web-profile CSV (``serve-twin --web-profile``), bytes.
+MAX_WEB_PROFILE_BYTES = 16 << 20
+#: Largest reference-profile CSV (``--reference FILE.csv``), bytes: a million rows of three
+#: numbers (the row cap of :data:`flexmpc.sim.references.MAX_PROFILE_ROWS`).
+MAX_PROFILE_BYTES = 64 << 20
+#: Largest dataset file (``identify --data``, Parquet or CSV), bytes; its rows are capped too
+#: (:data:`flexmpc.ident.dataset.MAX_SAMPLES`).
+MAX_DATASET_BYTES = 256 << 20
+#: Longest path and path component, characters (Linux ``PATH_MAX`` and ``NAME_MAX``; a longer
+#: name fails in every system call with ``ENAMETOOLONG``).
+MAX_PATH_CHARS = 4096
+MAX_NAME_BYTES = 255
 
 
 def _umask() -> int:
@@ -94,7 +144,7 @@ def ensure_dir(path: str | Path, *, secret: bool = False) -> bool:
     InputError
         If ``path`` exists and is not a directory, or a secret directory is open to others.
     """
-    p = Path(path)
+    p = check_path(path, "directory")
     if p.is_dir():
         if secret and p.stat().st_mode & (stat.S_IWGRP | stat.S_IWOTH):
             raise InputError(
@@ -163,7 +213,7 @@ class AtomicFile:
     """
 
     def __init__(self, path: str | Path, *, secret: bool = False, suffix: str | None = None) -> None:
-        self.path = Path(path)
+        self.path = check_path(path, "output")
         self.secret = bool(secret)
         if self.path.is_dir():
             raise InputError(f"{str(self.path)!r} is a directory, not a file")
@@ -278,7 +328,7 @@ def check_writable(path: str | Path | None, option: str) -> None:
     """
     if path is None:
         return
-    p = Path(path)
+    p = check_path(path, option)
     if p.is_dir():
         raise InputError(f"{option} {str(p)!r} is a directory, not a file")
     d = p.parent
@@ -310,7 +360,8 @@ def check_distinct(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
         Option name -> path (``None`` and non-path values are skipped).
     """
     def paths(d: dict[str, Any]) -> list[tuple[str, Path]]:
-        return [(k, Path(v)) for k, v in d.items() if isinstance(v, (str, Path)) and str(v)]
+        return [(k, check_path(v, k)) for k, v in d.items()
+                if isinstance(v, (str, Path)) and str(v)]
 
     outs = paths(outputs)
     for o_name, o in outs:
@@ -340,7 +391,7 @@ def prepare_output_dir(path: str | Path, option: str, *, force: bool = False,
         ``path`` exists and is not a directory, is not writable, or holds files flexmpc did
         not write and ``force`` is not given.
     """
-    p = Path(path)
+    p = check_path(path, option)
     if p.exists() and not p.is_dir():
         raise InputError(f"{option} {str(p)!r} exists and is not a directory")
     if p.is_dir():
@@ -362,3 +413,262 @@ def prepare_output_dir(path: str | Path, option: str, *, force: bool = False,
     ensure_dir(p, secret=secret)
     write_text(p / MARKER, "made by flexmpc; its files may be replaced by flexmpc\n")
     return p
+
+
+# ------------------------------------------------------------------------ streams written live
+def open_exclusive(path: str | Path, *, what: str = "output", secret: bool = False,
+                   readable: bool = False) -> IO[bytes]:
+    """Create ``path`` for a stream written while a run goes on (a run log's part).
+
+    The file is created with ``O_CREAT | O_EXCL | O_NOFOLLOW`` (a planted file or symbolic link
+    of that name makes the call fail; it is never written through) and gets the mode of every
+    other output from the start (:func:`file_mode`: 0666 less the umask, never world-writable;
+    0600 for a secret).
+
+    Parameters
+    ----------
+    path : str or Path
+        The new file; its directory must exist.
+    what : str
+        Names the file in messages (an option or a parameter).
+    secret : bool
+        Mode 0600.
+    readable : bool
+        Open for reading too (``w+b``): what was written is read back through the same
+        descriptor, never by the name (which another process may have replaced meanwhile).
+
+    Returns
+    -------
+    binary file object
+        Buffered, open for writing; ``flush`` hands what was written to the OS.
+
+    Raises
+    ------
+    InputError
+        ``path`` is too long (:func:`check_path`).
+    FileExistsError
+        Something (a file, a link, a directory) lies at ``path``.
+    OSError
+        The file cannot be created.
+    """
+    p = check_path(path, what)
+    flags = (os.O_RDWR if readable else os.O_WRONLY) | os.O_CREAT | os.O_EXCL
+    flags |= getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    mode = file_mode(secret=secret)
+    fd = os.open(p, flags, mode)
+    try:
+        os.fchmod(fd, mode)  # the umask masked the mode of open; set it exactly
+        return os.fdopen(fd, "w+b" if readable else "wb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+# ------------------------------------------------------------------------------ reading inputs
+def _size_text(n: int) -> str:
+    for unit, shift in (("GiB", 30), ("MiB", 20), ("KiB", 10)):
+        if n >= 1 << shift and n % (1 << shift) == 0:
+            return f"{n >> shift} {unit}"
+    return f"{n} bytes"
+
+
+def check_path(path: str | Path, what: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if the file system can take its name.
+
+    Refused: an empty path, a NUL character, a path longer than :data:`MAX_PATH_CHARS` bytes or
+    a component longer than :data:`MAX_NAME_BYTES` bytes (in the file system's encoding), which
+    every system call would refuse with ``ENAMETOOLONG``.
+
+    Raises
+    ------
+    InputError
+        Naming ``what``, the path (shortened) and the limit.
+    """
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    shown = repr(text if len(text) <= 80 else text[:40] + "..." + text[-20:])
+    if not text:
+        raise InputError(f"{what} is an empty path", param=what)
+    if "\x00" in text:
+        raise InputError(f"{what} {shown} contains a NUL character; no file name can",
+                         param=what)
+    raw = os.fsencode(text)
+    if len(raw) > MAX_PATH_CHARS:
+        raise InputError(f"{what} {shown} is {len(raw)} bytes long; a path may have at most "
+                         f"{MAX_PATH_CHARS}", param=what)
+    for part in raw.split(b"/"):
+        if len(part) > MAX_NAME_BYTES:
+            raise InputError(f"{what} {shown} has a name of {len(part)} bytes; a file or "
+                             f"directory name may have at most {MAX_NAME_BYTES}", param=what)
+    return Path(text)
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def read_bounded(path: str | Path, *, max_bytes: int, what: str) -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes`` of them.
+
+    The path is opened without blocking (``O_NONBLOCK``: a FIFO with no writer never hangs the
+    call) and checked on the open descriptor: a directory, FIFO, device or socket is refused, and
+    so is a file larger than ``max_bytes`` (its size first, then what is actually read, so a file
+    that grows while it is read is refused too).
+
+    Parameters
+    ----------
+    path : str or Path
+    max_bytes : int
+        The cap of this kind of file (a module constant such as :data:`MAX_JSON_BYTES`).
+    what : str
+        The option or parameter that names the file (``"--tare"``, ``"plant"``), for messages.
+
+    Raises
+    ------
+    InputError
+        The path is missing, too long, not a regular file, larger than the cap or unreadable;
+        the message names ``what``, the path and what is allowed.
+    """
+    p = check_path(path, what)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    flags |= getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(p, flags)
+    except FileNotFoundError:
+        raise InputError(f"{what} {str(p)!r} does not exist", param=what) from None
+    except OSError as exc:
+        raise InputError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}",
+                         param=what) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{what} {str(p)!r} is {_kind(st.st_mode)}; only a regular file "
+                             "is read", param=what)
+        too_big = (f"{what} {str(p)!r} is larger than {_size_text(max_bytes)}, the most "
+                   "read for it")
+        if st.st_size > max_bytes:
+            raise InputError(f"{what} {str(p)!r} is {st.st_size} bytes; at most "
+                             f"{_size_text(max_bytes)} are read for it", param=what)
+        chunks: list[bytes] = []
+        n = 0
+        while n <= max_bytes:
+            try:
+                chunk = os.read(fd, min(1 << 20, max_bytes + 1 - n))
+            except OSError as exc:
+                raise InputError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}",
+                                 param=what) from None
+            if not chunk:
+                break
+            chunks.append(chunk)
+            n += len(chunk)
+        if n > max_bytes:
+            raise InputError(too_big, param=what)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def read_text_bounded(path: str | Path, *, max_bytes: int, what: str, kind: str = "text"
+                      ) -> str:
+    """:func:`read_bounded` decoded as UTF-8 (``kind`` names the format in the message)."""
+    raw = read_bounded(path, max_bytes=max_bytes, what=what)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{what} {str(path)!r} is not UTF-8 text (a {kind} file is)",
+                         param=what) from None
+
+
+def _npy_header(fh: IO[bytes]) -> tuple[int, tuple[int, ...], bool, Any]:
+    """Size in bytes, shape, order and dtype an ``.npy`` stream's header declares (the stream is
+    left at the start of the data; nothing of that size is allocated)."""
+    # lazy: numpy only where an .npz file is read (the writer and the CLI's start need none)
+    import numpy as np
+    from numpy.lib import format as npformat
+
+    version = npformat.read_magic(fh)
+    if version == (1, 0):
+        shape, fortran, dtype = npformat.read_array_header_1_0(fh)
+    else:  # read_magic refuses unknown versions; (2, 0) and (3, 0) share the header layout
+        shape, fortran, dtype = npformat.read_array_header_2_0(fh)
+    count = 1
+    for d in shape:
+        count *= int(d)
+    return count * int(np.dtype(dtype).itemsize), tuple(shape), bool(fortran), dtype
+
+
+def load_npz(path: str | Path, *, what: str, max_bytes: int | None = None,
+             max_member_bytes: int | None = None) -> dict[str, Any]:
+    """Every array of the ``.npz`` archive ``path``, read without pickle and within caps.
+
+    The file is read by :func:`read_bounded` (at most ``max_bytes``, default
+    :data:`MAX_NPZ_BYTES`); then, before a member is inflated, its declared size in the zip
+    directory must be at most ``max_member_bytes`` (default :data:`MAX_NPZ_MEMBER_BYTES`), and
+    before its array is allocated, the shape times the item size its ``.npy`` header declares
+    must be at most that cap and equal to what the member holds.  Object arrays (pickles) are
+    never loaded.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Member name (without ``.npy``) to array, in the archive's order.
+
+    Raises
+    ------
+    InputError
+        Naming ``what``, the path, the member and the cap; ``ValueError`` messages of numpy
+        (a pickle, a malformed header) are turned into it.
+    """
+    # lazy: numpy only where an .npz file is read
+    import numpy as np
+
+    max_bytes = MAX_NPZ_BYTES if max_bytes is None else max_bytes
+    cap = MAX_NPZ_MEMBER_BYTES if max_member_bytes is None else max_member_bytes
+    data = read_bounded(path, max_bytes=max_bytes, what=what)
+    name = f"{what} {str(path)!r}"
+    out: dict[str, Any] = {}
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            for info in zf.infolist():
+                member = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                if info.file_size > cap:
+                    raise InputError(
+                        f"{name}: member {member!r} inflates to {info.file_size} bytes; at most "
+                        f"{_size_text(cap)} are read for a member", param=what)
+                with zf.open(info) as fh:
+                    nbytes, shape, fortran, dtype = _npy_header(fh)
+                    header_end = fh.tell()
+                    if nbytes > cap:
+                        raise InputError(
+                            f"{name}: member {member!r} declares an array of {nbytes} bytes; at "
+                            f"most {_size_text(cap)} are read for a member", param=what)
+                    if dtype.hasobject:
+                        raise InputError(
+                            f"{name}: member {member!r} holds Python objects (a pickle); they "
+                            "are never loaded", param=what)
+                    if info.file_size - header_end != nbytes:
+                        raise InputError(
+                            f"{name}: member {member!r} holds {info.file_size - header_end} bytes "
+                            f"of data, its header declares {nbytes}", param=what)
+                    buf = bytearray(nbytes)
+                    if fh.readinto(buf) != nbytes or fh.read(1):
+                        raise InputError(f"{name}: member {member!r} is truncated", param=what)
+                    arr = (np.frombuffer(buf, dtype=dtype) if nbytes else np.empty(0, dtype))
+                    out[member] = arr.reshape(shape, order="F" if fortran else "C")
+    except InputError:
+        raise
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise InputError(f"{name} holds pickled objects, which are never loaded",
+                             param=what) from None
+        raise InputError(f"{name} is not a readable .npz archive: {exc}", param=what) from None
+    except Exception as exc:  # zipfile.BadZipFile, EOFError, CRC errors, ...
+        raise InputError(f"{name} is not a readable .npz archive ({type(exc).__name__}: "
+                         f"{exc})", param=what) from None
+    return out

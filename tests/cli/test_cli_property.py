@@ -11,6 +11,11 @@ For every generated command line the command
 - leaves every file that existed before byte-identical except the command's declared outputs,
   and leaves no temporary file behind.
 
+Input files are also a FIFO, a device (``/dev/zero`` behind the right suffix), a file over its
+cap (the caps of :mod:`flexmpc._io` are lowered here, so that a file of a few hundred kB is over
+them) and a path too long for the file system; outputs a path too long.  A FIFO must be refused
+without blocking, the others with exit status 2 (issue 22).
+
 The examples per command default to a small number for CI; ``FLEXMPC_CLI_EXAMPLES=500`` runs a
 longer search.
 """
@@ -23,6 +28,7 @@ import hashlib
 import io
 import os
 import re
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +57,18 @@ IN_FILES = {"--model": ".npz", "--plant": ".toml", "--config": ".toml", "--data"
             "--web-profile": ".csv", "--hmi-cert": ".der", "--hmi-key": ".pem",
             "--pid-gains": ".json"}
 OUT_FILES = {"--json": ".json", "--log": ".parquet", "--figure": ".png", "--save-data": ".csv"}
+#: Input options read by :func:`flexmpc._io.read_bounded` (offered FIFOs and devices; the
+#: certificate, key and password files have their own reader).
+BOUNDED_FILES = {"--model", "--plant", "--config", "--data", "--tare", "--web-profile",
+                 "--pid-gains", "--from-results"}
+#: The caps of :mod:`flexmpc._io` while the property runs: above every file of the workspace,
+#: below :data:`OVERSIZE`.
+LOWERED_CAPS = {"MAX_JSON_BYTES": 16 << 10, "MAX_TOML_BYTES": 16 << 10,
+                "MAX_NPZ_BYTES": 256 << 10, "MAX_NPZ_MEMBER_BYTES": 256 << 10,
+                "MAX_WEB_PROFILE_BYTES": 16 << 10, "MAX_PROFILE_BYTES": 16 << 10,
+                "MAX_DATASET_BYTES": 256 << 10, "MAX_RESULTS_BYTES": 16 << 10}
+#: Size of an oversize input file, bytes.
+OVERSIZE = 300 << 10
 DIR_OUT_COMMANDS = {"certs", "export-c", "reproduce", "demo"}
 
 #: The base command line of each command: valid and quick; the generated options replace these.
@@ -190,8 +208,18 @@ def _command_line(draw, command: str, ws: Path, port: int):
             suffix = IN_FILES[opt]
             if opt == "--data":
                 suffix = draw(st.sampled_from([".csv", ".parquet"]))
-            choice = draw(st.sampled_from(["broken", "missing", "directory", "good", "other"]))
-            if choice == "broken":
+            choices = ["broken", "missing", "directory", "good", "other", "long", "oversize"]
+            choice = draw(st.sampled_from(
+                choices + (["fifo", "device"] if opt in BOUNDED_FILES else [])))
+            if choice == "fifo":
+                path = ws / "fifo" / f"in{suffix}"
+            elif choice == "device":
+                path = ws / "dev" / f"zero{suffix}"
+            elif choice == "long":
+                path = _long_path(ws, suffix, draw(st.booleans()))
+            elif choice == "oversize":
+                path = _write(ws, _oversize(suffix), suffix)
+            elif choice == "broken":
                 path = _write(ws, draw(_broken_file(suffix)), suffix)
             elif choice == "missing":
                 path = ws / f"missing{suffix}"
@@ -210,8 +238,10 @@ def _command_line(draw, command: str, ws: Path, port: int):
             suffix = OUT_FILES.get(opt, OUT_SUFFIX.get(command, ".npz"))
             is_dir = opt == "--out" and command in DIR_OUT_COMMANDS
             choice = draw(st.sampled_from(["new", "input", "wrong-suffix", "directory",
-                                           "under-a-file", "nested"]))
-            if choice == "new":
+                                           "under-a-file", "nested", "long"]))
+            if choice == "long":
+                path = _long_path(ws, "" if is_dir else suffix, draw(st.booleans()))
+            elif choice == "new":
                 path = ws / f"out_{draw(st.integers(0, 99))}{'' if is_dir else suffix}"
             elif choice == "input":
                 path = draw(st.sampled_from([ws / "good.npz", ws / "profile.csv", ws / "good.toml",
@@ -228,6 +258,21 @@ def _command_line(draw, command: str, ws: Path, port: int):
             declared.append(path)
         argv += [opt, *values]
     return argv, declared
+
+
+def _long_path(ws: Path, suffix: str, one_name: bool) -> Path:
+    """A path the file system cannot take: one name of 300 bytes, or 5000 bytes in all."""
+    if one_name:
+        return ws / ("n" * 300 + suffix)
+    return ws.joinpath(*["d" * 200] * 25) / f"x{suffix}"
+
+
+def _oversize(suffix: str) -> bytes:
+    """:data:`OVERSIZE` bytes that start as a file of ``suffix`` would."""
+    head = {".csv": b"time_s,ref_inner_N,ref_outer_N\n0,12,12\n", ".toml": b"[plant]\n",
+            ".json": b'{"format": "flexmpc-tare", "kind": "flexmpc-pid-gains"}',
+            ".npz": b"PK\x03\x04"}.get(suffix, b"")
+    return head + b" " * (OVERSIZE - len(head))
 
 
 def _write(ws: Path, data: bytes, suffix: str) -> Path:
@@ -272,6 +317,11 @@ def workspace(tmp_path_factory):
     (ws / "user_dir").mkdir()
     (ws / "user_dir" / "README.md").write_text("the user's own notes")
     make_self_signed(ws / "pki", "server")
+    (ws / "fifo").mkdir()
+    (ws / "dev").mkdir()
+    for suffix in sorted(set(IN_FILES.values()) | {".parquet"}):
+        os.mkfifo(ws / "fifo" / f"in{suffix}")
+        os.symlink("/dev/zero", ws / "dev" / f"zero{suffix}")
     return ws
 
 
@@ -335,6 +385,10 @@ def bounded(monkeypatch):
     monkeypatch.setattr(flexmpc.demo, "run_demo", stop)
     monkeypatch.setattr(flexmpc.cli.reproduce, "_run_with_progress", stop)
     monkeypatch.setattr(flexmpc.tuning.pid_tuner, "tune_pid_gains", stop)
+    import flexmpc._io
+
+    for name, value in LOWERED_CAPS.items():
+        monkeypatch.setattr(flexmpc._io, name, value, raising=False)
 
 
 _TEMP = re.compile(r"^\..+\.[0-9a-f]{12}(\.[A-Za-z0-9]+)?$")
@@ -345,11 +399,27 @@ def _check_one(argv: list[str], ws: Path) -> None:
                 if a in OUT_FILES or a == "--out"]
     before = _snapshot(ws)
     out, err = io.StringIO(), io.StringIO()
+    released: list[str] = []
+
+    def release_fifos() -> None:
+        """A command blocked on a FIFO: give it an end of file (and fail the example)."""
+        for fifo in (ws / "fifo").iterdir():
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+                released.append(fifo.name)
+            except OSError:  # no reader on this one
+                pass
+
+    timer = threading.Timer(120.0, release_fifos)
+    timer.start()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             rc = main(argv)
         except _WorkStarts:
             rc = 0
+        finally:
+            timer.cancel()
+    assert not released, (argv, f"blocked on the FIFO {released}")
     e, o = err.getvalue(), out.getvalue()
     assert rc in (0, 1, 2), (argv, rc, e)
     if rc == 2:
@@ -392,3 +462,26 @@ def test_no_command_line_gives_a_traceback_or_touches_other_files(command, works
         _check_one([command, *argv], workspace)
 
     check()
+
+
+@pytest.mark.parametrize("command", sorted(BASE))
+def test_every_file_option_refuses_a_path_too_long_with_exit_2(command, workspace, bounded,
+                                                               monkeypatch, capsys):
+    """A 5000-character path (and a 300-byte name) on every file option of every command: exit
+    2 and the option named, never an ``Errno 36`` traceback, whether or not the command would
+    have opened the file (issue 22, D17)."""
+    monkeypatch.chdir(workspace)
+    opts = _options()[command]
+    files = sorted(o for o in opts if (o in IN_FILES or o in OUT_FILES or o == "--out")
+                   and (command, o) != ("reproduce", "--plant"))  # a variant name, not a file
+    assert files, command
+    for opt in files:
+        suffix = IN_FILES.get(opt) or OUT_FILES.get(opt) or OUT_SUFFIX.get(command, "")
+        for one_name in (False, True):
+            path = _long_path(workspace, suffix, one_name)
+            argv = [command, *[a.format(ws=workspace, port=9) for a in BASE[command]], opt,
+                    str(path)]
+            rc = main(argv)
+            err = capsys.readouterr().err
+            assert rc == 2 and opt in err and "Traceback" not in err, (opt, one_name, rc, err)
+            assert "at most 4096" in err or "at most 255" in err, (opt, err)

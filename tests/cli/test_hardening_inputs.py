@@ -294,3 +294,111 @@ def small_model_file(tmp_path_factory):
     net.save(p)
     assert np.isfinite(net.w1_).all()
     return p
+
+
+# -------------------------------- issue 22, D12: one bounded reader for every input file
+RUN_TWIN = ["run", "--machine", "twin", "--controller", "constant", "--u-V", "4.75", "1.0",
+            "--duration-s", "0.1", "--no-scheduling"]
+
+
+def _main_in_time(argv, fifo=None, timeout_s: float = 30.0):
+    """``(hung, rc)`` of ``main(argv)`` in a thread; a call still blocked on ``fifo`` after
+    ``timeout_s`` is released (the FIFO opened for writing and closed), so it ends either way."""
+    import os
+    import threading
+
+    out: dict = {}
+    t = threading.Thread(target=lambda: out.update(rc=main(argv)), daemon=True)
+    t.start()
+    t.join(timeout_s)
+    hung = t.is_alive()
+    if hung and fifo is not None:
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))  # the reader sees end of file
+        t.join(30)
+    return hung, out.get("rc")
+
+
+def _argv(option: str, model) -> list[str]:
+    """A quick command line that reads the file of ``option`` (its path to be appended)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = str(sock.getsockname()[1])
+    return {
+        "--tare": [*RUN_TWIN, "--tare"],
+        "--pid-gains": ["compare", "--model", str(model), "--controllers", "pid", "--json",
+                        str(model.with_name("compare.json")), "--pid-gains"],
+        "--plant": ["simulate", "--controller", "pid", "--duration-s", "0.1", "--plant"],
+        "--reference": ["simulate", "--controller", "pid", "--duration-s", "0.1",
+                        "--reference"],
+        "--web-profile": ["serve-twin", "--insecure", "--lock-step", "--duration-s", "0.05",
+                          "--port", port, "--web-profile"],
+        "--model": [*OPEN_LOOP, "--duration-s", "0.1", "--model"],
+    }[option]
+
+
+@pytest.mark.parametrize("option", ["--tare", "--pid-gains", "--plant", "--web-profile"])
+def test_a_fifo_as_an_input_file_is_refused_without_blocking(small_model_file, tmp_path, capsys,
+                                                            option):
+    import os
+
+    suffix = {"--plant": ".toml", "--web-profile": ".csv"}.get(option, ".json")
+    fifo = tmp_path / f"input{suffix}"
+    os.mkfifo(fifo)
+    hung, rc = _main_in_time([*_argv(option, small_model_file), str(fifo)], fifo=fifo)
+    err = capsys.readouterr().err
+    assert not hung, f"{option} FIFO: the command blocked on it"
+    assert rc == 2 and option in err and "FIFO" in err and "regular file" in err, err
+
+
+@pytest.mark.parametrize("option", ["--tare", "--pid-gains", "--plant", "--reference", "--model",
+                                    "--web-profile"])
+def test_a_device_as_an_input_file_is_refused_before_reading(small_model_file, tmp_path, capsys,
+                                                            option):
+    import os
+
+    suffix = {"--plant": ".toml", "--reference": ".csv", "--web-profile": ".csv",
+              "--model": ".npz"}.get(option, ".json")
+    link = tmp_path / f"zero{suffix}"  # the suffix the option wants, /dev/zero behind it
+    os.symlink("/dev/zero", link)
+    hung, rc = _main_in_time([*_argv(option, small_model_file), str(link)])
+    err = capsys.readouterr().err
+    assert not hung
+    assert rc == 2 and "character device" in err and "regular file" in err, err
+    assert option in err, err
+
+
+@pytest.mark.parametrize("option, suffix, cap", [
+    ("--tare", ".json", "1 MiB"), ("--pid-gains", ".json", "1 MiB"),
+    ("--plant", ".toml", "1 MiB"), ("--web-profile", ".csv", "16 MiB"),
+    ("--model", ".npz", "64 MiB"),
+])
+def test_an_input_over_its_cap_is_refused_by_its_size_with_the_cap_stated(
+        small_model_file, tmp_path, capsys, option, suffix, cap):
+    big = tmp_path / f"big{suffix}"
+    head = {".csv": b"time_s,web_speed_mm_per_s,web_tension_N\n0,0,20\n", ".toml": b"[plant]\n",
+            ".npz": b"PK\x03\x04"}.get(suffix, b'{"format": "flexmpc-tare"}')
+    limit = int(cap.split()[0]) << 20
+    with open(big, "wb") as fh:  # sparse: the size is there, no disk taken
+        fh.write(head)
+        fh.truncate(limit + 1)
+    rc = main([*_argv(option, small_model_file), str(big)])
+    err = capsys.readouterr().err
+    assert rc == 2 and option in err and cap in err, err
+
+
+def test_lowered_caps_refuse_profiles_and_datasets(tmp_path, capsys, monkeypatch):
+    import flexmpc._io as io_
+
+    profile = _profile(tmp_path / "p.csv", [0.0, 0.1, 0.2], [12.0, 13.0, 12.0], [12.0] * 3)
+    monkeypatch.setattr(io_, "MAX_PROFILE_BYTES", 40, raising=False)
+    assert main([*OPEN_LOOP, "--duration-s", "0.1", "--reference", str(profile)]) == 2
+    assert "at most 40 bytes" in capsys.readouterr().err
+    data = tmp_path / "d.csv"
+    data.write_text("time_s,u_inner_V,u_outer_V,force_inner_N,force_outer_N\n"
+                    + "".join(f"{0.01 * k:.2f},4,1,12,12\n" for k in range(300)))
+    monkeypatch.setattr(io_, "MAX_DATASET_BYTES", 1000, raising=False)
+    assert main(["identify", "--data", str(data), "--out", str(tmp_path / "m.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "--data" in err and "at most 1000 bytes" in err, err

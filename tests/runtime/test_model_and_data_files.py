@@ -159,3 +159,61 @@ def test_a_plain_npy_or_pickle_file_named_npz_is_refused(tmp_path):
     with pytest.raises(InputError, match="--model"):
         check_npz(q)
     assert not (tmp_path / MARKER_NAME).exists()
+
+
+# --------------------------------------- issue 22, D13: sizes checked before allocating
+def _npy(shape, descr: str = "<f8", data: bytes = b"") -> bytes:
+    """An ``.npy`` file whose header declares ``shape`` (``data`` after it, however much)."""
+    header = f"{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape!r}, }}".encode()
+    header += b" " * (-(10 + len(header) + 1) % 64) + b"\n"  # aligned to 64, as numpy writes
+    return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + data
+
+
+def test_an_npy_header_declaring_terabytes_is_refused_before_allocating(valid_model, tmp_path,
+                                                                        capsys):
+    import zipfile
+
+    bomb = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(valid_model) as src, zipfile.ZipFile(bomb, "w") as dst:
+        for name in src.namelist():  # a valid model, but w1's header declares 7.28 TiB
+            dst.writestr(name, _npy((10**12,)) if name == "w1.npy" else src.read(name))
+    assert bomb.stat().st_size < 8000
+    rc = main(["simulate", "--controller", "adaptive", "--model", str(bomb),
+               "--duration-s", "0.1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--model" in err and "'w1'" in err, err
+    assert "declares an array of 8000000000000 bytes" in err and "64 MiB" in err, err
+    from flexmpc.ident import NarxNet
+
+    with pytest.raises(InputError, match="declares an array"):
+        NarxNet.load(bomb)
+
+
+def test_a_member_that_inflates_past_its_cap_is_refused_before_inflating(valid_model, tmp_path,
+                                                                         capsys, monkeypatch):
+    import zipfile
+
+    import flexmpc._io as io_
+
+    monkeypatch.setattr(io_, "MAX_NPZ_MEMBER_BYTES", 1 << 20, raising=False)
+    bomb = tmp_path / "inflates.npz"
+    with zipfile.ZipFile(valid_model) as src, \
+            zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as dst:
+        for name in src.namelist():  # b1 of 2 MiB of zeros: a few kB deflated
+            dst.writestr(name, _npy((1 << 18,), data=bytes(2 << 20)) if name == "b1.npy"
+                         else src.read(name))
+    assert bomb.stat().st_size < 20_000
+    inflated: list[int] = []
+    real_read = zipfile.ZipExtFile.read
+
+    def counting_read(self, n=-1):
+        data = real_read(self, n)
+        inflated.append(len(data))
+        return data
+
+    monkeypatch.setattr(zipfile.ZipExtFile, "read", counting_read)
+    rc = main(["simulate", "--controller", "adaptive", "--model", str(bomb),
+               "--duration-s", "0.1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "'b1'" in err and "inflates to" in err and "1 MiB" in err, err
+    assert sum(inflated) < 1 << 20  # refused from the zip directory, not after inflating

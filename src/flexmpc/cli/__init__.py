@@ -6,8 +6,11 @@ Each command lives in its own module under :mod:`flexmpc.cli` with a ``register(
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
+from collections.abc import Callable
+from typing import Any
 
 import typer
 
@@ -45,6 +48,25 @@ app = typer.Typer(
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"flexmpc.cli.{_name}").register(app)
+
+
+def _paths_checked_first(name: str, command: Callable[..., Any]) -> Callable[..., Any]:
+    """``command`` with every path option checked first (:func:`~flexmpc.cli._common.
+    check_path_options`): the one check of path names for every file option of every command."""
+
+    @functools.wraps(command)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        # lazy: the loaders' module (numpy, the twin) only once a command runs
+        from flexmpc.cli._common import check_path_options
+
+        check_path_options(typer.main.get_command(app).commands[name].params, kwargs)
+        return command(*args, **kwargs)
+
+    return checked
+
+
+for _info in app.registered_commands:
+    _info.callback = _paths_checked_first(_info.name, _info.callback)
 
 
 def cli_message(exc: InputError) -> str:

@@ -1,8 +1,11 @@
 """The loaders of the command modules, in one place: input files, the twin, models, references.
 
-Each input file is checked before it is parsed (it exists, is a regular file, is not larger than
-its kind allows); each output path before any work (suffix, a writable directory, not the same
-file as an input).  Every refusal is an :class:`~flexmpc.errors.InputError` naming the option.
+Each input file is read through :func:`flexmpc._io.read_bounded` (it exists, is a regular file --
+a FIFO or device is refused without blocking --, and is not larger than the cap of its kind, a
+constant of :mod:`flexmpc._io`); each output path is checked before any work (suffix, a writable
+directory, not the same file as an input).  Every path of every file option passes
+:func:`flexmpc._io.check_path` (length and name limits) first.  Every refusal is an
+:class:`~flexmpc.errors.InputError` naming the option.
 """
 
 from __future__ import annotations
@@ -12,13 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from flexmpc._io import check_distinct, check_writable
+from flexmpc import _io
+from flexmpc._io import check_distinct, check_path, check_writable
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
 from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
 
 __all__ = [
     "check_input_file",
+    "check_path_options",
     "check_output_path",
     "check_outputs",
     "load_controller_config",
@@ -30,40 +35,39 @@ __all__ = [
     "reachable_force_N",
 ]
 
-#: Largest TOML file read (plant parameters, controller settings), bytes.
-MAX_TOML_BYTES = 1 << 20
-#: Largest model file read, bytes (a paper-sized model is a few kB).
-MAX_MODEL_BYTES = 64 << 20
-#: Largest reference profile read, bytes.
-MAX_PROFILE_BYTES = 256 << 20
+def check_path_options(params: Any, values: dict[str, Any]) -> None:
+    """Run :func:`flexmpc._io.check_path` on every path a command's options hold, before the
+    command runs (a 5000-character path is refused with its option named, whether or not the
+    command would open it).
+
+    Parameters
+    ----------
+    params : iterable of click parameters
+        The command's parameters (``name``: the Python name, ``opts``: its flags).
+    values : dict
+        Python name -> value, as the command is called.
+    """
+    flags = {p.name: p.opts[0] for p in params if getattr(p, "opts", None)}
+    for name, value in values.items():
+        for v in value if isinstance(value, (list, tuple)) else (value,):
+            if isinstance(v, Path):
+                check_path(v, flags.get(name, name))
 
 
 def check_input_file(path: Path, option: str, max_bytes: int) -> Path:
-    """Refuse a missing, non-regular, oversized or unreadable input file."""
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{option} {str(p)!r} does not exist")
-    if not p.is_file():
-        raise InputError(f"{option} {str(p)!r} is not a regular file")
-    size = p.stat().st_size
-    if size > max_bytes:
-        raise InputError(f"{option} {str(p)!r} is {size} bytes; at most {max_bytes} are read")
-    try:
-        with open(p, "rb") as fh:
-            fh.read(1)
-    except OSError as exc:
-        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    """Refuse a missing, non-regular, oversized or unreadable input file (it is read, within
+    ``max_bytes``, by :func:`flexmpc._io.read_bounded`; the loader reads it again the same way)."""
+    p = check_path(path, option)
+    _io.read_bounded(p, max_bytes=max_bytes, what=option)
     return p
 
 
 def _read_toml(path: Path, option: str) -> dict:
     import tomllib
 
-    raw = check_input_file(path, option, MAX_TOML_BYTES).read_bytes()
+    text = _io.read_text_bounded(path, max_bytes=_io.MAX_TOML_BYTES, what=option, kind="TOML")
     try:
-        return tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(f"{option} {str(path)!r} is not UTF-8 text (a TOML file is)") from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{option} {str(path)!r} is not valid TOML: {exc}") from None
 
@@ -78,7 +82,7 @@ def load_plant_params(path: Path | str | None) -> PlantParams:
     if not str(path).lower().endswith(".toml"):
         raise InputError(f"--plant {str(path)!r} is neither a plant variant "
                          f"({', '.join(PLANT_VARIANTS)}) nor a .toml file")
-    check_input_file(path, "--plant", MAX_TOML_BYTES)
+    check_path(path, "--plant")
     try:
         return PlantParams.from_toml(path)
     except PlantParamsError as exc:
@@ -133,7 +137,6 @@ def load_model(path: Path | None, option: str = "--model") -> Any:
         return None
     from flexmpc.runtime.model_file import load_model as _load
 
-    check_input_file(path, option, MAX_MODEL_BYTES)
     return _load(path, option)
 
 
@@ -148,14 +151,20 @@ def load_reference(name: str, level_N: float, max_force_N) -> Any:
 
     profile = reference_file(name)
     if profile is not None:
-        check_input_file(profile, "--reference", MAX_PROFILE_BYTES)
-    return make_reference(name, level_N=level_N, max_force_N=max_force_N)
+        check_path(profile, "--reference")
+    try:
+        return make_reference(name, level_N=level_N, max_force_N=max_force_N)
+    except InputError as exc:
+        if profile is None:
+            raise
+        raise InputError(f"--reference: {exc}") from None
 
 
 def check_output_path(path: Path | None, option: str, suffixes: tuple[str, ...]) -> None:
     """Refuse an output path with the wrong suffix or in a directory that cannot be written."""
     if path is None:
         return
+    path = check_path(path, option)
     if path.suffix.lower() not in suffixes:
         raise InputError(f"{option} {str(path)!r} must end in {' or '.join(suffixes)}")
     if path.is_dir():

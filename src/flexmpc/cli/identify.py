@@ -15,8 +15,6 @@ from flexmpc.ident.region import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, fin
 
 #: Fewest and most pulse-train samples (and dataset rows): 2 s to 10,000 s at 10 ms.
 MIN_SAMPLES, MAX_SAMPLES = 200, 1_000_000
-#: Largest dataset file read, bytes.
-MAX_DATA_BYTES = 1 << 30
 
 HELP = """Identify the NARX network (paper Section III-B): pulse-train excitation on the twin (or
 a user's CSV/Parquet log), 80/20 chronological split, Levenberg-Marquardt fit, test RMSE.
@@ -110,7 +108,7 @@ def register(app: typer.Typer) -> None:
         import dataclasses
 
         from flexmpc._io import write_json
-        from flexmpc.cli._common import check_input_file, check_outputs, load_plant_params
+        from flexmpc.cli._common import check_outputs, load_plant_params
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
         from flexmpc.ident.identify import excitation_data
         from flexmpc.plant import FlexurePrinterTwin
@@ -122,8 +120,6 @@ def register(app: typer.Typer) -> None:
         )
         if sum(x is not None for x in (data, plant, machine)) > 1:
             raise InputError("give one of --data, --plant and --machine")
-        if data is not None:
-            check_input_file(data, "--data", MAX_DATA_BYTES)
         try:
             config = NarxConfig(hidden=hidden, restarts=restarts, max_iter=max_iter, seed=seed,
                                 training=training, horizon_steps=horizon_steps, n_y=lags,
@@ -135,7 +131,7 @@ def register(app: typer.Typer) -> None:
                 name = "lags"
             raise InputError(f"--{name.replace('_', '-')}{msg[len(name):]}") from None
         if data is not None:
-            record = read_dataset(data, max_samples=MAX_SAMPLES)
+            record = read_dataset(data, max_samples=MAX_SAMPLES, what="--data")
         elif machine is not None:
             record = _record_on_machine(
                 machine, tare=tare, force_range_n=force_range_n, max_split_n=max_split_n,

@@ -72,10 +72,12 @@ def register(app: typer.Typer) -> None:
                                    "among 2,3,4 by measurement; N or a list 'N,M' to choose from")
         ] = "auto",
     ) -> None:
-        from flexmpc._io import prepare_output_dir, write_json
+        from flexmpc import _io
+        from flexmpc._io import check_path, prepare_output_dir, write_json
         from flexmpc.cli._common import check_input_file
         from flexmpc.report.writer import load_results, write_report
 
+        check_path(out, "--out")
         if out.exists() and not out.is_dir():
             raise InputError(f"--out {str(out)!r} exists and is not a directory")
         if not 1 <= workers <= 256:
@@ -83,7 +85,7 @@ def register(app: typer.Typer) -> None:
         if seed < 0:
             raise InputError(f"--seed must be non-negative, got {seed}")
         if from_results is not None:
-            check_input_file(from_results, "--from-results", 1 << 30)
+            check_input_file(from_results, "--from-results", _io.MAX_RESULTS_BYTES)
             results = load_results(from_results)
             prepare_output_dir(out, "--out", force=force)
             paths = write_report(results, out)

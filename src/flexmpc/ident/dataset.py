@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -326,9 +327,15 @@ def validate_frame(
 
 def read_dataset(
     path: str | Path, *, period_s: float | None = None, min_samples: int = MIN_SAMPLES,
-    max_samples: int = MAX_SAMPLES,
+    max_samples: int = MAX_SAMPLES, what: str = "dataset",
 ) -> IdentData:
     """Read and validate a Parquet or CSV dataset (see :func:`validate_frame`).
+
+    The file is read through :func:`flexmpc._io.read_bounded` (a regular file of at most
+    :data:`~flexmpc._io.MAX_DATASET_BYTES`) and parsed from memory; its rows are counted before
+    the table is built (a Parquet file's from its footer), only the columns :data:`COLUMNS` are
+    read, and a Parquet column of them must be of a number type, so that what the table inflates
+    to is bounded by the rows.
 
     Parameters
     ----------
@@ -337,54 +344,64 @@ def read_dataset(
         Expected sample period, s (e.g. the plant's control period).
     min_samples, max_samples : int
         Fewest and most rows accepted (the rows are counted before the table is read).
+    what : str
+        Names the file in messages (``"--data"`` on the command line).
 
     Returns
     -------
     IdentData
     """
     # lazy: pandas is slow to import; only tables and files need it
+    import io
+
     import pandas as pd
 
-    path = Path(path)
+    from flexmpc import _io
+
+    path = _io.check_path(path, what)
     suffix = path.suffix.lower()
+    label = f"{what} {str(path)!r}"
     if suffix not in (".parquet", ".csv"):
-        raise InputError(f"dataset {str(path)!r} must end in .parquet or .csv")
-    if not path.is_file():
-        raise InputError(f"dataset {str(path)!r} does not exist")
+        raise InputError(f"{label} must end in .parquet or .csv")
+    raw = _io.read_bounded(path, max_bytes=_io.MAX_DATASET_BYTES, what=what)
+    source: dict = {}
     try:
         if suffix == ".parquet":
             # lazy: pyarrow is slow to import; only Parquet files need it
+            import pyarrow as pa
             import pyarrow.parquet as pq
 
-            rows = pq.ParquetFile(path).metadata.num_rows
+            pf = pq.ParquetFile(pa.BufferReader(raw))
+            rows = pf.metadata.num_rows
             if rows > max_samples:
-                raise InputError(f"dataset {str(path)!r} has {rows} rows; at most {max_samples}")
-            frame = pd.read_parquet(path)
+                raise InputError(f"{label} has {rows} rows; at most {max_samples}")
+            schema = pf.schema_arrow
+            cols = [c for c in COLUMNS if c in schema.names]
+            for c in cols:  # numbers only: rows x columns x 8 bytes is then all it inflates to
+                typ = schema.field(c).type
+                if not (pa.types.is_integer(typ) or pa.types.is_floating(typ)):
+                    raise InputError(f"{label}: column {c!r} is of type {typ}; a dataset "
+                                     "holds numbers")
+            source = _recorded_source(schema.metadata)
+            frame = pf.read(columns=cols).to_pandas()
         else:
-            frame = pd.read_csv(path, nrows=max_samples + 1)
+            frame = pd.read_csv(io.BytesIO(raw), nrows=max_samples + 1,
+                                usecols=lambda c: c in COLUMNS)
             if len(frame) > max_samples:
-                raise InputError(f"dataset {str(path)!r} has more than {max_samples} rows")
+                raise InputError(f"{label} has more than {max_samples} rows")
     except InputError:
         raise
     except Exception as exc:  # pyarrow and the CSV parser raise many kinds
-        raise InputError(f"dataset {str(path)!r} is unreadable: {type(exc).__name__}: {exc}") from None
+        raise InputError(f"{label} is unreadable: {type(exc).__name__}: {exc}") from None
     data = validate_frame(frame, period_s=period_s, min_samples=min_samples, name=path.name)
     return IdentData(data.time_s, data.u, data.y, data.period_s,
-                     {"file": str(path), **_recorded_source(path)})
+                     {"file": str(path), **source})
 
 
-def _recorded_source(path: Path) -> dict:
+def _recorded_source(meta: dict | None) -> dict:
     """Where a Parquet dataset came from, as its writer recorded it (a machine dataset's
-    ``flexmpc.source`` metadata: machine, date, tare, command region); ``{}`` if none."""
-    if path.suffix.lower() != ".parquet":
-        return {}
-    # lazy: pyarrow only to read a Parquet file's metadata
-    import json
-
-    import pyarrow.parquet as pq
-
-    meta = pq.read_schema(path).metadata or {}
-    raw = meta.get(b"flexmpc.source")
+    ``flexmpc.source`` schema metadata: machine, date, tare, command region); ``{}`` if none."""
+    raw = (meta or {}).get(b"flexmpc.source")
     if raw is None:
         return {}
     try:

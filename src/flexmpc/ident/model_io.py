@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from flexmpc._io import atomic_path
+from flexmpc import _io
+from flexmpc._io import atomic_path, check_path, load_npz
 from flexmpc._json import jsonable
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
@@ -151,36 +151,23 @@ def read_narx(path: str | Path) -> NarxFile:
     InputError
         Naming the file and the first failed check.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"model file {str(path)!r} does not exist")
-    arrays: dict[str, np.ndarray] = {}
-    data = path.read_bytes()
+    path = check_path(path, "model file")
+    data = _io.read_bounded(path, max_bytes=_io.MAX_NPZ_BYTES, what="model file")
     kind = sniff_file_kind(data)
     if kind != "zip":
         raise _bad(path, {"pickle": "it is a Python pickle, which is never loaded",
                           "npy": "it is a single .npy array, not an .npz model archive",
                           "empty": "it is empty"}.get(kind, "it is not an .npz (zip) archive"))
     try:
-        raw = io.BytesIO(data)
-        with np.load(raw, allow_pickle=False) as npz:
-            if not hasattr(npz, "files"):
-                raise _bad(path, "not an .npz archive")
-            keys = set(npz.files)
-            if keys != _KEYS:
-                missing = sorted(_KEYS - keys)
-                extra = sorted(keys - _KEYS)
-                raise _bad(path, f"arrays missing {missing}, unexpected {extra}")
-            for key in sorted(keys):
-                arrays[key] = npz[key]
-    except InputError:
-        raise
-    except ValueError as exc:
-        if "pickle" in str(exc).lower():
-            raise _bad(path, "it holds pickled objects, which are never loaded") from None
-        raise _bad(path, f"unreadable ({exc})") from None
-    except Exception as exc:  # zipfile.BadZipFile, EOFError, OSError, CRC errors, ...
-        raise _bad(path, f"truncated or corrupt ({type(exc).__name__}: {exc})") from None
+        arrays = load_npz(path, what="model file")
+    except InputError as exc:
+        raise _bad(path, str(exc).replace(f"model file {str(path)!r}", "", 1).lstrip(": ")
+                   ) from None
+    keys = set(arrays)
+    if keys != _KEYS:
+        missing = sorted(_KEYS - keys)
+        extra = sorted(keys - _KEYS)
+        raise _bad(path, f"arrays missing {missing}, unexpected {extra}")
 
     meta_arr = arrays["metadata"]
     if meta_arr.dtype.kind != "U" or meta_arr.ndim != 0:

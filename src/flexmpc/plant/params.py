@@ -13,8 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from flexmpc import _io
 from flexmpc._limits import COMMAND_MAX_V, COMMAND_MIN_V
 from flexmpc._validate import check_bool, check_int, check_number
+from flexmpc.errors import InputError
 
 __all__ = ["PlantParams", "PlantParamsError", "PUBLIC_KEYS", "PLANT_VARIANTS", "plant_variant"]
 
@@ -203,24 +205,23 @@ class PlantParams:
         An optional top-level ``variant = "NAME"`` (one of :data:`PLANT_VARIANTS`) starts from
         that variant; the ``[plant]`` table then overrides its values.
 
+        The file is read by :func:`flexmpc._io.read_text_bounded`: a regular file of at most
+        :data:`flexmpc._io.MAX_TOML_BYTES`.
+
         Raises
         ------
         PlantParamsError
             If the file is unreadable or malformed, has no ``[plant]`` table, or a key is unknown,
             of the wrong type or out of range; the message names the key.
         """
-        path = Path(path)
+        try:  # a regular file of at most MAX_TOML_BYTES, never a FIFO or a device
+            path = _io.check_path(path, "plant file")
+            text = _io.read_text_bounded(path, max_bytes=_io.MAX_TOML_BYTES, what="plant file",
+                                         kind="TOML")
+        except InputError as exc:
+            raise PlantParamsError(str(exc)) from None
         try:
-            with path.open("rb") as fh:
-                doc = tomllib.load(fh)
-        except FileNotFoundError:
-            raise PlantParamsError(f"plant file {str(path)!r} does not exist") from None
-        except UnicodeDecodeError:
-            raise PlantParamsError(f"plant file {str(path)!r} is not UTF-8 text") from None
-        except OSError as exc:  # a directory, no permission, ...
-            raise PlantParamsError(
-                f"plant file {str(path)!r} cannot be read: {exc.strerror or exc}"
-            ) from None
+            doc = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise PlantParamsError(f"plant file {str(path)!r} is not valid TOML: {exc}") from None
         unknown_tables = sorted(set(doc) - {"plant", "variant"})

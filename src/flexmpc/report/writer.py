@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from flexmpc import _io
 from flexmpc._io import atomic_open
 from flexmpc.errors import InputError
 from flexmpc.report import plots
@@ -52,11 +53,11 @@ def load_results(path: str | Path) -> dict[str, Any]:
         Naming the file and what is wrong with it.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"results file {str(path)!r} does not exist")
+    text = _io.read_text_bounded(path, max_bytes=_io.MAX_RESULTS_BYTES, what="results file",
+                                kind="JSON")
     try:
-        data = json.loads(path.read_text("utf-8"))
-    except (OSError, ValueError) as exc:
+        data = json.loads(text)
+    except ValueError as exc:
         raise InputError(f"results file {str(path)!r} is not readable JSON: {exc}") from None
     _check_results(data, f"results file {str(path)!r}")
     return data

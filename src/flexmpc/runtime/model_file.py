@@ -1,7 +1,10 @@
 """Loading a model file for the runner: never a pickle, never a half-valid model.
 
-:func:`load_model` first opens the ``.npz`` with ``allow_pickle=False`` and reads every member
-(a member that needs a pickle, a corrupt archive or a non-finite weight is refused there), then
+:func:`load_model` first reads the ``.npz`` through :func:`flexmpc._io.load_npz` (a regular
+file of at most :data:`~flexmpc._io.MAX_NPZ_BYTES`, each member's inflated size and each ``.npy``
+header's declared size checked before anything of that size is allocated, never a pickle) and
+checks every member (a member that needs a pickle, a corrupt archive or a non-finite weight is
+refused there), then
 hands the path to the model's own loader, :meth:`flexmpc.ident.NarxNet.load`, which checks the
 format and the shapes.  Every failure is an :class:`~flexmpc.errors.InputError` naming the option.
 """
@@ -14,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc import _io
 from flexmpc.errors import InputError
 from flexmpc.ident import NarxNet
 from flexmpc.ident.model_io import sniff_file_kind
@@ -43,18 +47,11 @@ def check_npz(path: str | Path, option: str = "--model") -> list[str]:
         Missing file, wrong suffix, not a zip archive, a member holding a pickle (object array),
         a member of another dtype than bool, integer, float or text, or a non-finite float.
     """
-    p = Path(path)
+    p = _io.check_path(path, option)
     if p.suffix.lower() != ".npz":
         raise InputError(f"{option} {str(p)!r} must be a .npz model file")
-    if not p.is_file():
-        raise InputError(f"{option} {str(p)!r} does not exist")
-
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(1 << 16)
-    except OSError as exc:
-        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
-    kind = sniff_file_kind(head)
+    data = _io.read_bounded(p, max_bytes=_io.MAX_NPZ_BYTES, what=option)
+    kind = sniff_file_kind(data[: 1 << 16])
     if kind == "pickle":
         raise InputError(f"{option} {str(p)!r} is a Python pickle; model files never hold pickles")
     if kind == "npy":
@@ -62,32 +59,16 @@ def check_npz(path: str | Path, option: str = "--model") -> list[str]:
     if kind != "zip":
         raise InputError(f"{option} {str(p)!r} is not a .npz (zip) archive"
                          + (" (it is empty)" if kind == "empty" else ""))
-    try:
-        with open(p, "rb") as fh:
-            data = np.load(fh, allow_pickle=False)
-            if not isinstance(data, np.lib.npyio.NpzFile):
-                raise InputError(f"{option} {str(p)!r} is a single array, not a .npz model archive")
-            with data:
-                names = list(data.files)
-                for name in names:
-                    _check_member(data, name, p, option)
-    except InputError:
-        raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as exc:
-        raise InputError(f"{option} {str(p)!r} is not a readable .npz archive: {exc}") from None
+    arrays = _io.load_npz(p, what=option)
+    names = list(arrays)
+    for name, arr in arrays.items():
+        _check_member(arr, name, p, option)
     if not names:
         raise InputError(f"{option} {str(p)!r} holds no arrays")
     return names
 
 
-def _check_member(data, name: str, p: Path, option: str) -> None:
-    try:
-        arr = data[name]
-    except ValueError as exc:
-        raise InputError(
-            f"{option} {str(p)!r}: member {name!r} cannot be read without pickle ({exc}); "
-            "model files never hold pickles"
-        ) from None
+def _check_member(arr: np.ndarray, name: str, p: Path, option: str) -> None:
     if arr.dtype.kind not in _ALLOWED_KINDS:
         raise InputError(
             f"{option} {str(p)!r}: member {name!r} has dtype {arr.dtype}, allowed are bool, "

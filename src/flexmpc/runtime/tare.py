@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexmpc import _io
 from flexmpc._io import write_json
 from flexmpc._validate import check_number
 from flexmpc.errors import InputError
@@ -91,10 +92,12 @@ class Tare:
 
     @classmethod
     def load(cls, path: str | Path, option: str = "--tare") -> Tare:
-        """Read a tare file written by :meth:`save`."""
-        p = Path(path)
+        """Read a tare file written by :meth:`save` (a regular file of at most
+        :data:`flexmpc._io.MAX_JSON_BYTES`)."""
+        p = _io.check_path(path, option)
+        text = _io.read_text_bounded(p, max_bytes=_io.MAX_JSON_BYTES, what=option, kind="JSON")
         try:
-            d = json.loads(p.read_text())
+            d = json.loads(text)
             if d.get("format") != "flexmpc-tare":
                 raise ValueError("not a flexmpc tare file")
             off = tuple(float(v) for v in d["offsets_N"])

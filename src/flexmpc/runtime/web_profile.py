@@ -9,17 +9,21 @@ serve-twin --web-profile CSV`` applies one to the twin at every period
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from flexmpc import _io
 from flexmpc.errors import InputError
 
-__all__ = ["WebProfile", "WEB_PROFILE_COLUMNS"]
+__all__ = ["WebProfile", "WEB_PROFILE_COLUMNS", "MAX_WEB_PROFILE_ROWS"]
 
 #: Columns of a web-profile CSV file.
 WEB_PROFILE_COLUMNS = ("time_s", "web_speed_mm_per_s", "web_tension_N")
+#: Most rows of a web-profile CSV file (a day at one row a second fits).
+MAX_WEB_PROFILE_ROWS = 100_000
 
 
 @dataclass(frozen=True)
@@ -66,15 +70,27 @@ class WebProfile:
 
     @classmethod
     def from_csv(cls, path: str | Path, option: str = "--web-profile") -> WebProfile:
-        """Read a CSV with the header :data:`WEB_PROFILE_COLUMNS`."""
+        """Read a CSV with the header :data:`WEB_PROFILE_COLUMNS` (a regular file of at most
+        :data:`flexmpc._io.MAX_WEB_PROFILE_BYTES` and :data:`MAX_WEB_PROFILE_ROWS` rows)."""
         p = Path(path)
-        if not p.is_file():
-            raise InputError(f"{option} {str(p)!r} does not exist")
+        text = _io.read_text_bounded(p, max_bytes=_io.MAX_WEB_PROFILE_BYTES, what=option,
+                                    kind="CSV")
+        cols: list[list[float]] = [[] for _ in WEB_PROFILE_COLUMNS]
         try:
-            with p.open(newline="") as fh:
-                rows = list(csv.DictReader(fh))
-            cols = [[float(r[c]) for r in rows] for c in WEB_PROFILE_COLUMNS]
-        except (KeyError, ValueError, TypeError, csv.Error) as exc:
+            reader = csv.reader(io.StringIO(text, newline=""))
+            header = next(reader, [])
+            where = [header.index(c) for c in WEB_PROFILE_COLUMNS]
+            for n, row in enumerate(reader):
+                if n >= MAX_WEB_PROFILE_ROWS:
+                    raise InputError(f"{option} {str(p)!r} has more than {MAX_WEB_PROFILE_ROWS} "
+                                     "rows")
+                if not row:
+                    continue
+                for col, j in zip(cols, where, strict=True):
+                    col.append(float(row[j]))
+        except (IndexError, ValueError, TypeError, csv.Error) as exc:
+            if isinstance(exc, InputError):
+                raise
             raise InputError(
                 f"{option} {str(p)!r}: needs the columns {', '.join(WEB_PROFILE_COLUMNS)} with "
                 f"numbers ({type(exc).__name__}: {exc})"

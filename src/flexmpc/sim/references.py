@@ -232,17 +232,19 @@ class ProfileReference(Reference):
 
     @classmethod
     def from_csv(cls, path: str | Path) -> ProfileReference:
-        """Read a CSV with columns ``time_s``, ``ref_inner_N``, ``ref_outer_N``."""
+        """Read a CSV with columns ``time_s``, ``ref_inner_N``, ``ref_outer_N`` (a regular file
+        of at most :data:`flexmpc._io.MAX_PROFILE_BYTES` and :data:`MAX_PROFILE_ROWS` rows)."""
         # lazy: pandas is slow to import; only tables and files need it
+        import io
+
         import pandas as pd
 
+        from flexmpc import _io
+
+        raw = _io.read_bounded(path, max_bytes=_io.MAX_PROFILE_BYTES, what="reference file")
         path = Path(path)
-        if not path.exists():
-            raise InputError(f"reference file {str(path)!r} does not exist")
-        if not path.is_file():
-            raise InputError(f"reference file {str(path)!r} is not a regular file")
         try:
-            df = pd.read_csv(path, nrows=MAX_PROFILE_ROWS + 1)
+            df = pd.read_csv(io.BytesIO(raw), nrows=MAX_PROFILE_ROWS + 1)
             if len(df) > MAX_PROFILE_ROWS:
                 raise InputError(
                     f"reference file {str(path)!r} has more than {MAX_PROFILE_ROWS} rows"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from flexmpc import _io
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
 from flexmpc.sim import make_reference, simulate_closed_loop
@@ -285,7 +286,8 @@ def gains_for_plant(plant: str | Path | None) -> str | None:
 
 def load_gains(path: str | Path) -> dict:
     """Read and check a gains file (or the shipped one of a plant variant named ``fast`` or
-    ``calibrated``, :data:`SHIPPED_GAINS`); returns the document.
+    ``calibrated``, :data:`SHIPPED_GAINS`); returns the document.  The file is a regular file
+    of at most :data:`flexmpc._io.MAX_JSON_BYTES`.
 
     Raises
     ------
@@ -293,11 +295,11 @@ def load_gains(path: str | Path) -> dict:
         If the file is missing, not JSON, not a gains file, or holds gains PIDConfig refuses.
     """
     path = SHIPPED_GAINS.get(str(path), Path(path))
+    text = _io.read_text_bounded(path, max_bytes=_io.MAX_JSON_BYTES, what="--pid-gains",
+                                kind="JSON")
     try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"--pid-gains {str(path)!r} does not exist") from None
-    except (OSError, ValueError) as exc:
+        doc = json.loads(text)
+    except ValueError as exc:
         raise InputError(f"--pid-gains {str(path)!r} is not a readable JSON file: {exc}") from None
     if not isinstance(doc, dict) or doc.get("kind") != "flexmpc-pid-gains" \
             or not isinstance(doc.get("controllers"), dict):
