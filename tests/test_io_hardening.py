@@ -253,3 +253,56 @@ def test_unwritable_output_path_below_a_file_is_refused_before_the_run(tmp_path,
     rc = main(["simulate", "--controller", "constant", "--u-V", "4.75", "1.0",
                "--duration-s", "3000", "--json", str(tmp_path / "afile" / "s.json")])
     assert rc == 2 and "not a directory" in capsys.readouterr().err
+
+
+# ------------------------------------------ issue 22, D10: the run log's parts through _io
+def _lock_step_run(log, seconds: float):
+    from flexmpc.control import ConstantController
+    from flexmpc.plant import FlexurePrinterTwin
+    from flexmpc.runtime import Runner, SimulatedClock, SimulatedMachine, Supervisor
+    from flexmpc.sim import ConstantReference
+
+    twin = FlexurePrinterTwin(seed=0)
+    sup = Supervisor(ConstantController([4.75, 1.0]), twin.input_limits_V, 0.01)
+    return Runner(SimulatedMachine(twin, seed=0), sup, ConstantReference(12.0),
+                  clock=SimulatedClock(), log=log).run(seconds)
+
+
+def test_a_link_planted_at_a_later_log_part_is_never_written_through(tmp_path):
+    from flexmpc.runtime.runlog import RunLogWriter
+
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"do not touch")
+    path = tmp_path / "logs" / "run.parquet"
+    log = RunLogWriter(path, rows_per_file=50, batch_rows=10)
+    link = path.with_name("run.1.arrows")
+    os.symlink(victim, link)  # planted after the log started, where part 1 will be
+    res = _lock_step_run(log, 1.0)
+    n = res.summary["periods"]
+    assert n >= 100 and not res.summary["aborted"]  # the run went on
+    with pytest.raises(OSError, match="run.1.arrows"):
+        log.close()
+    assert victim.read_bytes() == b"do not touch"
+    assert link.is_symlink() and (tmp_path / "logs" / "run.parquet").is_file()  # part 0 is there
+    assert log.written_rows == 50 and log.dropped_rows == n - 50
+    assert log.failed_at_s == pytest.approx(0.5)
+
+
+def test_the_live_log_stream_has_the_mode_of_every_output(tmp_path):
+    import time
+
+    from flexmpc.runtime.runlog import RUN_LOG_COLUMNS, RunLogWriter
+
+    row = tuple("" if t == "string" else (False if t == "bool" else 0.0)
+                for t in (str(c[1]) for c in RUN_LOG_COLUMNS))
+    with umask(0o000):
+        log = RunLogWriter(tmp_path / "run.parquet", flush_s=0.05)
+        log.append(row)
+        stream = tmp_path / "run.0.arrows"
+        t_end = time.monotonic() + 30
+        while not (stream.exists() and stream.stat().st_size > 0) and time.monotonic() < t_end:
+            time.sleep(0.01)
+        live = mode(stream)
+        log.close()
+    assert live == expected_mode(0o000) == 0o664, oct(live)
+    assert mode(tmp_path / "run.parquet") == 0o664

@@ -119,3 +119,49 @@ def test_server_death_ends_the_run_within_its_duration_with_a_json(tmp_path, por
     df = read_run_log(log)
     assert len(df) == s["periods"] == s["log_rows"]
     assert df["state"].iloc[-1] == "SAFE"
+
+
+# ---------------------------------------- issue 22, D11: a log that fails, fails alone
+RUN_ON_TWIN = ["run", "--machine", "twin", "--controller", "constant", "--u-V", "4.75", "1.0",
+               "--no-scheduling", "--settle-s", "0"]
+
+
+def test_a_log_name_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys):
+    out = tmp_path / "run.json"
+    name = tmp_path / os.fsdecode(b"run-\xff.parquet")  # not UTF-8
+    started = time.monotonic()
+    rc = main([*RUN_ON_TWIN, "--duration-s", "1", "--log", str(name), "--json", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "--log" in err and "UTF-8" in err and "Traceback" not in err
+    assert "running at" not in err and time.monotonic() - started < 30  # before the run
+    assert sorted(os.listdir(tmp_path)) == []  # nothing written, no JSON of a run never run
+
+
+def test_a_directory_planted_at_the_log_during_the_run_fails_the_log_alone(tmp_path, capsys,
+                                                                          monkeypatch):
+    import flexmpc.runtime.session as session
+
+    log, out = tmp_path / "run.parquet", tmp_path / "run.json"
+
+    class Planted(RunLogWriter):
+        """Another process makes a directory at the log's path once the log has started."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            log.mkdir()
+
+    monkeypatch.setattr(session, "RunLogWriter", Planted)
+    rc = main([*RUN_ON_TWIN, "--duration-s", "0.5", "--log", str(log), "--json", str(out)])
+    cap = capsys.readouterr()
+    assert "Traceback" not in cap.err
+    summary = json.loads(out.read_text())  # the JSON is written
+    assert rc == (1 if summary["aborted"] else rc) and rc in (0, 1), cap.err
+    assert not summary["aborted"] and summary["stop_cause"] == "run finished"
+    assert summary["periods"] >= 40
+    failed = [w for w in summary["warnings"] if w.get("kind") == "run-log"]
+    assert len(failed) == 1 and "directory" in failed[0]["message"], summary["warnings"]
+    assert "directory" in summary["log_error"]
+    assert "warning" in cap.err and "run log" in cap.err
+    # the rows are still there, in the stream part the failed compaction left
+    assert len(read_run_log(log)) == summary["log_rows"]

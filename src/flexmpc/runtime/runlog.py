@@ -11,6 +11,14 @@ end) is compacted into Parquet (part 0 is the path given, ``run.parquet``; part 
 Every part carries the run's id in its schema metadata; a part of another run is never read as part
 of this one, and a new log refuses to start where parts of an older one lie
 (:func:`check_new_run_log`).
+
+Every stream part is created by :func:`flexmpc._io.open_exclusive` (``O_EXCL | O_NOFOLLOW``, the
+mode of every output: 0666 less the umask, never world-writable) and read back for its compaction
+through the same descriptor; a file or symbolic link planted at a later part's name makes the log
+fail, never written through.  What can be found before the run is checked when the writer is made
+(the name, a writable directory; part 0's stream is created then); a log that fails during the
+run (a full disk, a directory planted at a part's name) fails alone: the rows that follow are
+dropped and counted, the loop goes on, and :meth:`RunLogWriter.close` reports the failure.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from flexmpc._io import atomic_path, ensure_dir
+from flexmpc._io import atomic_path, check_path, check_writable, ensure_dir, open_exclusive
 from flexmpc.errors import InputError
 
 __all__ = [
@@ -99,7 +107,7 @@ def run_log_parts(path: str | Path) -> list[Path]:
     i = 0
     while True:
         pq_part, st_part = _parquet_part(path, i), _stream_part(path, i)
-        part = pq_part if pq_part.exists() else st_part if st_part.exists() else None
+        part = pq_part if pq_part.is_file() else st_part if st_part.is_file() else None
         if part is None:
             return parts
         rid = _run_id_of(part)
@@ -113,18 +121,23 @@ def run_log_parts(path: str | Path) -> list[Path]:
 
 def _read_stream(part: Path) -> pa.Table:
     """The complete record batches of a stream (a torn last batch of a killed run is dropped)."""
-    batches = []
     with pa.OSFile(str(part), "rb") as f:
+        return _read_batches(f)
+
+
+def _read_batches(f) -> pa.Table:
+    """The complete record batches of the stream open as ``f``, from where ``f`` stands."""
+    batches = []
+    try:
+        reader = pa.ipc.open_stream(f)
+    except pa.ArrowInvalid:
+        return pa.Table.from_batches([], schema=pa.schema(list(RUN_LOG_COLUMNS)))
+    schema = reader.schema
+    while True:
         try:
-            reader = pa.ipc.open_stream(f)
-        except pa.ArrowInvalid:
-            return pa.Table.from_batches([], schema=pa.schema(list(RUN_LOG_COLUMNS)))
-        schema = reader.schema
-        while True:
-            try:
-                batches.append(reader.read_next_batch())
-            except (StopIteration, pa.ArrowInvalid, OSError):
-                break
+            batches.append(reader.read_next_batch())
+        except (StopIteration, pa.ArrowInvalid, OSError):
+            break
     return pa.Table.from_batches(batches, schema=schema)
 
 
@@ -152,8 +165,15 @@ def read_run_log(path: str | Path):
 
 
 def check_new_run_log(path: str | Path, option: str = "--log") -> Path:
-    """Refuse a log path where a file of an older run log of that name lies."""
-    path = Path(path)
+    """Refuse a log path that cannot be a new run log: not ``.parquet``, a name the file system
+    or Arrow cannot take (too long, not UTF-8: the parts are named after it), or where a file of an
+    older run log of that name lies."""
+    path = check_path(path, option)
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(f"{option} {str(path)!r}: the name is not UTF-8; a run log's parts are "
+                         "named after it and read by name, which needs UTF-8") from None
     if path.suffix.lower() != ".parquet":
         raise InputError(f"{option} {str(path)!r} must end in .parquet")
     old = sorted(str(p) for p in path.parent.glob(f"{path.stem}*")
@@ -198,8 +218,9 @@ class RunLogWriter:
             raise InputError(f"run log {str(path)!r} must end in .parquet")
         if rows_per_file < 1 or batch_rows < 1 or queue_rows < 1 or not flush_s > 0:
             raise InputError("rows_per_file, batch_rows, queue_rows and flush_s must be positive")
-        ensure_dir(path.parent)
         check_new_run_log(path, "run log")
+        check_writable(path, "run log")
+        ensure_dir(path.parent)
         self.path = path
         self.run_id = uuid.uuid4().hex
         self.rows_per_file = int(rows_per_file)
@@ -208,8 +229,17 @@ class RunLogWriter:
         self.dropped_rows = 0
         self.written_rows = 0
         self.error: BaseException | None = None
+        #: ``time_s`` of the first row the log could not write (``None`` while it writes).
+        self.failed_at_s: float | None = None
         self.parts: list[Path] = []
         self._schema = _schema(self.run_id)
+        # part 0's stream now: a log that cannot be created fails before the run, not in it
+        try:
+            self._first = open_exclusive(_stream_part(path, 0), what="run log", readable=True)
+        except OSError as exc:
+            raise InputError(f"run log {str(path)!r}: its stream "
+                             f"{str(_stream_part(path, 0))!r} cannot be created: "
+                             f"{exc.strerror or exc}") from None
         self._q: queue.Queue = queue.Queue(maxsize=int(queue_rows))
         self._thread = threading.Thread(target=self._run, name="flexmpc-runlog", daemon=True)
         self._thread.start()
@@ -232,7 +262,23 @@ class RunLogWriter:
                     break
         self._thread.join(timeout_s)
         if self.error is not None:
-            raise OSError(f"run log {str(self.path)!r}: {self.error}") from self.error
+            raise OSError(f"run log {str(self.path)!r}: {self.failure}") from self.error
+
+    @property
+    def failure(self) -> str:
+        """Why the log failed (``""`` while it writes): the error, the part and the rows lost."""
+        if self.error is None:
+            return ""
+        exc = self.error
+        why = (exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)) or \
+            type(exc).__name__
+        name = getattr(exc, "filename", None)
+        where = f" ({name})" if isinstance(name, str) and name not in why else ""
+        if self.dropped_rows:
+            return (f"{why}{where}; {self.written_rows} rows written, the {self.dropped_rows} "
+                    "after them dropped")
+        return (f"{why}{where}; all {self.written_rows} rows written, the last part left as "
+                "its Arrow stream (read_run_log reads it)")
 
     # ------------------------------------------------------------------------------ thread
     @staticmethod
@@ -243,6 +289,7 @@ class RunLogWriter:
 
     def _run(self) -> None:
         sink = writer = None
+        first, self._first = self._first, None
         index = 0
         rows_in_part = 0
         batch: list[tuple] = []
@@ -250,17 +297,21 @@ class RunLogWriter:
         next_flush = time.monotonic() + self.flush_s
 
         def flush() -> None:
-            nonlocal sink, writer, rows_in_part
+            nonlocal sink, writer, rows_in_part, first
             while batch:
                 if writer is None:
-                    sink = pa.OSFile(str(_stream_part(self.path, index)), "wb")
+                    if first is not None:  # part 0's, created with the writer
+                        sink, first = first, None
+                    else:  # a new file, never one planted at the name (O_EXCL | O_NOFOLLOW)
+                        sink = open_exclusive(_stream_part(self.path, index), what="run log",
+                                              readable=True)
                     writer = pa.ipc.new_stream(sink, self._schema)
                 take = min(len(batch), self.rows_per_file - rows_in_part)
                 chunk = batch[:take]
-                del batch[:take]
                 cols = list(zip(*chunk, strict=True))
                 arrays = [pa.array(cols[i], type=RUN_LOG_COLUMNS[i][1]) for i in range(_N_COLS)]
                 self._write(writer, sink, pa.RecordBatch.from_arrays(arrays, schema=self._schema))
+                del batch[:take]  # written (a failed write leaves them counted as dropped)
                 rows_in_part += take
                 self.written_rows += take
                 if rows_in_part >= self.rows_per_file:
@@ -271,12 +322,16 @@ class RunLogWriter:
             if writer is None:
                 return
             writer.close()
+            sink.flush()
+            sink.seek(0)  # read back through our descriptor, not by the name
+            table = _read_batches(sink)
             sink.close()
             writer = sink = None
             stream = _stream_part(self.path, index)
             final = _parquet_part(self.path, index)
             with atomic_path(final) as tmp:
-                pq.write_table(_read_stream(stream), tmp)
+                pq.write_table(table, tmp)
+            del table
             stream.unlink()
             self.parts.append(final)
             rows_in_part = 0
@@ -308,18 +363,30 @@ class RunLogWriter:
                 if now >= next_flush:
                     next_flush = now + self.flush_s
             compact()
+            if first is not None:  # no row came: no part, and no empty stream left behind
+                first.close()
+                _stream_part(self.path, 0).unlink(missing_ok=True)
         except BaseException as exc:  # noqa: BLE001 - reported by close()
             self.error = exc
-            for obj in (writer, sink):
+            lost = len(batch)
+            self.failed_at_s = float(batch[0][0]) if batch else None
+            self.dropped_rows += lost
+            for obj in (writer, sink, first):
                 if obj is not None:
                     try:
                         obj.close()
                     except Exception:  # noqa: BLE001
                         pass
-            # keep draining so the loop's puts never fill up
-            while True:
+            # keep draining (and counting) so the loop's puts never fill up, until close()
+            while not stop:
                 try:
-                    if self._q.get(timeout=0.5) is None:
-                        return
+                    item = self._q.get(timeout=0.5)
                 except queue.Empty:
                     continue
+                if item is None:
+                    return
+                if not item:
+                    continue
+                if self.failed_at_s is None:
+                    self.failed_at_s = float(item[0])
+                self.dropped_rows += 1

@@ -122,6 +122,7 @@ def run_session(
             announce(f"HMI at {hmi_proc.url}"
                      + ("" if not hmi.token_generated else "  (token generated; "
                         "set $FLEXMPC_HMI_TOKEN to choose one)"))
+    log = None
     try:
         clock = default_clock(machine)
         lock_step = getattr(clock, "simulated", False)
@@ -139,11 +140,15 @@ def run_session(
         )
     except BaseException:
         machine.close()
+        if log is not None:
+            with contextlib.suppress(OSError):
+                log.close()
         if link is not None:
             link.close()
             hmi_proc.stop()
             link.unlink()
         raise
+    log_failure = ""
     sched = contextlib.ExitStack()  # real-time scheduling for the run only, restored after
     try:
         granted = (sched.enter_context(scheduled(scheduling_cpu)) if scheduling and not lock_step
@@ -160,13 +165,26 @@ def run_session(
     finally:
         sched.close()
         if log is not None:
-            log.close()
+            try:
+                log.close()
+            except OSError:  # the log failed alone: the run and its JSON go on
+                log_failure = log.failure or "it could not be written"
         machine.close()
         if link is not None:
             link.close()
             hmi_proc.stop()
             link.unlink()
     summary = dict(result.summary)
+    if log_failure:
+        summary["log_error"] = log_failure
+        summary["warnings"] = [*summary.get("warnings", []), {
+            "time_s": float(log.failed_at_s if log.failed_at_s is not None
+                            else summary.get("duration_s", 0.0)),
+            "kind": "run-log",
+            "message": f"the run log {str(log_path)!r} failed, the run went on without it: "
+                       f"{log_failure}",
+        }]
+        _log.warning("run log %s failed: %s", log_path, log_failure)
     summary["command_limits_V"] = np.asarray(machine.input_limits_V).tolist()
     summary["scheduling"] = granted if granted is not None else {
         "policy": "lock-step (simulated time)" if lock_step else "not asked"}
