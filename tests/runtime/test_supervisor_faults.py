@@ -249,3 +249,20 @@ def test_a_controller_that_cannot_reset_is_never_armed(make_harness, check_comma
     assert h.transitions()[0] == (
         "SAFE", "SAFE", "not armed at start: controller reset failed: ValueError: cannot start"
     )
+
+
+# ------------------------------------------- issue 22, D16: summaries skip rejected readings
+@pytest.mark.parametrize("kind, magnitude", [("out_of_range", 1e308), ("nan", 0.0),
+                                             ("inf", 0.0)])
+def test_summaries_skip_the_readings_the_supervisor_rejected_and_count_them(make_harness, make_pi,
+                                                                            kind, magnitude):
+    h = make_harness([Fault(kind, 251, 2, 0, magnitude=magnitude)], primary=make_pi())
+    s = h.run(3.0).summary
+    assert ("RUNNING", "DEGRADED", "measurement: inner " +
+            ("out of range" if kind == "out_of_range" else "not finite")) in h.transitions()
+    for key in ("rmse_N", "mean_force_N", "rmse_settled_N", "max_abs_error_N",
+                "peak_to_peak_force_N", "rmse_engaged_N"):
+        assert s[key] is not None and all(v is not None and np.isfinite(v) for v in s[key]), \
+            (key, s[key])
+    assert s["rejected_samples"] == 2
+    assert max(s["max_abs_error_N"]) < 20.0  # the rejected 1e308 is not in any figure

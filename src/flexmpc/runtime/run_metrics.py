@@ -1,11 +1,14 @@
 """The figures of a run, from its trace, by :func:`flexmpc.sim.metrics.error_metrics`.
 
-The runner keeps the trace in memory (time, force, reference, web: 64 bytes a period, 23 MB an
-hour at 10 ms) and calls :func:`run_metrics` once at the end.  Every tracking figure is the one
+The runner keeps the trace in memory (time, force, reference, web, rejected: 72 bytes a period,
+26 MB an hour at 10 ms) and calls :func:`run_metrics` once at the end.  Every tracking figure is the one
 of ``flexmpc simulate`` (same function, same definition) over three windows of the run: the whole
 run (approach included), after the settling time, and while engaged; the web figures are the
 engaged periods within a second of a web speed or tension change. Each figure over its periods is
-:func:`flexmpc.sim.metrics.error_metrics`, so a run's RMSE means what a simulation's does.
+:func:`flexmpc.sim.metrics.error_metrics`, so a run's RMSE means what a simulation's does.  The
+readings the supervisor rejected (NaN, infinite, out of range such as 1e308, a spike, ...) are
+left out of every figure (:func:`flexmpc.sim.metrics.counted_rows`) and counted in
+``rejected_samples``: a figure never turns null because a broken cell once read nonsense.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexmpc._json import jsonable
-from flexmpc.sim.metrics import error_metrics
+from flexmpc.sim.metrics import counted_rows, error_metrics
 
 __all__ = ["run_metrics"]
 
@@ -45,6 +48,7 @@ def run_metrics(
     period_s: float = 0.01,
     web_speed_mm_per_s: np.ndarray | None = None,
     web_tension_N: np.ndarray | None = None,
+    rejected: np.ndarray | None = None,
 ) -> dict:
     """The force figures of a run.
 
@@ -63,20 +67,24 @@ def run_metrics(
         Control period, s (the web figures look 1 s back and ahead).
     web_speed_mm_per_s, web_tension_N : ndarray, shape (n,), optional
         The web's speed and tension where the machine reports them.
+    rejected : ndarray of bool, shape (n,), optional
+        The periods whose reading the supervisor rejected; left out of every figure and counted
+        (default: the non-finite readings).
 
     Returns
     -------
     dict
         ``mean_force_N``, ``peak_to_peak_force_N``, ``rmse_N``, ``max_abs_error_N`` (whole
         run), ``settle_s``, ``rmse_settled_N``, ``rmse_engaged_N``, ``max_abs_error_engaged_N``,
-        ``engaged_periods``, and ``web_transients`` {``speed_changing``, ``tension_changing``:
+        ``engaged_periods``, ``rejected_samples`` (readings left out as rejected), and
+        ``web_transients`` {``speed_changing``, ``tension_changing``:
         {``periods``, ``rmse_N``, ``max_abs_error_N``}} (engaged periods within 1 s of a speed
         change over 1 mm/s or a tension change over 0.5 N).
     """
     t = np.asarray(time_s, dtype=float).reshape(-1)
     y = np.asarray(y_N, dtype=float).reshape(-1, 2)
     r = np.asarray(reference_N, dtype=float).reshape(-1, 2)
-    ok = np.all(np.isfinite(y), axis=1) & np.all(np.isfinite(r), axis=1)
+    ok, n_rejected = counted_rows(y, r, rejected)
     eng = ok & (np.asarray(engaged, dtype=bool) if engaged is not None else ok)
     whole = error_metrics(y, r, ok)
     engaged_m = error_metrics(y, r, eng)
@@ -90,6 +98,7 @@ def run_metrics(
         "rmse_engaged_N": engaged_m["rmse_N"],
         "max_abs_error_engaged_N": engaged_m["max_abs_error_N"],
         "engaged_periods": engaged_m["n_samples"],
+        "rejected_samples": n_rejected,
     }
     n = max(1, int(round(1.0 / period_s)))
     web = {}

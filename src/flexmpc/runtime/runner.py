@@ -42,7 +42,7 @@ _COLLECT_EVERY = 50
 #: The parts of one period, in order: wake-up after the deadline, the read, the supervisor and
 #: controller, the write.
 _BUDGET_KEYS = ("wake_ms", "read_ms", "supervisor_and_controller_ms", "write_ms")
-_TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension")
+_TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension", "rejected")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
 
@@ -329,9 +329,11 @@ class Runner:
         engaged = "engaged_s" in sup.engagement_record if sup.engagement is not None else \
             state == "RUNNING"
         engaged = engaged and state in _ENGAGED_STATES
+        # a reading the supervisor refused (NaN, 1e308, a spike ...) is left out of the figures
+        rejected = sup.last_fault.startswith("measurement:")
         for key, v in (("t", t_run), ("y0", y[0]), ("y1", y[1]), ("r0", r_now[0]),
                        ("r1", r_now[1]), ("engaged", float(engaged)), ("speed", speed),
-                       ("tension", tension)):
+                       ("tension", tension), ("rejected", float(rejected))):
             tr[key].append(v)
         self._states.append(state)
         if self.keep_trace:
@@ -374,6 +376,7 @@ class Runner:
         speed, tension = tr["speed"][:m], tr["tension"][:m]
         metrics = run_metrics(
             tr["t"][:m], y[:m], r[:m], engaged=tr["engaged"][:m] > 0.5, settle_s=self.settle_s,
+            rejected=tr["rejected"][:m] > 0.5,
             period_s=T, web_speed_mm_per_s=speed if np.any(np.isfinite(speed)) else None,
             web_tension_N=tension if np.any(np.isfinite(tension)) else None,
         )

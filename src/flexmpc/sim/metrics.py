@@ -34,6 +34,9 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
   ``saturated_fraction``: the share of all samples with a command at an amplifier limit.
 - ``solve_time_us``: median, 99th percentile and maximum of the controller's step time,
   leaving out the first :data:`SOLVE_TIME_WARMUP_STEPS` steps (first calls fill caches).
+- ``rejected_samples`` (of a run on a machine): the readings the supervisor rejected (not
+  finite, out of range, a spike, ...), which every figure of the run leaves out
+  (:func:`counted_rows`); a reading of 1e308 would otherwise make every RMSE and mean infinite.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ __all__ = [
     "STEP_LEAD_S",
     "SOLVE_TIME_WARMUP_STEPS",
     "tracking_metrics",
+    "counted_rows",
     "error_metrics",
     "input_metrics",
     "mean_force_N",
@@ -131,6 +135,32 @@ def _step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
                 col = vals[:, j][np.isfinite(vals[:, j])]
                 out[key][c] = float(np.mean(col)) if col.size else np.nan
     return out
+
+
+def counted_rows(y_N: np.ndarray, r_N: np.ndarray, rejected: Any = None) -> tuple[np.ndarray, int]:
+    """The rows a figure counts, and how many were left out as rejected.
+
+    Parameters
+    ----------
+    y_N, r_N : ndarray, shape (n, 2)
+        Measured and reference forces, N.
+    rejected : ndarray of bool, shape (n,), optional
+        Rows whose reading was rejected (by the supervisor's measurement check); default: the
+        rows with a non-finite reading.
+
+    Returns
+    -------
+    rows : ndarray of bool, shape (n,)
+        Finite reading and reference, not rejected.
+    n_rejected : int
+        Rows left out as rejected (``rejected``, or the non-finite readings by default).
+    """
+    y = np.asarray(y_N, dtype=float).reshape(-1, 2)
+    r = np.asarray(r_N, dtype=float).reshape(-1, 2)
+    finite_y = np.all(np.isfinite(y), axis=1)
+    bad = ~finite_y if rejected is None else np.asarray(rejected, dtype=bool).reshape(-1)
+    rows = finite_y & np.all(np.isfinite(r), axis=1) & ~bad
+    return rows, int(np.count_nonzero(bad))
 
 
 def error_metrics(y_N: np.ndarray, r_N: np.ndarray, rows: Any = None) -> dict[str, Any]:
