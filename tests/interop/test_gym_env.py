@@ -176,3 +176,71 @@ def test_any_actions_keep_observations_in_the_space_and_rewards_non_positive(act
         assert np.all(info["command_V"] >= lo) and np.all(info["command_V"] <= hi)
         if term or trunc:
             break
+
+
+# ------------------------------------------ issue 22, D20 (and D12's plant="/dev/zero")
+def test_step_before_reset_and_after_the_episode_ended_is_refused():
+    from gymnasium.error import ResetNeeded
+
+    env = FlexurePrinterEnv(episode_s=0.05)
+    hold = env.action_for(env.params.initial_command_V)
+    with pytest.raises(ResetNeeded, match="before reset"):
+        env.step(hold)
+    env.reset(seed=0)
+    for _ in range(env.episode_steps):
+        *_, term, trunc, _ = env.step(hold)
+    assert trunc and not term
+    with pytest.raises(ResetNeeded, match="ended"):
+        env.step(hold)
+    env.reset(seed=0)  # a reset starts the next one
+    while True:  # the roller tilted past its stroke: terminated, never stepped on
+        *_, term, trunc, _ = env.step(np.array([1.0, -1.0], dtype=np.float32))
+        if term or trunc:
+            break
+    assert term
+    with pytest.raises(ResetNeeded, match="ended"):
+        env.step(hold)
+
+
+@pytest.mark.parametrize("kwargs, param", [
+    ({"episode_s": True}, "episode_s"), ({"episode_s": "1"}, "episode_s"),
+    ({"episode_s": 1e9}, "episode_s"), ({"episode_s": float("nan")}, "episode_s"),
+    ({"move_penalty": "x"}, "move_penalty"), ({"move_penalty": True}, "move_penalty"),
+    ({"move_penalty": [1.0]}, "move_penalty"), ({"action_type": ["voltage"]}, "action_type"),
+    ({"action_type": np.array([1, 2])}, "action_type"), ({"plant": 3}, "plant"),
+    ({"plant": "/dev/zero"}, "plant"), ({"reference": 3}, "reference"),
+])
+def test_bad_arguments_raise_input_error_naming_the_parameter(kwargs, param):
+    with pytest.raises(InputError, match=param):
+        FlexurePrinterEnv(**kwargs)
+
+
+def test_the_episode_length_is_capped_by_the_memory_of_its_set_points():
+    from flexmpc.gym.env import MAX_EPISODE_STEPS
+
+    with pytest.raises(InputError, match=rf"at most {MAX_EPISODE_STEPS} steps") as err:
+        FlexurePrinterEnv(episode_s=1e9)
+    assert "10000.0" in str(err.value)  # the largest episode_s, s, at 10 ms
+    env = FlexurePrinterEnv(episode_s=MAX_EPISODE_STEPS * 0.01)
+    assert env.episode_steps == MAX_EPISODE_STEPS
+
+
+def test_a_plant_device_is_refused_before_reading():
+    with pytest.raises(InputError, match="character device"):
+        FlexurePrinterEnv(plant="/dev/zero")
+
+
+def test_bad_reset_and_step_arguments_raise_input_error():
+    env = FlexurePrinterEnv(episode_s=0.1)
+    for kwargs, param in (({"seed": True}, "seed"), ({"seed": "x"}, "seed"),
+                          ({"seed": -1}, "seed"), ({"options": [1]}, "options"),
+                          ({"options": {"u0_V": "ab"}}, "u0_V"),
+                          ({"options": {"u0_V": [True, False]}}, "u0_V")):
+        with pytest.raises(InputError, match=param):
+            env.reset(**kwargs)
+    env.reset(seed=0)
+    for action in (["a", "b"], None, {1: 2}, [True, False], "xy"):
+        with pytest.raises(InputError, match="action"):
+            env.step(action)
+    with pytest.raises(InputError, match="u_V"):
+        env.action_for("ab")

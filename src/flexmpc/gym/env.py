@@ -8,12 +8,14 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
+from flexmpc._validate import check_int, check_number
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
 from flexmpc.sim.references import Reference, make_reference
 
-__all__ = ["FlexurePrinterEnv", "OBSERVATION_NAMES", "ACTION_TYPES"]
+__all__ = ["FlexurePrinterEnv", "OBSERVATION_NAMES", "ACTION_TYPES", "MAX_EPISODE_STEPS"]
 
 #: The entries of the observation vector, in order (units in the names).
 OBSERVATION_NAMES = (
@@ -28,6 +30,9 @@ OBSERVATION_NAMES = (
 FORCE_BOUND_N = 200.0
 #: ``action_type`` values: commands scaled to [-1, 1], or the command voltages themselves.
 ACTION_TYPES = ("normalized", "voltage")
+#: Most steps of an episode: the set points of every step are computed at construction, 16
+#: bytes a step, so an episode takes at most 16 MB (10,000 s at the default 10 ms period).
+MAX_EPISODE_STEPS = 1_000_000
 
 
 class FlexurePrinterEnv(gymnasium.Env):
@@ -65,7 +70,14 @@ class FlexurePrinterEnv(gymnasium.Env):
     **Termination**: ``terminated`` when the twin reports a fault (an end beyond the flexure's
     stroke, ``"stroke_limit"``), ``truncated`` after ``episode_steps`` steps.  ``info`` holds
     ``time_s``, ``faults``, ``true_force_N`` (the contact force without noise) and
-    ``command_V`` (the command applied, V).
+    ``command_V`` (the command applied, V).  :meth:`step` before the first :meth:`reset`, or
+    after a step that returned ``terminated`` or ``truncated``, raises
+    :class:`gymnasium.error.ResetNeeded` (what Gymnasium's order-enforcing wrapper raises for a
+    step before reset, so the environment behaves the same made directly or by
+    ``gymnasium.make``); a twin past its stroke is never stepped on.
+
+    Every bad argument (a value out of range, a wrong type, ``True`` for a number) raises
+    :class:`~flexmpc.errors.InputError` naming the parameter.
 
     Parameters
     ----------
@@ -75,7 +87,8 @@ class FlexurePrinterEnv(gymnasium.Env):
         Set-point profile: a :class:`~flexmpc.sim.Reference`, a name (``"step"``, ``"ramp"``,
         ``"sine"``, ``"constant"``) or a ``.csv`` profile (default ``"step"``).
     episode_s : float, optional
-        Episode length, s (default: the reference's length; 10 s for ``"step"``).
+        Episode length, s (default: the reference's length; 10 s for ``"step"``); at most
+        :data:`MAX_EPISODE_STEPS` control periods.
     action_type : {"normalized", "voltage"}
     move_penalty : float
         Weight of the squared command change in the reward, N²/V² (default 0.01).
@@ -102,21 +115,36 @@ class FlexurePrinterEnv(gymnasium.Env):
     ) -> None:
         super().__init__()
         if render_mode is not None:
-            raise InputError(f"render_mode {render_mode!r}: this environment does not render")
+            raise InputError(f"render_mode {render_mode!r}: this environment does not render",
+                             param="render_mode")
+        if not isinstance(action_type, str) or action_type not in ACTION_TYPES:
+            raise InputError(f"action_type {action_type!r} is not one of {', '.join(ACTION_TYPES)}",
+                             param="action_type")
+        move_penalty = check_number("move_penalty", move_penalty, 0.0)
         self.params = _plant_params(plant)
         self.reference = _reference(reference)
-        if action_type not in ACTION_TYPES:
-            raise InputError(f"action_type {action_type!r} is not one of {', '.join(ACTION_TYPES)}")
-        if not (np.isfinite(move_penalty) and move_penalty >= 0):
-            raise InputError(f"move_penalty must be a non-negative number, got {move_penalty!r}")
         self.action_type = action_type
-        self.move_penalty = float(move_penalty)
+        self.move_penalty = move_penalty
         self._twin = FlexurePrinterTwin(self.params, seed=0)
         self.control_period_s = float(self._twin.control_period_s)
-        length = self.reference.duration_s if episode_s is None else episode_s
-        if not (isinstance(length, (int, float)) and np.isfinite(length) and length > 0):
-            raise InputError(f"episode_s must be a positive number of seconds, got {episode_s!r}")
-        self.episode_steps = max(1, int(round(float(length) / self.control_period_s)))
+        max_s = MAX_EPISODE_STEPS * self.control_period_s
+        if episode_s is None:
+            length = float(self.reference.duration_s)
+            if not length <= max_s:
+                raise InputError(
+                    f"reference lasts {length:g} s, longer than an episode may be ({max_s:g} s: "
+                    f"{MAX_EPISODE_STEPS} steps of {self.control_period_s:g} s); give episode_s",
+                    param="reference")
+        else:
+            try:
+                length = check_number("episode_s", episode_s, 0.0, max_s, low_open=True)
+            except InputError as exc:
+                raise InputError(
+                    f"{exc} (s: an episode has at most {MAX_EPISODE_STEPS} steps of "
+                    f"{self.control_period_s:g} s, their set points held in memory)",
+                    param="episode_s") from None
+        self.episode_steps = min(MAX_EPISODE_STEPS,
+                                 max(1, int(round(length / self.control_period_s))))
         self.render_mode = None
 
         self._u_lo = np.asarray(self.params.command_min_V, dtype=float)
@@ -137,6 +165,7 @@ class FlexurePrinterEnv(gymnasium.Env):
         self._k = 0
         self._y = np.zeros(2)
         self._u_last = np.asarray(self.params.initial_command_V, dtype=float)
+        self._started = self._over = False
 
     # -------------------------------------------------------------------------------- API
     def reset(
@@ -157,23 +186,28 @@ class FlexurePrinterEnv(gymnasium.Env):
         observation : ndarray, shape (6,), float32
         info : dict
         """
-        super().reset(seed=seed)
+        if seed is not None:
+            check_int("seed", seed, 0, 2**64 - 1)
+        if options is not None and not isinstance(options, dict):
+            raise InputError(f"options must be a dict or None, got {type(options).__name__}",
+                             param="options")
         options = dict(options or {})
         u0 = options.pop("u0_V", None)
         if options:
-            raise InputError(f"reset options {sorted(options)} are unknown; allowed: u0_V")
-        twin_seed = int(self.np_random.integers(0, 2**63 - 1))
-        if u0 is None:
-            u0 = self.params.initial_command_V
-        u0 = np.asarray(u0, dtype=float)
+            raise InputError(f"reset options {sorted(map(str, options))} are unknown; allowed: "
+                             "u0_V", param="options")
+        u0 = self.params.initial_command_V if u0 is None else u0
+        allowed = (f"reset option u0_V must be 2 commands within {self._u_lo.tolist()} .. "
+                   f"{self._u_hi.tolist()} V")
+        u0 = _numbers(u0, allowed)
         if u0.shape != (2,) or not np.all((u0 >= self._u_lo) & (u0 <= self._u_hi)):
-            raise InputError(
-                f"reset option u0_V must be 2 commands within {self._u_lo.tolist()} .. "
-                f"{self._u_hi.tolist()} V, got {u0.tolist()}"
-            )
+            raise InputError(f"{allowed}, got {u0.tolist()}", param="u0_V")
+        super().reset(seed=seed)
+        twin_seed = int(self.np_random.integers(0, 2**63 - 1))
         self._y = np.asarray(self._twin.reset(seed=twin_seed, u0_V=u0), dtype=float)
         self._u_last = u0.copy()
         self._k = 0
+        self._started, self._over = True, False
         return self._observation(), self._info()
 
     def step(
@@ -195,7 +229,19 @@ class FlexurePrinterEnv(gymnasium.Env):
         truncated : bool
             The episode reached ``episode_steps``.
         info : dict
+
+        Raises
+        ------
+        gymnasium.error.ResetNeeded
+            Before the first :meth:`reset`, or after a step that ended the episode.
+        InputError
+            ``action`` is not 2 finite numbers.
         """
+        if not self._started:
+            raise ResetNeeded("step() before reset(): call reset() first")
+        if self._over:
+            raise ResetNeeded("step() after the episode ended (terminated or truncated): call "
+                              "reset() first")
         u = self.command_V(action)
         r = self._refs_N[self._k]
         faults_before = len(self._twin.faults)
@@ -206,13 +252,14 @@ class FlexurePrinterEnv(gymnasium.Env):
         self._k += 1
         terminated = len(self._twin.faults) > faults_before
         truncated = self._k >= self.episode_steps and not terminated
+        self._over = terminated or truncated
         return self._observation(), reward, terminated, truncated, self._info()
 
     def command_V(self, action: np.ndarray) -> np.ndarray:
         """The command voltages, V, shape (2,), that ``action`` stands for (clipped to range)."""
-        a = np.asarray(action, dtype=float)
+        a = _numbers(action, "action must be 2 finite numbers")
         if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise InputError(f"action must be 2 finite numbers, got {np.asarray(action).tolist()}")
+            raise InputError(f"action must be 2 finite numbers, got {a.tolist()}", param="action")
         if self.action_type == "normalized":
             a = np.clip(a, -1.0, 1.0)
             return self._u_lo + 0.5 * (a + 1.0) * (self._u_hi - self._u_lo)
@@ -221,9 +268,10 @@ class FlexurePrinterEnv(gymnasium.Env):
     def action_for(self, u_V: np.ndarray) -> np.ndarray:
         """The action that stands for the command ``u_V`` (V, shape (2,)): the inverse of
         :meth:`command_V`, float32, in :attr:`action_space`."""
-        u = np.clip(np.asarray(u_V, dtype=float), self._u_lo, self._u_hi)
-        if u.shape != (2,):
-            raise InputError(f"u_V must be 2 commands, V, got shape {u.shape}")
+        u = _numbers(u_V, "u_V must be 2 commands, V")
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise InputError(f"u_V must be 2 finite commands, V, got {u.tolist()}", param="u_V")
+        u = np.clip(u, self._u_lo, self._u_hi)
         if self.action_type == "normalized":
             u = 2.0 * (u - self._u_lo) / (self._u_hi - self._u_lo) - 1.0
         return np.clip(u.astype(np.float32), self.action_space.low, self.action_space.high)
@@ -248,6 +296,21 @@ class FlexurePrinterEnv(gymnasium.Env):
         }
 
 
+def _numbers(value: Any, allowed: str) -> np.ndarray:
+    """``value`` as a float array if it holds real numbers (not bools, not text), else an
+    :class:`InputError` ``"<allowed>, got <value>"`` (``allowed`` starts with the parameter)."""
+    try:
+        a = np.asarray(value)
+        ok = a.dtype.kind in "iuf"
+        a = a.astype(float) if ok else a
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        shown = repr(value) if len(repr(value)) <= 80 else repr(value)[:77] + "..."
+        raise InputError(f"{allowed}, got {shown}", param=allowed.split(" ", 1)[0])
+    return a
+
+
 def _plant_params(plant: PlantParams | str | Path | None) -> PlantParams:
     if plant is None:
         return PlantParams()
@@ -258,7 +321,8 @@ def _plant_params(plant: PlantParams | str | Path | None) -> PlantParams:
             return PlantParams.from_toml(plant)
         except PlantParamsError as exc:
             raise InputError(f"plant: {exc}") from None
-    raise InputError(f"plant must be PlantParams or a TOML path, got {type(plant).__name__}")
+    raise InputError(f"plant must be PlantParams or a TOML path, got {type(plant).__name__}",
+                     param="plant")
 
 
 def _reference(reference: Reference | str | None) -> Reference:
