@@ -86,7 +86,11 @@ def load_plant_params(path: Path | str | None) -> PlantParams:
 
 
 def make_twin(path: Path | str | None, seed: int = 0) -> FlexurePrinterTwin:
-    """A twin with the parameters of ``--plant``."""
+    """A twin with the parameters of ``--plant`` and the noise of ``--seed``."""
+    from flexmpc.cli._options import SEED_MAX
+
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed <= SEED_MAX:
+        raise InputError(f"--seed {seed!r} must be an integer in [0, {SEED_MAX}]")
     params = load_plant_params(path)
     try:
         return FlexurePrinterTwin(params, seed=seed)

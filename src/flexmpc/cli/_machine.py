@@ -123,4 +123,10 @@ def open_machine(url: str, client: ClientOptions, *, subscribe: bool = True):
         cert_path=client.cert, key_path=client.key, server_cert_path=client.server_cert,
         user=client.user, password=password, insecure=client.insecure,
     )
+    from urllib.parse import urlparse
+
+    from flexmpc.runtime.security import resolve_host
+
+    parsed = urlparse(url)
+    resolve_host(parsed.hostname, parsed.port, "--machine")  # no such name: exit 2, not a retry
     return OpcUaMachine(url, security=security, timeout_s=client.timeout_s, subscribe=subscribe)

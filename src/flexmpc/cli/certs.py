@@ -9,7 +9,7 @@ import typer
 
 HELP = """A self-signed certificate and key for the OPC UA link.
 
-Writes NAME_cert.der and NAME_key.pem for Basic256Sha256; the application URI is urn:flexmpc:NAME. The key is written with mode 0600 into a directory of mode 0700 (created if missing; an existing one writable by others is refused), never through a planted file or link.
+Writes NAME_cert.der and NAME_key.pem for Basic256Sha256; the application URI is urn:flexmpc:NAME. The key is written with mode 0600 into a directory of mode 0700 (created if missing; an existing one that the group or others may read or write is refused), never through a planted file or link.
 
 Examples:
 

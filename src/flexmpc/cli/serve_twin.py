@@ -73,11 +73,11 @@ def register(app: typer.Typer) -> None:
         from flexmpc.runtime.security import (
             PASSWORD_ENV,
             ServerSecurity,
-            check_host_name,
             read_password,
+            resolve_host,
         )
 
-        check_host_name(host, "--host")
+        resolve_host(host, port, "--host", passive=True)  # checked as text, then resolved once
         users = None
         if insecure and (user is not None or password_file is not None):
             raise InputError(

@@ -32,6 +32,7 @@ from flexmpc.runtime.opcua_server import NAMESPACE_URI, OBJECT_NAME
 from flexmpc.runtime.security import (
     ClientSecurity,
     application_uri_of,
+    cert_date_problem,
     cert_der,
     cert_fingerprint,
     check_host_name,
@@ -256,6 +257,8 @@ class OpcUaMachine:
                 f"{self.url}: the server offers no Basic256Sha256 Sign&Encrypt endpoint"
             )
         presented = bytes(offered[0].ServerCertificate or b"")
+        if (why := cert_date_problem(pinned, what="the server's certificate")) is not None:
+            raise MachineSecurityError(f"{self.url}: {why}; refusing to log in")
         if not presented.startswith(pinned):
             raise MachineSecurityError(
                 f"{self.url}: the server presents certificate SHA-256 "

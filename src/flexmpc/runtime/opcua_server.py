@@ -45,6 +45,7 @@ from flexmpc.errors import InputError
 from flexmpc.runtime.security import (
     ServerSecurity,
     application_uri_of,
+    cert_date_problem,
     cert_der,
     check_host_name,
     uris_of,
@@ -106,6 +107,9 @@ def _client_validator(sec: ServerSecurity):
         if trusted and cert.public_bytes(serialization.Encoding.DER) not in trusted:
             _log.warning("refused a client certificate that is not trusted")
             raise ServiceError(ua.StatusCodes.BadCertificateUntrusted)
+        if (why := cert_date_problem(cert, what="client certificate")) is not None:
+            _log.warning("refused a client: %s", why)
+            raise ServiceError(ua.StatusCodes.BadCertificateTimeInvalid)
         uri = getattr(app_description, "ApplicationUri", None)
         if not uri or uri not in uris_of(cert):
             _log.warning("refused a client whose application URI %r is not its certificate's", uri)

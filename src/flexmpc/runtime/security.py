@@ -14,6 +14,7 @@ import ipaddress
 import os
 import re
 import socket
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,8 +27,13 @@ __all__ = [
     "ServerSecurity",
     "application_uri_of",
     "cert_fingerprint",
+    "CLOCK_SKEW_S",
+    "cert_date_problem",
+    "check_cert_dates",
     "check_host_name",
+    "check_key_file",
     "check_key_matches",
+    "resolve_host",
     "make_self_signed",
     "read_password",
     "uris_of",
@@ -39,29 +45,172 @@ PASSWORD_ENV = "FLEXMPC_OPCUA_PASSWORD"
 #: Largest certificate, key or password file read, bytes.
 MAX_CREDENTIAL_BYTES = 1 << 20
 
+#: Clock difference tolerated between this computer and a certificate's issuer, s.
+CLOCK_SKEW_S = 300.0
+
 _LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+#: Name-resolution failures that mean "no such name" (an input error), not "the resolver is down".
+_NO_SUCH_NAME = {getattr(socket, n) for n in ("EAI_NONAME", "EAI_NODATA", "EAI_ADDRFAMILY",
+                                               "EAI_SERVICE", "EAI_FAMILY")
+                 if hasattr(socket, n)}
 
 
 def _is_host_name(host: str) -> bool:
+    if not isinstance(host, str):
+        return False
     try:
         ipaddress.ip_address(host)
         return True
     except ValueError:
         pass
-    if not isinstance(host, str) or not host.isascii() or not 1 <= len(host) <= 253:
+    if not host.isascii() or not 1 <= len(host) <= 253:
         return False
     labels = host[:-1].split(".") if host.endswith(".") else host.split(".")
-    return all(_LABEL.match(lab) for lab in labels)
+    # RFC 1123 2.1: a name's top-level label is not all digits, so a string of digits and dots
+    # that is not a valid IPv4 address (999.1.1.1, 1.2.3) is neither an address nor a name
+    return all(_LABEL.match(lab) for lab in labels) and not labels[-1].isdigit()
 
 
 def check_host_name(host: str, option: str = "host") -> str:
-    """``host`` if it is an IP address or a DNS name (RFC 1123 labels), else :class:`InputError`."""
+    """``host`` if it is an IP address or a DNS name (RFC 1123 labels), else :class:`InputError`.
+
+    Nothing is resolved: the check is on the text alone.  Dotted decimal must be a valid IPv4
+    address (four octets 0 to 255); a name's labels are letters, digits and ``-`` (not first
+    or last), 1 to 63 characters each, 253 in all, and its last label is not all digits.
+    """
     if not _is_host_name(host):
         raise InputError(
-            f"{option} {host!r} is neither an IP address nor a host name (labels of letters, "
-            "digits and '-', at most 63 characters each, 253 in all)", param=option
+            f"{option} {host!r} is neither an IP address (IPv4 a.b.c.d with each part 0 to 255, "
+            "or IPv6) nor a host name (labels of letters, digits and '-', at most 63 "
+            "characters each, 253 in all, the last not all digits)", param=option
         )
     return host
+
+
+def resolve_host(host: str, port: int, option: str = "host", *, passive: bool = False) -> None:
+    """Resolve ``host`` once, turning "no such name" into :class:`InputError`.
+
+    Parameters
+    ----------
+    host : str
+        A host name or address (checked with :func:`check_host_name` first).
+    port : int
+    option : str
+        The option named in the message.
+    passive : bool
+        For a bind address rather than a peer.
+
+    Raises
+    ------
+    InputError
+        The name is not known to the resolver.  A resolver that does not answer (``EAI_AGAIN``)
+        is not an input error and is left to the bind or the connection.
+    """
+    check_host_name(host, option)
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                           flags=socket.AI_PASSIVE if passive else 0)
+    except socket.gaierror as exc:
+        if exc.errno in _NO_SUCH_NAME:
+            raise InputError(f"{option} {host!r} cannot be resolved to an address "
+                             f"({exc.strerror or exc}): give an IP address or a name this "
+                             "computer knows", param=option) from None
+    except (OSError, UnicodeError) as exc:
+        raise InputError(f"{option} {host!r} cannot be resolved: {exc}", param=option) from None
+
+
+def _utc(value) -> _dt.datetime:
+    return value if value.tzinfo is not None else value.replace(tzinfo=_dt.UTC)
+
+
+def cert_date_problem(cert, *, now: _dt.datetime | None = None,
+                      skew_s: float = CLOCK_SKEW_S, what: str = "certificate") -> str | None:
+    """Why ``cert`` is not valid now (its dates, with ``skew_s`` of tolerance), or ``None``.
+
+    Parameters
+    ----------
+    cert : cryptography.x509.Certificate or bytes
+        The certificate (DER bytes accepted).
+    now : datetime, optional
+        This computer's time (UTC; default: now).
+    skew_s : float
+        Clock difference tolerated on either date, s (default :data:`CLOCK_SKEW_S`, 5 min).
+    what : str
+        What the certificate is, for the message.
+
+    Returns
+    -------
+    str or None
+        A message that names both clocks (this computer's time and the certificate's dates).
+    """
+    if isinstance(cert, bytes | bytearray):
+        # lazy: cryptography is slow to import; only certificates need it
+        from cryptography import x509
+
+        try:
+            cert = x509.load_der_x509_certificate(bytes(cert))
+        except ValueError:
+            return f"{what} is not a DER certificate"
+    now = _utc(now or _dt.datetime.now(_dt.UTC))
+    before = _utc(getattr(cert, "not_valid_before_utc", None) or cert.not_valid_before)
+    after = _utc(getattr(cert, "not_valid_after_utc", None) or cert.not_valid_after)
+    skew = _dt.timedelta(seconds=float(skew_s))
+    fmt = "%Y-%m-%d %H:%M:%S UTC"
+    dates = (f"valid from {before.strftime(fmt)} to {after.strftime(fmt)}; this computer's "
+             f"clock reads {now.strftime(fmt)} (tolerance {float(skew_s):g} s)")
+    if now + skew < before:
+        return f"{what} is not valid yet: {dates}; check both clocks"
+    if now - skew > after:
+        return f"{what} has expired: {dates}; make a new one with `flexmpc certs`"
+    return None
+
+
+def check_cert_dates(cert, option: str = "certificate", *, now: _dt.datetime | None = None,
+                     skew_s: float = CLOCK_SKEW_S) -> None:
+    """Refuse a certificate outside its validity dates (:func:`cert_date_problem`).
+
+    ``cert`` is a certificate, DER bytes or a path to a DER or PEM file.
+
+    Raises
+    ------
+    InputError
+        Expired or not yet valid, beyond ``skew_s``.
+    """
+    label = option
+    if isinstance(cert, str | Path):
+        label = f"{option} {str(cert)!r}"
+        cert = _load_cert(cert, option)
+    why = cert_date_problem(cert, now=now, skew_s=skew_s, what=label)
+    if why is not None:
+        raise InputError(why, param=option)
+
+
+def check_key_file(path: str | Path, option: str = "key_path") -> None:
+    """Refuse a private key file that others could read or that another user owns.
+
+    Raises
+    ------
+    InputError
+        Not a regular file, readable or writable by the group or others (mode & 0o066), or not
+        owned by this process's user.
+    """
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        raise InputError(f"{option} {str(p)!r} cannot be read: {exc.strerror or exc}", param=option) from None
+    if not stat.S_ISREG(st.st_mode):
+        return  # the reader names it (not a regular file)
+    if st.st_mode & 0o066:
+        raise InputError(
+            f"{option} {str(p)!r} has mode {stat.S_IMODE(st.st_mode):04o}: a private key must not "
+            f"be readable or writable by the group or others (chmod 600 {str(p)!r})", param=option
+        )
+    if hasattr(os, "geteuid") and st.st_uid != os.geteuid():
+        raise InputError(
+            f"{option} {str(p)!r} belongs to user id {st.st_uid}, not to this user "
+            f"({os.geteuid()}): a private key must be the user's own", param=option
+        )
 
 
 def make_self_signed(
@@ -78,6 +227,8 @@ def make_self_signed(
     Parameters
     ----------
     out_dir : str or Path
+        Made with mode 0700 if missing; an existing directory that the group or others may
+        read or write is refused (the key is written there with mode 0600).
     name : str
         Application name; the application URI is ``urn:flexmpc:NAME``.
     hosts : tuple of str
@@ -121,6 +272,7 @@ def make_self_signed(
             raise InputError(f"{str(p)!r} exists (overwrite replaces it)", param="overwrite")
         if p.is_dir():
             raise InputError(f"{str(p)!r} is a directory")
+    _check_key_dir(out)
     ensure_dir(out, secret=True)
     key = rsa.generate_private_key(public_exponent=65537, key_size=key_bits)
     uri = f"urn:flexmpc:{name}"
@@ -171,6 +323,19 @@ def make_self_signed(
     return cert_path, key_path
 
 
+def _check_key_dir(out: Path) -> None:
+    """Refuse an existing directory that the group or others may read or write (a new one is
+    made 0700 by :func:`~flexmpc._io.ensure_dir`)."""
+    if out.is_dir():
+        mode = stat.S_IMODE(out.stat().st_mode)
+        if mode & 0o066:
+            raise InputError(
+                f"--out {str(out)!r} has mode {mode:04o}: a private key is written only into a "
+                f"directory that the group and others can neither read nor write (mode 0700; "
+                f"chmod 700 {str(out)!r}, or name a new directory and it is made 0700)",
+                )
+
+
 def _read_credential(path: str | Path, option: str) -> bytes:
     p = Path(path)
     if not p.exists():
@@ -206,6 +371,7 @@ def _load_key(path: str | Path, option: str = "key_path"):
     from cryptography.hazmat.primitives.asymmetric import rsa
 
     data = _read_credential(path, option)
+    check_key_file(path, option)
     try:
         key = serialization.load_pem_private_key(data, password=None)
     except (ValueError, TypeError) as exc:
@@ -322,7 +488,7 @@ class ServerSecurity:
                     "certs`); insecure runs without security",
                     param=("cert_path", "key_path", "insecure"),
                 )
-            _load_cert(self.cert_path, "cert_path")
+            check_cert_dates(self.cert_path, "cert_path")
             application_uri_of(self.cert_path)
             check_key_matches(self.cert_path, self.key_path)
             if not self.users:
@@ -369,7 +535,7 @@ class ClientSecurity:
                     "certs`); insecure connects without security",
                     param=("cert_path", "key_path", "insecure"),
                 )
-            _load_cert(self.cert_path, "cert_path")
+            check_cert_dates(self.cert_path, "cert_path")
             application_uri_of(self.cert_path)
             check_key_matches(self.cert_path, self.key_path)
             if self.server_cert_path is None:
@@ -378,7 +544,7 @@ class ClientSecurity:
                     "(the server's certificate file, copied from the server); without it any "
                     "server could answer and receive the login", param="server_cert_path"
                 )
-            _load_cert(self.server_cert_path, "server_cert_path")
+            check_cert_dates(self.server_cert_path, "server_cert_path")
         elif self.user is not None or self.password is not None:
             raise InputError(
                 "insecure would send the password in clear text; it takes no user or "
