@@ -58,7 +58,9 @@ class LiveHmi:
         if self.url is None:
             self.stop()
             raise RuntimeError("flexmpc hmi did not start:\n" + "".join(self.lines))
-        self.base = self.url.split("/?", 1)[0]
+        self.base = self.url.split("/?", 1)[0].rstrip("/")
+        if "?token=" not in self.url:  # a token of $FLEXMPC_HMI_TOKEN is not printed
+            self.url = f"{self.base}/?token={token}"
 
     def get(self, path: str, token: str | None = None) -> tuple[int, bytes]:
         req = urllib.request.Request(self.base + path)
@@ -71,9 +73,13 @@ class LiveHmi:
             with e:
                 return e.code, e.read()
 
-    def post(self, path: str, body: dict, token: str | None = TOKEN) -> tuple[int, dict]:
+    def post(self, path: str, body: dict, token: str | None = TOKEN,
+             page: str | None = None) -> tuple[int, dict]:
+        """POST ``body``; ``page``: a page's secret (header ``X-HMI-Page``), to act as it."""
         req = urllib.request.Request(self.base + path, data=json.dumps(body).encode(), method="POST")
         req.add_header("Content-Type", "application/json")
+        if page is not None:
+            req.add_header("X-HMI-Page", page)
         if token:
             req.add_header("Authorization", f"Bearer {token}")
         try:
@@ -108,6 +114,7 @@ class LiveHmi:
                 out, _ = self.proc.communicate()
         else:
             out = self.proc.stdout.read()
+            self.proc.stdout.close()
         self.lines.append(out or "")
         return "".join(self.lines)
 

@@ -29,10 +29,11 @@ def _wait(pred, timeout_s: float = 15.0, what: str = "condition", hmi=None):
     raise AssertionError(f"timed out waiting for {what}{tail}")
 
 
-def _open(browser, live_hmi, **size):
+def _open(browser, live_hmi, timeout_s: float = 15.0, **size):
     d = browser(**size)
     d.get(live_hmi.url)
-    _wait(lambda: d.execute_script("return window.hmi && window.hmi.client"), what="the live channel")
+    _wait(lambda: d.execute_script("return window.hmi && window.hmi.client"), timeout_s=timeout_s,
+          what="the live channel")
     return d
 
 
@@ -109,12 +110,12 @@ def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, 
           hmi=live_hmi)
     # a set point outside the allowed range is refused by the server, not only by the page
     lo, hi = d.execute_script("return [+document.getElementById('sp-inner').min, +document.getElementById('sp-inner').max]")
-    client = d.execute_script("return window.hmi.client")
+    secret = d.execute_script("return sessionStorage.getItem('flexmpc-hmi-page-secret')")
     code, body = live_hmi.post("/api/action", {"action": "setpoint", "confirmed": True,
-                                               "client": client, "inner_N": hi + 5, "outer_N": lo})
+                                               "inner_N": hi + 5, "outer_N": lo}, page=secret)
     assert code == 400 and "outside" in body["error"]
-    code, body = live_hmi.post("/api/action", {"action": "setpoint", "client": client,
-                                               "inner_N": lo, "outer_N": lo})
+    code, body = live_hmi.post("/api/action", {"action": "setpoint",
+                                               "inner_N": lo, "outer_N": lo}, page=secret)
     assert code == 400 and "confirmation" in body["error"]
     # a set point in range, with the confirmation: the controller follows it
     target = round(min(hi - 0.5, 14.0), 1)
@@ -150,3 +151,37 @@ def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, 
         d.find_element("id", "confirm-yes").click()
         time.sleep(8.0)
         d.save_screenshot(str(SHOT))
+
+
+SECRET_KEY = "flexmpc-hmi-page-secret"
+
+
+def test_the_pages_secret_survives_a_reload_and_keeps_the_lock(browser, live_hmi):
+    """D1: the page's secret lives in its tab's sessionStorage: a reload keeps it and, within
+    the lock's 10 s lease, the lock; another tab has its own; no page ever receives another's."""
+    d = _open(browser, live_hmi)
+    secret = d.execute_script(f"return sessionStorage.getItem('{SECRET_KEY}')")
+    assert secret and len(secret) >= 32
+    page_id = d.execute_script("return window.hmi.client")
+    assert page_id and page_id not in secret
+    d.find_element("id", "btn-lock").click()
+    _wait(lambda: "you hold control" in _text(d, "lock-status"), what="the lock")
+    # the module's earlier tests left Chromium pages open on this two-core machine: more time
+    other = _open(browser, live_hmi, timeout_s=45.0, width=1000, height=800)
+    other_secret = other.execute_script(f"return sessionStorage.getItem('{SECRET_KEY}')")
+    assert other_secret and other_secret != secret
+    _wait(lambda: page_id in str(other.execute_script("return window.hmi.holder")),
+          what="the holder's public id on the other page")
+    d.refresh()
+    _wait(lambda: d.execute_script("return window.hmi.client") == page_id, what="the same page id")
+    assert d.execute_script(f"return sessionStorage.getItem('{SECRET_KEY}')") == secret
+    _wait(lambda: "you hold control" in _text(d, "lock-status"), what="the lock after the reload")
+    assert d.find_element("id", "btn-arm").is_enabled()
+    assert not other.find_element("id", "btn-arm").is_enabled()
+    seen = other.execute_script("return JSON.stringify(window.hmi.last)") + other.page_source
+    assert secret not in seen and page_id in seen
+    # the other page, with the holder's public id, still cannot act
+    code, _ = live_hmi.post("/api/action", {"action": "arm", "confirmed": True, "client": page_id})
+    assert code == 409
+    d.find_element("id", "btn-lock").click()  # release
+    _wait(lambda: "control: free" in _text(other, "lock-status"), what="the lock released")

@@ -55,9 +55,10 @@ def test_token_in_the_address_becomes_a_strict_cookie(hmi):
         with e:
             assert e.code == 302 and e.headers["Location"] == "/"
             cookie = e.headers["Set-Cookie"]
-    assert cookie.startswith(f"{COOKIE}={TOKEN}") and "HttpOnly" in cookie
-    assert "SameSite=Strict" in cookie
-    req = urllib.request.Request(hmi.base + "/api/state", headers={"Cookie": f"{COOKIE}={TOKEN}"})
+    assert cookie.startswith(f"{COOKIE}=") and "HttpOnly" in cookie
+    assert "SameSite=Strict" in cookie and TOKEN not in cookie  # a session value, not the token
+    session = cookie.split(";")[0].split("=", 1)[1]
+    req = urllib.request.Request(hmi.base + "/api/state", headers={"Cookie": f"{COOKIE}={session}"})
     with urllib.request.urlopen(req, timeout=10) as r:
         assert json.loads(r.read())["now"] is not None
 
@@ -83,7 +84,7 @@ def test_actions_are_checked_on_the_server(hmi):
     assert code == 409 and "lock" in body["error"]
     code, body = hmi.post("/api/action", {"action": "setpoint", "inner_N": 12, "outer_N": 12})
     assert code == 409
-    assert hmi.post("/api/lock", {"take": True, "client": "nobody"})[0] == 403
+    assert hmi.post("/api/lock", {"take": True, "client": "nobody"})[0] == 403  # no page secret
     req = urllib.request.Request(hmi.base + "/api/action", data=b"[not json", method="POST",
                                  headers={"Authorization": f"Bearer {TOKEN}"})
     with pytest.raises(urllib.error.HTTPError) as err:
@@ -204,6 +205,11 @@ def test_off_loopback_it_serves_https(tmp_path):
             urllib.request.urlopen(base.replace("https", "http") + "/api/state", timeout=5)
     finally:
         h.stop()
+
+
+def test_the_token_from_the_environment_is_not_in_the_output(hmi):
+    """D3: the fixture's token comes from $FLEXMPC_HMI_TOKEN: it is not printed."""
+    assert "HMI at http" in "".join(hmi.lines) and TOKEN not in "".join(hmi.lines)
 
 
 def test_the_hmi_process_never_takes_the_loops_scheduling(hmi):

@@ -69,8 +69,59 @@ def test_history_is_bounded_and_the_csv_names_the_codes():
 
 def test_one_holder_at_a_time():
     lock = ControlLock()
-    assert lock.take("a", "browser a") and lock.take("a", "browser a")
-    assert not lock.take("b", "browser b")
-    assert not lock.release("b") and lock.holder == "a"
-    assert lock.release("a") and lock.holder is None
-    assert lock.take("b", "browser b") and lock.as_dict()["source"] == "browser b"
+    assert lock.take("key-a", "a", "browser a") and lock.take("key-a", "a", "browser a")
+    assert not lock.take("key-b", "b", "browser b")
+    assert not lock.release("key-b") and lock.holder == "a"
+    assert lock.release("key-a") and lock.holder is None
+    assert lock.take("key-b", "b", "browser b") and lock.as_dict()["source"] == "browser b"
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_the_lock_binds_the_secret_not_the_public_id():
+    """D1: what every page sees (the public id) neither acts nor releases."""
+    lock = ControlLock()
+    assert lock.take("digest-of-a", "pub-a", "browser pub-a")
+    shown = lock.as_dict()
+    assert "digest-of-a" not in repr(shown) and shown["holder"] == "pub-a"
+    assert not lock.holds(shown["holder"]) and not lock.release(shown["holder"])
+    assert not lock.take(shown["holder"], "pub-a", "browser pub-a")
+    assert lock.holds("digest-of-a")
+
+
+def test_the_lock_is_a_lease_that_ends_unseen():
+    """D1: the lease ends after lease_s without the holder (a simulated clock)."""
+    clock = _Clock()
+    lock = ControlLock(lease_s=10.0, clock=clock)
+    assert lock.take("ka", "a", "browser a")
+    clock.t = 9.9
+    assert lock.expire() is None and not lock.take("kb", "b", "browser b")
+    lock.seen("ka")  # its live channel is open: the lease starts over
+    clock.t = 19.8
+    assert lock.expire() is None and lock.holds("ka")  # a request with its secret renews too
+    clock.t = 29.81
+    assert lock.as_dict()["lease_left_s"] == 0.0
+    assert lock.expire() == "browser a" and lock.holder is None
+    assert not lock.holds("ka")
+    assert lock.take("kb", "b", "browser b")
+
+
+def test_repeated_events_are_counted_not_kept_again():
+    """D7: a request and its answer repeated thousands of times add two events."""
+    v = RunView()
+    for i in range(2000):
+        v.add_event({"kind": "request", "id": i, "action": "retract", "source": "browser x",
+                     "detail": {}})
+        v.add_event({"kind": "ack", "id": i, "ok": True, "action": "retract", "time_s": i * 0.01,
+                     "detail": "DISARMED: ramping to the retract command", "source": "browser x"})
+    assert len(v.events) == 2 and v.events[0]["repeats"] == 1999
+    v.add_event({"kind": "transition", "from": "DISARMED", "to": "RUNNING", "cause": "armed"})
+    v.add_event({"kind": "transition", "from": "RUNNING", "to": "DISARMED", "cause": "retract"})
+    v.add_event({"kind": "transition", "from": "DISARMED", "to": "RUNNING", "cause": "armed"})
+    assert len(v.events) == 5  # a transition collapses only onto the same one just before

@@ -7,11 +7,12 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import SeedOpt
 from flexmpc.errors import InputError
 
 HELP = """The operator's web page (HMI) for a controller running on the twin, in real time.
 
-The loop runs in this process; the page is served by its own process and shows the forces against their set points, the commands, the supervisor's state and transitions, the controller's status counts, the loop's timing and the model. The operator can arm, disarm, retract (one click, no lock, not an emergency stop) and change the set points within --setpoint-range-N. Every request needs the token: $FLEXMPC_HMI_TOKEN, else one is generated and printed with the page's address. Bound to 127.0.0.1 unless --host says otherwise; off loopback it serves HTTPS (--hmi-cert/--hmi-key from `flexmpc certs`) unless --insecure-http.
+The loop runs in this process; the page is served by its own process and shows the forces against their set points, the commands, the supervisor's state and transitions, the controller's status counts, the loop's timing and the model. The operator can arm, disarm, retract (one click, no lock, not an emergency stop) and change the set points within --setpoint-range-N. Every request needs the token: $FLEXMPC_HMI_TOKEN (never printed), else one is generated and printed with the page's address. Bound to 127.0.0.1 unless --host says otherwise; off loopback it serves HTTPS (--hmi-cert/--hmi-key from `flexmpc certs`) unless --insecure-http.
 
 For a run on a machine: `flexmpc run ... --hmi [HOST:]PORT`.
 
@@ -31,7 +32,7 @@ def register(app: typer.Typer) -> None:
         controller: Annotated[str, typer.Option(help="controller name")] = "adaptive",
         fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
         plant: Annotated[Path | None, typer.Option(help="twin parameters, TOML [plant]")] = None,
-        seed: Annotated[int, typer.Option(help="twin seed")] = 0,
+        seed: SeedOpt = 0,
         reference: Annotated[
             str, typer.Option(help="step, ramp, sine, constant or a CSV profile (until a set point is given)")
         ] = "constant",
@@ -56,12 +57,14 @@ def register(app: typer.Typer) -> None:
         from flexmpc.cli._machine import ClientOptions
         from flexmpc.cli.run import execute
         from flexmpc.hmi.process import check_port
+        from flexmpc.runtime.security import check_host_name
 
         if not twin:
             raise InputError(
                 "flexmpc hmi needs --twin (for a machine: flexmpc run --machine URL ... --hmi PORT)"
             )
         check_port(port)
+        check_host_name(host, "--host")
         execute(
             machine="twin", controller=controller, model=model, u_v=None, fallback=fallback,
             reference=reference, level_n=level_n, duration_s=duration_s, retract_v=(0.0, -2.0),

@@ -54,6 +54,8 @@ class HmiLink:
         self._rec = np.zeros(len(FIELDS))
         self._n_transitions = 0
         self.actions_applied = 0
+        self.noops_unrecorded = 0
+        self._noop: tuple[str, int] | None = None
 
     @property
     def names(self) -> dict[str, str]:
@@ -148,6 +150,16 @@ class HmiLink:
         self._event({"kind": "ack", "id": aid, "ok": ok, "action": name, "time_s": t_run,
                      "detail": detail, "source": source, "wall_time": time.time()})
 
+    def _note_once(self, sup, t_run: float, what: str, cause: str) -> None:
+        """Record a no-op request (``what``) in the supervisor's transitions once, not once per
+        request: the same no-op again, with no transition since, is only counted
+        (``noops_unrecorded``)."""
+        if self._noop == (what, len(sup.transitions)):
+            self.noops_unrecorded += 1
+            return
+        sup.note(t_run, cause)
+        self._noop = (what, len(sup.transitions))
+
     def _act(self, runner, t_run: float, name: str, act: dict, source: str) -> tuple[bool, str]:
         sup = runner.supervisor
         if getattr(runner, "stopping", False) and name != "retract":
@@ -158,7 +170,8 @@ class HmiLink:
             return False, f"arm refused: {sup.arm_refusal}"
         if name == "retract":  # at once: the ramp to the retract command
             if sup.state.value in ("SAFE", "DISARMED"):
-                sup.note(t_run, f"operator retract ({source}); already {sup.state.value}")
+                self._note_once(sup, t_run, f"retract {sup.state.value}",
+                                f"operator retract ({source}); already {sup.state.value}")
             else:
                 sup.disarm(t_run, f"operator retract ({source})", fault=False)
             return True, f"{sup.state.value}: ramping to the retract command"
@@ -170,10 +183,9 @@ class HmiLink:
             return True, f"{sup.state.value}: ramping to the retract command"
         if name == "setpoint":
             lo, hi = self.setpoint_range_N
-            try:
-                sp = (float(act["inner_N"]), float(act["outer_N"]))
-            except (KeyError, TypeError, ValueError):
-                return False, "set point needs inner_N and outer_N"
+            sp = (_number(act.get("inner_N")), _number(act.get("outer_N")))
+            if None in sp:
+                return False, "set point needs inner_N and outer_N as JSON numbers"
             if not all(math.isfinite(v) and lo <= v <= hi for v in sp):
                 return False, f"set point {sp} N outside [{lo}, {hi}] N"
             # lazy: references load only when the operator sets a set point
@@ -183,3 +195,13 @@ class HmiLink:
             sup.note(t_run, f"operator set point {sp[0]:g} / {sp[1]:g} N ({source})")
             return True, f"set point {sp[0]:g} / {sp[1]:g} N"
         return False, f"unknown action {name!r}"
+
+
+def _number(value) -> float | None:
+    """A JSON number as a float; ``None`` for a string, a boolean or anything else."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf

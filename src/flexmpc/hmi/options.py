@@ -52,6 +52,10 @@ class HmiOptions:
         Plain HTTP on a non-loopback address.
     info : dict
         Shown on the page (controller, model, machine).
+    token : str
+        The access token (default: ``$FLEXMPC_HMI_TOKEN``, else a new one).
+    token_generated : bool
+        Whether the token was generated here: only then is it printed with the address.
     """
 
     host: str = "127.0.0.1"
@@ -65,6 +69,9 @@ class HmiOptions:
     token_generated: bool = False
 
     def __post_init__(self) -> None:
+        from flexmpc.runtime.security import check_host_name
+
+        check_host_name(self.host, "--host")
         check_port(self.port, "--port")
         lo, hi = (float(v) for v in self.setpoint_range_N)
         if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi <= 100.0):

@@ -14,7 +14,10 @@ import os
 import secrets
 import signal
 import tempfile
-from dataclasses import dataclass
+import threading
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait as _wait_any
 from pathlib import Path
 
 from flexmpc.errors import InputError
@@ -27,6 +30,7 @@ __all__ = [
     "resolve_token",
     "check_tls",
     "start_hmi",
+    "HmiWatchdog",
     "ordinary_scheduling",
 ]
 
@@ -35,7 +39,13 @@ _log = logging.getLogger("flexmpc.hmi")
 
 
 def parse_bind(text: str, option: str = "--hmi") -> tuple[str, int]:
-    """``[HOST:]PORT`` to ``(host, port)``; the host defaults to 127.0.0.1."""
+    """``[HOST:]PORT`` to ``(host, port)``; the host defaults to 127.0.0.1.
+
+    The host is checked as text (an IP address or an RFC 1123 name), never resolved here.
+    """
+    # lazy: security pulls in nothing heavy, but keep the import beside its one use
+    from flexmpc.runtime.security import check_host_name
+
     host, _, port_s = str(text).rpartition(":")
     host = host.strip("[]") or "127.0.0.1"
     try:
@@ -43,6 +53,12 @@ def parse_bind(text: str, option: str = "--hmi") -> tuple[str, int]:
     except ValueError:
         raise InputError(f"{option} {text!r} must be [HOST:]PORT, e.g. 8050 or 0.0.0.0:8050") from None
     check_port(port, option)
+    try:
+        check_host_name(host, option)
+    except InputError:
+        raise InputError(f"{option} {text!r}: the host {host!r} is neither an IP address (IPv4 "
+                         "a.b.c.d with each part 0 to 255, or IPv6) nor a host name (RFC 1123)"
+                         ) from None
     return host, port
 
 
@@ -76,23 +92,38 @@ def resolve_token(environ=None) -> tuple[str, bool]:
 def check_tls(host: str, cert: Path | None, key: Path | None, insecure_http: bool) -> bool:
     """Whether to serve HTTPS; refuse a non-loopback bind without a certificate.
 
+    The certificate must be within its validity dates and the key its own, a private key file
+    of this user that the group and others cannot read (as the OPC UA keys,
+    :func:`flexmpc.runtime.security.check_key_file`).  Plain HTTP off loopback
+    (``insecure_http``) is allowed with a warning.
+
     Returns
     -------
     bool
         ``True``: HTTPS with ``cert`` and ``key``.
     """
+    from flexmpc.runtime.security import check_cert_dates, check_key_file, check_key_matches
+
     if (cert is None) != (key is None):
         raise InputError("--hmi-cert and --hmi-key go together (make them with `flexmpc certs`)")
     for p, opt in ((cert, "--hmi-cert"), (key, "--hmi-key")):
         if p is not None and not Path(p).is_file():
             raise InputError(f"{opt} {str(p)!r} does not exist")
     if cert is not None:
+        check_key_file(key, "--hmi-key")
+        check_cert_dates(cert, "--hmi-cert")
+        check_key_matches(cert, key, "--hmi-cert", "--hmi-key")
         return True
-    if not is_loopback(host) and not insecure_http:
-        raise InputError(
-            f"the HMI bound to {host!r} (not loopback) serves HTTPS: give --hmi-cert and --hmi-key "
-            "(`flexmpc certs --out pki --name hmi --host HOST`), or --insecure-http"
-        )
+    if not is_loopback(host):
+        if not insecure_http:
+            raise InputError(
+                f"the HMI bound to {host!r} (not loopback) serves HTTPS: give --hmi-cert and --hmi-key "
+                "(`flexmpc certs --out pki --name hmi --host HOST`), or --insecure-http"
+            )
+        _log.warning(
+            "the HMI on %s serves plain HTTP (--insecure-http): the token, the session cookie, "
+            "the page's secret and every action cross the network in clear text; anyone on the "
+            "path can read them and act as the operator", host)
     return False
 
 
@@ -103,15 +134,27 @@ class HmiProcess:
     Attributes
     ----------
     process : multiprocessing.Process
-    url : str
-        The page's address with the token.
+    base : str
+        The page's address without the token, e.g. ``http://127.0.0.1:8050/``.
     port : int
         The bound port.
+    config : HmiConfig
+        What it was started with (a restart uses it again, on the bound port).
     """
 
     process: mp.process.BaseProcess
-    url: str
+    base: str
     port: int
+    config: object = None
+
+    @property
+    def url(self) -> str:
+        """The page's address with the token (to open it; print it only for a generated token)."""
+        return f"{self.base}?token={self.config.token}" if self.config is not None else self.base
+
+    def address(self, show_token: bool) -> str:
+        """The address to print or log: with the token only when ``show_token``."""
+        return self.url if show_token else self.base
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Stop the server (SIGTERM, then kill after ``timeout_s``)."""
@@ -131,8 +174,8 @@ def start_hmi(config, *, timeout_s: float = 60.0) -> HmiProcess:
     Raises
     ------
     InputError
-        The address cannot be bound (in use, not an address of this machine) or the
-        certificate is refused.
+        The address cannot be bound (in use, not an address of this machine, a name that does
+        not resolve) or the certificate is refused.
     """
     ctx = mp.get_context("spawn")
     port = ctx.Value("i", -1, lock=False)
@@ -150,8 +193,97 @@ def start_hmi(config, *, timeout_s: float = 60.0) -> HmiProcess:
         raise InputError(f"HMI on {config.host}:{config.port}: {msg}")
     scheme = "https" if config.cert_path else "http"
     host = f"[{config.host}]" if ":" in config.host else config.host
-    url = f"{scheme}://{host}:{port.value}/?token={config.token}"
-    return HmiProcess(proc, url, int(port.value))
+    return HmiProcess(proc, f"{scheme}://{host}:{port.value}/", int(port.value), config)
+
+
+@dataclass
+class HmiWatchdog:
+    """Watch the HMI process from a thread of the loop's process; restart it if it dies.
+
+    Start it before the loop asks for real-time scheduling: the thread (and every process it
+    spawns) keeps the ordinary scheduling it started with.
+
+    Parameters
+    ----------
+    hmi : HmiProcess
+    show_token : bool
+        Log the restarted page's address with the token (only for a generated token).
+    max_restarts : int
+        Restarts at most; after that the run goes on without its page.
+    on_warning : callable, optional
+        Called with each warning's text (besides the log), e.g. to print it.
+    clock : callable
+        Wall time, s.
+
+    Attributes
+    ----------
+    warnings : list of dict
+        ``{"wall_time", "message"}`` of each death and restart, for the run's JSON.
+    restarts : int
+    """
+
+    hmi: HmiProcess
+    show_token: bool = False
+    max_restarts: int = 3
+    on_warning: object = None
+    clock: object = time.time
+    warnings: list = field(default_factory=list)
+    restarts: int = 0
+
+    def __post_init__(self) -> None:
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._watch, name="flexmpc-hmi-watchdog",
+                                        daemon=True)
+
+    def start(self) -> HmiWatchdog:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop watching (before the run stops the HMI itself)."""
+        self._stop.set()
+        self._thread.join(5.0)
+
+    def _warn(self, message: str) -> None:
+        with self._lock:
+            self.warnings.append({"wall_time": self.clock(), "message": message})
+        _log.warning("%s", message)
+        if self.on_warning is not None:
+            self.on_warning(message)
+
+    def _watch(self) -> None:
+        while not self._stop.is_set():
+            proc = self.hmi.process
+            _wait_any([proc.sentinel], timeout=0.25)
+            if self._stop.is_set() or proc.is_alive():
+                continue
+            code = proc.exitcode
+            how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit {code}"
+            if self.restarts >= self.max_restarts:
+                self._warn(f"the HMI process stopped ({how}); not restarted (already "
+                           f"{self.restarts} restarts): the run goes on without its page")
+                return
+            self.restarts += 1
+            self._warn(f"the HMI process stopped ({how}); restarting it ({self.restarts} of "
+                       f"{self.max_restarts})")
+            cfg = self.hmi.config
+            try:
+                cfg = type(cfg).from_json(cfg.to_json())
+                cfg.port = self.hmi.port
+                new = start_hmi(cfg)
+            except (InputError, OSError) as exc:
+                self._warn(f"the HMI could not be restarted: {exc}; the run goes on without "
+                           "its page")
+                return
+            self.hmi.process, self.hmi.base, self.hmi.port = new.process, new.base, new.port
+            self._warn(f"HMI restarted ({self.restarts} of {self.max_restarts}) at "
+                       f"{new.address(self.show_token)}")
+
+    def report(self) -> dict:
+        """What the run's JSON records: restarts and the warnings."""
+        with self._lock:
+            return {"restarts": self.restarts, "warnings": list(self.warnings)}
 
 
 def ordinary_scheduling(nice: int = 10) -> None:
@@ -202,35 +334,32 @@ def _serve(config_json: str, ready, port, error) -> None:  # pragma: no cover - 
     # lazy: the server's imports are the child process's, not the loop's
     import asyncio
 
-    from aiohttp import web
-
-    from flexmpc.hmi.server import HmiConfig, HmiServer
+    from flexmpc.hmi.server import HmiConfig
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's to handle
     ordinary_scheduling()
     logging.basicConfig(level=logging.WARNING)
 
     async def main() -> None:
+        from flexmpc.hmi.server import POLL, serve
+
         cfg = HmiConfig.from_json(config_json)
         try:
             ssl_ctx = _ssl_context(cfg.cert_path, cfg.key_path) if cfg.cert_path else None
-            server = HmiServer(cfg)
-            runner = web.AppRunner(server.app(), access_log=None, handle_signals=False)
-            await runner.setup()
-            site = web.TCPSite(runner, cfg.host, cfg.port, ssl_context=ssl_ctx, backlog=16)
-            await site.start()
+            server, runner, listener, bound = await serve(cfg, ssl_ctx)
         except (OSError, ValueError) as exc:
-            error.value = str(exc).encode()[:500]
+            error.value = (getattr(exc, "strerror", None) or str(exc)).encode()[:500]
             ready.set()
             return
-        port.value = site._server.sockets[0].getsockname()[1]
+        port.value = bound
         ready.set()
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         loop.add_signal_handler(signal.SIGTERM, stop.set)
-        poll = runner.app["poll"]
+        poll = runner.app[POLL]
         waiter = asyncio.create_task(stop.wait())
         await asyncio.wait({poll, waiter}, return_when=asyncio.FIRST_COMPLETED)
+        listener.close()
         await runner.cleanup()
 
     try:

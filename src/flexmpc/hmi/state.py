@@ -6,6 +6,7 @@ answers what the page shows.  The web server (:mod:`flexmpc.hmi.server`) owns on
 
 from __future__ import annotations
 
+import hmac
 import json
 import math
 import time
@@ -84,10 +85,30 @@ class RunView:
             self._last_engaged = engaged
             self.latest = rec
 
-    def add_event(self, event: dict) -> None:
-        """Keep an event (a transition, an action's acknowledgement, a lock change)."""
+    def add_event(self, event: dict) -> bool:
+        """Keep an event (a transition, an action's acknowledgement, a lock change).
+
+        An event equal to one of the last two kept (the same kind, action, source, answer and
+        detail; a request and its answer alternate; a transition only after the same transition)
+        is not kept again: the kept one counts it
+        in ``repeats`` and notes its ``last_wall_time``.  Repeated no-op requests (retract while
+        DISARMED, many times a second) so add two records, not thousands.
+
+        Returns
+        -------
+        bool
+            Whether the event was kept as a new one.
+        """
         event.setdefault("wall_time", time.time())
+        key = _event_key(event)
+        window = 1 if event.get("kind") == "transition" else 2
+        for old in list(self.events)[-window:]:
+            if _event_key(old) == key:
+                old["repeats"] = int(old.get("repeats", 0)) + 1
+                old["last_wall_time"] = event["wall_time"]
+                return False
         self.events.append(event)
+        return True
 
     # ------------------------------------------------------------------------------ answers
     def recent(self, n: int) -> np.ndarray:
@@ -167,31 +188,87 @@ class RunView:
         return "".join(json.dumps(e, default=str) + "\n" for e in self.events)
 
 
-class ControlLock:
-    """Which browser may act (arm, disarm, set points); the others watch.
+_VOLATILE = frozenset({"id", "time_s", "wall_time", "last_wall_time", "repeats"})
 
-    Retract needs no lock.  The lock is released by its holder or when the holder's page goes.
+
+def _event_key(event: dict) -> str:
+    return json.dumps({k: v for k, v in event.items() if k not in _VOLATILE}, sort_keys=True,
+                      default=str)
+
+
+class ControlLock:
+    """Which page may act (arm, disarm, set points); the others watch.
+
+    The lock binds a page's secret (its SHA-256 digest, ``key``), never the page's public id:
+    only the page that took it can act or release it.  It is a lease: it ends when its holder
+    releases it or has not been seen (a request with its secret, or its open live channel) for
+    ``lease_s``.  Retract needs no lock.
+
+    Parameters
+    ----------
+    lease_s : float
+        How long the holder may go unseen before the lock is free again, s.
+    clock : callable, optional
+        Monotonic time, s (default :func:`time.monotonic`; tests pass a simulated one).
     """
 
-    def __init__(self) -> None:
-        self.holder: str | None = None
+    def __init__(self, lease_s: float = 10.0, clock=time.monotonic) -> None:
+        self.lease_s = float(lease_s)
+        self.clock = clock
+        self.holder: str | None = None  # the holder's public id (shown to every page)
         self.holder_source = ""
-        self.since: float | None = None
+        self.since: float | None = None  # wall time
+        self._key: str | None = None
+        self._seen = 0.0
 
-    def take(self, client: str, source: str) -> bool:
-        """Take the lock for ``client``; ``False`` when another holds it."""
-        if self.holder not in (None, client):
+    def holds(self, key: str | None) -> bool:
+        """Whether the page with digest ``key`` holds the lock (and renew its lease)."""
+        self.expire()
+        if key is None or self._key is None or not _same(key, self._key):
             return False
-        if self.holder != client:
-            self.holder, self.holder_source, self.since = client, source, time.time()
+        self._seen = self.clock()
         return True
 
-    def release(self, client: str) -> bool:
-        """Release it if ``client`` holds it."""
-        if self.holder != client:
+    def take(self, key: str, public_id: str, source: str) -> bool:
+        """Take the lock for the page of digest ``key``; ``False`` when another holds it."""
+        if self.holds(key):
+            return True
+        if self._key is not None:
             return False
-        self.holder, self.holder_source, self.since = None, "", None
+        self._key, self.holder, self.holder_source = key, public_id, source
+        self.since, self._seen = time.time(), self.clock()
         return True
+
+    def seen(self, key: str) -> None:
+        """The page of digest ``key`` is still there (its live channel is open)."""
+        if self._key is not None and _same(key, self._key):
+            self._seen = self.clock()
+
+    def release(self, key: str | None) -> bool:
+        """Release it if the page of digest ``key`` holds it."""
+        if not self.holds(key):
+            return False
+        self._clear()
+        return True
+
+    def expire(self) -> str | None:
+        """End the lease of a holder unseen for ``lease_s``; the source it named, else ``None``."""
+        if self._key is None or self.clock() - self._seen <= self.lease_s:
+            return None
+        source = self.holder_source
+        self._clear()
+        return source
+
+    def _clear(self) -> None:
+        self._key = self.holder = self.since = None
+        self.holder_source = ""
 
     def as_dict(self) -> dict:
-        return {"holder": self.holder, "source": self.holder_source, "since": self.since}
+        """What every page may know: the holder's public id and source, never its secret."""
+        left = None if self._key is None else max(0.0, self.lease_s - (self.clock() - self._seen))
+        return {"holder": self.holder, "source": self.holder_source, "since": self.since,
+                "lease_s": self.lease_s, "lease_left_s": left}
+
+
+def _same(a: str, b: str) -> bool:
+    return hmac.compare_digest(a.encode(), b.encode())

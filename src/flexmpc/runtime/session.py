@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,7 @@ def run_session(
         raise
     # the HMI first: a port in use fails before anything else changes, and its process (and
     # the shared memory's tracker) start with ordinary scheduling, not the loop's
-    link = hmi_proc = None
+    link = hmi_proc = watchdog = None
     if hmi is not None:
         try:
             link, hmi_proc = hmi.start(machine)
@@ -119,9 +120,12 @@ def run_session(
             machine.close()
             raise
         if announce is not None:
-            announce(f"HMI at {hmi_proc.url}"
-                     + ("" if not hmi.token_generated else "  (token generated; "
-                        "set $FLEXMPC_HMI_TOKEN to choose one)"))
+            announce(_hmi_line(hmi_proc, hmi.token_generated))
+        # lazy: the HMI machinery loads only when a run asks for the page
+        from flexmpc.hmi.process import HmiWatchdog
+
+        # started now, before the loop's scheduling: its thread and what it spawns stay ordinary
+        watchdog = HmiWatchdog(hmi_proc, show_token=hmi.token_generated).start()
     try:
         clock = default_clock(machine)
         lock_step = getattr(clock, "simulated", False)
@@ -140,6 +144,7 @@ def run_session(
     except BaseException:
         machine.close()
         if link is not None:
+            watchdog.stop()
             link.close()
             hmi_proc.stop()
             link.unlink()
@@ -148,6 +153,7 @@ def run_session(
     try:
         granted = (sched.enter_context(scheduled(scheduling_cpu)) if scheduling and not lock_step
                    else None)
+        wall_start = time.time()  # the run time of the HMI's warnings counts from here
         if handle_signals:
             with stop_on_signals(runner):
                 if announce is not None:
@@ -163,10 +169,14 @@ def run_session(
             log.close()
         machine.close()
         if link is not None:
+            watchdog.stop()
             link.close()
             hmi_proc.stop()
             link.unlink()
     summary = dict(result.summary)
+    if watchdog is not None:
+        summary["hmi"] = _hmi_record(watchdog, wall_start, hmi_proc)
+        summary["warnings"] = list(summary.get("warnings", [])) + summary["hmi"]["warnings"]
     summary["command_limits_V"] = np.asarray(machine.input_limits_V).tolist()
     summary["scheduling"] = granted if granted is not None else {
         "policy": "lock-step (simulated time)" if lock_step else "not asked"}
@@ -191,6 +201,24 @@ def warm_up(controller, machine: Machine, reference: Reference) -> None:
             controller.step(np.asarray(y, dtype=float), reference.preview(0.0, p, T))
     except Exception as exc:  # noqa: BLE001 - reported when the supervisor arms
         _log.warning("controller warm-up failed: %s", exc)
+
+
+def _hmi_line(proc, token_generated: bool) -> str:
+    """The HMI's address: with the token when it was generated here, else without it (the
+    operator has it in ``$FLEXMPC_HMI_TOKEN``; it is not printed to a terminal or log)."""
+    if token_generated:
+        return f"HMI at {proc.url}  (token generated; set $FLEXMPC_HMI_TOKEN to choose one)"
+    return f"HMI at {proc.base}  (open it with ?token= and the token of $FLEXMPC_HMI_TOKEN)"
+
+
+def _hmi_record(watchdog, wall_start: float, proc) -> dict:
+    """The run JSON's ``hmi`` entry; its warnings carry the run time (``time_s``, from the
+    loop's start) as the supervisor's do, and the wall time."""
+    rep = watchdog.report()
+    warnings = [{"time_s": round(w["wall_time"] - wall_start, 3), "wall_time": w["wall_time"],
+                 "message": w["message"], "source": "hmi"} for w in rep["warnings"]]
+    return {"address": proc.base, "restarts": rep["restarts"],
+            "warnings": warnings}
 
 
 def _start_line(machine) -> str:

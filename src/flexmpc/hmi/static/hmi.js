@@ -4,6 +4,22 @@
   const WINDOW_S = 30;
   const $ = (id) => document.getElementById(id);
   const hmi = (window.hmi = { updates: 0, rate: 0, draws: 0, drawMs: 0, client: null, holder: null, last: null, frames: [] });
+  // This page's own secret: what acts and what the control lock binds. Kept in this tab's
+  // sessionStorage (a reload of the tab keeps it, another tab has its own); sent only in this
+  // page's requests and once on its live channel; the server never sends it to any page.
+  const SECRET_KEY = "flexmpc-hmi-page-secret";
+  function pageSecret() {
+    let s = null;
+    try { s = sessionStorage.getItem(SECRET_KEY); } catch (e) { s = null; }
+    if (!s || !/^[A-Za-z0-9_-]{32,128}$/.test(s)) {
+      const b = new Uint8Array(24);
+      crypto.getRandomValues(b);
+      s = Array.from(b, (x) => x.toString(16).padStart(2, "0")).join("");
+      try { sessionStorage.setItem(SECRET_KEY, s); } catch (e) { /* private mode: this load only */ }
+    }
+    return s;
+  }
+  const secret = pageSecret();
   let info = {}, spRange = [0, 30], state = "—";
   const tr = { t: [], fi: [], fo: [], ri: [], ro: [], ui: [], uo: [] };
   let dirty = false;
@@ -176,14 +192,19 @@
   let backoff = 250;
   function connect() {
     const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
-    ws.onopen = () => { backoff = 250; $("connection").textContent = "live"; $("connection").className = "pill pill-on"; };
+    ws.onopen = () => {
+      backoff = 250; $("connection").textContent = "live"; $("connection").className = "pill pill-on";
+      ws.send(JSON.stringify({ type: "page", page: secret }));
+    };
     ws.onmessage = (ev) => {
       const m = JSON.parse(ev.data);
       if (m.type === "frame") {
         hmi.updates++; hmi.frames.push(performance.now()); hmi.last = m;
         addTrace(m.trace); showNow(m);
+      } else if (m.type === "page") {
+        hmi.client = m.page;
+        showLock(m.lock);
       } else if (m.type === "hello") {
-        hmi.client = m.client;
         for (const k in tr) tr[k].length = 0;
         $("transitions").innerHTML = ""; $("actions").innerHTML = "";
         showInfo(m); addTrace(m.trace); showNow(m);
@@ -212,13 +233,13 @@
 
   // --------------------------------------------------------------------------- actions
   async function post(path, body) {
-    body.client = hmi.client;
     const r = await fetch(path, {
       method: "POST", credentials: "same-origin",
-      headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+      headers: { "Content-Type": "application/json", "X-HMI-Page": secret }, body: JSON.stringify(body),
     });
     const j = await r.json().catch(() => ({}));
     if (!r.ok) setText("action-result", (j.error || r.statusText));
+    else if (j.queued) setText("action-result", (body.action || "action") + ": sent to the loop");
     return j;
   }
   function confirmThen(title, text, fn) {
