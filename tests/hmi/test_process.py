@@ -16,10 +16,8 @@ import pytest
 from flexmpc.cli import main
 from flexmpc.hmi.link import HmiLink
 from flexmpc.hmi.options import HmiOptions
-from flexmpc.hmi.process import HmiProcess, HmiWatchdog, start_hmi
 from flexmpc.hmi.server import HmiConfig
 from flexmpc.hmi.state import RunView
-from flexmpc.runtime.session import _hmi_line
 from tests.hmi.conftest import TOKEN, LiveHmi
 
 GENERATED = "generated-token-0123456789abcdef"
@@ -28,6 +26,9 @@ GENERATED = "generated-token-0123456789abcdef"
 # ------------------------------------------------------------------------------------ D3
 def test_the_token_is_printed_only_when_generated():
     """D3: a token from $FLEXMPC_HMI_TOKEN is never printed; a generated one is (to open it)."""
+    from flexmpc.hmi.process import HmiProcess
+    from flexmpc.runtime.session import _hmi_line
+
     cfg = HmiConfig(token=GENERATED)
     proc = HmiProcess(process=None, base="http://127.0.0.1:8050/", port=8050, config=cfg)
     assert GENERATED in _hmi_line(proc, token_generated=True)
@@ -93,6 +94,8 @@ def test_the_hmis_death_is_warned_within_2_s_and_it_is_restarted_3_times(caplog)
     """D8: SIGKILL of the HMI process: a warning within 2 s (real time: the watchdog waits on
     the process's sentinel; 2 s is the requirement, detection takes milliseconds), a restart
     on the same port with its address logged, at most 3 restarts."""
+    from flexmpc.hmi.process import HmiWatchdog, start_hmi
+
     caplog.set_level(logging.WARNING, logger="flexmpc.hmi")
     link = HmiLink((5.0, 20.0))
     cfg = HmiConfig(host="127.0.0.1", port=0, token=GENERATED, rings=link.names,
@@ -184,6 +187,7 @@ def test_a_key_others_can_read_is_refused(tmp_path, capsys, monkeypatch, mode):
 
 
 def test_a_key_of_another_user_is_refused(tmp_path, monkeypatch):
+    """D9: a key file another user owns is refused."""
     from flexmpc.errors import InputError
     from flexmpc.runtime.security import check_key_file, make_self_signed
 

@@ -13,15 +13,8 @@ import pytest
 
 from flexmpc.cli import main
 from flexmpc.errors import InputError
-from flexmpc.runtime import opcua_client
-from flexmpc.runtime.security import (
-    CLOCK_SKEW_S,
-    ClientSecurity,
-    ServerSecurity,
-    cert_date_problem,
-    check_cert_dates,
-    make_self_signed,
-)
+from flexmpc.runtime import opcua_client, security
+from flexmpc.runtime.security import ClientSecurity, ServerSecurity, make_self_signed
 
 NOW = dt.datetime(2030, 6, 1, 12, 0, 0, tzinfo=dt.UTC)
 
@@ -59,27 +52,27 @@ def dated(tmp_path_factory):
 
 def test_the_message_names_both_clocks_and_the_dates(dated):
     *_, cert = dated["expired"]
-    why = cert_date_problem(cert, now=NOW, what="client certificate")
+    why = security.cert_date_problem(cert, now=NOW, what="client certificate")
     assert why.startswith("client certificate has expired")
     assert "this computer's clock reads 2030-06-01 12:00:00 UTC" in why
     assert cert.not_valid_after_utc.strftime("%Y-%m-%d %H:%M:%S UTC") in why
     assert cert.not_valid_before_utc.strftime("%Y-%m-%d %H:%M:%S UTC") in why
     assert "tolerance 300 s" in why
     *_, future = dated["future"]
-    assert "not valid yet" in cert_date_problem(future)
+    assert "not valid yet" in security.cert_date_problem(future)
 
 
 def test_the_clock_skew_tolerance_is_5_minutes(dated):
     """Within CLOCK_SKEW_S of either date: accepted; beyond: refused."""
-    assert CLOCK_SKEW_S == 300.0
+    assert security.CLOCK_SKEW_S == 300.0
     *_, cert = dated["good"]
     start, end = cert.not_valid_before_utc, cert.not_valid_after_utc
     for now, ok in ((start - dt.timedelta(seconds=290), True),
                     (start - dt.timedelta(seconds=310), False),
                     (end + dt.timedelta(seconds=290), True),
                     (end + dt.timedelta(seconds=310), False)):
-        assert (cert_date_problem(cert, now=now) is None) is ok, now
-    assert cert_date_problem(cert, now=end + dt.timedelta(seconds=310), skew_s=600) is None
+        assert (security.cert_date_problem(cert, now=now) is None) is ok, now
+    assert security.cert_date_problem(cert, now=end + dt.timedelta(seconds=310), skew_s=600) is None
 
 
 @pytest.mark.parametrize("which", ["expired", "future"])
@@ -144,7 +137,7 @@ def test_the_client_refuses_a_pinned_server_certificate_that_expired_since(pki, 
         asyncio.run(m._check_server_pin())  # valid now: no error
         later = dt.datetime.now(dt.UTC) + dt.timedelta(days=400)
         monkeypatch.setattr(opcua_client, "cert_date_problem",
-                            functools.partial(cert_date_problem, now=later))
+                            functools.partial(security.cert_date_problem, now=later))
         with pytest.raises(opcua_client.MachineSecurityError, match="has expired.*refusing to log in"):
             asyncio.run(m._check_server_pin())
     finally:
@@ -164,8 +157,8 @@ def test_the_hmi_refuses_an_expired_certificate(dated, capsys, monkeypatch):
 def test_check_cert_dates_reads_a_file(dated):
     cert, _, _ = dated["expired"]
     with pytest.raises(InputError, match="--cert .*has expired"):
-        check_cert_dates(cert, "--cert")
-    check_cert_dates(dated["good"][0], "--cert")
+        security.check_cert_dates(cert, "--cert")
+    security.check_cert_dates(dated["good"][0], "--cert")
 
 
 # ------------------------------------------------------------------------------------ D21
