@@ -19,12 +19,17 @@ import sys
 #: Keys whose values are measured wall-clock time (or describe the run, not the results).
 TIMING = re.compile(
     r"(^|_)(wall_s|fit_time_s|predict_time_s|collect_time_s|task_time_s|solve_time(_\w+)?|"
-    r"time_us|step_us|median_us|mean_us|p\d+_us|elapsed\w*|speedup\w*|per_period_us)$"
-    r"|^(machine|date_utc|created_utc|host|python|platform|versions|timing|wall_clock)$"
+    r"elapsed\w*|speedup\w*)$|(_ms|_us)$"
+    r"|^(machine|date_utc|created_utc|host|python|platform|versions|timing|wall_clock|times_s)$"
 )
+#: Sections that are timings as a whole (Tables VI and VII: the solver's step times and their
+#: shares), left out with their verdict texts.
+TIMING_SECTIONS = ("/table6", "/table7")
 
 
 def _walk(a, b, path, out, counter, rtol):
+    if path in TIMING_SECTIONS:
+        return
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
             if TIMING.search(str(k)):
