@@ -229,3 +229,40 @@ def test_tracking_loss_never_trips_on_nominal_runs_at_the_design_delay(variant, 
         assert s["loop_delay_periods"]["design_periods"] == 1 + p.command_delay_periods
         assert run_outcome(s, max_rmse_N=0.5)["exit_status"] == 0, (seed, s["outcome"]
                                                                     if "outcome" in s else s)
+
+
+@pytest.fixture(scope="module")
+def models():
+    """The default controller's models, one per twin (small, quick fits)."""
+    from flexmpc.ident import NarxConfig, identify_on_plant
+
+    out = {}
+    for variant, lags in (("fast", 2), ("calibrated", 4)):
+        res = identify_on_plant(FlexurePrinterTwin(load_plant_params(variant), seed=0),
+                                n_samples=8000, seed=0,
+                                config=NarxConfig(n_y=lags, n_u=lags, max_iter=60, restarts=1,
+                                                  seed=0))
+        out[variant] = res.model
+    return out
+
+
+@pytest.mark.parametrize("variant", ["fast", "calibrated"])
+def test_the_default_controller_never_trips_on_nominal_runs_at_the_design_delay(models, variant):
+    """``adaptive`` with its twin's model, under the supervisor with engagement, step, ramp,
+    sine and constant, five seeds: no tracking-loss or delay fault, exit status 0."""
+    p = load_plant_params(variant)
+    net = models[variant]
+    assert net.metadata_["loop_delay_periods"] == 1 + p.command_delay_periods
+    eng = EngagementConfig(handover_N=9.0, liftoff_N=9.0)
+    for reference in ("step", "ramp", "sine", "constant"):
+        for seed in range(5):
+            ctrl = make_controller("adaptive", model=net, input_limits_V=LIMITS_V,
+                                   control_period_s=T,
+                                   loop_delay_periods=1 + p.command_delay_periods)
+            res = _run_twin(p, controller=ctrl, reference=make_reference(reference), seed=seed,
+                            duration_s=12.0, design=net.metadata_["loop_delay_periods"],
+                            config=SupervisorConfig(engagement=eng))
+            s = res.summary
+            assert "tracking_loss" not in s["fault_counts"], (reference, seed, s["transitions"])
+            assert "loop_delay" not in s["fault_counts"], (reference, seed)
+            assert run_outcome(s, max_rmse_N=0.5)["exit_status"] == 0, (reference, seed)
