@@ -8,7 +8,9 @@
        identified at another loop delay than the loop shows in its first periods (the run
        stops at once, SAFE)
 3      the run went its length without a fault but tracked badly: the RMSE after engagement
-       of an end above ``max_rmse_N`` (not judged for an open-loop constant command)
+       of an end above ``max_rmse_N``, against the set point the controller was given
+       (``rmse_setpoint_engaged_N``: the supervisor's rate limit on a step is not the
+       controller's error; not judged for an open-loop constant command)
 4      the lift-off ended by its timeout (the force did not settle at the lift-off force)
 =====  ==================================================================================
 
@@ -56,7 +58,9 @@ def run_outcome(summary: dict, *, max_rmse_N: float | None) -> dict:
         if t["to"] in ("SAFE", "FALLBACK") and t["cause"] != stop \
                 and not t["cause"].startswith("operator "):
             return {"exit_status": EXIT_FAULT, "reason": f"{t['to']}: {t['cause']}"}
-    rmse = summary.get("rmse_engaged_N")
+    # the controller's own tracking (its set point, the shaper's rate limit behind a step left
+    # out), where the run kept it; else the RMSE against the reference
+    rmse = summary.get("rmse_setpoint_engaged_N", summary.get("rmse_engaged_N"))
     if max_rmse_N is not None and rmse is not None and summary.get("tracks_reference", True):
         worst = max((float(v) for v in rmse if v is not None and math.isfinite(float(v))),
                     default=None)

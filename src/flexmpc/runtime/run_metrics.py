@@ -1,7 +1,7 @@
 """The figures of a run, from its trace, by :func:`flexmpc.sim.metrics.error_metrics`.
 
-The runner keeps the trace in memory (time, force, reference, web, rejected: 72 bytes a period,
-26 MB an hour at 10 ms) and calls :func:`run_metrics` once at the end.  Every tracking figure is the one
+The runner keeps the trace in memory (time, force, reference, web, rejected, set point: 88 bytes a period,
+32 MB an hour at 10 ms) and calls :func:`run_metrics` once at the end.  Every tracking figure is the one
 of ``flexmpc simulate`` (same function, same definition) over three windows of the run: the whole
 run (approach included), after the settling time, and while engaged; the web figures are the
 engaged periods within a second of a web speed or tension change. Each figure over its periods is
@@ -49,6 +49,7 @@ def run_metrics(
     web_speed_mm_per_s: np.ndarray | None = None,
     web_tension_N: np.ndarray | None = None,
     rejected: np.ndarray | None = None,
+    setpoint_N: np.ndarray | None = None,
 ) -> dict:
     """The force figures of a run.
 
@@ -70,13 +71,19 @@ def run_metrics(
     rejected : ndarray of bool, shape (n,), optional
         The periods whose reading the supervisor rejected; left out of every figure and counted
         (default: the non-finite readings).
+    setpoint_N : ndarray, shape (n, 2), optional
+        The set point the controller was given each period (the reference rate-limited by the
+        supervisor's shaper), N: ``rmse_setpoint_engaged_N`` compares each engaged reading with
+        the set point it answers (the period before's).
 
     Returns
     -------
     dict
         ``mean_force_N``, ``peak_to_peak_force_N``, ``rmse_N``, ``max_abs_error_N`` (whole
         run), ``settle_s``, ``rmse_settled_N``, ``rmse_engaged_N``, ``max_abs_error_engaged_N``,
-        ``engaged_periods``, ``rejected_samples`` (readings left out as rejected), and
+        ``engaged_periods``, ``rejected_samples`` (readings left out as rejected),
+        ``rmse_setpoint_engaged_N`` (with ``setpoint_N``: the controller's own tracking, the
+        shaper's lag behind a step left out), and
         ``web_transients`` {``speed_changing``, ``tension_changing``:
         {``periods``, ``rmse_N``, ``max_abs_error_N``}} (engaged periods within 1 s of a speed
         change over 1 mm/s or a tension change over 0.5 N).
@@ -100,6 +107,11 @@ def run_metrics(
         "engaged_periods": engaged_m["n_samples"],
         "rejected_samples": n_rejected,
     }
+    if setpoint_N is not None:
+        sp = np.asarray(setpoint_N, dtype=float).reshape(-1, 2)
+        answered = np.vstack([np.full((1, 2), np.nan), sp[:-1]]) if sp.shape[0] else sp
+        sel = eng & np.all(np.isfinite(answered), axis=1)
+        out["rmse_setpoint_engaged_N"] = error_metrics(y, np.nan_to_num(answered), sel)["rmse_N"]
     n = max(1, int(round(1.0 / period_s)))
     web = {}
     for name, x, thr in (("speed_changing", web_speed_mm_per_s, SPEED_CHANGE_MM_PER_S),

@@ -44,7 +44,8 @@ _COLLECT_EVERY = 50
 #: The parts of one period, in order: wake-up after the deadline, the read, the supervisor and
 #: controller, the write.
 _BUDGET_KEYS = ("wake_ms", "read_ms", "supervisor_and_controller_ms", "write_ms")
-_TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension", "rejected")
+_TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension", "rejected", "s0",
+               "s1")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
 #: Phase lock: a read that waited for the machine's tick moves the next wake-up this long past
@@ -388,7 +389,8 @@ class Runner:
         rejected = sup.last_fault.startswith("measurement:")
         for key, v in (("t", t_run), ("y0", y[0]), ("y1", y[1]), ("r0", r_now[0]),
                        ("r1", r_now[1]), ("engaged", float(engaged)), ("speed", speed),
-                       ("tension", tension), ("rejected", float(rejected))):
+                       ("tension", tension), ("rejected", float(rejected)), ("s0", sp[0]),
+                       ("s1", sp[1])):
             tr[key].append(v)
         self._states.append(state)
         if self.keep_trace:
@@ -435,6 +437,7 @@ class Runner:
             rejected=tr["rejected"][:m] > 0.5,
             period_s=T, web_speed_mm_per_s=speed if np.any(np.isfinite(speed)) else None,
             web_tension_N=tension if np.any(np.isfinite(tension)) else None,
+            setpoint_N=np.column_stack([tr["s0"], tr["s1"]])[:m] if tr["t"].size else None,
         )
         loop = stats.summary()
         eng = dict(sup.engagement_record)
