@@ -667,8 +667,10 @@ def load_npz(path: str | Path, *, what: str, max_bytes: int | None = None,
         if "pickle" in str(exc).lower():
             raise InputError(f"{name} holds pickled objects, which are never loaded",
                              param=what) from None
-        raise InputError(f"{name} is not a readable .npz archive: {exc}", param=what) from None
+        raise InputError(f"{name} is truncated or corrupt: not a readable .npz archive: {exc}",
+                         param=what) from None
     except Exception as exc:  # zipfile.BadZipFile, EOFError, CRC errors, ...
-        raise InputError(f"{name} is not a readable .npz archive ({type(exc).__name__}: "
+        raise InputError(f"{name} is truncated or corrupt: not a readable .npz archive "
+                         f"({type(exc).__name__}: "
                          f"{exc})", param=what) from None
     return out

@@ -10,6 +10,7 @@ import numpy as np
 
 from flexmpc.errors import InputError
 from flexmpc.hmi.process import check_port, check_tls, resolve_token
+from flexmpc.runtime.security import check_host_name
 
 __all__ = ["HmiOptions", "model_info", "default_setpoint_range_N"]
 
@@ -69,8 +70,6 @@ class HmiOptions:
     token_generated: bool = False
 
     def __post_init__(self) -> None:
-        from flexmpc.runtime.security import check_host_name
-
         check_host_name(self.host, "--host")
         check_port(self.port, "--port")
         lo, hi = (float(v) for v in self.setpoint_range_N)
@@ -109,3 +108,10 @@ class HmiOptions:
             link.unlink()
             raise
         return link, proc
+
+    def watchdog(self, proc):
+        """The started watchdog of the HMI process ``proc`` (its death warned, restarts)."""
+        # lazy: the HMI machinery loads only when a run asks for the page
+        from flexmpc.hmi.process import HmiWatchdog
+
+        return HmiWatchdog(proc, show_token=self.token_generated).start()

@@ -21,6 +21,7 @@ from multiprocessing.connection import wait as _wait_any
 from pathlib import Path
 
 from flexmpc.errors import InputError
+from flexmpc.runtime.security import check_cert_dates, check_key_file, check_key_matches
 
 __all__ = [
     "TOKEN_ENV",
@@ -102,8 +103,6 @@ def check_tls(host: str, cert: Path | None, key: Path | None, insecure_http: boo
     bool
         ``True``: HTTPS with ``cert`` and ``key``.
     """
-    from flexmpc.runtime.security import check_cert_dates, check_key_file, check_key_matches
-
     if (cert is None) != (key is None):
         raise InputError("--hmi-cert and --hmi-key go together (make them with `flexmpc certs`)")
     for p, opt in ((cert, "--hmi-cert"), (key, "--hmi-key")):
@@ -341,6 +340,7 @@ def _serve(config_json: str, ready, port, error) -> None:  # pragma: no cover - 
     logging.basicConfig(level=logging.WARNING)
 
     async def main() -> None:
+        # lazy: aiohttp loads in the HMI's own process only, not in the loop's
         from flexmpc.hmi.server import POLL, serve
 
         cfg = HmiConfig.from_json(config_json)

@@ -31,6 +31,7 @@ from importlib import resources
 
 import numpy as np
 from aiohttp import WSMsgType, web
+from aiohttp.http_exceptions import HttpProcessingError
 
 # The imports, __all__ and logger are alike in shape to runtime/opcua_client.py's preamble
 # (a duplicated-code report pairs them): module boilerplate, nothing to share.
@@ -644,8 +645,6 @@ class _ClientErrors(logging.Filter):
     keep it to one debug line."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        from aiohttp.http_exceptions import HttpProcessingError
-
         exc = record.exc_info[1] if record.exc_info else None
         if isinstance(exc, HttpProcessingError | ConnectionError | asyncio.CancelledError):
             _log.debug("malformed request refused: %s", exc)

@@ -126,11 +126,8 @@ def run_session(
             raise
         if announce is not None:
             announce(_hmi_line(hmi_proc, hmi.token_generated))
-        # lazy: the HMI machinery loads only when a run asks for the page
-        from flexmpc.hmi.process import HmiWatchdog
-
         # started now, before the loop's scheduling: its thread and what it spawns stay ordinary
-        watchdog = HmiWatchdog(hmi_proc, show_token=hmi.token_generated).start()
+        watchdog = hmi.watchdog(hmi_proc)
     log = None
     try:
         clock = default_clock(machine)
