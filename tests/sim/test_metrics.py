@@ -6,25 +6,31 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flexmpc.control import ConstantController, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.sim import ConstantReference, SimResult, simulate_closed_loop
 from flexmpc.sim.metrics import (
+    SETTLE_BAND_MIN_N,
     SOLVE_TIME_WARMUP_STEPS,
     STEADY_STATE_WINDOW_S,
+    STEP_LEAD_S,
     error_metrics,
     input_metrics,
     max_abs_error_N,
     mean_force_N,
     peak_to_peak_force_N,
     rmse_N,
+    settles_within,
     solve_time_us,
     status_counts,
     steady_state_error_N,
     step_response,
     step_response_metrics,
+    step_settling,
     summary,
     tracking_metrics,
 )
@@ -213,3 +219,87 @@ def test_settle_phase_is_not_recorded_and_starts_at_the_set_point():
     with pytest.raises(InputError, match="settle_s"):
         simulate_closed_loop(twin, ConstantController([4.75, 1.0]), ConstantReference(), 1.0,
                              settle_s=-1.0)
+
+
+# ------------------------------------------------------------- settling into the step's band
+def _steps_record(levels, hold_n=200, dt=0.01):
+    r = np.repeat(np.asarray(levels, float), hold_n)
+    t = np.arange(r.size) * dt
+    return t, np.column_stack([r, r])
+
+
+def test_settling_time_of_a_constructed_error():
+    # steps 12 -> 14 (band 0.2 N) and 14 -> 13 (band 0.1 N, the floor); the error is 0.5 N for
+    # 30 samples after the first step, 0.15 N for 50 after the second, then 0.05 N
+    t, r = _steps_record([12.0, 14.0, 13.0])
+    y = r - 0.05
+    y[200:230] = r[200:230] - 0.5
+    y[400:450, 1] = r[400:450, 1] + 0.15
+    steps = step_settling(t, y, r)
+    assert [(s["time_s"], s["end"]) for s in steps] == [(2.0, 0), (2.0, 1), (4.0, 0), (4.0, 1)]
+    assert [s["band_N"] for s in steps] == pytest.approx([0.2, 0.2, 0.1, 0.1])
+    assert [s["settling_time_s"] for s in steps] == pytest.approx([0.3, 0.3, 0.0, 0.5])
+    assert settles_within(t, y, r, 0.5) and not settles_within(t, y, r, 0.49)
+
+
+def test_an_error_outside_the_band_at_the_segment_end_never_settled():
+    t, r = _steps_record([12.0, 14.0, 12.0])
+    y = r.copy()
+    lead = int(round(STEP_LEAD_S / 0.01))
+    y[400 - lead - 1, 0] += 0.5   # the last sample of the first step's segment
+    y[400 - lead + 5, 1] += 0.5   # within the lead before the next step: not counted
+    y[-1, 1] = np.nan             # a non-finite reading is outside every band
+    steps = step_settling(t, y, r)
+    assert np.isnan(steps[0]["settling_time_s"])
+    assert steps[1]["settling_time_s"] == 0.0
+    assert np.isnan(steps[3]["settling_time_s"])
+    assert not settles_within(t, y, r, 10.0)
+
+
+def test_a_reference_without_a_step_settles_trivially():
+    t = np.arange(300) * 0.01
+    r = np.full((300, 2), 12.0)
+    assert step_settling(t, r + 1.0, r) == []
+    assert settles_within(t, r + 1.0, r, 1.0)
+
+
+_levels = st.lists(st.floats(2.0, 30.0), min_size=2, max_size=5).filter(
+    lambda v: all(abs(a - b) > 0.6 for a, b in zip(v, v[1:], strict=False)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(levels=_levels, settle_n=st.integers(0, 150), offset=st.floats(-5.0, 5.0),
+       seed=st.integers(0, 2**16))
+def test_settling_time_is_the_end_of_the_last_excursion(levels, settle_n, offset, seed):
+    # the error leaves the band (by 2x the band) for settle_n samples after each step, then
+    # stays within half the band: the settling time is settle_n periods, whatever the levels,
+    # an offset of both signals, or the noise inside the band
+    t, r = _steps_record(levels)
+    rng = np.random.default_rng(seed)
+    ks = np.nonzero(np.abs(np.diff(r[:, 0])) > 0.5)[0] + 1
+    y = r.copy()
+    for i, k in enumerate(ks):
+        band = max(0.1 * abs(r[k, 0] - r[k - 1, 0]), SETTLE_BAND_MIN_N)
+        end = ks[i + 1] if i + 1 < ks.size else r.shape[0]
+        y[k:end] += rng.uniform(-0.5, 0.5, (end - k, 2)) * band
+        y[k:k + settle_n] += 2.0 * band
+    steps = step_settling(t, y + offset, r + offset)
+    assert len(steps) == 2 * ks.size
+    for s in steps:
+        assert s["settling_time_s"] == pytest.approx(settle_n * 0.01, abs=1e-9)
+    assert settles_within(t, y, r, settle_n * 0.01)
+    assert settles_within(t, y, r, 1.0) == (settle_n <= 100)
+
+
+@settings(max_examples=60, deadline=None)
+@given(levels=_levels, seed=st.integers(0, 2**16), grow=st.floats(1.0, 3.0))
+def test_a_larger_error_never_settles_sooner(levels, seed, grow):
+    t, r = _steps_record(levels, hold_n=120)
+    rng = np.random.default_rng(seed)
+    e = rng.normal(0.0, 0.1, r.shape) * np.exp(-rng.uniform(0, 5) * (t % 1.2))[:, None]
+    a = step_settling(t, r - e, r)
+    b = step_settling(t, r - grow * e, r)
+    for sa, sb in zip(a, b, strict=True):
+        ta = np.inf if np.isnan(sa["settling_time_s"]) else sa["settling_time_s"]
+        tb = np.inf if np.isnan(sb["settling_time_s"]) else sb["settling_time_s"]
+        assert tb >= ta

@@ -30,6 +30,15 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
   ``max(0, max(f) - 1)`` in %; rise time from the first time ``f`` reaches 0.1 to the first it
   reaches 0.9, crossings interpolated linearly between samples; time to 90 % from the step to
   that crossing (negative if before it); each averaged over the steps.
+- ``settling_time_s`` (:func:`step_settling`): for each step of the reference (as above, at
+  sample ``k``, from ``r0`` to ``r1``) and each end, over the samples from the step to
+  :data:`STEP_LEAD_S` before the next step (a previewing controller moves early for it) or to
+  the record's end, the band is ``max(SETTLE_BAND_FRACTION |r1 - r0|,
+  SETTLE_BAND_MIN_N)``; the settling time is ``t[j] - t[k]`` for the first sample ``j`` from
+  which ``|e|`` stays within the band to the end of that segment (0 if it never leaves it), nan
+  if the segment's last sample is outside it. ``settles_within_s`` (:func:`settles_within`):
+  every step's settling time, both ends, at most the given time (true for a reference without
+  a step).
 - ``late_input_travel_V``: ``sum(|du|)`` per end over the last window;
   ``saturated_fraction``: the share of all samples with a command at an amplifier limit.
 - ``solve_time_us``: median, 99th percentile and maximum of the controller's step time,
@@ -61,6 +70,10 @@ __all__ = [
     "max_abs_error_N",
     "step_response_metrics",
     "step_response",
+    "SETTLE_BAND_FRACTION",
+    "SETTLE_BAND_MIN_N",
+    "step_settling",
+    "settles_within",
     "solve_time_us",
     "status_counts",
     "summary",
@@ -76,6 +89,10 @@ STEP_MIN_JUMP_N = 0.5
 #: The search for a step's response starts this long before the step (a controller that
 #: previews the reference moves early), s.
 STEP_LEAD_S = 0.2
+#: Settling band of :func:`step_settling`: this share of the step's size, ...
+SETTLE_BAND_FRACTION = 0.1
+#: ... and at least this, N (the load cells' noise and quantisation stay well within it).
+SETTLE_BAND_MIN_N = 0.1
 #: Tolerance of the window edges, s (sample times are multiples of the period in floats).
 _EDGE_S = 1e-9
 
@@ -319,6 +336,73 @@ def step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
     return jsonable(_step_response(np.asarray(t_s, dtype=float), np.asarray(y_N, dtype=float),
                                    np.asarray(r_N, dtype=float), min_jump_N=min_jump_N,
                                    lead_s=lead_s))
+
+
+def step_settling(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
+                  min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S,
+                  band_fraction: float = SETTLE_BAND_FRACTION,
+                  band_min_N: float = SETTLE_BAND_MIN_N) -> list[dict[str, Any]]:
+    """Settling of each step of the reference into its band (definition in the module
+    docstring), per end.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s, increasing.
+    y_N, r_N : ndarray, shape (n, 2)
+        Measured and reference forces (inner, outer), N.
+    min_jump_N : float
+        A jump of the reference between two samples larger than this is a step, N.
+    lead_s : float
+        A step's segment ends this long before the next step, s.
+    band_fraction : float
+        Band as a share of the step's size.
+    band_min_N : float
+        Smallest band, N.
+
+    Returns
+    -------
+    list of dict
+        One per step and end, in time order: ``end`` (0 inner, 1 outer), ``time_s`` (of the
+        step's first sample), ``jump_N`` (``r1 - r0``), ``band_N``, ``settling_time_s`` (nan if
+        the error is outside the band at the segment's last sample).
+    """
+    t = np.asarray(t_s, dtype=float)
+    y = np.asarray(y_N, dtype=float).reshape(-1, 2)
+    r = np.asarray(r_N, dtype=float).reshape(-1, 2)
+    out: list[dict[str, Any]] = []
+    for c in range(2):
+        ks = np.nonzero(np.abs(np.diff(r[:, c])) > min_jump_N)[0] + 1
+        for i, k in enumerate(ks):
+            end = (max(k + 1, int(np.searchsorted(t, t[ks[i + 1]] - lead_s - _EDGE_S)))
+                   if i + 1 < ks.size else r.shape[0])
+            jump = float(r[k, c] - r[k - 1, c])
+            band = max(band_fraction * abs(jump), band_min_N)
+            # a non-finite reading is outside every band
+            outside = ~(np.abs(r[k:end, c] - y[k:end, c]) <= band)
+            if not outside.any():
+                settle = 0.0
+            elif outside[-1]:
+                settle = float("nan")
+            else:
+                last = int(np.nonzero(outside)[0][-1])
+                settle = float(t[k + last + 1] - t[k])
+            out.append({"end": c, "time_s": float(t[k]), "jump_N": jump, "band_N": band,
+                        "settling_time_s": settle})
+    out.sort(key=lambda s: (s["time_s"], s["end"]))
+    return out
+
+
+def settles_within(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, within_s: float, *,
+                   min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S,
+                   band_fraction: float = SETTLE_BAND_FRACTION,
+                   band_min_N: float = SETTLE_BAND_MIN_N) -> bool:
+    """Whether every step of the reference, at both ends, settles into its band within
+    ``within_s`` and stays there to the next step (:func:`step_settling`; arrays as there); true
+    for a reference without a step."""
+    steps = step_settling(t_s, y_N, r_N, min_jump_N=min_jump_N, lead_s=lead_s,
+                          band_fraction=band_fraction, band_min_N=band_min_N)
+    return all(s["settling_time_s"] <= within_s + _EDGE_S for s in steps)
 
 
 def solve_time_us(result: SimResult) -> dict:
