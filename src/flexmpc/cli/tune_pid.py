@@ -15,6 +15,12 @@ HELP = """Tune every gain of the shipped PID class (per end: kp, ki, kd) for pid
 Nelder-Mead from a SIMC start, on the mean RMSE over step, ramp, sine and constant references
 and several twin seeds; write the gains as JSON for compare/reproduce --pid-gains.
 
+Under the delay requirement (--delay-margin-periods, default 1) the gains of the controllers in
+--delay-margin-controllers (default pid, the default controller and the supervisor's fallback)
+must keep the loop stable with that many more periods of loop delay than the plant's (RMSE at
+most 2x on every reference, every step's error within max(10 % of the step, 0.1 N) from 1 s
+after it); the unconstrained tuning is written beside them. 0 turns the requirement off.
+
 Examples:
 
   flexmpc tune-pid --json gains.json
@@ -51,14 +57,21 @@ def register(app: typer.Typer) -> None:
             float, typer.Option("--duration-s", help="record length of each run, s")
         ] = 10.0,
         max_evaluations: Annotated[
-            int, typer.Option(help="closed-loop objective evaluations per controller")
+            int, typer.Option(help="closed-loop objective evaluations per controller and search")
         ] = 240,
+        delay_margin_periods: Annotated[
+            int, typer.Option(help="extra loop delay the gains must stand, periods (0: none)")
+        ] = 1,
+        delay_margin_controllers: Annotated[
+            str, typer.Option(help="comma-separated: the controllers tuned under it")
+        ] = "pid",
     ) -> None:
         # lazy: the command's modules load only when it runs (fast --help)
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_output_path, load_plant_params
         from flexmpc.plant import FlexurePrinterTwin
         from flexmpc.sim.references import REFERENCE_NAMES
+        from flexmpc.tuning.delay_margin import twin_factory
         from flexmpc.tuning.pid_tuner import (
             TUNED_CONTROLLERS,
             TuningObjective,
@@ -81,6 +94,13 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"--duration-s must be a positive time below 1e4 s, got {duration_s}")
         if not 1 <= max_evaluations <= 100_000:
             raise InputError(f"--max-evaluations must be in 1..100000, got {max_evaluations}")
+        if not 0 <= delay_margin_periods <= 10:
+            raise InputError(f"--delay-margin-periods must be in 0..10, got {delay_margin_periods}")
+        margin_names = tuple(n.strip() for n in delay_margin_controllers.split(",") if n.strip())
+        bad = [n for n in margin_names if n not in names]
+        if bad:
+            raise InputError(f"--delay-margin-controllers {delay_margin_controllers!r}: each must "
+                             f"be one of --controllers ({', '.join(names)})")
         params = load_plant_params(plant)
         objective = TuningObjective(references=refs, seeds=_ints(seeds, "--seeds"),
                                     duration_s=float(duration_s))
@@ -92,13 +112,18 @@ def register(app: typer.Typer) -> None:
         t0 = time.perf_counter()
         results = tune_pid_gains(lambda s: FlexurePrinterTwin(params, seed=s),
                                  objective=objective, controllers=names,
-                                 max_evaluations=max_evaluations, on_evaluation=on_eval)
+                                 max_evaluations=max_evaluations, on_evaluation=on_eval,
+                                 required_margin_periods=delay_margin_periods,
+                                 make_delayed_plant=twin_factory(params),
+                                 margin_controllers=margin_names)
         parts = ["flexmpc", "tune-pid", "--json", str(json_out)]
         if plant is not None:
             parts += ["--plant", plant]
         parts += ["--controllers", ",".join(names), "--seeds", seeds, "--references",
                   ",".join(refs), "--duration-s", f"{duration_s:g}", "--max-evaluations",
-                  str(max_evaluations)]
+                  str(max_evaluations), "--delay-margin-periods", str(delay_margin_periods)]
+        if delay_margin_periods:
+            parts += ["--delay-margin-controllers", ",".join(margin_names)]
         command = " ".join(shlex.quote(a) for a in parts)
         doc = gains_document(results, objective, plant=plant or "fast", command=command,
                              elapsed_s=time.perf_counter() - t0)
@@ -107,3 +132,14 @@ def register(app: typer.Typer) -> None:
             c = r.config
             typer.echo(f"{name}: objective {r.score_N:.5f} N (SIMC start {r.start_score_N:.5f} N)"
                        f"  kp {c.kp_V_per_N}  ki {c.ki_V_per_N_s}  kd {c.kd_V_s_per_N}")
+            if r.required_margin_periods:
+                u = r.unconstrained
+                verdict = "meets" if r.meets_requirement else "MISSES"
+                typer.echo(f"  {verdict} the +{r.required_margin_periods} period delay requirement"
+                           + ("" if r.tuned_under_requirement else " (not tuned under it)")
+                           + ("" if u is None or u.config == c else
+                              f"; unconstrained objective {u.score_N:.5f} N, meets it: "
+                              f"{u.meets_requirement}"))
+                if r.tuned_under_requirement and not r.meets_requirement:
+                    typer.echo(f"warning: no gains evaluated for {name} met the delay "
+                               "requirement; the unconstrained tuning is written", err=True)

@@ -1,7 +1,8 @@
 """Tuning of the baseline controllers by closed-loop runs on a plant (above ``control`` and
 ``sim`` in the layers: it runs closed loops): SIMC from a step test, and every gain of the PID
-tuned in closed loop."""
+tuned in closed loop, under a delay requirement; the delay margin of any controller."""
 
+from flexmpc.tuning.delay_margin import DelayMarginResult, MarginCriteria, delay_margin
 from flexmpc.tuning.pid import PIDTuning, StepModel, simc_config, step_test, tune_pid
 from flexmpc.tuning.pid_tuner import (
     PIDTuningResult,
@@ -24,4 +25,7 @@ __all__ = [
     "tune_pid_gains",
     "load_gains",
     "gains_configs",
+    "DelayMarginResult",
+    "MarginCriteria",
+    "delay_margin",
 ]

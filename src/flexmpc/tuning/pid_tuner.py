@@ -3,7 +3,16 @@ derivative) optimised by Nelder-Mead on a stated objective, from a SIMC start.
 
 The objective (:class:`TuningObjective`) is the mean RMSE of the measured force over the two
 ends, the references (step, ramp, sine, constant 12 N) and several twin seeds, each run after the
-same unrecorded settling as the controller comparison. The tuned gains are written to a JSON
+same unrecorded settling as the controller comparison.
+
+Under a delay requirement (``required_margin_periods`` R, ``flexmpc tune-pid
+--delay-margin-periods R``, 1 by default on the command line) the gains must also keep the loop
+stable with ``1, ..., R`` periods more loop delay than the plant's, in the sense of
+:mod:`flexmpc.tuning.delay_margin` (RMSE at most 2x the design delay's on every reference, every
+step's error within max(10 % of the step, 0.1 N) from 1 s after it), on the objective's references
+and seeds: the unconstrained optimum is checked; if it fails, a second Nelder-Mead from the same
+start minimises the objective plus a penalty on the violation, and the best evaluated gains that
+meet the requirement are kept. Both tunings are reported. The tuned gains are written to a JSON
 gains file (``flexmpc tune-pid --json gains.json``) that ``compare`` and ``reproduce`` read with
 ``--pid-gains``; the gains shipped as the defaults of ``pid`` and ``pid-ff``
 (``flexmpc/data/pid_gains.json``) come from such a run, with the command recorded in the file.
@@ -13,7 +22,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +33,7 @@ from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
 from flexmpc.sim import make_reference, simulate_closed_loop
 from flexmpc.sim.metrics import rmse_N
+from flexmpc.tuning.delay_margin import MarginCriteria, PlantFactory, ReferenceCheck, check_delay
 from flexmpc.tuning.pid import simc_config, step_test
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
@@ -38,6 +48,11 @@ TUNED_CONTROLLERS = ("pid", "pid-ff")
 #: Score of a run that left the finite range or the stroke: a bad but finite number, so the
 #: simplex moves away from it.
 _PENALTY_N = 100.0
+#: Added to the objective of gains that miss the delay requirement, N (about three times the
+#: objective of the tuned gains), before the violation itself.
+_MARGIN_PENALTY_N = 0.1
+#: A step that never settled counts as settling this long after the criteria's time, s.
+_UNSETTLED_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -97,7 +112,21 @@ class PIDTuningResult:
     per_reference_N : dict
         Mean RMSE per reference at the tuned gains, N.
     evaluations : int
-        Closed-loop objective evaluations used.
+        Closed-loop objective evaluations used (both searches).
+    required_margin_periods : int
+        The delay requirement tuned under (0: none).
+    margin_checks : dict
+        ``{extra_delay_periods: {reference: ReferenceCheck}}`` of ``config`` at ``1, ..., R``
+        (empty without a requirement).
+    meets_requirement : bool or None
+        ``config`` passes every check (None without a requirement); False only if no gains
+        evaluated met it, and then ``config`` is the unconstrained tuning.
+    unconstrained : PIDTuningResult or None
+        The tuning without the requirement, its checks filled in (None without a
+        requirement); the same gains as ``config`` where the requirement did not bind.
+    tuned_under_requirement : bool
+        ``config`` was chosen under the requirement (False: tuned without it, its checks only
+        reported).
     """
 
     name: str
@@ -107,6 +136,11 @@ class PIDTuningResult:
     start_score_N: float
     per_reference_N: dict
     evaluations: int
+    required_margin_periods: int = 0
+    margin_checks: dict = field(default_factory=dict)
+    meets_requirement: bool | None = None
+    unconstrained: PIDTuningResult | None = None
+    tuned_under_requirement: bool = False
 
 
 def static_gain_matrix(plant: Any, *, du_V: float = 0.2, hold_s: float = 1.0,
@@ -154,6 +188,45 @@ def _score(cfg: PIDConfig, make_plant: Callable[[int], Any], objective: TuningOb
     return float(np.mean(list(per_ref.values()))), per_ref
 
 
+def _margin_checks(cfg: PIDConfig, make_delayed_plant: PlantFactory, objective: TuningObjective,
+                   per_ref_N: dict, required: int, criteria: MarginCriteria
+                   ) -> dict[int, dict[str, ReferenceCheck]]:
+    """The delay checks of ``cfg`` at ``1, ..., required`` extra periods, stopping at the first
+    that fails."""
+    out: dict[int, dict[str, ReferenceCheck]] = {}
+    for extra in range(1, required + 1):
+        out[extra] = check_delay(lambda plant: PIDController(cfg), make_delayed_plant, extra,
+                                 references=objective.references, seeds=objective.seeds,
+                                 duration_s=objective.duration_s, settle_s=objective.settle_s,
+                                 criteria=criteria, nominal_rmse_N=per_ref_N)
+        if not all(c.passes for c in out[extra].values()):
+            break
+    return out
+
+
+def _meets(checks: dict[int, dict[str, ReferenceCheck]], required: int) -> bool:
+    return len(checks) == required and all(c.passes for refs in checks.values()
+                                           for c in refs.values())
+
+
+def _violation_N(checks: dict[int, dict[str, ReferenceCheck]], per_ref_N: dict,
+                 criteria: MarginCriteria) -> float:
+    """How far the checks miss the requirement: per reference the RMSE beyond the allowed
+    ratio (N) plus the longest settling time beyond the allowed (s, read as N), 0 if met."""
+    v = 0.0
+    for refs in checks.values():
+        for ref, c in refs.items():
+            if not c.finite:
+                v += _PENALTY_N
+                continue
+            v += max(0.0, c.rmse_mean_N - criteria.max_rmse_ratio * per_ref_N[ref])
+            if c.worst_settling_time_s is not None:
+                worst = c.worst_settling_time_s
+                worst = criteria.settle_within_s + _UNSETTLED_S if np.isnan(worst) else worst
+                v += max(0.0, worst - criteria.settle_within_s)
+    return v
+
+
 def _with_gains(base: PIDConfig, x: np.ndarray) -> PIDConfig:
     g = np.abs(x)  # reflection keeps every gain >= 0 without a bound the simplex must respect
     return replace(base, kp_V_per_N=(g[0], g[1]), ki_V_per_N_s=(g[2], g[3]),
@@ -164,6 +237,10 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
                    controllers: Sequence[str] = TUNED_CONTROLLERS, max_evaluations: int = 240,
                    tau_c_s: float = 0.01, base: PIDConfig | None = None,
                    on_evaluation: Callable[[str, int, float], None] | None = None,
+                   required_margin_periods: int = 0,
+                   make_delayed_plant: PlantFactory | None = None,
+                   margin_controllers: Sequence[str] | None = None,
+                   criteria: MarginCriteria | None = None,
                    ) -> dict[str, PIDTuningResult]:
     """Tune ``pid`` and/or ``pid-ff`` on the plant built by ``make_plant(seed)``.
 
@@ -185,7 +262,19 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
     base : PIDConfig, optional
         Filter and tracking times kept (limits and period are the plant's).
     on_evaluation : callable, optional
-        ``on_evaluation(controller, evaluation, score_N)`` after each evaluation.
+        ``on_evaluation(controller, evaluation, score_N)`` after each evaluation (the score
+        with the requirement's penalty during the constrained search).
+    required_margin_periods : int
+        Delay margin the gains must keep, periods (0: none; module docstring).
+    make_delayed_plant : callable, optional
+        ``make_delayed_plant(seed, extra_delay_periods) -> Plant``, the plant with that many
+        more periods of loop delay (e.g. :func:`flexmpc.tuning.delay_margin.twin_factory`);
+        required with a requirement.
+    margin_controllers : sequence of str, optional
+        The controllers tuned under the requirement (default: all of ``controllers``); the
+        others are tuned without it and their checks reported.
+    criteria : MarginCriteria, optional
+        What "stable" asks at an extra delay.
 
     Returns
     -------
@@ -199,6 +288,14 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
     if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int) \
             or max_evaluations < 1:
         raise InputError(f"max_evaluations must be a positive integer, got {max_evaluations!r}")
+    if isinstance(required_margin_periods, bool) or not isinstance(required_margin_periods, int) \
+            or not 0 <= required_margin_periods <= 10:
+        raise InputError(f"required_margin_periods must be an integer in 0..10, got "
+                         f"{required_margin_periods!r}")
+    if required_margin_periods and make_delayed_plant is None:
+        raise InputError("a delay requirement needs make_delayed_plant(seed, extra_delay_periods)")
+    constrained = set(controllers if margin_controllers is None else margin_controllers)
+    criteria = criteria or MarginCriteria()
     plant0 = make_plant(0)
     lim = tuple(map(tuple, np.asarray(plant0.input_limits_V, dtype=float).tolist()))
     base = replace(base or PIDConfig(), input_limits_V=lim,
@@ -233,8 +330,67 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
         if start_score < score:  # never hand back worse than the start
             best, score = cfg0, start_score
             per_ref = _score(cfg0, make_plant, objective)[1]
-        out[name] = PIDTuningResult(name, best, score, cfg0, start_score, per_ref, count[0])
+        result = PIDTuningResult(name, best, score, cfg0, start_score, per_ref, count[0])
+        if required_margin_periods:
+            result = _under_requirement(result, x0, simplex, make_plant, make_delayed_plant,
+                                        objective, required_margin_periods, criteria,
+                                        max_evaluations, name in constrained, on_evaluation)
+        out[name] = result
     return out
+
+
+def _under_requirement(free: PIDTuningResult, x0: np.ndarray, simplex: np.ndarray,
+                       make_plant: Callable[[int], Any], make_delayed_plant: Any,
+                       objective: TuningObjective, required: int, criteria: MarginCriteria,
+                       max_evaluations: int, constrain: bool,
+                       on_evaluation: Callable[[str, int, float], None] | None
+                       ) -> PIDTuningResult:
+    """The unconstrained tuning ``free`` checked against the requirement and, where it fails and
+    ``constrain``, the penalised search for gains that meet it."""
+    checks = _margin_checks(free.config, make_delayed_plant, objective, free.per_reference_N,
+                            required, criteria)
+    ok = _meets(checks, required)
+    free = replace(free, required_margin_periods=required, margin_checks=checks,
+                   meets_requirement=ok)
+    if ok or not constrain:
+        return replace(free, unconstrained=free, tuned_under_requirement=constrain)
+    cfg0 = free.start_config
+    count = [0]
+    cache: dict = {}
+    feasible: list[tuple[float, tuple]] = []  # (objective, key) of the gains that meet it
+
+    def f(x: np.ndarray) -> float:
+        key = tuple(np.round(np.abs(x), 12))
+        if key not in cache:
+            cfg = _with_gains(cfg0, x)
+            score, per_ref = _score(cfg, make_plant, objective)
+            chk = _margin_checks(cfg, make_delayed_plant, objective, per_ref, required, criteria)
+            if _meets(chk, required):
+                cache[key] = score
+                feasible.append((score, key))
+            else:
+                cache[key] = score + _MARGIN_PENALTY_N + _violation_N(chk, per_ref, criteria)
+            count[0] += 1
+            if on_evaluation is not None:
+                on_evaluation(free.name, free.evaluations + count[0], cache[key])
+        return cache[key]
+
+    f(x0)
+    minimize(f, x0, method="Nelder-Mead",
+             options={"initial_simplex": simplex, "maxfev": max_evaluations,
+                      "xatol": 1e-4, "fatol": 1e-5})
+    evaluations = free.evaluations + count[0]
+    if not feasible:
+        return replace(free, evaluations=evaluations, unconstrained=free,
+                       tuned_under_requirement=True)
+    key = min(feasible)[1]
+    best = _with_gains(cfg0, np.asarray(key))
+    score, per_ref = _score(best, make_plant, objective)
+    chk = _margin_checks(best, make_delayed_plant, objective, per_ref, required, criteria)
+    return replace(free, config=best, score_N=score, per_reference_N=per_ref,
+                   evaluations=evaluations, margin_checks=chk,
+                   meets_requirement=_meets(chk, required), unconstrained=free,
+                   tuned_under_requirement=True)
 
 
 def _config_gains(cfg: PIDConfig) -> dict:
@@ -244,28 +400,64 @@ def _config_gains(cfg: PIDConfig) -> dict:
                 if isinstance(d[k], tuple) else d[k]) for k in GAIN_FIELDS}
 
 
-def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjective, *,
-                   plant: str, command: str, elapsed_s: float | None = None) -> dict:
-    """The JSON document of a tuning run (what ``flexmpc tune-pid --json`` writes)."""
+def _margin_entry(r: PIDTuningResult) -> dict:
     return {
+        "required_margin_periods": r.required_margin_periods,
+        "meets_requirement": r.meets_requirement,
+        "extra_delay": {
+            f"+{e}": {ref: {"rmse_mean_N": c.rmse_mean_N, "rmse_ratio": c.rmse_ratio,
+                            "worst_settling_time_s": c.worst_settling_time_s,
+                            "passes": c.passes}
+                      for ref, c in refs.items()}
+            for e, refs in r.margin_checks.items()
+        },
+    }
+
+
+def _controller_entry(r: PIDTuningResult) -> dict:
+    entry = {
+        "gains": _config_gains(r.config),
+        "score_N": r.score_N,
+        "per_reference_N": r.per_reference_N,
+        "start_gains": _config_gains(r.start_config),
+        "start_score_N": r.start_score_N,
+        "evaluations": r.evaluations,
+    }
+    if r.required_margin_periods:
+        entry["tuned_under_requirement"] = r.tuned_under_requirement
+        entry["delay_margin"] = _margin_entry(r)
+        u = r.unconstrained
+        if u is not None:
+            entry["unconstrained"] = {"gains": _config_gains(u.config), "score_N": u.score_N,
+                                      "per_reference_N": u.per_reference_N,
+                                      "evaluations": u.evaluations,
+                                      "delay_margin": _margin_entry(u)}
+    return entry
+
+
+def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjective, *,
+                   plant: str, command: str, elapsed_s: float | None = None,
+                   criteria: MarginCriteria | None = None) -> dict:
+    """The JSON document of a tuning run (what ``flexmpc tune-pid --json`` writes): per
+    controller the gains, their scores and, under a delay requirement, their checks and the
+    unconstrained tuning beside them."""
+    doc = {
         "kind": "flexmpc-pid-gains",
         "version": 1,
         "command": command,
         "plant": plant,
         "objective": {**asdict(objective), "statement": objective.describe()},
         "elapsed_s": elapsed_s,
-        "controllers": {
-            name: {
-                "gains": _config_gains(r.config),
-                "score_N": r.score_N,
-                "per_reference_N": r.per_reference_N,
-                "start_gains": _config_gains(r.start_config),
-                "start_score_N": r.start_score_N,
-                "evaluations": r.evaluations,
-            }
-            for name, r in results.items()
-        },
+        "controllers": {name: _controller_entry(r) for name, r in results.items()},
     }
+    if any(r.required_margin_periods for r in results.values()):
+        criteria = criteria or MarginCriteria()
+        doc["delay_requirement"] = {
+            "required_margin_periods": max(r.required_margin_periods for r in results.values()),
+            "tuned_under_it": [n for n, r in results.items() if r.tuned_under_requirement],
+            "criteria": {**asdict(criteria), "statement": criteria.describe()},
+        }
+    return doc
 
 
 #: The shipped gains files, per plant variant (``--pid-gains fast`` / ``--pid-gains calibrated``).
