@@ -235,11 +235,27 @@ def test_settling_time_of_a_constructed_error():
     y = r - 0.05
     y[200:230] = r[200:230] - 0.5
     y[400:450, 1] = r[400:450, 1] + 0.15
-    steps = step_settling(t, y, r)
+    steps = step_settling(t, y, r, filter_s=0.0)
     assert [(s["time_s"], s["end"]) for s in steps] == [(2.0, 0), (2.0, 1), (4.0, 0), (4.0, 1)]
     assert [s["band_N"] for s in steps] == pytest.approx([0.2, 0.2, 0.1, 0.1])
     assert [s["settling_time_s"] for s in steps] == pytest.approx([0.3, 0.3, 0.0, 0.5])
-    assert settles_within(t, y, r, 0.5) and not settles_within(t, y, r, 0.49)
+    assert settles_within(t, y, r, 0.5, filter_s=0.0)
+    assert not settles_within(t, y, r, 0.49, filter_s=0.0)
+    # the 50 ms trailing mean is back in the band once it holds at most 1 (then 3) of the
+    # excursion's readings
+    filtered = step_settling(t, y, r)
+    assert [s["settling_time_s"] for s in filtered] == pytest.approx([0.33, 0.33, 0.0, 0.51])
+
+
+def test_one_noisy_reading_does_not_leave_the_band_but_a_lasting_excursion_does():
+    t, r = _steps_record([12.0, 14.0])
+    y = r.copy()
+    y[300, 0] += 0.5    # one reading, 2.5x the band: its 50 ms mean is 0.1 N
+    y[320:330, 1] += 0.5  # ten readings
+    steps = step_settling(t, y, r)
+    assert steps[0]["settling_time_s"] == 0.0
+    assert steps[1]["settling_time_s"] == pytest.approx(1.32)
+    assert step_settling(t, y, r, filter_s=0.0)[0]["settling_time_s"] == pytest.approx(1.01)
 
 
 def test_an_error_outside_the_band_at_the_segment_end_never_settled():
@@ -249,11 +265,12 @@ def test_an_error_outside_the_band_at_the_segment_end_never_settled():
     y[400 - lead - 1, 0] += 0.5   # the last sample of the first step's segment
     y[400 - lead + 5, 1] += 0.5   # within the lead before the next step: not counted
     y[-1, 1] = np.nan             # a non-finite reading is outside every band
-    steps = step_settling(t, y, r)
+    steps = step_settling(t, y, r, filter_s=0.0)
     assert np.isnan(steps[0]["settling_time_s"])
     assert steps[1]["settling_time_s"] == 0.0
     assert np.isnan(steps[3]["settling_time_s"])
-    assert not settles_within(t, y, r, 10.0)
+    assert not settles_within(t, y, r, 10.0, filter_s=0.0)
+    assert np.isnan(step_settling(t, y, r)[3]["settling_time_s"])  # nan stays in the mean
 
 
 def test_a_reference_without_a_step_settles_trivially():
@@ -283,12 +300,15 @@ def test_settling_time_is_the_end_of_the_last_excursion(levels, settle_n, offset
         end = ks[i + 1] if i + 1 < ks.size else r.shape[0]
         y[k:end] += rng.uniform(-0.5, 0.5, (end - k, 2)) * band
         y[k:k + settle_n] += 2.0 * band
-    steps = step_settling(t, y + offset, r + offset)
+    steps = step_settling(t, y + offset, r + offset, filter_s=0.0)
     assert len(steps) == 2 * ks.size
     for s in steps:
         assert s["settling_time_s"] == pytest.approx(settle_n * 0.01, abs=1e-9)
-    assert settles_within(t, y, r, settle_n * 0.01)
-    assert settles_within(t, y, r, 1.0) == (settle_n <= 100)
+    assert settles_within(t, y, r, settle_n * 0.01, filter_s=0.0)
+    assert settles_within(t, y, r, 1.0, filter_s=0.0) == (settle_n <= 100)
+    # the trailing mean lags the raw error by at most its length less one period
+    for raw, filt in zip(steps, step_settling(t, y, r), strict=True):
+        assert filt["settling_time_s"] <= raw["settling_time_s"] + 0.04 + 1e-9
 
 
 @settings(max_examples=60, deadline=None)
@@ -297,8 +317,8 @@ def test_a_larger_error_never_settles_sooner(levels, seed, grow):
     t, r = _steps_record(levels, hold_n=120)
     rng = np.random.default_rng(seed)
     e = rng.normal(0.0, 0.1, r.shape) * np.exp(-rng.uniform(0, 5) * (t % 1.2))[:, None]
-    a = step_settling(t, r - e, r)
-    b = step_settling(t, r - grow * e, r)
+    a = step_settling(t, r - e, r, filter_s=0.0)
+    b = step_settling(t, r - grow * e, r, filter_s=0.0)
     for sa, sb in zip(a, b, strict=True):
         ta = np.inf if np.isnan(sa["settling_time_s"]) else sa["settling_time_s"]
         tb = np.inf if np.isnan(sb["settling_time_s"]) else sb["settling_time_s"]

@@ -34,9 +34,12 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
   sample ``k``, from ``r0`` to ``r1``) and each end, over the samples from the step to
   :data:`STEP_LEAD_S` before the next step (a previewing controller moves early for it) or to
   the record's end, the band is ``max(SETTLE_BAND_FRACTION |r1 - r0|,
-  SETTLE_BAND_MIN_N)``; the settling time is ``t[j] - t[k]`` for the first sample ``j`` from
-  which ``|e|`` stays within the band to the end of that segment (0 if it never leaves it), nan
-  if the segment's last sample is outside it. ``settles_within_s`` (:func:`settles_within`):
+  SETTLE_BAND_MIN_N)``; with ``e_f`` the trailing mean of ``e`` over :data:`SETTLE_FILTER_S`
+  (the samples from the step on; a single noisy reading is no loop leaving its band: at 0.1 N
+  the band is 7 standard deviations of the twin's load-cell noise, and a few hundred raw
+  samples with runout and quantisation cross it by chance), the settling time is ``t[j] - t[k]``
+  for the first sample ``j`` from which ``|e_f|`` stays within the band to the end of that
+  segment (0 if it never leaves it), nan if the segment's last sample is outside it. ``settles_within_s`` (:func:`settles_within`):
   every step's settling time, both ends, at most the given time (true for a reference without
   a step).
 - ``late_input_travel_V``: ``sum(|du|)`` per end over the last window;
@@ -72,6 +75,7 @@ __all__ = [
     "step_response",
     "SETTLE_BAND_FRACTION",
     "SETTLE_BAND_MIN_N",
+    "SETTLE_FILTER_S",
     "step_settling",
     "settles_within",
     "solve_time_us",
@@ -91,8 +95,11 @@ STEP_MIN_JUMP_N = 0.5
 STEP_LEAD_S = 0.2
 #: Settling band of :func:`step_settling`: this share of the step's size, ...
 SETTLE_BAND_FRACTION = 0.1
-#: ... and at least this, N (the load cells' noise and quantisation stay well within it).
+#: ... and at least this, N.
 SETTLE_BAND_MIN_N = 0.1
+#: The settling is judged on the error's trailing mean over this long, s (5 periods at 10 ms:
+#: shorter than any oscillation the RMSE ratio would not show, longer than one noisy reading).
+SETTLE_FILTER_S = 0.05
 #: Tolerance of the window edges, s (sample times are multiples of the period in floats).
 _EDGE_S = 1e-9
 
@@ -341,7 +348,8 @@ def step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
 def step_settling(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
                   min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S,
                   band_fraction: float = SETTLE_BAND_FRACTION,
-                  band_min_N: float = SETTLE_BAND_MIN_N) -> list[dict[str, Any]]:
+                  band_min_N: float = SETTLE_BAND_MIN_N,
+                  filter_s: float = SETTLE_FILTER_S) -> list[dict[str, Any]]:
     """Settling of each step of the reference into its band (definition in the module
     docstring), per end.
 
@@ -359,6 +367,8 @@ def step_settling(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
         Band as a share of the step's size.
     band_min_N : float
         Smallest band, N.
+    filter_s : float
+        Length of the error's trailing mean, s (0 or one period: the raw error).
 
     Returns
     -------
@@ -371,6 +381,8 @@ def step_settling(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
     y = np.asarray(y_N, dtype=float).reshape(-1, 2)
     r = np.asarray(r_N, dtype=float).reshape(-1, 2)
     out: list[dict[str, Any]] = []
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    n_f = max(1, int(round(filter_s / dt)))
     for c in range(2):
         ks = np.nonzero(np.abs(np.diff(r[:, c])) > min_jump_N)[0] + 1
         for i, k in enumerate(ks):
@@ -378,8 +390,12 @@ def step_settling(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
                    if i + 1 < ks.size else r.shape[0])
             jump = float(r[k, c] - r[k - 1, c])
             band = max(band_fraction * abs(jump), band_min_N)
-            # a non-finite reading is outside every band
-            outside = ~(np.abs(r[k:end, c] - y[k:end, c]) <= band)
+            e = r[k:end, c] - y[k:end, c]
+            csum = np.concatenate([[0.0], np.cumsum(e)])
+            i = np.arange(1, e.size + 1)
+            e_f = (csum[i] - csum[np.maximum(i - n_f, 0)]) / np.minimum(i, n_f)
+            # a non-finite reading is outside every band (and stays in the running sum)
+            outside = ~(np.abs(e_f) <= band)
             if not outside.any():
                 settle = 0.0
             elif outside[-1]:
@@ -396,12 +412,13 @@ def step_settling(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
 def settles_within(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, within_s: float, *,
                    min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S,
                    band_fraction: float = SETTLE_BAND_FRACTION,
-                   band_min_N: float = SETTLE_BAND_MIN_N) -> bool:
+                   band_min_N: float = SETTLE_BAND_MIN_N,
+                   filter_s: float = SETTLE_FILTER_S) -> bool:
     """Whether every step of the reference, at both ends, settles into its band within
     ``within_s`` and stays there to the next step (:func:`step_settling`; arrays as there); true
     for a reference without a step."""
     steps = step_settling(t_s, y_N, r_N, min_jump_N=min_jump_N, lead_s=lead_s,
-                          band_fraction=band_fraction, band_min_N=band_min_N)
+                          band_fraction=band_fraction, band_min_N=band_min_N, filter_s=filter_s)
     return all(s["settling_time_s"] <= within_s + _EDGE_S for s in steps)
 
 

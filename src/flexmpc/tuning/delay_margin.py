@@ -12,7 +12,8 @@ the RMSE of the measured force (mean of the two ends, :func:`flexmpc.sim.metrics
 over the seeds) is at most ``max_rmse_ratio`` [2] times the same at the design delay; and on
 every seed every step of the reference, at both ends, settles into the band
 ``max(10 % of the step, 0.1 N)`` within ``settle_within_s`` [1 s] and stays there to the next
-step (:func:`flexmpc.sim.metrics.settles_within`; vacuous for a reference without a step).
+step (:func:`flexmpc.sim.metrics.settles_within`: the error's 50 ms trailing mean, so that one
+noisy reading is not a loop leaving its band; vacuous for a reference without a step).
 
 **Delay margin**: the largest ``E <= max_extra_periods`` with the loop stable at every extra
 delay ``1, ..., E`` (0 if it is not at ``+1``), provided the loop passes at its design delay
@@ -33,7 +34,13 @@ from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
 from flexmpc.sim import make_reference, simulate_closed_loop
-from flexmpc.sim.metrics import SETTLE_BAND_FRACTION, SETTLE_BAND_MIN_N, rmse_N, step_settling
+from flexmpc.sim.metrics import (
+    SETTLE_BAND_FRACTION,
+    SETTLE_BAND_MIN_N,
+    SETTLE_FILTER_S,
+    rmse_N,
+    step_settling,
+)
 from flexmpc.sim.references import REFERENCE_NAMES
 
 __all__ = [
@@ -73,12 +80,15 @@ class MarginCriteria:
         Band as a share of the step's size.
     band_min_N : float
         Smallest band, N.
+    settle_filter_s : float
+        Length of the error's trailing mean the settling is judged on, s.
     """
 
     max_rmse_ratio: float = 2.0
     settle_within_s: float = 1.0
     band_fraction: float = SETTLE_BAND_FRACTION
     band_min_N: float = SETTLE_BAND_MIN_N
+    settle_filter_s: float = SETTLE_FILTER_S
 
     def __post_init__(self) -> None:
         for name in ("max_rmse_ratio", "settle_within_s", "band_min_N"):
@@ -94,7 +104,8 @@ class MarginCriteria:
                 f"stroke, RMSE (mean of the ends, mean over the seeds) <= "
                 f"{self.max_rmse_ratio:g}x the design delay's, every step's error within "
                 f"max({100 * self.band_fraction:g} % of the step, {self.band_min_N:g} N) "
-                f"from {self.settle_within_s:g} s after it to the next step")
+                f"(its {1e3 * self.settle_filter_s:g} ms trailing mean) from "
+                f"{self.settle_within_s:g} s after it to the next step")
 
 
 @dataclass(frozen=True)
@@ -225,7 +236,8 @@ def _run(make_controller_: ControllerFactory, make_plant: PlantFactory, referenc
                                duration_s, seed=seed, settle_s=settle_s)
     ok = bool(np.all(np.isfinite(res.y_N))) and "stroke_limit" not in getattr(plant, "faults", ())
     steps = step_settling(res.time_s, res.y_N, res.reference_N,
-                          band_fraction=criteria.band_fraction, band_min_N=criteria.band_min_N)
+                          band_fraction=criteria.band_fraction, band_min_N=criteria.band_min_N,
+                          filter_s=criteria.settle_filter_s)
     return rmse_N(res), steps, ok
 
 

@@ -10,9 +10,10 @@ Under a delay requirement (``required_margin_periods`` R, ``flexmpc tune-pid
 stable with ``1, ..., R`` periods more loop delay than the plant's, in the sense of
 :mod:`flexmpc.tuning.delay_margin` (RMSE at most 2x the design delay's on every reference, every
 step's error within max(10 % of the step, 0.1 N) from 1 s after it), on the objective's references
-and seeds: the unconstrained optimum is checked; if it fails, a second Nelder-Mead from the same
-start minimises the objective plus a penalty on the violation, and the best evaluated gains that
-meet the requirement are kept. Both tunings are reported. The tuned gains are written to a JSON
+and seeds: the unconstrained optimum is checked; if it fails, a second Nelder-Mead, from the
+unconstrained gains scaled down by :data:`DETUNE_FACTORS` in turn until they meet the requirement
+(else from the SIMC start), minimises the objective plus a penalty on the violation, and the best
+evaluated gains that meet the requirement are kept. Both tunings are reported. The tuned gains are written to a JSON
 gains file (``flexmpc tune-pid --json gains.json``) that ``compare`` and ``reproduce`` read with
 ``--pid-gains``; the gains shipped as the defaults of ``pid`` and ``pid-ff``
 (``flexmpc/data/pid_gains.json``) come from such a run, with the command recorded in the file.
@@ -53,6 +54,9 @@ _PENALTY_N = 100.0
 _MARGIN_PENALTY_N = 0.1
 #: A step that never settled counts as settling this long after the criteria's time, s.
 _UNSETTLED_S = 1.0
+#: Scalings of the unconstrained gains tried, in turn, for a start that meets the delay
+#: requirement.
+DETUNE_FACTORS = (0.8, 0.65, 0.5, 0.4, 0.3)
 
 
 @dataclass(frozen=True)
@@ -375,9 +379,19 @@ def _under_requirement(free: PIDTuningResult, x0: np.ndarray, simplex: np.ndarra
                 on_evaluation(free.name, free.evaluations + count[0], cache[key])
         return cache[key]
 
-    f(x0)
-    minimize(f, x0, method="Nelder-Mead",
-             options={"initial_simplex": simplex, "maxfev": max_evaluations,
+    # a start that meets the requirement: the unconstrained gains detuned (all scaled down
+    # together) until they do, else the SIMC start
+    x_free = np.array([*free.config.kp_V_per_N, *free.config.ki_V_per_N_s,
+                       *free.config.kd_V_s_per_N])
+    start, start_simplex = x0, simplex
+    for factor in DETUNE_FACTORS:
+        f(factor * x_free)
+        if feasible:
+            start = factor * x_free
+            start_simplex = np.vstack([start, start + np.diag(0.1 * np.abs(start) + 1e-4)])
+            break
+    minimize(f, start, method="Nelder-Mead",
+             options={"initial_simplex": start_simplex, "maxfev": max_evaluations,
                       "xatol": 1e-4, "fatol": 1e-5})
     evaluations = free.evaluations + count[0]
     if not feasible:
