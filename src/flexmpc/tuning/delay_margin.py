@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._json import jsonable
 from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
@@ -181,8 +182,10 @@ class DelayMarginResult:
         return all(c.passes for c in self.checks[extra_delay_periods].values())
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: the margin, the criteria and every check (keys ``"+e"``)."""
-        return {
+        """JSON-ready: the margin, the criteria and every check (keys ``"+e"``); a value that is
+        not finite is ``None`` (an RMSE of a run that left the finite range or the stroke, the
+        settling time of a step that never settled: its ``settles`` is false)."""
+        return jsonable({
             "design_loop_delay_periods": self.design_loop_delay_periods,
             "margin_periods": self.margin_periods,
             "capped": self.capped,
@@ -194,7 +197,7 @@ class DelayMarginResult:
                           "references": {r: asdict(c) for r, c in refs.items()}}
                 for e, refs in self.checks.items()
             },
-        }
+        })
 
 
 def loop_delay_periods(params: PlantParams) -> int:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from flexmpc._json import jsonable
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
 from flexmpc.sim import make_reference, simulate_closed_loop
@@ -415,7 +416,7 @@ def _config_gains(cfg: PIDConfig) -> dict:
 
 
 def _margin_entry(r: PIDTuningResult) -> dict:
-    return {
+    return jsonable({
         "required_margin_periods": r.required_margin_periods,
         "meets_requirement": r.meets_requirement,
         "extra_delay": {
@@ -425,7 +426,7 @@ def _margin_entry(r: PIDTuningResult) -> dict:
                       for ref, c in refs.items()}
             for e, refs in r.margin_checks.items()
         },
-    }
+    })
 
 
 def _controller_entry(r: PIDTuningResult) -> dict:
