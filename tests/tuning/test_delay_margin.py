@@ -141,3 +141,15 @@ def test_a_requirement_needs_the_delayed_plant():
     with pytest.raises(InputError, match="make_delayed_plant"):
         tune_pid_gains(lambda s: LagPlant(seed=s), controllers=("pid",),
                        required_margin_periods=1)
+def test_pid_on_the_nominal_twin_stands_one_period_more():
+    # the shipped gains are tuned under the requirement: +1 period passes on every reference
+    make_plant, make_ctrl = twin_factory(PlantParams()), registry_factory("pid")
+    nominal = check_delay(make_ctrl, make_plant, 0, references=REFERENCES)
+    late = check_delay(make_ctrl, make_plant, 1, references=REFERENCES,
+                       nominal_rmse_N={r: c.rmse_mean_N for r, c in nominal.items()})
+    for ref, c in late.items():
+        assert c.passes, (ref, c)
+        assert c.finite and c.settles and c.rmse_ratio <= 2.0
+    assert late["step"].worst_settling_time_s <= 1.0
+
+
