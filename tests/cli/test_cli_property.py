@@ -41,10 +41,10 @@ FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-
               "--max-std-N", "--setpoint-range-N"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
             "--port", "--watchdog-periods", "--hold-periods", "--days", "--workers", "--cpu",
-            "--lags", "--max-evaluations"}
+            "--lags", "--max-evaluations", "--delay-margin-periods"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
              "--controllers", "--scheduler", "--reference", "--machine", "--hmi", "--seeds",
-             "--references"}
+             "--references", "--delay-margin-controllers"}
 IN_FILES = {"--model": ".npz", "--plant": ".toml", "--config": ".toml", "--data": ".csv",
             "--cert": ".der", "--key": ".pem", "--server-cert": ".der", "--trust": ".der",
             "--password-file": ".txt", "--from-results": ".json", "--tare": ".json",

@@ -63,7 +63,8 @@ def register(app: typer.Typer) -> None:
             int, typer.Option(help="extra loop delay the gains must stand, periods (0: none)")
         ] = 1,
         delay_margin_controllers: Annotated[
-            str, typer.Option(help="comma-separated: the controllers tuned under it")
+            str, typer.Option(help="comma-separated: the controllers tuned under it (of those "
+                                   "tuned)")
         ] = "pid",
     ) -> None:
         # lazy: the command's modules load only when it runs (fast --help)
@@ -97,10 +98,11 @@ def register(app: typer.Typer) -> None:
         if not 0 <= delay_margin_periods <= 10:
             raise InputError(f"--delay-margin-periods must be in 0..10, got {delay_margin_periods}")
         margin_names = tuple(n.strip() for n in delay_margin_controllers.split(",") if n.strip())
-        bad = [n for n in margin_names if n not in names]
+        bad = [n for n in margin_names if n not in TUNED_CONTROLLERS]
         if bad:
-            raise InputError(f"--delay-margin-controllers {delay_margin_controllers!r}: each must "
-                             f"be one of --controllers ({', '.join(names)})")
+            raise InputError(f"--delay-margin-controllers {delay_margin_controllers!r}: allowed "
+                             f"{', '.join(TUNED_CONTROLLERS)}")
+        margin_names = tuple(n for n in margin_names if n in names)  # those tuned in this run
         params = load_plant_params(plant)
         objective = TuningObjective(references=refs, seeds=_ints(seeds, "--seeds"),
                                     duration_s=float(duration_s))
