@@ -55,6 +55,7 @@ def test_a_record_from_a_file_gets_the_estimate():
     data = excitation_data(FlexurePrinterTwin(plant_variant("fast"), seed=0), n_samples=3000,
                            seed=0)
     data.source.pop("plant_params")
+    data.source.pop("loop_delay_periods")
     assert data_loop_delay(data) == {"periods": 1, "recorded": None, "estimated": 1}
     data.source["loop_delay_periods"] = "two"  # a broken file's metadata is not trusted
     assert data_loop_delay(data)["recorded"] is None

@@ -196,7 +196,7 @@ def execute(
     elif setpoint_range_n is not None or hmi_cert or hmi_key or insecure_http:
         raise InputError("--setpoint-range-N, --hmi-cert, --hmi-key and --insecure-http need --hmi")
     # the twin's loop delay is known before connecting: its own I/O delay and one period
-    twin_delay = None if twin is None else 1 + int(twin.params.command_delay_periods)
+    twin_delay = None if twin is None else twin.params.loop_delay_periods
     # refused now, not after connecting
     make_controller(controller, model=net, u_V=u_v, loop_delay_periods=twin_delay)
     config = SupervisorConfig(

@@ -240,6 +240,8 @@ def collect(plant: Any, u: np.ndarray, *, seed: int | None = None) -> IdentData:
     params = getattr(plant, "params", None)
     if params is not None and hasattr(params, "to_dict"):
         source["plant_params"] = params.to_dict()
+    if getattr(params, "loop_delay_periods", None) is not None:
+        source["loop_delay_periods"] = int(params.loop_delay_periods)  # the twin's own
     return IdentData(np.arange(n) * period, u, y, period, source)
 
 

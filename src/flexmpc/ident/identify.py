@@ -188,7 +188,8 @@ def identify_on_data(
 
 def data_loop_delay(data: IdentData) -> dict[str, Any]:
     """The loop delay of a record: the one it carries (``source["loop_delay_periods"]``: a
-    machine's, measured every period; the twin's own, from its parameters) beside the estimate
+    machine's, measured every period; the twin's own, :func:`~flexmpc.ident.dataset.collect`
+    records its ``params.loop_delay_periods``) beside the estimate
     from the data (:func:`~flexmpc.ident.delay.estimate_loop_delay`).
 
     Returns
@@ -203,9 +204,6 @@ def data_loop_delay(data: IdentData) -> dict[str, Any]:
         _log.warning("ignoring the record's loop_delay_periods %r (not an integer from 1 to "
                      "100)", recorded)
         recorded = None
-    params = data.source.get("plant_params")
-    if recorded is None and isinstance(params, dict) and "command_delay_periods" in params:
-        recorded = 1 + int(params["command_delay_periods"])
     try:
         estimated: int | None = estimate_loop_delay(data.u, data.y)
     except InputError:

@@ -238,6 +238,13 @@ class PlantParams:
         base = plant_variant(doc["variant"])
         return cls.from_mapping({**base.to_dict(), **table})
 
+    @property
+    def loop_delay_periods(self) -> int:
+        """The twin's loop delay ``d``, periods: the first reading that shows a command comes
+        one period after it (the period's mean under it) plus the I/O delay
+        ``command_delay_periods`` (the fast twin 1, the calibrated twin 2)."""
+        return 1 + int(self.command_delay_periods)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary of every parameter (pairs as lists)."""
         out: dict[str, Any] = {}

@@ -128,9 +128,9 @@ class SimulatedMachine:
         and the command counters: ``command_seq`` (the last command written, counted from 1)
         and ``applied_command_seq`` (the command the plant's last period applied, after its
         own I/O delay; 0 for none yet), as an OPC UA machine reports them."""
-        own = int(getattr(getattr(self.plant, "params", None), "command_delay_periods", 0) or 0)
+        d = int(getattr(getattr(self.plant, "params", None), "loop_delay_periods", 1) or 1)
         out = {"fault": ", ".join(getattr(self.plant, "faults", ())),
-               "command_seq": self._seq, "applied_command_seq": max(0, self._seq - own)}
+               "command_seq": self._seq, "applied_command_seq": max(0, self._seq - (d - 1))}
         for name in ("web_speed_mm_per_s", "web_tension_N"):
             v = getattr(self.plant, name, None)
             if v is not None:

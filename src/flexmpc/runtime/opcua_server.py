@@ -255,7 +255,9 @@ class TwinServer:
 
     def _lines_reset(self) -> None:
         """The delay lines at rest: the start command, no client command applied yet."""
-        own = int(getattr(getattr(self.twin, "params", None), "command_delay_periods", 0) or 0)
+        # the twin's own I/O delay: its loop delay less the period every command takes
+        d = int(getattr(getattr(self.twin, "params", None), "loop_delay_periods", 1) or 1)
+        own = d - 1
         self._extra_line = collections.deque(
             [(self._u.copy(), 0)] * self.extra_delay_periods)
         self._own_line = collections.deque([0] * own)

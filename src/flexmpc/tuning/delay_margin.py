@@ -201,8 +201,8 @@ class DelayMarginResult:
 
 
 def loop_delay_periods(params: PlantParams) -> int:
-    """The twin's loop delay ``d``: ``command_delay_periods + 1``, periods."""
-    return int(params.command_delay_periods) + 1
+    """The twin's loop delay ``d``, periods (:attr:`PlantParams.loop_delay_periods`)."""
+    return params.loop_delay_periods
 
 
 def twin_factory(params: PlantParams) -> PlantFactory:
