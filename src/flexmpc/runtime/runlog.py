@@ -78,6 +78,15 @@ _RUN_ID_KEY = b"flexmpc.run_id"
 _VERSION_KEY = b"flexmpc.run_log_version"
 
 
+def _warm_up_conversion() -> None:
+    """Convert one row of every column type to Arrow arrays, before the run: pyarrow's first
+    conversion of Python values initialises itself for about 0.4 s while holding the GIL, which
+    in the writer thread's first flush stalled the loop for tens of periods."""
+    sample = {pa.float64(): 0.0, pa.string(): "", pa.bool_(): False, pa.int16(): 0}
+    for _, typ in RUN_LOG_COLUMNS:
+        pa.array([sample[typ]], type=typ)
+
+
 def _schema(run_id: str) -> pa.Schema:
     return pa.schema(list(RUN_LOG_COLUMNS), metadata={
         _RUN_ID_KEY: run_id.encode(), _VERSION_KEY: str(RUN_LOG_VERSION).encode()})
@@ -247,6 +256,7 @@ class RunLogWriter:
                              f"{str(_stream_part(path, 0))!r} cannot be created: "
                              f"{exc.strerror or exc}") from None
         self._q: queue.Queue = queue.Queue(maxsize=int(queue_rows))
+        _warm_up_conversion()
         self._thread = threading.Thread(target=self._run, name="flexmpc-runlog", daemon=True)
         self._thread.start()
 

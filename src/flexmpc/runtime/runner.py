@@ -263,7 +263,9 @@ class Runner:
         self._preview = sup.preview_steps
         self._stale = 0
         k = 0
-        t0 = self._t0 = clock.now()
+        self._t0 = clock.now()
+        self._acquire_phase()
+        t0 = self._t0
         self._t_end = None if duration_s is None else t0 + duration_s
         self._prev_wake = None
         self._n_logged = 0
@@ -348,6 +350,21 @@ class Runner:
         self._record(k, t_run, y, u, rr[0], wake, deadline, extras, delay=delay)
         if sup.loop_delay.mismatch and not self._stop.is_set():
             self.request_stop(sup.loop_delay.mismatch)
+
+    def _acquire_phase(self) -> None:
+        """On a phase-locked machine, before period 0: wait for one of the machine's ticks and
+        put period 0 just after the next, so the loop runs on the machine's phase from its
+        first period (the creep of :meth:`_follow_phase` alone would take up to a second and a
+        half to bring a wake-up late in the machine's period back to its tick)."""
+        if not self._phase_locked:
+            return
+        for _ in range(3):
+            t = self.clock.now()
+            _, self._last_seq = self.machine.read()
+            phase = getattr(self.machine, "read_phase_s", None)
+            if phase is not None:
+                self._t0 = t + float(phase) + self.period_s + 0.5 * PHASE_LEAD_S
+                return
 
     def _follow_phase(self) -> None:
         """Keep the periods on the machine's: a phase-locked read that had to wait for the
