@@ -494,6 +494,7 @@ class TwinServer:
         n = None if duration_s is None else int(math.ceil(duration_s / T))
         st = self.tick_stats
         st.setdefault("stalls", [])
+        self._gc_ms.clear()  # the full collection on entering is before the first tick
         last_wall, last_cpu = time.monotonic(), time.thread_time()
         while not stop.is_set() and (n is None or k < n):
             k += 1
