@@ -107,6 +107,59 @@ def test_solvers_equal_reference(rng, shape):
     assert it == it_ref
 
 
+def late_scenario(rng, pb):
+    """The late scenario's inputs of ``pb``: the history one period older (a new oldest row),
+    ``u(k-1)`` then the fixed input."""
+    older = rng.uniform(-1, 1, (1, 2))
+    u_hist_b = np.ascontiguousarray(np.vstack([pb["u_hist"][1:], older]))
+    u_fix_b = np.vstack([pb["u_hist"][:1], pb["u_fix"][:1]])
+    return u_hist_b, u_fix_b, pb["n_fix"] + 1
+
+
+@pytest.mark.parametrize("omega", [0.0, 0.5, 2.0])
+@pytest.mark.parametrize("shape", SHAPES[:3] + SHAPES[5:])
+def test_two_delay_solver_equals_reference(rng, shape, omega):
+    pb, ws = problem(rng, **shape)
+    u_hist_b, u_fix_b, n_fix_b = late_scenario(rng, pb)
+    lo, hi = -np.ones(2), np.ones(2)
+    common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
+    U = pb["U"].copy()
+    cost, it = K.solve_gn_two_delays(
+        *args(pb, U), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens, ws.dx,
+        ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial, u_hist_b, u_fix_b, n_fix_b, omega,
+        ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late)
+    U_ref, c_ref, it_ref = R.solve_gn_ref(*args(pb), *common, 10, 1e-3, 1e-12,
+                                          late=(u_hist_b, u_fix_b, n_fix_b, omega))
+    np.testing.assert_allclose(U, U_ref, atol=1e-10)
+    assert cost == pytest.approx(c_ref, rel=1e-10)
+    assert it == it_ref
+    # on return the nominal scenario's rollout is in the workspace (the one-step prediction
+    # the estimator compares with the next reading)
+    y_nom, _, _ = R.rollout_ref(*args(pb, U), pb["target"].shape[0])
+    np.testing.assert_allclose(ws.ypred, y_nom, atol=1e-12)
+
+
+def test_late_scenario_is_the_plant_one_period_slower(rng):
+    """The late scenario's prediction is what the network predicts when every input reaches it
+    one period later: the rollout of the inputs delayed by one (u(k-1) applied at k, the plan
+    from k+1)."""
+    pb, _ = problem(rng, n_y=2, n_u=3, p=6, m=2)
+    u_hist_b, u_fix_b, n_fix_b = late_scenario(rng, pb)
+    h = pb["target"].shape[0]
+    y_late, _, _ = R.rollout_ref(pb["w1"], pb["b1"], pb["w2"], pb["b2"], pb["y_hist"], u_hist_b,
+                                 u_fix_b, n_fix_b, pb["edge"], pb["U"], h)
+    nominal = R.input_sequence(pb["u_hist"], pb["u_fix"], 0, pb["U"], h + 1)
+    late = R.input_sequence(u_hist_b, u_fix_b, 1, pb["U"], h + 1)
+    # the late input sequence is the nominal one, one period later
+    np.testing.assert_array_equal(late[1:], nominal[:-1])
+    cost_nom = R.two_delay_cost_ref(*args(pb), pb["target"], pb["weight"], pb["lam"],
+                                    pb["u_prev"])
+    cost_two = R.two_delay_cost_ref(*args(pb), pb["target"], pb["weight"], pb["lam"],
+                                    pb["u_prev"], (u_hist_b, u_fix_b, n_fix_b, 0.5))
+    assert cost_two == pytest.approx(
+        cost_nom + 0.5 * np.sum((pb["target"] - y_late) ** 2), rel=1e-12)
+
+
 @pytest.mark.parametrize("edge", [np.inf, 0.5])
 @pytest.mark.parametrize(("eta", "backtracks"), [(0.05, 0), (0.05, 20), (5.0, 20)])
 def test_augmented_lagrangian_equals_reference(rng, edge, eta, backtracks):

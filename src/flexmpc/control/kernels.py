@@ -37,6 +37,7 @@ __all__ = [
     "solve_gd",
     "solve_gd_armijo",
     "solve_gn",
+    "solve_gn_two_delays",
     "solve_gd_al",
     "solve_minmax_gd",
     "online_weight_step",
@@ -78,6 +79,12 @@ class Workspace:
         self.trial = np.zeros((m, 2))
         self.lagr = np.zeros((h, 2))
         self.target_al = np.zeros((h, 2))
+        # the late scenario's rollout (solve_gn_two_delays)
+        self.x_late = np.zeros((h, n_in))
+        self.hid_late = np.zeros((h, hidden))
+        self.dlt_late = np.zeros((h, hidden))
+        self.ypred_late = np.zeros((h, 2))
+        self.sens_late = np.zeros((h, 2, 2 * m))
         self.weight_al = np.zeros((h, 2))
 
 
@@ -440,23 +447,73 @@ def _cholesky_solve(a, b, out):
 
 
 @nb.njit(cache=True)
+def _add_tracking_normal(target, weight, scale, ypred, sens, jtj, jtr):
+    """Add ``scale`` times one trajectory's tracking rows to the normal equations: residuals
+    ``sqrt(scale weight) (target - y)``, Jacobian ``-sqrt(scale weight) sens`` (upper triangle of
+    ``jtj`` only)."""
+    nc = jtr.shape[0]
+    for j in range(ypred.shape[0]):
+        for c in range(2):
+            wjc = scale * weight[j, c]
+            e = target[j, c] - ypred[j, c]
+            for p in range(nc):
+                sp = sens[j, c, p]
+                jtr[p] -= wjc * sp * e
+                for q in range(p, nc):
+                    jtj[p, q] += wjc * sp * sens[j, c, q]
+
+
+@nb.njit(cache=True)
+def _late_cost(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U, target, weight,
+               omega, x_b, hid_b, dlt_b, ypred_b):
+    """``omega`` times the tracking part of cost (4) in the one-period-late scenario (0 without
+    it)."""
+    if omega <= 0.0:
+        return 0.0
+    return omega * _cost_only(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U,
+                              target, weight, 0.0, U[0], x_b, hid_b, dlt_b, ypred_b)
+
+
+@nb.njit(cache=True)
 def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
              u_prev, u_lo, u_hi, n_iter, mu0, tol, x, hid, dlt, ypred, sens, dx, a, jtj, jtj_d,
              jtr, step, trial):
-    """Projected Levenberg-Marquardt on the sum of squares (4).
+    """Projected Levenberg-Marquardt on the sum of squares (4) at the design delay:
+    :func:`solve_gn_two_delays` without the late scenario.  Returns ``(cost, iterations)``."""
+    return solve_gn_two_delays(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target,
+                               weight, lam, u_prev, u_lo, u_hi, n_iter, mu0, tol, x, hid, dlt,
+                               ypred, sens, dx, a, jtj, jtj_d, jtr, step, trial, u_hist, u_fix,
+                               n_fix, 0.0, x, hid, dlt, ypred, sens)
+
+
+@nb.njit(cache=True)
+def solve_gn_two_delays(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                        lam, u_prev, u_lo, u_hi, n_iter, mu0, tol, x, hid, dlt, ypred, sens, dx,
+                        a, jtj, jtj_d, jtr, step, trial, u_hist_b, u_fix_b, n_fix_b, omega,
+                        x_b, hid_b, dlt_b, ypred_b, sens_b):
+    """Projected Levenberg-Marquardt on the sum of squares (4), at the design delay and, with
+    weight ``omega``, one period later.
 
     Residuals ``sqrt(weight) (target - y)`` and ``sqrt(lam) dU``; the step solves
     ``(J'J + mu I) d = -J'r``, is clipped to the box and accepted when the cost falls (``mu``
     shrinks), else ``mu`` grows tenfold.  The plan starts projected onto the box, so no
     infeasible plan is kept.  Returns ``(cost, iterations)``.
+
+    With ``omega > 0`` the cost also has ``omega`` times the tracking rows of the *late*
+    scenario: the same network and measured outputs, the inputs one period later
+    (``u_hist_b`` = ``u(k-2), ..., u(k-1-n_u)``, ``u_fix_b`` = ``u(k-1)`` then ``u_fix``,
+    ``n_fix_b = n_fix + 1``), tracking the same target; ``x_b ... sens_b`` are its buffers
+    (shapes as ``x ... sens``).
+    ``ypred`` and ``x`` hold the nominal scenario's rollout on return.
     """
     m_h = U.shape[0]
     nc = 2 * m_h
-    horizon = ypred.shape[0]
     mu = mu0
     _clip(U, u_lo, u_hi)
     cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
                       lam, u_prev, x, hid, dlt, ypred)
+    cost += _late_cost(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U, target,
+                       weight, omega, x_b, hid_b, dlt_b, ypred_b)
     it = 0
     while it < n_iter:
         it += 1
@@ -467,15 +524,11 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
             for q in range(nc):
                 jtj[p, q] = 0.0
         # output residuals: r = sqrt(w)(t - y), J = -sqrt(w) S
-        for j in range(horizon):
-            for c in range(2):
-                wjc = weight[j, c]
-                e = target[j, c] - ypred[j, c]
-                for p in range(nc):
-                    sp = sens[j, c, p]
-                    jtr[p] -= wjc * sp * e
-                    for q in range(p, nc):
-                        jtj[p, q] += wjc * sp * sens[j, c, q]
+        _add_tracking_normal(target, weight, 1.0, ypred, sens, jtj, jtr)
+        if omega > 0.0:
+            jacobian(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U, x_b, hid_b,
+                     dlt_b, ypred_b, sens_b, dx, a)
+            _add_tracking_normal(target, weight, omega, ypred_b, sens_b, jtj, jtr)
         # input-move residuals: r_m = sqrt(lam)(U[m] - U[m-1])
         for m in range(m_h):
             for c in range(2):
@@ -518,6 +571,8 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
                     moved = max(moved, abs(v - U[m, c]))
             new = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, trial, target,
                              weight, lam, u_prev, x, hid, dlt, ypred)
+            new += _late_cost(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, trial,
+                              target, weight, omega, x_b, hid_b, dlt_b, ypred_b)
             if new <= cost:
                 for m in range(m_h):
                     for c in range(2):
@@ -529,8 +584,10 @@ def solve_gn(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weig
             mu *= 10.0
         if not accepted or moved < tol:
             break
-    cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
-                      lam, u_prev, x, hid, dlt, ypred)
+    cost = _late_cost(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U, target,
+                      weight, omega, x_b, hid_b, dlt_b, ypred_b)
+    cost += _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                       lam, u_prev, x, hid, dlt, ypred)
     return cost, it
 
 

@@ -20,6 +20,7 @@ __all__ = [
     "solve_gd_ref",
     "solve_gd_armijo_ref",
     "solve_gn_ref",
+    "two_delay_cost_ref",
     "solve_gd_al_ref",
     "solve_minmax_gd_ref",
     "online_weight_step_ref",
@@ -133,27 +134,55 @@ def solve_gd_armijo_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, 
     return U, cost_ref(*args, U, *rest), it
 
 
+def two_delay_cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                       lam, u_prev, late=None):
+    """Cost (4), plus ``omega`` times the late scenario's tracking rows where ``late`` is
+    ``(u_hist_late, u_fix_late, n_fix_late, omega)`` (see ``solve_gn_two_delays``)."""
+    cost = cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight, lam,
+                    u_prev)
+    if late is None or late[3] <= 0.0:
+        return cost
+    u_hist_b, u_fix_b, n_fix_b, omega = late
+    y, _, _ = rollout_ref(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U,
+                          target.shape[0])
+    return cost + omega * float(np.sum(weight * (target - y) ** 2))
+
+
 def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight, lam,
                  u_prev,
-                 u_lo, u_hi, n_iter, mu0, tol):
-    """Projected Levenberg-Marquardt with ``numpy.linalg.solve``; returns ``(U, cost, iters)``."""
+                 u_lo, u_hi, n_iter, mu0, tol, late=None):
+    """Projected Levenberg-Marquardt with ``numpy.linalg.solve``; returns ``(U, cost, iters)``.
+
+    ``late``: ``None``, or ``(u_hist_late, u_fix_late, n_fix_late, omega)``, the late
+    scenario of ``solve_gn_two_delays``, its residual rows stacked below the nominal ones."""
     U = np.clip(np.array(U0, dtype=float), u_lo, u_hi)
     m_h = U.shape[0]
     horizon = target.shape[0]
     d_mat = np.eye(2 * m_h) - np.eye(2 * m_h, k=-2)  # vec(dU) = D vec(U) - [u_prev, 0...]
     args = (w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)
-    cost = cost_ref(*args, U, target, weight, lam, u_prev)
+    scenarios = [((u_hist, u_fix, n_fix), 1.0)]
+    if late is not None and late[3] > 0.0:
+        scenarios.append((tuple(late[:3]), float(late[3])))
+
+    def total(plan):
+        return two_delay_cost_ref(*args, plan, target, weight, lam, u_prev, late)
+
+    cost = total(U)
     mu = mu0
     it = 0
     while it < n_iter:
         it += 1
-        y, _, _ = rollout_ref(*args, U, horizon)
-        sens = jacobian_ref(*args, U, horizon).reshape(2 * horizon, 2 * m_h)
-        wv = weight.ravel()
-        ev = (target - y).ravel()
         du = np.diff(np.vstack([u_prev, U]), axis=0).ravel()
-        jtr = -(sens.T @ (wv * ev)) + lam * d_mat.T @ du
-        jtj = sens.T @ (wv[:, None] * sens) + lam * d_mat.T @ d_mat
+        jtr = lam * d_mat.T @ du
+        jtj = lam * d_mat.T @ d_mat
+        for (uh, uf, nf), scale in scenarios:
+            sc_args = (w1, b1, w2, b2, y_hist, uh, uf, nf, edge)
+            y, _, _ = rollout_ref(*sc_args, U, horizon)
+            sens = jacobian_ref(*sc_args, U, horizon).reshape(2 * horizon, 2 * m_h)
+            wv = scale * weight.ravel()
+            ev = (target - y).ravel()
+            jtr = jtr - sens.T @ (wv * ev)
+            jtj = jtj + sens.T @ (wv[:, None] * sens)
         accepted, moved = False, 0.0
         # The damping schedule of solve_gn (kernels.py), written again on purpose: the reference
         # is a second implementation, held equal by test_kernels.py::test_solvers_equal_reference.
@@ -166,7 +195,7 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
                 continue
             trial = np.clip(U - step.reshape(m_h, 2), u_lo, u_hi)
             moved = float(np.max(np.abs(trial - U)))
-            new = cost_ref(*args, trial, target, weight, lam, u_prev)
+            new = total(trial)
             if new <= cost:
                 U, cost = trial, new
                 mu = max(mu * 0.3, 1e-9)
@@ -175,7 +204,7 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
             mu *= 10.0
         if not accepted or moved < tol:
             break
-    return U, cost_ref(*args, U, target, weight, lam, u_prev), it
+    return U, total(U), it
 
 
 def solve_gd_al_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, n_main, lam,

@@ -129,6 +129,11 @@ class NNMPCConfig:
         Step of the per-sample gradient update of every weight (> 0: full online update).
     input_limits_V : tuple of (low, high) per channel
         Command limits, V.
+    late_weight : float
+        With the Gauss-Newton solver: weight of the *late* scenario in the cost, the tracking
+        rows predicted with every input one period later than the model's delay (0: the plain
+        cost (4)).  The plan then also suits a loop one period slower than designed: the delay
+        margin (``docs/control.md``).
     """
 
     prediction_horizon_steps: int = 7
@@ -150,6 +155,7 @@ class NNMPCConfig:
     robust_bias_N: float = 0.0
     online_rate: float = 0.0
     input_limits_V: tuple = field(default=DEFAULT_INPUT_LIMITS_V)
+    late_weight: float = 0.0
 
     def __post_init__(self) -> None:
         def _int(name: str, lo: int, hi: int) -> None:
@@ -205,6 +211,10 @@ class NNMPCConfig:
             raise InputError("terminal and robust_bias_N > 0 cannot be combined")
         if self.solver == "gn" and (self.terminal or self.robust_bias_N > 0):
             raise InputError("solver 'gn' is for the plain cost; use 'gd' with terminal or robust")
+        _float("late_weight", 0.0, 100.0)
+        if self.late_weight > 0 and self.solver != "gn":
+            raise InputError(f"late_weight = {self.late_weight} needs solver 'gn', got "
+                             f"{self.solver!r}")
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any], base: NNMPCConfig | None = None) -> NNMPCConfig:
@@ -221,7 +231,8 @@ def problem_from_config(weights: NarxWeights, config: NNMPCConfig) -> MPCProblem
             if c.model_input_margin is not None and c.disturbance_model == "input" else None)
     return MPCProblem(weights=w, prediction_horizon_steps=p, control_horizon_steps=m,
                       move_weight=c.move_weight, input_limits_V=c.input_limits_V,
-                      delay_steps=c.delay_steps, terminal_steps=n_c, model_box_edge=edge)
+                      delay_steps=c.delay_steps, terminal_steps=n_c, model_box_edge=edge,
+                      late_weight=c.late_weight)
 
 
 def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 24,
@@ -401,14 +412,16 @@ class NNMPC:
         self._ws = self.solver.workspace
         self._U = np.zeros((m, 2))
         # the command-side rows in one array, so that adding the input-disturbance estimate to
-        # all of them is one operation: u(k-1), ..., u(k-n_u); the fixed u (delay); the last
-        # command; the command box (low, high); views of it below
+        # all of them is one operation: u(k-1), ..., u(k-n_u), u(k-1-n_u) (the late scenario's
+        # oldest); the fixed u (delay); the last command; the command box (low, high); views
+        # of it below
         n_u = w.n_u
-        self._u_all = np.zeros((n_u + 4, 2))
+        self._u_all = np.zeros(PeriodData.u_rows_shape(n_u))
         self._u_hist = self._u_all[:n_u]
-        self._u_fix = self._u_all[n_u:n_u + 1]
-        self._u_prev = self._u_all[n_u + 1]
-        self._u_all[n_u + 2], self._u_all[n_u + 3] = self.problem.u_lo_s, self.problem.u_hi_s
+        self._u_hist_ext = self._u_all[:n_u + 1]
+        self._u_fix = self._u_all[n_u + 1:n_u + 2]
+        self._u_prev = self._u_all[n_u + 2]
+        self._u_all[n_u + 3], self._u_all[n_u + 4] = self.problem.u_lo_s, self.problem.u_hi_s
         # the same rows as the network sees them (plus the input-disturbance estimate): what the
         # solver reads, with the network in use and the histories
         self._eff_all = np.zeros_like(self._u_all)
@@ -425,6 +438,7 @@ class NNMPC:
         self._u_min, self._u_gain = np.array(w.u_min_V, dtype=float), np.array(w.u_gain)
         self._y_gain_min = float(np.min(self._y_gain))
         self._input_model = self.estimator.input_model
+        self._late = self.problem.late_weight > 0.0
         self._p_rows = self.preview_steps
         # the command and the prediction, unscaled together: rows (u_s, y_s), gains, offsets
         self._out_s = np.zeros((2, 2))
@@ -484,8 +498,12 @@ class NNMPC:
         self.solver.reset()
         ys, us = w.scale_y(y), w.scale_u(u)
         self._y_hist[:] = ys[::-1][: w.n_y]
-        # u_hist holds u(k-1), u(k-2), ... relative to the next step
+        # u_hist holds u(k-1), u(k-2), ... relative to the next step (and one more, the late
+        # scenario's oldest: the oldest given, repeated where there is none)
         self._u_hist[:] = us[::-1][: w.n_u]
+        given = np.asarray(u_past, dtype=float)
+        self._u_hist_ext[w.n_u] = w.scale_u(given[-w.n_u - 1] if given.shape[0] > w.n_u
+                                            else u[0])
         self._u_fix[0] = us[-1]
         self._u_prev[:] = us[-1]
         self._U[:] = us[-1]
@@ -529,6 +547,8 @@ class NNMPC:
         # the inputs as the network sees them (plus the input-disturbance estimate)
         d = est.offset_s
         np.add(self._u_all, d, out=self._eff_all)
+        if self._late:
+            self._data.fill_late()
         # initial plan: Algorithm 1 lines 1-3, or the previous plan shifted
         if c.warm_start and self._have_pred:
             self._U[:-1] = self._U[1:].copy()
@@ -560,7 +580,7 @@ class NNMPC:
         self._pred_s[:] = ws.ypred[0]
         est.record(ws.x[0])
         self._have_pred = True
-        uh = self._u_hist
+        uh = self._u_hist_ext
         for i in range(uh.shape[0] - 1, 0, -1):
             uh[i] = uh[i - 1]
         uh[0] = u_apply

@@ -87,6 +87,10 @@ class MPCProblem:
         Periods between the decision and its application.
     terminal_steps : int
         ``N_c`` rows of the terminal constraint (14) after the ``P`` tracked rows (0: none).
+    late_weight : float
+        Weight of the *late* scenario in the cost (0: none): the same tracking rows predicted
+        with every input one period later than designed, so that the plan also suits a loop
+        one period slower (:func:`~flexmpc.control.kernels.solve_gn_two_delays`).
     model_box_edge : float or None
         How the network is used beyond its identification box [-1, 1] (scaled): ``None``, as it
         is everywhere; ``e``, as it is within ``[-e, e]`` in every feature and, beyond, its
@@ -102,6 +106,7 @@ class MPCProblem:
     delay_steps: int = 0
     terminal_steps: int = 0
     model_box_edge: float | None = None
+    late_weight: float = 0.0
 
     @property
     def horizon_steps(self) -> int:
@@ -139,6 +144,13 @@ class PeriodData:
         The input already decided (``delay_steps = 1``).
     n_fix : int
         ``delay_steps``.
+    u_hist_late, u_fix_late : ndarray, shapes (n_u, 2), (2, 2)
+        The late scenario's inputs: ``u(k-2), ..., u(k-1-n_u)``; ``u(k-1)`` then ``u_fix``
+        (:meth:`fill_late` fills ``u_fix_late``).
+    n_fix_late : int
+        ``delay_steps + 1``.
+    late_weight : float
+        ``late_weight`` of the problem.
     edge : float
         Where the network's first-order extension starts (scaled; ``inf``: nowhere).
     target, weight : ndarray, shape (H, 2)
@@ -151,20 +163,40 @@ class PeriodData:
         The command box as the network sees it.
     """
 
+    @staticmethod
+    def u_rows_shape(n_u: int) -> tuple[int, int]:
+        """Shape of the command-side array for ``n_u`` input lags; its rows are
+        ``u(k-1), ..., u(k-n_u)``, ``u(k-1-n_u)``, the fixed input, the input before the plan,
+        the box's low and high."""
+        return (n_u + 5, 2)
+
     def __init__(self, problem: MPCProblem, network: tuple, u_rows: np.ndarray):
         w = problem.weights
         self.w1, self.b1, self.w2, self.b2 = network
         self.y_hist = np.zeros((w.n_y, 2))
         n_u = w.n_u
+        if u_rows.shape != self.u_rows_shape(n_u):
+            raise ValueError(f"u_rows must have shape {self.u_rows_shape(n_u)}, "
+                             f"got {u_rows.shape}")
         self.u_hist = u_rows[:n_u]
-        self.u_fix = u_rows[n_u:n_u + 1]
-        self.u_prev = u_rows[n_u + 1]
-        self.u_lo, self.u_hi = u_rows[n_u + 2], u_rows[n_u + 3]
+        self.u_hist_late = u_rows[1:n_u + 1]
+        self.u_fix = u_rows[n_u + 1:n_u + 2]
+        self.u_prev = u_rows[n_u + 2]
+        self.u_lo, self.u_hi = u_rows[n_u + 3], u_rows[n_u + 4]
         self.n_fix = int(problem.delay_steps)
+        self.n_fix_late = self.n_fix + 1
+        self.u_fix_late = np.zeros((2, 2))
+        self.late_weight = float(problem.late_weight)
         self.edge = problem.edge
         self.target = np.zeros((problem.horizon_steps, 2))
         self.weight = np.ones((problem.horizon_steps, 2))
         self.lam = float(problem.move_weight)
+
+    def fill_late(self) -> None:
+        """Fill the late scenario's :attr:`u_fix_late` from this period's rows: ``u(k-1)``,
+        then the fixed input."""
+        self.u_fix_late[0] = self.u_hist[0]
+        self.u_fix_late[1] = self.u_fix[0]
 
     def snapshot(self, plan: np.ndarray) -> ProblemSnapshot:
         """A frozen copy of this period's problem, starting from ``plan`` (M, 2)."""
@@ -173,7 +205,8 @@ class PeriodData:
             y_hist=self.y_hist.copy(), u_hist=self.u_hist.copy(), u_fix=self.u_fix.copy(),
             n_fix=self.n_fix, edge=self.edge, U0=plan.copy(), target=self.target.copy(),
             weight=self.weight.copy(), lam=self.lam, u_prev=self.u_prev.copy(),
-            u_lo=self.u_lo.copy(), u_hi=self.u_hi.copy(),
+            u_lo=self.u_lo.copy(), u_hi=self.u_hi.copy(), late_weight=self.late_weight,
+            u_hist_late=self.u_hist_late.copy(), u_fix_late=self.u_fix_late.copy(),
         )
 
 
@@ -198,6 +231,17 @@ class ProblemSnapshot:
     u_prev: np.ndarray
     u_lo: np.ndarray
     u_hi: np.ndarray
+    late_weight: float = 0.0
+    u_hist_late: np.ndarray | None = None
+    u_fix_late: np.ndarray | None = None
+
+    def late_args(self) -> tuple:
+        """``(u_hist_late, u_fix_late, n_fix + 1, late_weight)``: the late scenario's arguments
+        of :func:`~flexmpc.control.kernels.solve_gn_two_delays` (its buffers follow them)."""
+        u_hist = self.u_hist if self.u_hist_late is None else self.u_hist_late
+        u_fix = np.vstack([self.u_fix, self.u_fix]) if self.u_fix_late is None \
+            else self.u_fix_late
+        return (u_hist, u_fix, self.n_fix + 1, float(self.late_weight))
 
     def model_args(self) -> tuple:
         """``(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)``: the kernels' leading
