@@ -2,11 +2,14 @@
 
 :class:`~flexmpc.plant.PlantParams` takes its defaults from here, and so do the layers that may
 not import the plant: the controllers' default input limits and the supervisor's safe state.
+The default working space of an identification (:mod:`flexmpc.ident.region`) is here too, so
+that the command line can show it without importing the identification.
 """
 
 from __future__ import annotations
 
-__all__ = ["COMMAND_MIN_V", "COMMAND_MAX_V", "DEFAULT_INPUT_LIMITS_V", "RETRACT_V"]
+__all__ = ["COMMAND_MIN_V", "COMMAND_MAX_V", "DEFAULT_INPUT_LIMITS_V", "RETRACT_V",
+           "DEFAULT_FORCE_RANGE_N", "DEFAULT_MAX_SPLIT_N"]
 
 #: Lowest command of the (inner, outer) amplifier, V.
 COMMAND_MIN_V: tuple[float, float] = (0.0, -3.0)
@@ -18,3 +21,7 @@ DEFAULT_INPUT_LIMITS_V: tuple[tuple[float, float], tuple[float, float]] = tuple(
 #: The command that lifts the print roller off the web (inner, outer), V: on the twin both
 #: forces read 0 N.
 RETRACT_V: tuple[float, float] = (0.0, -2.0)
+#: The forces a user holds by default: 6-20 N at each end (the paper's Fig. 6 spans 8-18 N).
+DEFAULT_FORCE_RANGE_N: tuple[float, float] = (6.0, 20.0)
+#: The largest difference between the two ends' set points by default, N.
+DEFAULT_MAX_SPLIT_N: float = 4.0

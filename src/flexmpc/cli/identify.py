@@ -7,11 +7,10 @@ from typing import Annotated
 
 import typer
 
+from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
 from flexmpc.cli._options import SEED_MAX, PlantOpt, finite, voltage_pair_opt
 from flexmpc.errors import InputError
-from flexmpc.ident.excitation import PAPER_RANGES_V
-from flexmpc.ident.region import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, find_command_region
 
 #: Fewest and most pulse-train samples (and dataset rows): 2 s to 10,000 s at 10 ms.
 MIN_SAMPLES, MAX_SAMPLES = 200, 1_000_000
@@ -105,12 +104,15 @@ def register(app: typer.Typer) -> None:
         client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
         tare: TareOpt = None,
     ) -> None:
+        # lazy: the identification (numpy, numba) loads only when the command runs
         import dataclasses
 
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_outputs, load_plant_params
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
+        from flexmpc.ident.excitation import PAPER_RANGES_V
         from flexmpc.ident.identify import excitation_data
+        from flexmpc.ident.region import find_command_region
         from flexmpc.plant import FlexurePrinterTwin
 
         check_outputs(

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N
 from flexmpc.errors import InputError
 
 __all__ = [
@@ -42,10 +43,6 @@ __all__ = [
     "model_region",
 ]
 
-#: The forces a user holds by default: 6-20 N at each end (the paper's Fig. 6 spans 8-18 N).
-DEFAULT_FORCE_RANGE_N = (6.0, 20.0)
-#: The largest difference between the two ends' set points by default, N.
-DEFAULT_MAX_SPLIT_N = 4.0
 #: Share of the amplifier's range kept in reserve when a working-space point counts as reachable.
 ACTUATOR_MARGIN = 0.10
 
