@@ -2,6 +2,7 @@
 
 Each command lives in its own module under :mod:`flexmpc.cli` with a ``register(app)`` function;
 :data:`COMMAND_MODULES` lists them.  Bad usage or input exits with status 2, a failed run with 1.
+Every command's help renders as written (:mod:`flexmpc.cli._help`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 
 import typer
 
+from flexmpc.cli._help import LiteralHelpCommand, LiteralHelpGroup
 from flexmpc.errors import InputError
 
 __all__ = ["app", "main"]
@@ -44,6 +46,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=LiteralHelpGroup,
 )
 
 for _name in COMMAND_MODULES:
@@ -67,6 +70,8 @@ def _paths_checked_first(name: str, command: Callable[..., Any]) -> Callable[...
 
 for _info in app.registered_commands:
     _info.callback = _paths_checked_first(_info.name, _info.callback)
+    if _info.cls in (None, typer.core.TyperCommand):  # typer's default: help as written
+        _info.cls = LiteralHelpCommand
 
 
 def cli_message(exc: InputError) -> str:

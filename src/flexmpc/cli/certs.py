@@ -15,7 +15,8 @@ Examples:
 
   flexmpc certs --out pki --name server
 
-  flexmpc certs --out pki --name client --host 127.0.0.1 --host printer.local --days 90
+  flexmpc certs --out pki --name client --host 127.0.0.1 \\
+      --host printer.local --days 90
 """
 
 

@@ -17,13 +17,15 @@ Examples:
 
   flexmpc compare --model m.npz --json table4.json
 
-  flexmpc compare --model m.npz --plant stiff.toml --json table4.json --figure figs9_11.png
+  flexmpc compare --model m.npz --plant stiff.toml --json table4.json \\
+      --figure figs9_11.png
 
   flexmpc compare --model m.npz --controllers pid,adaptive --json t.json
 
   flexmpc compare --model m.npz --pid-gains gains.json --json t.json
 
-  flexmpc compare --model m_cal.npz --plant calibrated --pid-gains calibrated --json t.json
+  flexmpc compare --model m_cal.npz --plant calibrated \\
+      --pid-gains calibrated --json t.json
 
 --plant takes a variant name (fast, calibrated) or a TOML file; --pid-gains the JSON of
 flexmpc tune-pid, or fast / calibrated for the shipped gains tuned on that variant (default:

@@ -20,7 +20,8 @@ Examples:
 
   flexmpc identify --out model.npz && flexmpc hmi --twin --model model.npz
 
-  FLEXMPC_HMI_TOKEN=$(openssl rand -hex 16) flexmpc hmi --twin --model model.npz --port 8051 --duration-s 600
+  FLEXMPC_HMI_TOKEN=$(openssl rand -hex 16) flexmpc hmi \\
+      --twin --model model.npz --port 8051 --duration-s 600
 """
 
 

@@ -29,9 +29,11 @@ Examples:
 
   flexmpc identify --force-range-N 8 16 --max-split-N 2 --out m.npz
 
-  flexmpc identify --inner-range-V 4 5.5 --outer-range-V 0.5 1.5 --out paper_box.npz
+  flexmpc identify --inner-range-V 4 5.5 --outer-range-V 0.5 1.5 \\
+      --out paper_box.npz
 
-  flexmpc identify --plant my_plant.toml --out m.npz --compare --json id.json --figure fig7.png
+  flexmpc identify --plant my_plant.toml --out m.npz --compare \\
+      --json id.json --figure fig7.png
 
   flexmpc identify --data log.parquet --out m.npz --training multi_step
 """

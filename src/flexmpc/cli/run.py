@@ -41,9 +41,13 @@ Exit status: 0 held; 1 a fault (FALLBACK or SAFE) or the machine lost; 2 bad inp
 
 Examples:
 
-  flexmpc run --machine opc.tcp://127.0.0.1:4840 --cert pki/client_cert.der --key pki/client_key.pem --server-cert pki/server_cert.der --user operator --model model.npz --controller adaptive --duration-s 60 --json run.json
+  flexmpc run --machine opc.tcp://127.0.0.1:4840 \\
+      --cert pki/client_cert.der --key pki/client_key.pem \\
+      --server-cert pki/server_cert.der --user operator \\
+      --model model.npz --controller adaptive --duration-s 60 --json run.json
 
-  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 --duration-s 5 --log run.parquet
+  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 \\
+      --duration-s 5 --log run.parquet
 """
 
 

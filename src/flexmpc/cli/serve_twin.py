@@ -17,9 +17,12 @@ Command voltages in; forces, status and heartbeat out (docs/runtime.md lists the
 
 Examples:
 
-  flexmpc certs --out pki --name server && flexmpc certs --out pki --name client
+  flexmpc certs --out pki --name server
+  flexmpc certs --out pki --name client
 
-  FLEXMPC_OPCUA_PASSWORD=secret flexmpc serve-twin --cert pki/server_cert.der --key pki/server_key.pem --trust pki/client_cert.der --user operator
+  FLEXMPC_OPCUA_PASSWORD=secret flexmpc serve-twin \\
+      --cert pki/server_cert.der --key pki/server_key.pem \\
+      --trust pki/client_cert.der --user operator
 
   flexmpc serve-twin --insecure --lock-step --port 4841
 """

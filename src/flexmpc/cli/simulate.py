@@ -26,15 +26,19 @@ HELP = """One closed-loop (or open-loop) run on the twin; writes metrics as JSON
 
 Examples:
 
-  flexmpc simulate --model m.npz --controller adaptive --reference constant --duration-s 170 --json out.json
+  flexmpc simulate --model m.npz --controller adaptive --reference constant \\
+      --duration-s 170 --json out.json
 
-  flexmpc simulate --model m.npz --controller nnmpc --reference step --log trace.parquet
+  flexmpc simulate --model m.npz --controller nnmpc --reference step \\
+      --log trace.parquet
 
-  flexmpc simulate --model m.npz --controller adaptive --config ctrl.toml --plant stiff.toml
+  flexmpc simulate --model m.npz --controller adaptive --config ctrl.toml \\
+      --plant stiff.toml
 
   flexmpc simulate --controller pid --reference profile.csv
 
-  flexmpc simulate --controller constant --u-V 4.75 1.0 --duration-s 5 --json out.json
+  flexmpc simulate --controller constant --u-V 4.75 1.0 --duration-s 5 \\
+      --json out.json
 
 --config C.toml holds a table named controller with settings (e.g. bias_gain = 0.2,
 iterations = 50, warm_start = true); unknown keys are refused.

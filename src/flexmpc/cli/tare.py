@@ -16,7 +16,9 @@ The machine is ramped to the retract command first. Refused (exit status 2) when
 
 Example:
 
-  flexmpc tare --machine opc.tcp://127.0.0.1:4840 --cert pki/client_cert.der --key pki/client_key.pem --server-cert pki/server_cert.der --user operator --out tare.json
+  flexmpc tare --machine opc.tcp://127.0.0.1:4840 \\
+      --cert pki/client_cert.der --key pki/client_key.pem \\
+      --server-cert pki/server_cert.der --user operator --out tare.json
 """
 
 

@@ -25,7 +25,8 @@ Examples:
 
   flexmpc tune-pid --json gains.json
 
-  flexmpc tune-pid --json gains.json --plant calibrated --seeds 0,1,2 --max-evaluations 300
+  flexmpc tune-pid --json gains.json --plant calibrated --seeds 0,1,2 \\
+      --max-evaluations 300
 
   flexmpc tune-pid --json gains.json --controllers pid --duration-s 5
 """
