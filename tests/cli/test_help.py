@@ -89,10 +89,48 @@ def test_top_level_help_shows_each_command_and_its_first_paragraph(monkeypatch):
 
 def test_help_shows_the_bracketed_words(monkeypatch):
     assert "pip install 'flexmpc[onnx]'" in _norm(_render(["export-onnx"], 1000, monkeypatch))
-    export_c = _norm(_render(["export-c"], 1000, monkeypatch))
-    assert "its [controller] table" in export_c and "TOML [plant] (command limits)" in export_c
-    for name in ("identify", "simulate", "compare", "serve-twin"):
+    assert "its [controller] table" in _norm(_render(["export-c"], 1000, monkeypatch))
+    for name in ("identify", "simulate", "compare", "serve-twin", "hmi", "export-c", "run"):
         assert "a TOML [plant] file" in _norm(_render([name], 1000, monkeypatch)), name
+
+
+def test_identify_help_names_the_compared_models_and_the_data_columns():
+    from flexmpc.ident.comparison import TABLE1_MODELS
+    from flexmpc.ident.dataset import COLUMNS
+
+    helps = {p.name: p.help for p in _source("identify").params}
+    for model in TABLE1_MODELS:
+        assert ("multi-step NN" if model == "nn_multi_step" else model.upper()) in helps["compare"]
+    for column in COLUMNS:
+        assert column in helps["data"]
+
+
+def test_hmi_plant_is_the_plant_option_of_the_other_commands(monkeypatch, capsys):
+    """``hmi --plant`` takes a variant or a TOML file: the option and the loader of the others."""
+    import flexmpc.cli._common as common
+    import flexmpc.runtime.session as session
+    from flexmpc.cli import main
+
+    plants = {name: next(p for p in _source(name).params if p.name == "plant").help
+              for name in ("hmi", "simulate", "identify", "compare", "serve-twin")}
+    assert len(set(plants.values())) == 1, plants
+
+    seen = []
+    load = common.load_plant_params
+    monkeypatch.setattr(common, "load_plant_params", lambda p: seen.append(p) or load(p))
+
+    class Stop(Exception):
+        pass
+
+    def no_run(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(session, "run_session", no_run)
+    with pytest.raises(Stop):
+        main(["hmi", "--twin", "--plant", "calibrated", "--controller", "pid", "--port", "0"])
+    assert [str(p) for p in seen] == ["calibrated"]
+    assert main(["hmi", "--twin", "--plant", "nosuch", "--controller", "pid"]) == 2
+    assert "neither a plant variant" in capsys.readouterr().err
 
 
 _PLAIN = """

@@ -42,7 +42,8 @@ def register(app: typer.Typer) -> None:
             Path | None, typer.Option(help="controller settings, TOML [controller]")
         ] = None,
         plant: Annotated[
-            Path | None, typer.Option(help="plant parameters, TOML [plant] (command limits)")
+            Path | None, typer.Option(help="plant whose command limits apply: a variant (fast, "
+                                           "calibrated) or a TOML [plant] file")
         ] = None,
         force: Annotated[
             bool, typer.Option(help="write into an existing directory flexmpc did not make")

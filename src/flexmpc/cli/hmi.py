@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._options import SeedOpt
+from flexmpc.cli._options import PlantOpt, SeedOpt
 from flexmpc.errors import InputError
 
 HELP = """The operator's web page (HMI) for a controller running on the twin, in real time.
@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         model: Annotated[Path | None, typer.Option(help="identified model, .npz")] = None,
         controller: Annotated[str, typer.Option(help="controller name")] = "adaptive",
         fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
-        plant: Annotated[Path | None, typer.Option(help="twin parameters, TOML [plant]")] = None,
+        plant: PlantOpt = None,
         seed: SeedOpt = 0,
         reference: Annotated[
             str, typer.Option(help="step, ramp, sine, constant or a CSV profile (until a set point is given)")

@@ -53,11 +53,14 @@ def register(app: typer.Typer) -> None:
             int, typer.Option(help="seed of excitation, twin and weights", min=0, max=SEED_MAX)
         ] = 0,
         data: Annotated[
-            Path | None, typer.Option(help="fit to this log (.parquet or .csv) instead")
+            Path | None, typer.Option(help="fit to this log instead: .parquet or .csv with the "
+                                           "columns time_s, u_inner_V, u_outer_V, force_inner_N, "
+                                           "force_outer_N, a row every sample period")
         ] = None,
         json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
         compare: Annotated[
-            bool, typer.Option(help="also fit ARX, GP, GMR and MSVR and fill table1")
+            bool, typer.Option(help="also fit the multi-step NN (unless --training multi_step), "
+                                    "ARX, GP, GMR, MSVR and SVR on the same split and fill table1")
         ] = False,
         training: Annotated[
             str, typer.Option(help="one_step (paper) or multi_step (horizon error)")

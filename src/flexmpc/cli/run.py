@@ -103,7 +103,10 @@ def register(app: typer.Typer) -> None:
                               "receive the forces by an OPC UA subscription (its own timer: the "
                               "loop delay may vary) or poll them phase-locked to the machine's "
                               "measurement counter (a fixed delay)") = False,
-        plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
+        plant: Annotated[
+            Path | None, typer.Option(help="plant of --machine twin: a variant (fast, calibrated) "
+                                           "or a TOML [plant] file")
+        ] = None,
         simulated_time: switch_opt("--simulated-time/--wall-clock",
                                    "--machine twin: step the twin in simulated time, as fast as "
                                    "it computes (the same supervised run, not real time)") = False,
