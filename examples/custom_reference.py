@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 import flexmpc
-from flexmpc.sim.metrics import rmse_N
 
 
 @dataclass(frozen=True)
@@ -50,6 +49,6 @@ if args.adaptive:
 args.out.mkdir(parents=True, exist_ok=True)
 for name, ctrl in controllers.items():
     run = flexmpc.simulate_closed_loop(twin, ctrl, PrintJob(), seed=1)
-    r = rmse_N(run, skip_s=0.5)
+    r = flexmpc.rmse_N(run, skip_s=0.5)
     print(f"{name}: RMSE {r[0]:.3f} / {r[1]:.3f} N on the print job")
     print("->", run.plot(args.out / f"custom_reference_{name}.png", title=f"{name}: a print job"))

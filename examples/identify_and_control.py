@@ -7,7 +7,6 @@ import argparse
 from pathlib import Path
 
 import flexmpc
-from flexmpc.sim.metrics import rmse_N
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--samples", type=int, default=20_000, help="identification samples (10 ms)")
@@ -22,7 +21,7 @@ controller = flexmpc.make_controller("adaptive", model=ident.model,
                                      input_limits_V=twin.input_limits_V)
 run = flexmpc.simulate_closed_loop(twin, controller, flexmpc.StepReference(), seed=1)
 
-rmse = rmse_N(run, skip_s=1.0)
+rmse = flexmpc.rmse_N(run, skip_s=1.0)
 print(f"adaptive NN-MPC on the step reference: RMSE {rmse[0]:.3f} / {rmse[1]:.3f} N (inner / outer)")
 args.out.mkdir(parents=True, exist_ok=True)
 ident.model.save(args.out / "model.npz")

@@ -11,7 +11,6 @@ import argparse
 from pathlib import Path
 
 import flexmpc
-from flexmpc.sim.metrics import rmse_N
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--samples", type=int, default=20_000)
@@ -31,6 +30,6 @@ ident = flexmpc.identify_on_plant(twin, n_samples=args.samples, seed=0)
 print(f"NARX one-step RMSE: {ident.metrics['one_step_rmse_N']['mean']:.3f} N")
 ctrl = flexmpc.make_controller("adaptive", model=ident.model, input_limits_V=twin.input_limits_V)
 run = flexmpc.simulate_closed_loop(twin, ctrl, flexmpc.SineReference(), seed=1)
-r = rmse_N(run, skip_s=1.0)
+r = flexmpc.rmse_N(run, skip_s=1.0)
 print(f"adaptive NN-MPC on the sine reference: RMSE {r[0]:.3f} / {r[1]:.3f} N")
 print("->", run.plot(args.out / "own_plant.png", title="adaptive NN-MPC on my plant"))

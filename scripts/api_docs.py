@@ -18,7 +18,7 @@ GROUPS = (
     ("The plant", "flexmpc.plant"),
     ("Identification", "flexmpc.ident"),
     ("Control", "flexmpc.control.registry"),
-    ("Closed-loop simulation and references", "flexmpc.sim"),
+    ("Closed-loop simulation, references and metrics", ("flexmpc.sim", "flexmpc.sim.metrics")),
     ("Files", ("flexmpc.runtime.runlog", "flexmpc.codegen.onnx_narx")),
     ("Errors", "flexmpc.errors"),
 )

@@ -8,7 +8,8 @@ The names a user needs are importable from here (``docs/api.md`` documents each)
 - control: :func:`make_controller`;
 - simulation: :func:`simulate_closed_loop`, :class:`SimResult`, the references
   (:class:`StepReference`, :class:`RampReference`, :class:`SineReference`,
-  :class:`ConstantReference`, :class:`ProfileReference`, :func:`make_reference`);
+  :class:`ConstantReference`, :class:`ProfileReference`, :func:`make_reference`) and the RMSE
+  of a run (:func:`rmse_N`);
 - files: :func:`read_run_log`, :func:`export_onnx`; errors: :class:`InputError`.
 
 They are loaded on first use, so ``import flexmpc`` stays quick.  The Gymnasium environment is
@@ -49,6 +50,7 @@ _EXPORTS: dict[str, str] = {
     "SineReference": "flexmpc.sim",
     "ProfileReference": "flexmpc.sim",
     "make_reference": "flexmpc.sim",
+    "rmse_N": "flexmpc.sim.metrics",
     "read_run_log": "flexmpc.runtime.runlog",
     "export_onnx": "flexmpc.codegen.onnx_narx",
     "InputError": "flexmpc.errors",

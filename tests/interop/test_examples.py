@@ -55,6 +55,19 @@ def test_every_example_is_run_here():
     assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted(CASES)
 
 
+def test_examples_take_the_public_names_from_flexmpc():
+    """A name ``flexmpc`` exports is used from there, not imported from its module."""
+    import ast
+
+    import flexmpc
+
+    for path in sorted(EXAMPLES.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("flexmpc."):
+                public = [a.name for a in node.names if a.name in flexmpc.__all__]
+                assert not public, f"{path.name}: {public} from {node.module}, not flexmpc"
+
+
 @pytest.mark.examples
 @pytest.mark.parametrize("script", sorted(CASES))
 def test_example_runs(script, tmp_path):

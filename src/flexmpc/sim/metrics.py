@@ -320,7 +320,28 @@ def peak_to_peak_force_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
 
 
 def rmse_N(result: SimResult, skip_s: float = 0.0) -> np.ndarray:
-    """RMS of reference minus measured force per end after ``skip_s``, shape (2,), N."""
+    """RMS of reference minus measured force per end after ``skip_s``, shape (2,), N.
+
+    Parameters
+    ----------
+    result : SimResult
+        A run, e.g. of :func:`~flexmpc.sim.simulate_closed_loop`.
+    skip_s : float
+        Leading time left out (the samples with ``t >= skip_s`` count), s.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``sqrt(mean((r - y)**2))`` of the inner and the outer end, N, shape (2,).
+
+    Examples
+    --------
+    >>> import flexmpc
+    >>> twin = flexmpc.FlexurePrinterTwin(seed=0)
+    >>> pid = flexmpc.make_controller("pid", input_limits_V=twin.input_limits_V)
+    >>> run = flexmpc.simulate_closed_loop(twin, pid, flexmpc.StepReference(), seed=1)
+    >>> inner_N, outer_N = flexmpc.rmse_N(run, skip_s=1.0)
+    """
     return _pair(result, "rmse_N", skip_s=skip_s)
 
 
