@@ -41,9 +41,13 @@ Exit status: 0 held; 1 a fault (FALLBACK or SAFE) or the machine lost; 2 bad inp
 
 Examples:
 
-  flexmpc run --machine opc.tcp://127.0.0.1:4840 --cert pki/client_cert.der --key pki/client_key.pem --server-cert pki/server_cert.der --user operator --model model.npz --controller adaptive --duration-s 60 --json run.json
+  flexmpc run --machine opc.tcp://127.0.0.1:4840 \\
+      --cert pki/client_cert.der --key pki/client_key.pem \\
+      --server-cert pki/server_cert.der --user operator \\
+      --model model.npz --controller adaptive --duration-s 60 --json run.json
 
-  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 --duration-s 5 --log run.parquet
+  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 \\
+      --duration-s 5 --log run.parquet
 """
 
 
@@ -99,7 +103,10 @@ def register(app: typer.Typer) -> None:
                               "receive the forces by an OPC UA subscription (its own timer: the "
                               "loop delay may vary) or poll them phase-locked to the machine's "
                               "measurement counter (a fixed delay)") = False,
-        plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
+        plant: Annotated[
+            Path | None, typer.Option(help="plant of --machine twin: a variant (fast, calibrated) "
+                                           "or a TOML [plant] file")
+        ] = None,
         simulated_time: switch_opt("--simulated-time/--wall-clock",
                                    "--machine twin: step the twin in simulated time, as fast as "
                                    "it computes (the same supervised run, not real time)") = False,
