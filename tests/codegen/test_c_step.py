@@ -26,6 +26,16 @@ LONG_STEPS = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0) * 4, hold_s=5
 BEYOND_THE_BOX = StepReference(
     levels_N=((7.0, 7.0), (19.0, 19.0), (40.0, 40.0), (10.0, 15.0), (12.0, 12.0)), hold_s=3.0)
 
+#: ``adaptive`` over two delays (``solve_gn_two_delays``): the cost also scores the plan with
+#: every command one period late.
+LATE = {"late_weight": 0.5, "move_weight": 0.3, "bias_gain": 0.5}
+
+#: The closed-loop variants held equal longest: the default (Gauss-Newton), the paper's gradient
+#: descent (with the line search) and the default over two delays.
+MAIN_VARIANTS = pytest.mark.parametrize(("name", "config"), [
+    ("adaptive", None), ("adaptive-gd", None), ("adaptive", LATE),
+], ids=["adaptive", "adaptive-gd", "adaptive-late"])
+
 
 def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: int = 0,
                  reference=LONG_STEPS):
@@ -52,13 +62,14 @@ def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: 
 
 
 @needs_cc
-@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
-def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model, name):
-    """The default (Gauss-Newton) and the paper's gradient descent, 10,000 periods each."""
+@MAIN_VARIANTS
+def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model, name, config):
+    """The default (Gauss-Newton), the paper's gradient descent and the default over two delays,
+    10,000 periods each."""
     worst_u = worst_b = worst_cost = 0.0
     n = 0
     for u_py, u_c, (b_py, d_py), (b_c, d_c), cost_py, cs in closed_loops(model, name,
-                                                                      10_000):
+                                                                      10_000, config):
         worst_u = max(worst_u, float(np.max(np.abs(u_py - u_c))))
         worst_b = max(worst_b, float(np.max(np.abs(b_py - b_c))),
                       float(np.max(np.abs(d_py - d_c))))
@@ -72,13 +83,13 @@ def test_adaptive_c_step_equals_python_over_10000_closed_loop_periods(model, nam
 
 
 @needs_cc
-@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
-def test_c_step_equals_python_beyond_the_box_and_at_the_limits(model, name):
+@MAIN_VARIANTS
+def test_c_step_equals_python_beyond_the_box_and_at_the_limits(model, name, config):
     """The first-order extension, the anti-windup and the feasible plans, in C as in Python."""
     worst_u = worst_b = 0.0
     at_limit = 0
     for u_py, u_c, (b_py, d_py), (b_c, d_c), _, _cs in closed_loops(
-            model, name, 1500, reference=BEYOND_THE_BOX):
+            model, name, 1500, config, reference=BEYOND_THE_BOX):
         worst_u = max(worst_u, float(np.max(np.abs(u_py - u_c))))
         worst_b = max(worst_b, float(np.max(np.abs(b_py - b_c))),
                       float(np.max(np.abs(d_py - d_c))))
@@ -97,6 +108,12 @@ def test_c_step_equals_python_beyond_the_box_and_at_the_limits(model, name):
     ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
     ("adaptive-gd", {"disturbance_model": "output", "tolerance": 1e-4, "iterations": 30,
                      "prediction_horizon_steps": 5, "control_horizon_steps": 3}),
+    # over two delays: the late scenario's fixed inputs u(k-1), u_fix (delay 1); the output
+    # bias; another weight and horizons
+    ("adaptive", {**LATE, "delay_steps": 1}),
+    ("nnmpc-gn", {"late_weight": 2.0}),
+    ("adaptive", {**LATE, "disturbance_model": "output", "late_weight": 1.0,
+                  "prediction_horizon_steps": 5, "control_horizon_steps": 3}),
 ])
 def test_other_exported_variants_equal_python(model, name, config):
     worst = 0.0
@@ -121,9 +138,9 @@ def test_bad_measurement_is_refused_and_leaves_the_state(model):
 
 
 @needs_cc
-@pytest.mark.parametrize("name", ["adaptive", "adaptive-gd"])
-def test_exported_files_build_warning_free_and_use_no_heap(model, tmp_path, name):
-    ctrl = make_controller(name, model=model)
+@MAIN_VARIANTS
+def test_exported_files_build_warning_free_and_use_no_heap(model, tmp_path, name, config):
+    ctrl = make_controller(name, model=model, config=config)
     paths = write_c(ctrl, tmp_path / "out", model_name="m.npz")
     assert sorted(p.name for p in paths) == ["README.md", "flexmpc_step.c", "flexmpc_step.h"]
     src = (tmp_path / "out" / "flexmpc_step.c").read_text()
@@ -171,6 +188,7 @@ def test_export_c_command(model, tmp_path):
     ("adaptive-gd", {}),
     ("nnmpc-gn", {}),
     ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
+    ("adaptive", LATE),
 ])
 def test_readme_states_the_size_of_the_state(model, name, config):
     from flexmpc.codegen.c_step import state_bytes
@@ -180,3 +198,31 @@ def test_readme_states_the_size_of_the_state(model, name, config):
     size = int(cs._lib.flexmpc_state_size())
     assert size == state_bytes(ctrl.snapshot())
     assert f"about {size} bytes" in generate_c(ctrl).readme
+
+
+def test_late_scenario_is_rendered_only_with_its_weight(model):
+    """late_weight = 0 renders the C of a config without it, byte for byte; late_weight > 0 adds
+    the late scenario (and states it); no template condition line is left in any file."""
+    plain = generate_c(make_controller("adaptive", model=model))
+    zero = generate_c(make_controller("adaptive", model=model, config={"late_weight": 0.0}))
+    late = generate_c(make_controller("adaptive", model=model, config=LATE))
+    assert zero == plain
+    assert "late_cost" not in plain.source and "LATE_WEIGHT" not in plain.source
+    assert "static const double LATE_WEIGHT = 0.5;" in late.source
+    assert "late_cost(s, (const double (*)[2])s->trial)" in late.source
+    assert "late-scenario weight 0.5" in late.header and "0.5 times its tracking" in late.readme
+    for src in (plain, late):
+        for text in (src.header, src.source, src.readme):
+            assert not re.search(r"^@", text, flags=re.M)
+
+
+def test_template_conditions_resolve_and_refuse_malformed_blocks():
+    from flexmpc.codegen.c_step import _select
+
+    text = "a\n@if X\nb\n@if Y\nc\n@else\nd\n@endif\n@else\ne\n@endif\nf\n"
+    assert _select(text, {"X": True, "Y": False}) == "a\nb\nd\nf\n"
+    assert _select(text, {"X": True, "Y": True}) == "a\nb\nc\nf\n"
+    assert _select(text, {"X": False, "Y": True}) == "a\ne\nf\n"
+    for bad in ("@if Z\nx\n@endif\n", "@if X\nx\n", "x\n@endif\n", "@else\n", "@iff X\n"):
+        with pytest.raises(RuntimeError):
+            _select(bad, {"X": True})

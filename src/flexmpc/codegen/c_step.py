@@ -5,7 +5,8 @@ controller's public :meth:`~flexmpc.control.nnmpc.NNMPC.snapshot`.
 
 The generated step does, in the same order and with the same floating-point operations, what
 :meth:`flexmpc.control.nnmpc.NNMPC.step` does with the gradient-descent solver
-(:func:`flexmpc.control.kernels.solve_gd`) or the Gauss-Newton one (``solve_gn``): scale the
+(:func:`flexmpc.control.kernels.solve_gd`) or the Gauss-Newton one (``solve_gn``; with
+``late_weight > 0``, ``solve_gn_two_delays``): scale the
 measurement, update the output bias or the input-disturbance estimate from the one-step
 prediction error (Algorithm 1 lines 10-12), shift the histories, run ``N`` iterations of the
 solver on cost (4), and return the first command in volts.  No heap, no globals written, only ``<math.h>``.
@@ -115,7 +116,8 @@ def _mat(a: np.ndarray, indent: str = "    ") -> str:
 
 
 #: Where the templates live (package data): ``flexmpc_step.h.in``, ``flexmpc_step.c.in``,
-#: ``README.md.in``, rendered by :class:`string.Template` (``${NAME}`` fields).
+#: ``README.md.in``, rendered by :class:`string.Template` (``${NAME}`` fields) after their
+#: conditional lines are resolved (:func:`_select`).
 TEMPLATE_DIR = "templates"
 
 
@@ -210,13 +212,49 @@ def state_bytes(snapshot: NNMPCSnapshot) -> int:
     return int(np.dtype(spec, align=True).itemsize)
 
 
-def _template(name: str) -> Template:
-    return Template(resources.files("flexmpc.codegen").joinpath(TEMPLATE_DIR, name).read_text(encoding="utf-8"))
+def _template_text(name: str) -> str:
+    return resources.files("flexmpc.codegen").joinpath(TEMPLATE_DIR, name).read_text(
+        encoding="utf-8")
 
 
-def _render(name: str, values: dict[str, str]) -> str:
+def _select(text: str, flags: dict[str, bool], name: str = "template") -> str:
+    """``text`` with its conditional lines resolved: a line ``@if FLAG`` (from the first
+    column) opens a block kept where ``flags[FLAG]`` is true, ``@else`` switches to the
+    opposite, ``@endif`` closes it (blocks nest); the marker lines themselves are dropped, so
+    a variant without the flag renders exactly as the template did before the block."""
+    out: list[str] = []
+    stack: list[tuple[bool, bool]] = []  # (this block's condition, the enclosing one kept)
+    keep = True
+    for number, line in enumerate(text.splitlines(keepends=True), 1):
+        words = line.split()
+        if line.startswith("@if") and len(words) == 2 and words[0] == "@if":
+            if words[1] not in flags:
+                raise RuntimeError(f"{name}:{number}: unknown condition {words[1]!r}")
+            stack.append((bool(flags[words[1]]), keep))
+            keep = keep and bool(flags[words[1]])
+        elif line.startswith("@else") and words == ["@else"]:
+            if not stack:
+                raise RuntimeError(f"{name}:{number}: @else outside @if")
+            cond, outer = stack[-1]
+            stack[-1] = (not cond, outer)
+            keep = outer and not cond
+        elif line.startswith("@endif") and words == ["@endif"]:
+            if not stack:
+                raise RuntimeError(f"{name}:{number}: @endif outside @if")
+            keep = stack.pop()[1]
+        elif line.startswith("@"):
+            raise RuntimeError(f"{name}:{number}: malformed condition line {line.strip()!r}")
+        elif keep:
+            out.append(line)
+    if stack:
+        raise RuntimeError(f"{name}: {len(stack)} @if without @endif")
+    return "".join(out)
+
+
+def _render(name: str, values: dict[str, str], flags: dict[str, bool]) -> str:
+    text = _select(_template_text(name), flags, name)
     try:
-        return _template(name).substitute(values)
+        return Template(text).substitute(values)
     except (KeyError, ValueError) as exc:  # a field the renderer does not fill: a defect
         raise RuntimeError(f"template {name}: unfilled or malformed field {exc}") from None
 
@@ -251,11 +289,14 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
     lim = np.asarray(c.input_limits_V, dtype=float)
     gain_inv = np.asarray(snap.gain_inv, dtype=float)
     gn = c.solver == "gn"
+    late = gn and c.late_weight > 0
     solver_text = ("Levenberg-Marquardt (Gauss-Newton)" if gn else
                    "line-search gradient-descent" if c.line_search else "gradient-descent")
     variant = (f"{solver_text} NN-MPC, {c.disturbance_model} disturbance model, bias gain "
                f"{c.bias_gain:g}, delay {c.delay_steps}, "
                f"{'warm' if c.warm_start else 'cold'} start")
+    if late:
+        variant += f", late-scenario weight {c.late_weight:g}"
     name = model_name.replace("*/", "* /").replace("@", "(at)")
     values = {
         "MODEL": name,
@@ -284,6 +325,7 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
         "U0": _vec(np.zeros(2)),
         "ETA": _num(snap.eta),
         "LAM": _num(c.move_weight),
+        "LATE_WEIGHT": _num(c.late_weight),
         "TOL": _num(c.tolerance),
         "BIAS_GAIN": _num(c.bias_gain),
         "INPUT_MODEL": "1" if c.disturbance_model == "input" else "0",
@@ -304,9 +346,11 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
         "LO0": f"{lim[0, 0]:g}", "HI0": f"{lim[0, 1]:g}",
         "LO1": f"{lim[1, 0]:g}", "HI1": f"{lim[1, 1]:g}",
     }
-    return CSource(header=_render("flexmpc_step.h.in", values),
-                   source=_render("flexmpc_step.c.in", values),
-                   readme=_render("README.md.in", values))
+    # the late scenario (solve_gn_two_delays): template blocks only its variant renders
+    flags = {"LATE": late}
+    return CSource(header=_render("flexmpc_step.h.in", values, flags),
+                   source=_render("flexmpc_step.c.in", values, flags),
+                   readme=_render("README.md.in", values, flags))
 
 
 def write_c(controller: NNMPC, out_dir: str | Path, *, model_name: str = "a flexmpc model"
