@@ -243,16 +243,26 @@ def _common(pb: ProblemSnapshot) -> tuple:
 
 
 # ------------------------------------------------------------------------------------ methods
+#: The late scenario's buffers of :func:`~flexmpc.control.kernels.solve_gn_two_delays`.
+_LATE_BUFFERS = ("x_late", "hid_late", "dlt_late", "ypred_late", "sens_late")
+#: The Gauss-Newton kernel's buffers.
+_GN_BUFFERS = ("x", "hid", "dlt", "ypred", "sens", "dx", "a", "jtj", "jtj_d", "jtr", "step",
+               "trial")
+
+
 def _time_kernel(problems: list[ProblemSnapshot], solve: Callable, settings: tuple,
-                 buffers: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+                 buffers: tuple[str, ...], late_buffers: tuple[str, ...] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of the compiled solver ``solve``, called as
     ``solve(*model_args, U, *cost_args, *settings, *workspace buffers)`` (the buffers named by
-    ``buffers``, attributes of :class:`~flexmpc.control.kernels.Workspace`), after a warm-up on
-    the first 20 problems, garbage collection off."""
+    ``buffers``, attributes of :class:`~flexmpc.control.kernels.Workspace`; with
+    ``late_buffers``, then each problem's late scenario (``ProblemSnapshot.late_args``) and
+    those buffers), after a warm-up on the first 20 problems, garbage collection off."""
     pb0 = problems[0]
     ws = K.Workspace(pb0.w1.shape[0], pb0.y_hist.shape[0], pb0.u_hist.shape[0],
                      pb0.target.shape[0], pb0.U0.shape[0])
     tail = (*settings, *(getattr(ws, name) for name in buffers))
+    late_tail = None if late_buffers is None else tuple(getattr(ws, n) for n in late_buffers)
     U = np.zeros_like(pb0.U0)
     ns = np.zeros(len(problems), dtype=np.int64)
     cost = np.zeros(len(problems))
@@ -262,9 +272,15 @@ def _time_kernel(problems: list[ProblemSnapshot], solve: Callable, settings: tup
             for i, pb in enumerate(problems[:20] if warm else problems):
                 U[:] = pb.U0
                 a, c = _args(pb), _common(pb)
-                t0 = clock()
-                cst, _ = solve(*a, U, *c, *tail)
-                t1 = clock()
+                if late_tail is not None:
+                    c = (*c, *tail, *pb.late_args(), *late_tail)
+                    t0 = clock()
+                    cst, _ = solve(*a, U, *c)
+                    t1 = clock()
+                else:
+                    t0 = clock()
+                    cst, _ = solve(*a, U, *c, *tail)
+                    t1 = clock()
                 if not warm:
                     ns[i], cost[i] = t1 - t0, cst
     return ns, cost
@@ -278,14 +294,16 @@ def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: fl
 
 
 def time_numpy(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float, *,
-               solver: str = "gd") -> tuple[np.ndarray, np.ndarray]:
+               solver: str = "gd", late: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of the numpy reference: ``solve_gd_ref``, or with
-    ``solver = "gn"`` ``solve_gn_ref`` (``eta`` unused)."""
+    ``solver = "gn"`` ``solve_gn_ref`` (``eta`` unused; with ``late``, over each problem's
+    two delays)."""
     ns = np.zeros(len(problems), dtype=np.int64)
     cost = np.zeros(len(problems))
     if solver == "gn":
         def run(pb, n):
-            return R.solve_gn_ref(*_args(pb), pb.U0, *_common(pb), n, _GN_MU0, tol)
+            return R.solve_gn_ref(*_args(pb), pb.U0, *_common(pb), n, _GN_MU0, tol,
+                                  late=pb.late_args() if late else None)
     else:
         def run(pb, n):
             return R.solve_gd_ref(*_args(pb), pb.U0, *_common(pb), n, eta, tol)
@@ -299,27 +317,34 @@ def time_numpy(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: fl
     return ns, cost
 
 
-def time_gauss_newton(problems: list[ProblemSnapshot], n_iter: int = _GN_ITER, tol: float = _GN_TOL
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def time_gauss_newton(problems: list[ProblemSnapshot], n_iter: int = _GN_ITER, tol: float = _GN_TOL,
+                      *, late: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gn`
-    (default: the settings of ``adaptive`` and ``nnmpc-gn``)."""
-    return _time_kernel(problems, K.solve_gn, (n_iter, _GN_MU0, tol),
-                        ("x", "hid", "dlt", "ypred", "sens", "dx", "a", "jtj", "jtj_d", "jtr",
-                         "step", "trial"))
+    (default: the iterations and tolerance of ``adaptive`` and ``nnmpc-gn``) on cost (4), or
+    with ``late`` of :func:`~flexmpc.control.kernels.solve_gn_two_delays` on each problem's
+    two delays (``ProblemSnapshot.late_args``)."""
+    if late:
+        return _time_kernel(problems, K.solve_gn_two_delays, (n_iter, _GN_MU0, tol),
+                            _GN_BUFFERS, _LATE_BUFFERS)
+    return _time_kernel(problems, K.solve_gn, (n_iter, _GN_MU0, tol), _GN_BUFFERS)
 
 
 def time_default(problems: list[ProblemSnapshot], config: Any, eta: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per-problem wall time (ns) and cost of the numba solver ``config`` (an
-    :class:`~flexmpc.control.nnmpc.NNMPCConfig`) names, with its iterations and tolerance."""
+    :class:`~flexmpc.control.nnmpc.NNMPCConfig`) names, with its iterations, tolerance and
+    late scenario."""
     if config.solver == "gn":
-        return time_gauss_newton(problems, config.iterations, config.tolerance)
+        return time_gauss_newton(problems, config.iterations, config.tolerance,
+                                 late=config.late_weight > 0)
     return time_numba(problems, config.iterations, eta, config.tolerance)
 
 
-def converged_costs(problems: list[ProblemSnapshot], n_iter: int = 60) -> np.ndarray:
-    """Cost of each problem after a long Levenberg-Marquardt run (tolerance 0)."""
-    _, cost = time_gauss_newton(problems, n_iter=n_iter, tol=0.0)
+def converged_costs(problems: list[ProblemSnapshot], n_iter: int = 60, *,
+                    late: bool = False) -> np.ndarray:
+    """Cost of each problem after a long Levenberg-Marquardt run (tolerance 0), on cost (4) or
+    with ``late`` on its two delays."""
+    _, cost = time_gauss_newton(problems, n_iter=n_iter, tol=0.0, late=late)
     return cost
 
 
@@ -597,8 +622,9 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     results["numba"], costs["numba"], index["numba"] = _stats_us(ns), cost, all_idx
     say("numpy reference")
     sub = np.unique(np.linspace(0, len(probs) - 1, cfg.numpy_problems).astype(int))
+    late = c.solver == "gn" and c.late_weight > 0
     ns, cost = time_numpy([probs[i] for i in sub], c.iterations, rec.eta, c.tolerance,
-                          solver=c.solver)
+                          solver=c.solver, late=late)
     results["numpy"], costs["numpy"], index["numpy"] = _stats_us(ns), cost, sub
     say("gauss-newton")
     ns, cost = time_gauss_newton(probs)
@@ -629,14 +655,22 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
         ns, _ = time_c(gd_ctrl, rec)
         c_gd = dict(_stats_us(ns))
     say("converged optima")
-    best = converged_costs(probs)
+    # the default (numba, its numpy reference, its C) solves its own cost (with its late
+    # scenario); the others solve cost (4): each is measured against the optimum of its cost
+    default_rows = ("numba", "numpy", "c")
+    best_of = {"plain": converged_costs(probs),
+               "default": converged_costs(probs, late=late) if late else None}
+    best_of["default"] = best_of["plain"] if best_of["default"] is None else best_of["default"]
+    group = {name: "default" if name in default_rows else "plain" for name in costs}
     for name in costs:
-        best[index[name]] = np.minimum(best[index[name]], costs[name])
+        b = best_of[group[name]]
+        b[index[name]] = np.minimum(b[index[name]], costs[name])
     methods: dict[str, Any] = {}
     for name in METHODS:
         if name not in results:
             methods[name] = None
             continue
+        best = best_of[group[name]]
         ex = (costs[name] - best[index[name]]) / np.maximum(best[index[name]], 1e-12)
         methods[name] = {**results[name], "cost_excess": float(np.mean(ex)),
                          "cost_excess_max": float(np.max(ex))}
@@ -667,7 +701,8 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
         "controller_step": dict(_stats_us(rec.step_ns)),
         "settings": {
             "controller": "adaptive", "solver": c.solver, "iterations": c.iterations,
-            "tolerance": c.tolerance,
+            "tolerance": c.tolerance, "late_weight": c.late_weight,
+            "move_weight": c.move_weight,
             "prediction_horizon_steps": c.prediction_horizon_steps,
             "control_horizon_steps": c.control_horizon_steps,
             "gradient_descent_controller": "adaptive-gd",

@@ -57,9 +57,13 @@ def test_default_is_gauss_newton_and_the_paper_gd_is_timed_beside_it(result):
     assert (st["gradient_descent_controller"], st["gradient_descent_iterations"]) == (
         "adaptive-gd", 100)
     ms = result["methods"]
-    # the default step and the Gauss-Newton kernel solve the same problems the same way
-    assert ms["numba"]["cost_excess"] == pytest.approx(ms["gauss_newton"]["cost_excess"],
-                                                       rel=1e-9, abs=1e-15)
+    # the default step (its cost over two delays) and the Gauss-Newton kernel (cost (4)) each
+    # reach the optimum of their own cost on the same problems
+    from flexmpc.control.registry import default_config
+
+    assert st["late_weight"] == default_config("adaptive").late_weight > 0
+    assert ms["numba"]["cost_excess"] < 1e-9
+    assert ms["gauss_newton"]["cost_excess"] < 1e-9
     assert ms["gradient_descent"]["n"] == ms["numba"]["n"] == TINY.periods
     assert result["closed_loop_gradient_descent_periods_per_s"] > 0
 
@@ -162,6 +166,8 @@ lagr = np.zeros((p + 3, 2))
 x1, hid1 = rng.uniform(-1, 1, 8), np.zeros(w.hidden)
 # edge 0.5: the random features reach 1, so the first-order extension runs too
 a = (w.w1, w.b1, w.w2, w.b2, yh, uh, uf, 0, 0.5)
+uh_late = np.ascontiguousarray(np.vstack([uh[1:], rng.uniform(-1, 1, (1, 2))]))
+uf_late = np.vstack([uh[:1], uf])
 calls = {
     "rollout": (K.rollout, (*a, U, wsp.x, wsp.hid, wsp.dlt, wsp.ypred)),
     "cost_grad": (K.cost_grad, (*a, U, t, wt, 0.1, up, wsp.grad, wsp.x, wsp.hid, wsp.dlt,
@@ -176,6 +182,10 @@ calls = {
     "solve_gn": (K.solve_gn, (*a, U, t, wt, 0.1, up, lo, hi, 10, 1e-3, 0.0, wsp.x,
                                    wsp.hid, wsp.dlt, wsp.ypred, wsp.sens, wsp.dx, wsp.a,
                                    wsp.jtj, wsp.jtj_d, wsp.jtr, wsp.step, wsp.trial)),
+    "solve_gn_two_delays": (K.solve_gn_two_delays, (
+        *a, U, t, wt, 0.1, up, lo, hi, 10, 1e-3, 0.0, wsp.x, wsp.hid, wsp.dlt, wsp.ypred, wsp.sens,
+        wsp.dx, wsp.a, wsp.jtj, wsp.jtj_d, wsp.jtr, wsp.step, wsp.trial, uh_late, uf_late, 1, 0.5,
+        wsp.x_late, wsp.hid_late, wsp.dlt_late, wsp.ypred_late, wsp.sens_late)),
     "solve_gd_al": (K.solve_gd_al, (*a, U, t_al, p, 0.1, up, lo, hi, 3, 20, 0.05, 10.0, 20,
                                          1e-4, lagr, ws.target_al, ws.weight_al, ws.grad,
                                          ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)),

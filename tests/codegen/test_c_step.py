@@ -10,7 +10,7 @@ import pytest
 
 from flexmpc.cli import main
 from flexmpc.codegen import CompiledStep, check_exportable, find_compiler, generate_c, write_c
-from flexmpc.control.registry import make_controller
+from flexmpc.control.registry import DELAY_MARGIN, make_controller, paper_cost_overrides
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.sim import StepReference
@@ -26,15 +26,17 @@ LONG_STEPS = StepReference(levels_N=(12.0, 14.0, 11.0, 13.0, 12.0) * 4, hold_s=5
 BEYOND_THE_BOX = StepReference(
     levels_N=((7.0, 7.0), (19.0, 19.0), (40.0, 40.0), (10.0, 15.0), (12.0, 12.0)), hold_s=3.0)
 
-#: ``adaptive`` over two delays (``solve_gn_two_delays``): the cost also scores the plan with
-#: every command one period late.
-LATE = {"late_weight": 0.5, "move_weight": 0.3, "bias_gain": 0.5}
+#: ``adaptive`` over two delays (``solve_gn_two_delays``), its default: the cost also scores
+#: the plan with every command one period late.
+LATE = dict(DELAY_MARGIN)
+#: ``adaptive`` on the paper's cost (4): plain Gauss-Newton, one delay.
+PLAIN = paper_cost_overrides("adaptive")
 
-#: The closed-loop variants held equal longest: the default (Gauss-Newton), the paper's gradient
-#: descent (with the line search) and the default over two delays.
+#: The closed-loop variants held equal longest: the default (Gauss-Newton over two delays), the
+#: paper's gradient descent (with the line search) and plain Gauss-Newton.
 MAIN_VARIANTS = pytest.mark.parametrize(("name", "config"), [
-    ("adaptive", None), ("adaptive-gd", None), ("adaptive", LATE),
-], ids=["adaptive", "adaptive-gd", "adaptive-late"])
+    ("adaptive", None), ("adaptive-gd", None), ("adaptive", PLAIN),
+], ids=["adaptive", "adaptive-gd", "adaptive-plain-gn"])
 
 
 def closed_loops(model, name: str, n: int, config: dict | None = None, *, seed: int = 0,
@@ -188,7 +190,7 @@ def test_export_c_command(model, tmp_path):
     ("adaptive-gd", {}),
     ("nnmpc-gn", {}),
     ("adaptive", {"prediction_horizon_steps": 5, "control_horizon_steps": 3}),
-    ("adaptive", LATE),
+    ("adaptive", PLAIN),
 ])
 def test_readme_states_the_size_of_the_state(model, name, config):
     from flexmpc.codegen.c_step import state_bytes
@@ -203,9 +205,10 @@ def test_readme_states_the_size_of_the_state(model, name, config):
 def test_late_scenario_is_rendered_only_with_its_weight(model):
     """late_weight = 0 renders the C of a config without it, byte for byte; late_weight > 0 adds
     the late scenario (and states it); no template condition line is left in any file."""
-    plain = generate_c(make_controller("adaptive", model=model))
-    zero = generate_c(make_controller("adaptive", model=model, config={"late_weight": 0.0}))
-    late = generate_c(make_controller("adaptive", model=model, config=LATE))
+    plain = generate_c(make_controller("nnmpc-gn", model=model))
+    zero = generate_c(make_controller("nnmpc-gn", model=model, config={"late_weight": 0.0}))
+    late = generate_c(make_controller("adaptive", model=model))
+    assert late == generate_c(make_controller("adaptive", model=model, config=LATE))
     assert zero == plain
     assert "late_cost" not in plain.source and "LATE_WEIGHT" not in plain.source
     assert "static const double LATE_WEIGHT = 0.5;" in late.source

@@ -170,8 +170,10 @@ def test_full_online_update_forgets_the_model_and_tracks_worse(model):
     from flexmpc.sim import StepReference
 
     twin = FlexurePrinterTwin(seed=0)
+    # against the adaptive NN-MPC of the same cost (4) (adaptive's own cost also hedges one
+    # period of extra delay, which costs it step RMSE at the design delay)
     ctrls = {n: make_controller(n, model=model, input_limits_V=twin.input_limits_V)
-             for n in ("full-update", "adaptive")}
+             for n in ("full-update", "adaptive-gd")}
     rmse = {}
     for n, ctrl in ctrls.items():
         res = simulate_closed_loop(FlexurePrinterTwin(seed=0), ctrl, StepReference(), seed=0,
@@ -181,14 +183,19 @@ def test_full_online_update_forgets_the_model_and_tracks_worse(model):
     before = one_step_rmse_N(NarxWeights.from_model(model), data.u, data.y)
     after = one_step_rmse_N(ctrls["full-update"].current_weights, data.u, data.y)
     assert after > 1.2 * before, (before, after)
-    assert rmse["full-update"] > rmse["adaptive"]
+    assert rmse["full-update"] > rmse["adaptive-gd"]
 
 
-@pytest.mark.parametrize(("gd_name", "gn_name"), [("adaptive-gd", "adaptive"),
-                                                   ("nnmpc", "nnmpc-gn")])
-def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model, gd_name, gn_name):
+#: ``adaptive``'s cost without its delay-margin terms: the cost (4) of ``adaptive-gd``.
+PLAIN_COST = {"move_weight": 0.1, "late_weight": 0.0}
+
+
+@pytest.mark.parametrize(("gd_name", "gn_name", "gn_config"),
+                         [("adaptive-gd", "adaptive", PLAIN_COST), ("nnmpc", "nnmpc-gn", None)])
+def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model, gd_name, gn_name,
+                                                                        gn_config):
     gd = run(gd_name, model, duration_s=2.0)
-    gn = run(gn_name, model, duration_s=2.0)
+    gn = run(gn_name, model, duration_s=2.0, config=gn_config)
     n_gn = np.mean([i.iterations for i in gn.info])
     n_gd = np.mean([i.iterations for i in gd.info])
     assert n_gn < 10
@@ -197,13 +204,20 @@ def test_gauss_newton_reaches_gradient_descent_cost_in_fewer_iterations(model, g
 
 
 def test_registry_pairs_gradient_descent_with_gauss_newton():
-    """``adaptive`` is ``adaptive-gd`` solved by Gauss-Newton, ``nnmpc-gn`` is ``nnmpc`` so."""
+    """``adaptive`` is ``adaptive-gd`` solved by Gauss-Newton over two delays (its delay
+    margin), ``nnmpc-gn`` is ``nnmpc`` solved by Gauss-Newton."""
+    from flexmpc.control.registry import DELAY_MARGIN
+
     solver_fields = {"solver", "iterations", "tolerance", "line_search"}
-    for gd_name, gn_name in (("adaptive-gd", "adaptive"), ("nnmpc", "nnmpc-gn")):
+    for gd_name, gn_name, extra in (("adaptive-gd", "adaptive", set(DELAY_MARGIN)),
+                                    ("nnmpc", "nnmpc-gn", set())):
         gd, gn = default_config(gd_name), default_config(gn_name)
         assert (gd.solver, gd.iterations) == ("gd", 100)
         assert gn.solver == "gn"
-        assert dataclasses.replace(gn, **{f: getattr(gd, f) for f in solver_fields}) == gd
+        same = solver_fields | extra
+        assert dataclasses.replace(gn, **{f: getattr(gd, f) for f in same}) == gd
+    assert default_config("adaptive").late_weight > 0.0
+    assert default_config("nnmpc-gn").late_weight == 0.0
     assert default_config("nnmpc-gn").bias_gain == 0.0
     paper = default_config("adaptive-paper")
     assert (paper.solver, paper.bias_gain, paper.disturbance_model) == ("gd", 1.0, "output")
@@ -226,8 +240,10 @@ def test_recorded_problem_reproduces_the_step(model, name):
     ws = K.Workspace(*pb.sizes)
     a = (*pb.model_args(), U, *pb.cost_args())
     if c.solver == "gn":
-        cost, _ = K.solve_gn(*a, c.iterations, GN_INITIAL_DAMPING, c.tolerance, ws.x, ws.hid,
-                             ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial)
+        cost, _ = K.solve_gn_two_delays(
+            *a, c.iterations, GN_INITIAL_DAMPING, c.tolerance, ws.x, ws.hid, ws.dlt, ws.ypred,
+            ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial, *pb.late_args(),
+            ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late)
     elif c.line_search:
         from flexmpc.control.problem import ARMIJO_MAX_BACKTRACKS, ARMIJO_SUFFICIENT_DECREASE
 
@@ -238,6 +254,32 @@ def test_recorded_problem_reproduces_the_step(model, name):
         cost, _ = K.solve_gd(*a, c.iterations, ctrl.eta, c.tolerance, ws.grad, ws.x, ws.hid,
                              ws.dlt, ws.gy, ws.ypred)
     assert cost == pytest.approx(ctrl.last_info.cost, rel=1e-12)
+
+
+def test_late_scenario_rows_follow_the_command_history(model):
+    """Each period the late scenario sees the inputs one period older than the nominal one:
+    ``u(k-2), ...`` as its history and ``u(k-1)`` as its first fixed input."""
+    ctrl = make_controller("adaptive", model=model)
+    ctrl.record_problems = True
+    n_u = NarxWeights.from_model(model).n_u
+    ctrl.reset(np.full((6, 2), 12.0), np.array([[4.5, 1.0], [4.55, 1.0], [4.6, 1.05],
+                                                [4.62, 1.0], [4.64, 1.02], [4.66, 1.01]]))
+    for level in (12.0, 12.2, 12.4, 12.3):
+        ctrl.step(np.array([level, level]), np.full((7, 2), 12.5))
+        pb = ctrl.last_problem
+        u_hist_b, u_fix_b, n_fix_b, omega = pb.late_args()
+        assert (n_fix_b, omega) == (pb.n_fix + 1, ctrl.config.late_weight)
+        np.testing.assert_array_equal(u_hist_b[:n_u - 1], pb.u_hist[1:])
+        np.testing.assert_array_equal(u_fix_b[0], pb.u_hist[0])
+    # the oldest row of the late history is the command n_u + 1 periods back
+    assert np.all(np.isfinite(u_hist_b))
+
+
+def test_late_weight_needs_gauss_newton():
+    with pytest.raises(InputError, match="late_weight.*gn"):
+        NNMPCConfig(late_weight=0.5, solver="gd")
+    with pytest.raises(InputError, match="late_weight"):
+        NNMPCConfig(late_weight=-1.0, solver="gn")
 
 
 @pytest.mark.slow

@@ -48,7 +48,10 @@ def test_offset_free_beyond_the_identification_box(model, level_N):
         assert set(statuses) == {"extrapolating"}, statuses  # beyond the box: never "ok"
     else:
         assert "saturated" not in statuses, statuses
-        assert np.max(np.abs(res.info[-1].output_bias - res.info[0].output_bias)) > 0.01
+        # against the identified bias (the record starts after the settling, when the bias
+        # has already moved)
+        identified = NarxWeights.from_model(model).b2
+        assert np.max(np.abs(res.info[-1].output_bias - identified)) > 0.01
 
 
 def test_status_says_extrapolating_and_saturated_and_never_ok_then(model):

@@ -36,10 +36,22 @@ ADAPTIVE_GD = NNMPCConfig(bias_gain=0.3, disturbance_model="input", model_input_
 #: scaled input moves more than 1e-6 (3 iterations on average in closed loop on the twin).
 GAUSS_NEWTON = {"solver": "gn", "iterations": 10, "tolerance": 1e-6}
 
-#: The default of ``adaptive``: the same cost and adaptation as ``adaptive-gd``, the cost (a
-#: sum of squares) minimised by Gauss-Newton, which reaches the converged optimum in a few
-#: iterations where gradient descent stops short of it after 100.
-ADAPTIVE = replace(ADAPTIVE_GD, **GAUSS_NEWTON)
+#: The delay margin of ``adaptive``: the plan is also scored (weight 0.5) as if every command
+#: reached the plant one period late, and moves weigh 0.3 instead of the paper's 0.1, so the
+#: loop stays stable and settled with one period more loop delay than it was designed for (the
+#: requirement of every default controller); the disturbance gain 0.5 (instead of 0.3) gives
+#: back the recovery speed the slower plan costs (after 20 s saturated at 40 N, within 0.03 N
+#: of 12 N 1 s after the return).  Chosen over (move weight, late weight, gain) on the
+#: nominal, calibrated and two highest-gain machines: the smallest step RMSE at the design
+#: delay among the settings that keep a margin of one period on all four (``docs/control.md``,
+#: "Delay margin").
+DELAY_MARGIN = {"move_weight": 0.3, "late_weight": 0.5, "bias_gain": 0.5}
+
+#: The default of ``adaptive``: the adaptation of ``adaptive-gd``, the cost (a sum of squares)
+#: minimised by Gauss-Newton, which reaches the converged optimum in a few iterations where
+#: gradient descent stops short of it after 100, over the design delay and one period later
+#: (:data:`DELAY_MARGIN`).
+ADAPTIVE = replace(ADAPTIVE_GD, **GAUSS_NEWTON, **DELAY_MARGIN)
 
 #: The standard (static-model) NN-MPC with the paper's gradient descent: ``nnmpc``.
 STANDARD = NNMPCConfig(bias_gain=0.0, iterations=100)
@@ -88,6 +100,16 @@ TABLE4_CONTROLLERS: tuple[str, ...] = (
     "pid", "pid-ff", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
     "adaptive-terminal", "full-update",
 )
+
+
+def paper_cost_overrides(name: str) -> dict[str, Any]:
+    """The settings that give controller ``name`` the paper's cost (4) and the adaptation of
+    ``adaptive-gd`` (``adaptive``'s :data:`DELAY_MARGIN` undone; ``{}`` for the others, which
+    have them already): what the paper's sweeps of its proposed controller (Tables II, III)
+    run."""
+    if name == "adaptive":
+        return {k: getattr(ADAPTIVE_GD, k) for k in DELAY_MARGIN}
+    return {}
 
 
 def robust_box_N(model: Any) -> float | None:

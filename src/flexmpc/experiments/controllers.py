@@ -35,13 +35,16 @@ def controller_available(name: str) -> bool:
 
 def mpc_settings(
     M: int | None = None, P: int | None = None, lam: float | None = None,
-    iterations: int | None = None,
+    iterations: int | None = None, *, paper_cost_of: str | None = None,
 ) -> dict[str, Any]:
     """The ``[controller]`` settings that set the MPC's horizons, weight and iterations.
 
-    Keys left ``None`` keep the controller's defaults (the paper's M = 2, P = 7, lambda = 0.1).
+    Keys left ``None`` keep the controller's defaults (the paper's M = 2, P = 7); with
+    ``paper_cost_of`` a controller's name, they start from that controller on the paper's cost
+    (4), lambda = 0.1 (:func:`flexmpc.control.registry.paper_cost_overrides`).
     """
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = dict(registry.paper_cost_overrides(paper_cost_of)
+                               if paper_cost_of is not None else {})
     if M is not None:
         out["control_horizon_steps"] = int(M)
     if P is not None:

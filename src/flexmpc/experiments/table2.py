@@ -1,7 +1,8 @@
 """Table II: mean RMSE over the step, ramp and sine references for every (M, P), M <= P.
 
-The proposed controller (``config.grid_controller``, ``adaptive``) runs with control horizon M
-and prediction horizon P on the simulation twin (no disturbances, as the paper's tuning runs
+The proposed controller (``config.grid_controller``, ``adaptive``, on the paper's cost (4) with
+lambda = 0.1: its delay margin's settings undone) runs with control horizon M and prediction
+horizon P on the simulation twin (no disturbances, as the paper's tuning runs
 were simulations).  A cell is marked unstable by :func:`instability_reasons`.
 """
 
@@ -82,7 +83,8 @@ def run_cell(controller: str, model: Any, M: int, P: int, reference: dict[str, A
     """One (M, P) cell on one reference (a task), on ``plant`` (default: the simulation twin)."""
     plant = SIMULATION_PLANT if plant is None else plant
     out = closed_loop(controller, model, reference, seed=seed, plant=plant,
-                      settings=mpc_settings(M=M, P=P), late_s=LATE_S)
+                      settings=mpc_settings(M=M, P=P, paper_cost_of=controller),
+                      late_s=LATE_S)
     out.pop("trace", None)
     return out
 

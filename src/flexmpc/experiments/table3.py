@@ -1,6 +1,7 @@
 """Table III: overshoot and rise time of a force step for the move weights lambda.
 
-The proposed controller (``adaptive``, M = 2, P = 7) follows a step from
+The proposed controller (``adaptive``, M = 2, P = 7, on the paper's cost (4): its delay
+margin's settings undone, the move weight the row's) follows a step from
 ``config.table3_step_N[0]`` to ``[1]`` at both ends on the simulation twin; each level is held
 ``config.table3_hold_s``.  Overshoot, 10-90 % rise time and time to 90 % are those of
 :mod:`flexmpc.sim.metrics` (crossings interpolated between samples) of the measured force of
@@ -36,7 +37,8 @@ def run_lambda(model: Any, lam: float, step_N: list[float], hold_s: float, seed:
     plant = SIMULATION_PLANT if plant is None else plant
     ref = {"kind": "step", "levels_N": list(step_N), "hold_s": hold_s}
     out = closed_loop(CONTROLLER, model, ref, seed=seed, plant=plant,
-                      settings=mpc_settings(lam=lam), trace_every_steps=1)
+                      settings=mpc_settings(lam=lam, paper_cost_of=CONTROLLER),
+                      trace_every_steps=1)
     if not out.get("finite", False):
         return out
     tr = out["trace"]
