@@ -1,10 +1,11 @@
 """The delay-margin benchmark: every default controller on every machine, one period and more of
 loop delay beyond the design.
 
-Controllers: ``adaptive``, ``pid`` (the registry's gains) and the supervisor's fallback (the
-registry's ``pid``, the same controller: its rows are ``pid``'s); on the calibrated twin also
-``pid`` with that twin's shipped gains (``--pid-gains calibrated``, what ``compare --plant
-calibrated`` uses). Machines: the nominal fast twin, the calibrated twin and the machines of the
+Controllers: ``adaptive``, ``pid`` with the gains ``run`` gives it on that machine (those tuned
+for the machine's loop delay, :func:`flexmpc.tuning.pid_tuner.pid_configs_for_loop`: the
+registry's on a loop delay of 1, the calibrated twin's shipped gains on 2) and the supervisor's
+fallback (the same ``pid``: its rows are ``pid``'s); on the calibrated twin also ``pid`` with the
+registry's gains, tuned for a loop delay of 1. Machines: the nominal fast twin, the calibrated twin and the machines of the
 working-space matrix (``flexmpc.experiments.working_space.PLANTS``, overrides of the fast twin).
 Each cell is :func:`flexmpc.tuning.delay_margin.delay_margin`: the step, ramp, sine and constant
 references at the design delay and at +1 ... +``--max-extra`` periods; the requirement is a
@@ -37,7 +38,7 @@ from flexmpc.plant import FlexurePrinterTwin, PlantParams
 from flexmpc.plant.params import plant_variant
 from flexmpc.sim.references import REFERENCE_NAMES
 from flexmpc.tuning.delay_margin import MarginCriteria, delay_margin, registry_factory
-from flexmpc.tuning.pid_tuner import gains_configs, load_gains
+from flexmpc.tuning.pid_tuner import pid_configs_for_loop
 
 #: The margin every default controller must keep, periods.
 REQUIRED_PERIODS = 1
@@ -95,15 +96,15 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     models = {"fast": _model(args.model, "fast", args.out),
               "calibrated": _model(args.model_calibrated, "calibrated", args.out)}
-    cal_pid = gains_configs(load_gains("calibrated"))["pid"]
     cells: list[tuple[str, str, Any, PlantParams]] = []
     for machine, (params, variant) in machines(QUICK if args.quick else None).items():
         cells.append(("adaptive", machine, registry_factory("adaptive", model=models[variant]),
                       params))
-        cells.append(("pid", machine, registry_factory("pid"), params))
-        if machine == "calibrated":
-            cells.append(("pid (calibrated gains)", machine,
-                          registry_factory("pid", config=cal_pid), params))
+        # the gains ``run`` drives with on this loop (and so the fallback's)
+        run_gains = pid_configs_for_loop(params.loop_delay_periods).get("pid")
+        cells.append(("pid", machine, registry_factory("pid", config=run_gains), params))
+        if run_gains is not None:
+            cells.append(("pid (registry gains)", machine, registry_factory("pid"), params))
     seeds = tuple(range(args.seeds))
     criteria = MarginCriteria()
     per_cell = len(REFERENCE_NAMES) * len(seeds) * (args.max_extra + 1)
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
                                duration_s=args.duration_s, criteria=criteria,
                                on_run=lambda *_: bar.advance(task))
             results.setdefault(controller, {})[machine] = res.to_dict()
-    # the supervisor's fallback is the registry's pid: the same runs
+    # the supervisor's fallback is run's pid: the same runs
     results["fallback"] = results["pid"]
     header = (f"{'controller':<22} {'machine':<22} {'d':>2} {'margin':>6} "
               + " ".join(f"{r + ' +1':>8}" for r in REFERENCE_NAMES) + f" {'settle':>7} {'ok':>4}")
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         "references": list(REFERENCE_NAMES),
         "seeds": list(seeds),
         "duration_s": args.duration_s,
-        "fallback": "pid (the registry's, the same gains)",
+        "fallback": "pid (the gains run gives it on each loop, the same runs)",
         "machines": {m: {"params": "calibrated variant" if m == "calibrated"
                          else dict(PLANTS.get(m, {}))}
                      for m in machines(QUICK if args.quick else None)},

@@ -69,6 +69,16 @@ def test_poor_tracking_is_status_3(tmp_path):
     assert s["loop_delay_periods"]["engaged_share_at_design"] == 1.0
 
 
+@pytest.mark.parametrize(("plant", "gains"), [("fast", "registry"), ("calibrated", "calibrated")])
+def test_run_drives_with_the_pid_gains_of_its_loop_delay(plant, gains, tmp_path):
+    js = tmp_path / "r.json"
+    code = main(["run", "--machine", "twin", "--plant", plant, "--simulated-time",
+                 "--controller", "pid", "--duration-s", "4", "--json", str(js)])
+    s = json.loads(js.read_text())
+    assert code == 0 and s["pid_gains"] == gains
+    assert max(s["rmse_setpoint_engaged_N"]) < 0.1
+
+
 @pytest.mark.parametrize("controller", ["pid", "adaptive"])
 def test_two_periods_more_delay_holds_or_stops_within_2_s(controller, fast_model, tmp_path):
     toml = tmp_path / "slow_link.toml"

@@ -82,6 +82,20 @@ def test_a_variant_brings_its_own_shipped_gains():
     assert gains_for_plant("mismatch.toml") is None
 
 
+def test_a_loop_brings_the_gains_tuned_for_its_delay():
+    from flexmpc.plant.params import plant_variant
+    from flexmpc.tuning.pid_tuner import gains_for_loop_delay, pid_configs_for_loop
+
+    d_cal = plant_variant("calibrated").loop_delay_periods
+    assert gains_for_loop_delay(d_cal) == "calibrated"
+    assert gains_for_loop_delay(plant_variant("fast").loop_delay_periods) is None
+    assert gains_for_loop_delay(None) is None and gains_for_loop_delay(9) is None
+    shipped = load_gains("calibrated")["controllers"]["pid"]["gains"]
+    cfg = pid_configs_for_loop(d_cal)["pid"]
+    assert all(cfg[k] == v for k, v in shipped.items() if k in cfg)
+    assert pid_configs_for_loop(None) == {}
+
+
 def test_load_gains_refuses_other_files(tmp_path):
     f = tmp_path / "g.json"
     f.write_text('{"a": 1}')

@@ -170,6 +170,7 @@ def execute(
     from flexmpc.runtime.session import make_fallback, run_session
     from flexmpc.runtime.supervisor import SupervisorConfig
     from flexmpc.runtime.tare import Tare, TaredMachine
+    from flexmpc.tuning.pid_tuner import gains_for_loop_delay, pid_configs_for_loop
 
     # every option and file is checked here, before anything connects
     check_outputs(
@@ -206,6 +207,7 @@ def execute(
     twin_delay = None if twin is None else twin.params.loop_delay_periods
     # refused now, not after connecting
     make_controller(controller, model=net, u_V=u_v, loop_delay_periods=twin_delay)
+    loop_delay = twin_delay if twin is not None else model_loop_delay(net)
     config = SupervisorConfig(
         measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v, hold_s=hold_s,
     )
@@ -221,6 +223,7 @@ def execute(
     if tare_record is not None:
         target = TaredMachine(target, tare_record)
     head = {"controller": controller, "reference": reference, "machine": machine,
+            "pid_gains": gains_for_loop_delay(loop_delay) or "registry",
             "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
 
     def fail(cause: str, status: int = 1) -> None:
@@ -245,8 +248,11 @@ def execute(
                 f"--duration-s {duration_s!r} is shorter than one control period of the "
                 f"machine ({target.control_period_s} s)"
             )
-        ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
-        fb = make_fallback(fallback, net, **opts)
+        # a PID (the primary or the fallback) with the gains tuned for this loop's delay
+        pid_configs = pid_configs_for_loop(loop_delay)
+        ctrl = make_controller(controller, model=net, u_V=u_v, config=pid_configs.get(controller),
+                               **opts)
+        fb = make_fallback(fallback, net, config=pid_configs.get(fallback), **opts)
     except BaseException:
         target.close()
         raise

@@ -40,7 +40,8 @@ from flexmpc.tuning.delay_margin import MarginCriteria, PlantFactory, ReferenceC
 from flexmpc.tuning.pid import simc_config, step_test
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
-           "load_gains", "gains_configs", "gains_for_plant", "GAIN_FIELDS", "TUNED_CONTROLLERS",
+           "load_gains", "gains_configs", "gains_for_plant", "gains_for_loop_delay",
+           "pid_configs_for_loop", "GAIN_FIELDS", "TUNED_CONTROLLERS",
            "SHIPPED_GAINS"]
 
 #: The PIDConfig fields a gains file sets (the rest, limits and period, come from the plant).
@@ -489,6 +490,31 @@ def gains_for_plant(plant: str | Path | None) -> str | None:
     ``None`` (the registry's defaults, tuned on the fast twin)."""
     name = None if plant is None else str(plant)
     return name if name in SHIPPED_GAINS and name != "fast" else None
+
+
+def gains_for_loop_delay(loop_delay_periods: int | None) -> str | None:
+    """The shipped gains tuned for a loop of ``loop_delay_periods`` when they are not the
+    registry's: the variant of :data:`SHIPPED_GAINS` whose twin has that loop delay
+    (``calibrated`` for 2), ``None`` where the registry's gains (tuned on the fast twin, loop
+    delay 1) fit or the delay is unknown.  A PID tuned for a shorter loop rings on a longer
+    one (``docs/control.md``, "Delay margin"), so ``run`` and its fallback pick their gains by
+    the loop they control."""
+    if loop_delay_periods is None:
+        return None
+    from flexmpc.plant.params import plant_variant
+
+    if plant_variant("fast").loop_delay_periods == loop_delay_periods:
+        return None
+    for variant in SHIPPED_GAINS:
+        if plant_variant(variant).loop_delay_periods == loop_delay_periods:
+            return variant
+    return None
+
+
+def pid_configs_for_loop(loop_delay_periods: int | None) -> dict[str, dict]:
+    """``{controller: gains}`` of :func:`gains_for_loop_delay` (``{}``: the registry's)."""
+    variant = gains_for_loop_delay(loop_delay_periods)
+    return {} if variant is None else gains_configs(load_gains(variant))
 
 
 def load_gains(path: str | Path) -> dict:
