@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from flexmpc.cli._options import SEED_MAX
+from flexmpc.cli._times import time_help
 
 HELP = """Time one control step of the default adaptive NN-MPC (numba, M = 2, P = 7,
 Gauss-Newton) against its numpy reference, the Gauss-Newton kernel, the paper's gradient
@@ -19,6 +20,8 @@ converged optimum; the twin's and the closed loop's periods per second; and the 
 Without --model a network is fitted on the twin first (a few seconds).  IPOPT needs the
 optional extra "bench" (casadi); the C step needs a C compiler (cc).  Timings are wall times
 on this machine, shared with whatever else runs: compare ratios within one run.
+
+""" + time_help("bench") + """
 
 Examples:
 

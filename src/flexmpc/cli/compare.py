@@ -8,10 +8,13 @@ from typing import Annotated
 import typer
 
 from flexmpc.cli._options import PlantOpt, SeedOpt, settle_opt
+from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
 HELP = """Run every controller on the step, ramp and sine references on the twin and write
 Table IV (RMSE per controller and reference) as JSON.
+
+""" + time_help("compare") + """
 
 Examples:
 

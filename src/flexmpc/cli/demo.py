@@ -8,8 +8,11 @@ from typing import Annotated
 import typer
 
 from flexmpc.cli._options import SEED_MAX
+from flexmpc.cli._times import time_help
 
 HELP = """The main job end to end on the embedded twin; writes its figures and summary to --out.
+
+""" + time_help("demo") + """
 
 Examples:
 

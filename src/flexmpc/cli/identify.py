@@ -10,6 +10,7 @@ import typer
 from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
 from flexmpc.cli._options import SEED_MAX, PlantOpt, finite, voltage_pair_opt
+from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
 #: Fewest and most pulse-train samples (and dataset rows): 2 s to 10,000 s at 10 ms.
@@ -22,6 +23,8 @@ By default the excitation covers the working space: a short static sweep finds t
 that give 6-20 N at each end with the two ends up to 4 N apart (--force-range-N, --max-split-N),
 and the pulse train excites that region. --inner-range-V/--outer-range-V excite an explicit box
 instead (the paper's: 4 5.5 and 0.5 1.5).
+
+""" + time_help("identify") + """
 
 Examples:
 

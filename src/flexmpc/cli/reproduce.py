@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from flexmpc.cli._options import SEED_MAX
+from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
 HELP = (
@@ -17,7 +18,9 @@ HELP = (
     "\n\nSweeps run on dask.distributed: a local cluster of --workers processes on 127.0.0.1 by "
     "default, an existing cluster with --scheduler, or serially in this process with --workers "
     "1. Every task has a fixed seed, so the results do not depend on how they were run."
-    """
+    "\n\n"
+    + time_help("reproduce")
+    + """
 
 Examples:
 

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
 HELP = """Tune every gain of the shipped PID class (per end: kp, ki, kd) for pid and pid-ff by
@@ -20,6 +21,8 @@ Under the delay requirement (--delay-margin-periods, default 1) the gains of the
 must keep the loop stable with that many more periods of loop delay than the plant's (RMSE at
 most 2x on every reference, every step's error within max(10 % of the step, 0.1 N) from 1 s
 after it); the unconstrained tuning is written beside them. 0 turns the requirement off.
+
+""" + time_help("tune-pid") + """
 
 Examples:
 

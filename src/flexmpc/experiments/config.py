@@ -236,12 +236,12 @@ class ReproduceConfig:
 
 
 def full_config(**overrides: Any) -> ReproduceConfig:
-    """The full reproduction: the paper's sizes (about 25 minutes with 2 workers)."""
+    """The full reproduction: the paper's sizes (its time: docs/performance.md)."""
     return dataclasses.replace(ReproduceConfig(), **overrides)
 
 
 def quick_config(**overrides: Any) -> ReproduceConfig:
-    """A short reproduction (a few minutes on 2 cores): coarse grids, short runs, few draws."""
+    """A short reproduction (its time: docs/performance.md): coarse grids, short runs, few draws."""
     base = ReproduceConfig(
         name="quick",
         ident_samples=15_000,
