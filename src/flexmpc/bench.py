@@ -33,7 +33,12 @@ from flexmpc._validate import check_int, check_number
 from flexmpc.codegen import CompiledStep, find_compiler
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
-from flexmpc.control.problem import GN_INITIAL_DAMPING, ProblemSnapshot
+from flexmpc.control.problem import (
+    ARMIJO_MAX_BACKTRACKS,
+    ARMIJO_SUFFICIENT_DECREASE,
+    GN_INITIAL_DAMPING,
+    ProblemSnapshot,
+)
 from flexmpc.control.registry import make_controller
 from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
 from flexmpc.plant import FlexurePrinterTwin
@@ -64,6 +69,10 @@ __all__ = [
 #: The compared methods, in the order of the table: ``numba``, ``numpy`` and ``c`` are the
 #: default ``adaptive`` step (its solver and settings), ``gradient_descent`` the paper's.
 METHODS = ("numba", "numpy", "gauss_newton", "gradient_descent", "ipopt", "c")
+
+#: A method whose mean relative cost excess over the best converged optimum is above this has
+#: not converged: it is marked in the table and left out of every speed ratio.
+CONVERGED_COST_EXCESS = 1e-4
 
 #: Gauss-Newton settings of ``adaptive`` and ``nnmpc-gn`` (iterations, tolerance), and the
 #: initial Levenberg-Marquardt damping of the controller.
@@ -286,9 +295,16 @@ def _time_kernel(problems: list[ProblemSnapshot], solve: Callable, settings: tup
     return ns, cost
 
 
-def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gd`."""
+def time_numba(problems: list[ProblemSnapshot], n_iter: int, eta: float, tol: float, *,
+               line_search: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per-problem wall time (ns) and cost of :func:`~flexmpc.control.kernels.solve_gd`, or
+    with ``line_search`` of :func:`~flexmpc.control.kernels.solve_gd_armijo` (each step
+    backtracked from ``eta``, as ``adaptive-gd`` solves)."""
+    if line_search:
+        return _time_kernel(problems, K.solve_gd_armijo,
+                            (n_iter, eta, tol, ARMIJO_MAX_BACKTRACKS,
+                             ARMIJO_SUFFICIENT_DECREASE),
+                            ("grad", "trial", "x", "hid", "dlt", "gy", "ypred"))
     return _time_kernel(problems, K.solve_gd, (n_iter, eta, tol),
                         ("grad", "x", "hid", "dlt", "gy", "ypred"))
 
@@ -631,7 +647,10 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     results["gauss_newton"], costs["gauss_newton"], index["gauss_newton"] = (
         _stats_us(ns), cost, all_idx)
     say(f"gradient descent (N = {gd.iterations})")
-    ns, cost = time_numba(probs, gd.iterations, eta_gd, gd.tolerance)
+    # adaptive-gd's own solver: its eta is where the line search starts (above the
+    # worst-case stable step), so without the search it would not converge
+    ns, cost = time_numba(probs, gd.iterations, eta_gd, gd.tolerance,
+                          line_search=gd.line_search)
     results["gradient_descent"], costs["gradient_descent"], index["gradient_descent"] = (
         _stats_us(ns), cost, all_idx)
     say("casadi + ipopt")
@@ -683,10 +702,14 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     say("table VI grid")
     t6 = table6(rec, w, cfg.table6_problems, gd.iterations, eta_gd, quick=cfg.table6_quick)
 
-    ratio = ratio_gd = None
-    if methods["ipopt"] is not None:
-        ratio = methods["ipopt"]["median_us"] / methods["numba"]["median_us"]
-        ratio_gd = methods["ipopt"]["median_us"] / methods["gradient_descent"]["median_us"]
+    for m in methods.values():
+        if m is not None:
+            m["converged"] = bool(m["cost_excess"] <= CONVERGED_COST_EXCESS)
+    ratio = _speed_ratio(methods, "ipopt", "numba")
+    ratio_gd = _speed_ratio(methods, "ipopt", "gradient_descent")
+    # the controller's cost per period in the loop: the closed loop's period less the twin's
+    # (per CPU second, which the others' load does not change), against the kernel's step
+    in_loop_us = 1e6 / loop_cpu - 1e6 / twin_cpu
     out: dict[str, Any] = {
         "methods": methods,
         "ipopt_over_numba": ratio,
@@ -699,6 +722,9 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
         "per_cpu_s": {"twin_periods": twin_cpu, "closed_loop_periods": loop_cpu,
                       "closed_loop_gradient_descent_periods": loop_cpu_gd},
         "controller_step": dict(_stats_us(rec.step_ns)),
+        "controller_in_loop_us": in_loop_us,
+        "controller_in_loop_over_kernel": in_loop_us / methods["numba"]["median_us"],
+        "converged_cost_excess": CONVERGED_COST_EXCESS,
         "settings": {
             "controller": "adaptive", "solver": c.solver, "iterations": c.iterations,
             "tolerance": c.tolerance, "late_weight": c.late_weight,
@@ -715,9 +741,17 @@ def run_bench(model: Any = None, config: BenchConfig | None = None, *,
     }
     if skipped:
         out["skipped"] = skipped
-    if methods["c"] is not None and methods["ipopt"] is not None:
-        out["ipopt_over_c"] = methods["ipopt"]["median_us"] / methods["c"]["median_us"]
+    out["ipopt_over_c"] = _speed_ratio(methods, "ipopt", "c")
     return out
+
+
+def _speed_ratio(methods: dict[str, Any], slow: str, fast: str) -> float | None:
+    """``slow``'s median step over ``fast``'s; ``None`` where either is missing or did not
+    converge (a faster step to a worse plan is no speed-up)."""
+    a, b = methods.get(slow), methods.get(fast)
+    if a is None or b is None or not (a["converged"] and b["converged"]):
+        return None
+    return a["median_us"] / b["median_us"]
 
 
 def format_table(result: dict[str, Any]) -> str:
@@ -732,7 +766,8 @@ def format_table(result: dict[str, Any]) -> str:
               "numpy": "numpy reference of the default",
               "gauss_newton": "Gauss-Newton kernel (numba)",
               "gradient_descent": "gradient descent, N = "
-                                  f"{st.get('gradient_descent_iterations', '')} (numba)",
+                                  f"{st.get('gradient_descent_iterations', '')}, "
+                                  "`adaptive-gd`'s line search (numba)",
               "ipopt": "CasADi + IPOPT", "c": "exported C step of the default"}
     for name in METHODS:
         m = result["methods"].get(name)
@@ -741,8 +776,9 @@ def format_table(result: dict[str, Any]) -> str:
             why = result.get("skipped", {}).get(name, "skipped")
             lines.append(f"| {label} | – | – | – | {why} |")
             continue
+        mark = "" if m.get("converged", True) else " (not converged)"
         lines.append(f"| {label} | {m['median_us']:.1f} | {m['p99_us']:.1f} | "
-                     f"{m['max_us']:.1f} | {m['cost_excess']:.2e} |")
+                     f"{m['max_us']:.1f} | {m['cost_excess']:.2e}{mark} |")
     out = "\n".join(lines)
     r = result.get("ipopt_over_numba")
     extra = []
@@ -772,8 +808,18 @@ def format_table(result: dict[str, Any]) -> str:
                      + rate(gd, "closed_loop_gradient_descent_periods"))
     cs = result.get("controller_step")
     if cs:
-        extra.append(f"whole NNMPC.step (Python around the numba solver): median "
-                     f"{cs['median_us']:.1f} µs")
+        extra.append(f"whole NNMPC.step while recording its problems (Python around the "
+                     f"numba solver, plus the copies): median {cs['median_us']:.1f} µs")
+    il = result.get("controller_in_loop_us")
+    if il is not None:
+        extra.append(f"the controller in the closed loop (closed-loop period less the twin's, "
+                     f"per CPU second): {il:.1f} µs per period, "
+                     f"{result['controller_in_loop_over_kernel']:.2f}x the kernel's median step")
+    not_conv = [n for n, m in result["methods"].items() if m and not m.get("converged", True)]
+    if not_conv:
+        extra.append("not converged (mean cost excess above "
+                     f"{result.get('converged_cost_excess', CONVERGED_COST_EXCESS):g}), left "
+                     "out of every ratio: " + ", ".join(not_conv))
     return out + "\n\n" + "\n".join(extra)
 
 

@@ -51,6 +51,30 @@ def test_ipopt_and_ratio(result):
         ip["median_us"] / result["methods"]["numba"]["median_us"])
 
 
+def test_a_solver_that_did_not_converge_is_marked_and_left_out_of_every_ratio(result):
+    from flexmpc.bench import CONVERGED_COST_EXCESS, _speed_ratio
+
+    for m in result["methods"].values():
+        if m is not None:
+            assert m["converged"] == (m["cost_excess"] <= CONVERGED_COST_EXCESS)
+    methods = {k: (None if v is None else dict(v)) for k, v in result["methods"].items()}
+    assert _speed_ratio(methods, "numpy", "numba") == pytest.approx(
+        methods["numpy"]["median_us"] / methods["numba"]["median_us"])
+    methods["numba"]["cost_excess"], methods["numba"]["converged"] = 8e7, False
+    assert _speed_ratio(methods, "numpy", "numba") is None
+    marked = format_table({**result, "methods": methods})
+    assert "8.00e+07 (not converged)" in marked
+    assert "left out of every ratio: numba" in marked
+
+
+def test_the_controller_in_the_loop_is_reported_against_its_kernel(result):
+    il, ratio = result["controller_in_loop_us"], result["controller_in_loop_over_kernel"]
+    cpu = result["per_cpu_s"]
+    assert il == pytest.approx(1e6 / cpu["closed_loop_periods"] - 1e6 / cpu["twin_periods"])
+    assert ratio == pytest.approx(il / result["methods"]["numba"]["median_us"])
+    assert "the kernel's median step" in format_table(result)
+
+
 def test_default_is_gauss_newton_and_the_paper_gd_is_timed_beside_it(result):
     st = result["settings"]
     assert (st["controller"], st["solver"]) == ("adaptive", "gn")

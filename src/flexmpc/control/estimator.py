@@ -64,8 +64,10 @@ class DisturbanceEstimator:
                                else np.array(offset_bound_s, dtype=float))
         self._adapt = self.bias_gain > 0
         self._online = self.online_rate > 0
-        self._x_last = np.zeros(weights.w1.shape[1])
-        self._hid = np.zeros(weights.hidden)
+        #: the features of the last prediction (the online update's input)
+        self.x_last = np.zeros(weights.w1.shape[1])
+        #: the online update's hidden-layer buffer
+        self.hidden_buffer = np.zeros(weights.hidden)
 
     @property
     def network(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -89,8 +91,8 @@ class DisturbanceEstimator:
         into the output bias (:func:`flexmpc.control.kernels.disturbance_update`).
         """
         if self._online:
-            K.online_weight_step(self.w1, self.b1, self.w2, self.b2, self._x_last, y_s,
-                                 self.online_rate, self._hid)
+            K.online_weight_step(self.w1, self.b1, self.w2, self.b2, self.x_last, y_s,
+                                 self.online_rate, self.hidden_buffer)
         if self._adapt:
             K.disturbance_update(self.b2, self.offset_s, self.gain_inv, self.offset_to_bias,
                                  y_s, pred_s,
@@ -100,4 +102,4 @@ class DisturbanceEstimator:
     def record(self, x_s: np.ndarray) -> None:
         """Keep the features of the prediction just made (for the online update)."""
         if self._online:
-            self._x_last[:] = x_s
+            self.x_last[:] = x_s

@@ -14,6 +14,14 @@ from flexmpc import _limits
 from flexmpc._validate import check_int, check_limit_pairs, check_number, replace_from_mapping
 from flexmpc.control import kernels as K
 from flexmpc.control.estimator import DisturbanceEstimator
+from flexmpc.control.kernel_period import (
+    CODE_BAD_MEASUREMENT,
+    CODE_EXTRAPOLATING,
+    CODE_NONFINITE,
+    CODE_OK,
+    CODE_SATURATED,
+    gn_period,
+)
 from flexmpc.control.problem import (
     LINE_SEARCH_START_FACTOR,
     SETTLE_STEPS,
@@ -59,6 +67,9 @@ SOLVERS = ("gd", "gn")
 #: A command within this of its limit (scaled units) counts as at the limit; a feature beyond
 #: the identification box [-1, 1] by more than this counts as extrapolating.
 LIMIT_TOLERANCE = 1e-9
+#: The status of each code :func:`~flexmpc.control.kernel_period.gn_period` returns.
+_STATUS_OF_CODE = {CODE_OK: STATUS_OK, CODE_SATURATED: STATUS_SATURATED,
+                   CODE_EXTRAPOLATING: STATUS_EXTRAPOLATING, CODE_NONFINITE: STATUS_NONFINITE}
 DISTURBANCE_MODELS = ("output", "input")
 
 
@@ -444,6 +455,11 @@ class NNMPC:
         self._out_s = np.zeros((2, 2))
         self._out_gain = np.vstack([self._u_gain, self._y_gain])
         self._out_min = np.vstack([self._u_min, self._y_min])
+        #: one compiled call per period (:meth:`_step_fused`) where the solver is Gauss-Newton;
+        #: ``False`` runs the numpy body (:meth:`_step_python`) instead
+        self._fused = isinstance(self.solver, GaussNewton)
+        self._out_N = np.zeros((3, 2))
+        self._gn_args = self._fused_args() if self._fused else ()
         self.last_info = ControllerInfo()
         #: set True to keep each period's optimisation problem in :attr:`last_problem`
         self.record_problems = False
@@ -452,6 +468,24 @@ class NNMPC:
         self.last_problem: ProblemSnapshot | None = None
         self.reset(np.zeros((w.n_y, 2)) + w.unscale_y(np.zeros(2)),
                    np.zeros((w.n_u, 2)) + w.unscale_u(np.zeros(2)))
+
+    def _fused_args(self) -> tuple:
+        """The arguments of :func:`~flexmpc.control.kernel_period.gn_period` after
+        ``have_pred``: the arrays are this controller's own (filled in place), so they are
+        bound once."""
+        est, ws, data, sol = self.estimator, self._ws, self._data, self.solver
+        return (
+            self._y_min, self._y_gain, est.w1, est.b1, est.w2, est.b2, est.weights.b2,
+            est.offset_s, est.gain_inv, est.offset_to_bias, est.bias_to_offset,
+            est.offset_bound_s, est.bias_gain, est.input_model, est.online_rate, est.x_last,
+            est.hidden_buffer, self._pred_s, self._at_limit, self._d_last, self._y_hist,
+            self._target, data.weight, self._u_all, self._eff_all, data.u_fix_late,
+            data.late_weight, data.lam, data.edge, data.n_fix, bool(self.config.warm_start),
+            self._U, sol.iterations, sol.initial_damping, sol.tolerance, ws.x, ws.hid, ws.dlt,
+            ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
+            ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late, self._lo_s,
+            self._hi_s, LIMIT_TOLERANCE, self._out_gain, self._out_min, self._out_N,
+        )
 
     # ------------------------------------------------------------------------------- state
     @property
@@ -517,18 +551,55 @@ class NNMPC:
         """One period: measurement ``y(k)`` (2,) N and preview (preview_steps, 2) N to ``u`` V."""
         t0 = time.perf_counter()
         y = np.asarray(y_measured, dtype=float)
-        if y.shape != (2,) or not (math.isfinite(y[0]) and math.isfinite(y[1])):
-            raise InputError(
-                f"y_measured must be two finite forces (inner, outer) in N, got {y_measured!r}"
-            )
-        p_rows = self._p_rows
         r = np.asarray(reference_future, dtype=float)
-        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < p_rows \
-                or not np.isfinite(r[:p_rows]).all():
-            raise InputError(
-                f"reference_future must be {p_rows} finite rows of (inner, outer) N, "
-                f"got shape {r.shape}"
-            )
+        p_rows = self._p_rows
+        if y.shape != (2,):
+            self._bad_measurement(y_measured)
+        if r.ndim != 2 or r.shape[1] != 2 or r.shape[0] < p_rows:
+            self._bad_reference(r)
+        if self._fused and not self.record_problems:
+            return self._step_fused(y, r, t0)
+        if not (math.isfinite(y[0]) and math.isfinite(y[1])):
+            self._bad_measurement(y_measured)
+        if not np.isfinite(r[:p_rows]).all():
+            self._bad_reference(r)
+        return self._step_python(y, r, t0)
+
+    @staticmethod
+    def _bad_measurement(y_measured: Any) -> None:
+        raise InputError(
+            f"y_measured must be two finite forces (inner, outer) in N, got {y_measured!r}"
+        )
+
+    def _bad_reference(self, r: np.ndarray) -> None:
+        raise InputError(
+            f"reference_future must be {self._p_rows} finite rows of (inner, outer) N, "
+            f"got shape {r.shape}"
+        )
+
+    def _step_fused(self, y: np.ndarray, r: np.ndarray, t0: float) -> np.ndarray:
+        """:meth:`step` for the Gauss-Newton solver in one compiled call
+        (:func:`~flexmpc.control.kernel_period.gn_period`; equal to :meth:`_step_python`)."""
+        out = self._out_N
+        cost, iters, code, extrapolating = gn_period(y, r, self._have_pred, *self._gn_args)
+        if code < 0:
+            self._bad_measurement(y) if code == CODE_BAD_MEASUREMENT else self._bad_reference(r)
+        self._have_pred = True
+        extra = {}
+        if extrapolating:
+            extra["extrapolating"] = True
+        if self._input_model:
+            extra["input_disturbance_V"] = out[2].tolist()
+        u_V = out[0].copy()
+        self.last_info = ControllerInfo._make((
+            cost, iters, out[1].copy(), self.estimator.b2.copy(), time.perf_counter() - t0,
+            _STATUS_OF_CODE[code], extra))
+        return u_V
+
+    def _step_python(self, y: np.ndarray, r: np.ndarray, t0: float) -> np.ndarray:
+        """:meth:`step`'s body in numpy, for every solver (and the plain twin of
+        :meth:`_step_fused`)."""
+        p_rows = self._p_rows
         c = self.config
         est = self.estimator
         ys = (y - self._y_min) * self._y_gain - 1.0
@@ -595,7 +666,8 @@ class NNMPC:
         if self._input_model:
             # the whole estimate as an equivalent input offset: the offset, and what the
             # output bias carries (beyond the model's box) back through the static gain
-            d_total = d + est.bias_to_offset @ (est.b2 - est.weights.b2)
+            e, g = est.b2 - est.weights.b2, est.bias_to_offset
+            d_total = d + (g[:, 0] * e[0] + g[:, 1] * e[1])
             extra["input_disturbance_V"] = (d_total / self._u_gain).tolist()
         if c.terminal:
             extra["terminal_residual_N"] = float(resid / self._y_gain_min)

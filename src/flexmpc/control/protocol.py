@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -25,9 +24,19 @@ STATUS_EXTRAPOLATING = "extrapolating"
 STATUS_NONFINITE = "nonfinite"
 
 
-@dataclass(frozen=True)
-class ControllerInfo:
-    """Diagnostics of one controller step.
+class _InfoFields(NamedTuple):
+    cost: float
+    iterations: int
+    prediction_N: np.ndarray
+    output_bias: np.ndarray
+    solve_time_s: float
+    status: str
+    extra: dict
+
+
+class ControllerInfo(_InfoFields):
+    """Diagnostics of one controller step (immutable: a named tuple, so a controller makes
+    one per period for about the cost of a tuple).
 
     Attributes
     ----------
@@ -46,15 +55,24 @@ class ControllerInfo:
         ``"extrapolating"`` (the model used outside its box), ``"nonfinite"``, ...
     extra : dict
         Variant-specific figures (e.g. the terminal-constraint residual).
+
+    Notes
+    -----
+    Every field has a default (each instance its own arrays and dict).
+    ``ControllerInfo._make((cost, iterations, prediction_N, output_bias, solve_time_s, status,
+    extra))`` builds one from all seven without the defaults' work, for a controller's step.
     """
 
-    cost: float = float("nan")
-    iterations: int = 0
-    prediction_N: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
-    output_bias: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    solve_time_s: float = 0.0
-    status: str = STATUS_OK
-    extra: dict = field(default_factory=dict)
+    __slots__ = ()
+
+    def __new__(cls, cost: float = float("nan"), iterations: int = 0,
+                prediction_N: np.ndarray | None = None, output_bias: np.ndarray | None = None,
+                solve_time_s: float = 0.0, status: str = STATUS_OK,
+                extra: dict | None = None) -> ControllerInfo:
+        return tuple.__new__(cls, (
+            cost, iterations, np.full(2, np.nan) if prediction_N is None else prediction_N,
+            np.zeros(2) if output_bias is None else output_bias, solve_time_s, status,
+            {} if extra is None else extra))
 
 
 @runtime_checkable
