@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from flexmpc.control import registry
 from flexmpc.errors import InputError
 from flexmpc.experiments import (
     fig8,
@@ -113,11 +114,19 @@ def test_fig8_bias_update_removes_the_mismatch_offset(tiny, context):
 
 def test_table4_rows_and_traces(tiny, context):
     r = _json(table4.run(tiny, context))
-    assert set(r["rmse"]) == set(tiny.table4_controllers)
-    for ctrl in tiny.table4_controllers:
+    # the paper's adaptive (its cost) and, beside it, the shipped default with its margin
+    assert set(r["rmse"]) == {*tiny.table4_controllers, table4.MARGIN_ROW}
+    assert r["margin_row"] == table4.MARGIN_ROW
+    for ctrl in r["rmse"]:
         for ref in ("step", "ramp", "sine"):
             assert 0 < r["rmse"][ctrl][ref]["rmse_mean_N"] < 1.5
     assert set(r["traces"]) >= {"adaptive", "nnmpc"}
+    rows = table4.rows(tiny)
+    assert rows["adaptive"] == ("adaptive", registry.paper_cost_overrides("adaptive"))
+    assert rows[table4.MARGIN_ROW] == ("adaptive", None)
+    # the two adaptive rows differ: the margin's move weight smooths the step
+    assert (r["rmse"]["adaptive"]["step"]["rmse_mean_N"]
+            != r["rmse"][table4.MARGIN_ROW]["step"]["rmse_mean_N"])
 
 
 def test_fig12_fig13_share_runs(tiny, context):

@@ -153,6 +153,11 @@ def _table4(r: dict[str, Any]) -> Verdict:
         ev.append(f"{ref}: adaptive {a:.4f} N, best baseline {best} {vals[best]:.4f} N")
         if not a < vals[best]:
             lost.append(f"{best} is as good or better on the {ref}")
+    margin = rm.get(r["table4"].get("margin_row") or "", {})
+    if margin and not margin.get("status"):
+        # the shipped default beside the paper's controller: what its delay margin costs
+        ev.append("the default adaptive with its delay margin (not judged): " + ", ".join(
+            f"{ref} {_num(margin.get(ref, {}).get('rmse_mean_N')):.4f} N" for ref in refs))
     return _v("table4", not lost, "; ".join(ev), "; ".join(lost))
 
 

@@ -3,6 +3,12 @@
 On the default twin (runout, web-tension ripple, drift, load-cell noise and quantisation), as
 the paper's experiments.  RMSE is on the measured force (as in the paper) and, beside it, on the
 twin's true contact force.
+
+The paper's proposed controller is ``adaptive`` on the paper's cost (4) (lambda = 0.1, no late
+scenario: :func:`flexmpc.control.registry.paper_cost_overrides`), as in Tables II and III: the
+verdict judges it against the baselines, none of which keeps a delay margin either. The
+shipped default, which also plans for one period more loop delay, is the row
+:data:`MARGIN_ROW` beside it (``docs/control.md``, "Delay margin").
 """
 
 from __future__ import annotations
@@ -10,12 +16,14 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from flexmpc.control import registry
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import (
     baseline_settings,
     controller_available,
+    mpc_settings,
     pid_gains_document,
 )
 from flexmpc.experiments.paper import paper_values
@@ -23,26 +31,42 @@ from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 
-__all__ = ["KEY", "tasks", "assemble", "run", "TRACED"]
+__all__ = ["KEY", "tasks", "assemble", "run", "TRACED", "MARGIN_ROW", "rows"]
 
 KEY = "table4"
+#: The row of the shipped ``adaptive`` (its defaults: the delay margin of one period).
+MARGIN_ROW = "adaptive-margin"
 #: Controllers whose traces are kept for Figs. 9-11 (the paper shows these two).
 TRACED = ("adaptive", "nnmpc", "pid")
 
 
-def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
-    """One task per controller and reference; the seed depends on the reference only."""
-    out = []
+def rows(config: ReproduceConfig) -> dict[str, tuple[str, dict[str, Any] | None]]:
+    """``{row: (controller, settings)}`` of the table: each of ``config.table4_controllers``
+    (``adaptive`` on the paper's cost; the PIDs with ``config.pid_gains``), then, where
+    ``adaptive`` is one of them, :data:`MARGIN_ROW` (``adaptive`` with its defaults)."""
+    out: dict[str, tuple[str, dict[str, Any] | None]] = {}
     for ctrl in config.table4_controllers:
+        settings = (mpc_settings(paper_cost_of=ctrl) if ctrl == "adaptive"
+                    else baseline_settings(config, ctrl))
+        out[ctrl] = (ctrl, settings)
+    if "adaptive" in out:
+        out[MARGIN_ROW] = ("adaptive", None)
+    return out
+
+
+def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
+    """One task per row and reference; the seed depends on the reference only."""
+    out = []
+    for row, (ctrl, settings) in rows(config).items():
         if not controller_available(ctrl):
             continue
         for name, spec in reference_specs(config).items():
             out.append(Task(
-                f"table4/{ctrl}/{name}", closed_loop,
+                f"table4/{row}/{name}", closed_loop,
                 {"controller": ctrl, "model": context.spec, "reference": spec,
                  "seed": task_seed(config.seed, f"table4/{name}"),
-                 "settings": baseline_settings(config, ctrl), "plant": config.plant(),
-                 "trace_every_steps": 2 if ctrl in TRACED else 0},
+                 "settings": settings, "plant": config.plant(),
+                 "trace_every_steps": 2 if row in TRACED else 0},
                 cost_s=3.0,
             ))
     return out
@@ -55,26 +79,28 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
     paper = paper_values()["table4"]
     table: dict[str, Any] = {}
     traces: dict[str, Any] = {}
-    for ctrl in config.table4_controllers:
+    for label, (ctrl, _) in rows(config).items():
         if not controller_available(ctrl):
-            table[ctrl] = {"status": "unavailable",
-                           "reason": f"controller {ctrl!r} is not registered"}
+            table[label] = {"status": "unavailable",
+                            "reason": f"controller {ctrl!r} is not registered"}
             continue
         row: dict[str, Any] = {}
         for name in refs:
-            key = f"table4/{ctrl}/{name}"
+            key = f"table4/{label}/{name}"
             v = outcome_value(outcomes, key)
             if v is None:
                 row[name] = {"status": "error", "reason": task_error(outcomes.get(key))}
                 continue
             trace = v.pop("trace", None)
             if trace is not None:
-                traces.setdefault(ctrl, {})[name] = trace
+                traces.setdefault(label, {})[name] = trace
             row[name] = v
-        table[ctrl] = row
+        table[label] = row
     return {
         "caption": twin_caption("RMSE (N) of the measured force for each controller and "
                                 "reference", config.plant_variant),
+        "margin_row": MARGIN_ROW if MARGIN_ROW in table else None,
+        "margin_settings": dict(registry.DELAY_MARGIN),
         "references": reference_specs(config),
         "rmse": table,
         "traces": traces,

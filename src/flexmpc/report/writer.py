@@ -300,6 +300,17 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
         rows.append([_label(c), *cells, *[_f(p.get(r), 4) for r in refs]])
     out.append(("table", ["controller", "step", "ramp", "sine", "paper step", "paper ramp",
                           "paper sine"], rows))
+    if t4.get("margin_row") in t4["rmse"]:
+        out.append(("p", (
+            f"{_label('adaptive')} is the paper's controller on the paper's cost (4) "
+            "(lambda = 0.1), as every baseline here, none of which keeps a delay margin; the "
+            f"verdict judges it. {_label(t4['margin_row'])} is the shipped `adaptive`, which "
+            "also plans for a loop one period slower (" + ", ".join(
+                f"{k.replace('_', ' ')} {v:g}" for k, v in t4.get("margin_settings", {}).items())
+            + ") so that one "
+            "period more delay than designed does not make "
+            "it ring: what that margin costs is its row's difference from the paper's "
+            "controller (docs/control.md, \"Delay margin\").")))
     true_rows = []
     for c, row in t4["rmse"].items():
         if row.get("status"):

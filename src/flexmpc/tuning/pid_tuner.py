@@ -34,6 +34,7 @@ from flexmpc import _io
 from flexmpc._json import jsonable
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
+from flexmpc.plant.params import plant_variant
 from flexmpc.sim import make_reference, simulate_closed_loop
 from flexmpc.sim.metrics import rmse_N
 from flexmpc.tuning.delay_margin import MarginCriteria, PlantFactory, ReferenceCheck, check_delay
@@ -501,8 +502,6 @@ def gains_for_loop_delay(loop_delay_periods: int | None) -> str | None:
     the loop they control."""
     if loop_delay_periods is None:
         return None
-    from flexmpc.plant.params import plant_variant
-
     if plant_variant("fast").loop_delay_periods == loop_delay_periods:
         return None
     for variant in SHIPPED_GAINS:
