@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from flexmpc._io import (
     MARKER,
     atomic_open,
+    atomic_path,
     check_distinct,
     ensure_dir,
     prepare_output_dir,
@@ -156,6 +157,29 @@ def test_a_link_at_the_target_is_replaced_not_followed(tmp_path):
     write_json(link, {"x": 1})
     assert victim.read_text() == "{}"
     assert not link.is_symlink() and json.loads(link.read_text()) == {"x": 1}
+
+
+def test_an_exclusive_write_never_replaces_a_file_that_appeared_meanwhile(tmp_path):
+    """``exclusive`` (``simulate --figure``): the target is linked, not renamed, onto: a file
+    or a link that appears at it while the content is written is left as it was."""
+    target = tmp_path / "fig.png"
+    with atomic_path(target, exclusive=True) as tmp:
+        tmp.write_bytes(b"new")
+    assert target.read_bytes() == b"new" and stat.S_IMODE(target.stat().st_mode) & 0o002 == 0
+    victim = tmp_path / "victim.png"
+    victim.write_bytes(b"user's")
+    for planted in ("file", "link"):
+        target = tmp_path / f"{planted}.png"
+        with pytest.raises(InputError, match="exists; it is not overwritten"):
+            with atomic_path(target, exclusive=True) as tmp:
+                tmp.write_bytes(b"new")
+                if planted == "file":
+                    target.write_bytes(b"user's")
+                else:
+                    target.symlink_to(victim)
+        assert target.read_bytes() == b"user's" and victim.read_bytes() == b"user's"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "fig.png", "file.png", "link.png", "victim.png"]
 
 
 def test_output_directories_are_guarded(tmp_path):

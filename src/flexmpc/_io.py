@@ -12,7 +12,9 @@ certificates and private keys) goes through :class:`AtomicFile`:
    writable by others (``o-w``), so a report can be shared but not altered by strangers;
 4. it is renamed onto the target (``os.replace``: a symlink at the target is replaced, not
    followed) and the directory is ``fsync``-ed.  On any failure the temporary file is removed and
-   the target is left as it was.
+   the target is left as it was.  An ``exclusive`` file (one the user named that must be new,
+   e.g. ``simulate --figure``) is instead hard-linked onto the target, which fails if anything
+   lies there: a file that appeared after the checks is never replaced.
 
 Directories flexmpc creates get 0700 when they hold secrets and 0777 less the umask, never
 world-writable, otherwise (:func:`ensure_dir`).  :func:`prepare_output_dir` guards a directory
@@ -201,6 +203,9 @@ class AtomicFile:
     suffix : str, optional
         Suffix of the temporary name (default: the target's, so libraries that look at the
         suffix write the right format).
+    exclusive : bool
+        Never replace the target: :meth:`commit` hard-links the temporary file onto it and
+        raises :class:`~flexmpc.errors.InputError` if something (a file, a link) lies there.
 
     Attributes
     ----------
@@ -212,9 +217,11 @@ class AtomicFile:
         Its open descriptor (writable); closed by :meth:`commit` or :meth:`discard`.
     """
 
-    def __init__(self, path: str | Path, *, secret: bool = False, suffix: str | None = None) -> None:
+    def __init__(self, path: str | Path, *, secret: bool = False, suffix: str | None = None,
+                 exclusive: bool = False) -> None:
         self.path = check_path(path, "output")
         self.secret = bool(secret)
+        self.exclusive = bool(exclusive)
         if self.path.is_dir():
             raise InputError(f"{str(self.path)!r} is a directory, not a file")
         ensure_dir(self.path.parent, secret=secret)
@@ -255,12 +262,29 @@ class AtomicFile:
                 os.close(fd)
             os.close(self.fd)
             self._done = True
-            os.replace(self.tmp, self.path)
+            if self.exclusive:
+                self._link_new()
+            else:
+                os.replace(self.tmp, self.path)
         except BaseException:
             self.discard()
             raise
         _fsync_dir(self.path.parent)
         return self.path
+
+    def _link_new(self) -> None:
+        """Make the temporary file the target without replacing anything that lies there."""
+        try:
+            os.link(self.tmp, self.path, follow_symlinks=False)
+        except FileExistsError:
+            raise InputError(f"{str(self.path)!r} exists; it is not overwritten") from None
+        except OSError:
+            # a file system without hard links: the target is checked, then renamed onto
+            if os.path.lexists(self.path):
+                raise InputError(f"{str(self.path)!r} exists; it is not overwritten") from None
+            os.replace(self.tmp, self.path)
+            return
+        os.unlink(self.tmp)
 
     def discard(self) -> None:
         """Remove the temporary file; the target is left as it was."""
@@ -273,12 +297,14 @@ class AtomicFile:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path, suffix: str | None = None, *, secret: bool = False) -> Iterator[Path]:
+def atomic_path(path: str | Path, suffix: str | None = None, *, secret: bool = False,
+                exclusive: bool = False) -> Iterator[Path]:
     """Yield a fresh temporary path beside ``path`` for a library to write; commit on success.
 
-    On an exception the temporary file is removed and ``path`` is left as it was.
+    On an exception the temporary file is removed and ``path`` is left as it was.  With
+    ``exclusive`` an existing ``path`` is never replaced (:class:`AtomicFile`).
     """
-    af = AtomicFile(path, secret=secret, suffix=suffix)
+    af = AtomicFile(path, secret=secret, suffix=suffix, exclusive=exclusive)
     try:
         yield af.tmp
     except BaseException:
