@@ -41,7 +41,7 @@ ctrl = flexmpc.make_controller("adaptive", model=ident.model,
                                input_limits_V=twin.input_limits_V)
 run = flexmpc.simulate_closed_loop(twin, ctrl, flexmpc.StepReference(), seed=1)
 run.to_pandas()            # one row per period, units in the column names
-run.plot("run.png")        # forces against the reference, commands
+run.plot("run.png")        # forces against the reference, tracking error, commands
 flexmpc.export_onnx(ident.model, "m.onnx")                          # one step of the map
 ```
 

@@ -28,16 +28,22 @@ def test_to_pandas_has_units_in_the_names_and_the_run_s_values(run):
     assert list(df.columns[:5]) == list(flexmpc.sim.TRACE_COLUMNS)
 
 
-def test_plot_draws_forces_reference_and_commands(run, tmp_path):
+def test_plot_draws_forces_reference_error_and_commands(run, tmp_path):
+    from flexmpc.report.figures import ERROR_YLABEL
+
     fig = run.plot()
     axes = fig.axes
-    assert len(axes) == 4  # forces over commands, inner and outer end
+    assert len(axes) == 6  # forces over the tracking error over commands, inner and outer end
     for k in range(2):
         lines = {ln.get_label(): ln for ln in axes[k].get_lines()}
         assert np.array_equal(lines["pid"].get_ydata(), run.y_N[:, k])
         assert np.array_equal(lines["reference"].get_ydata(), run.reference_N[:, k])
-        assert np.array_equal(axes[2 + k].get_lines()[0].get_ydata(), run.u_V[:, k])
-    assert axes[2].get_ylabel() == "command (V)" and axes[0].get_ylabel() == "force (N)"
+        assert np.array_equal(axes[2 + k].get_lines()[0].get_ydata(),
+                              run.reference_N[:, k] - run.y_N[:, k])
+        assert np.array_equal(axes[4 + k].get_lines()[0].get_ydata(), run.u_V[:, k])
+        assert axes[k].get_shared_x_axes().joined(axes[k], axes[2 + k])
+    assert axes[0].get_ylabel() == "force (N)" and axes[2].get_ylabel() == ERROR_YLABEL
+    assert axes[4].get_ylabel() == "command (V)"
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -14,7 +14,13 @@ from typing import Any
 import numpy as np
 
 from flexmpc._io import atomic_path
-from flexmpc.report.figures import END_COLORS, END_NAMES, new_figure, save_figure
+from flexmpc.report.figures import (
+    END_COLORS,
+    END_NAMES,
+    draw_error_panel,
+    new_figure,
+    save_figure,
+)
 from flexmpc.report.figures_ident import plot_identification
 
 __all__ = [
@@ -26,6 +32,7 @@ __all__ = [
     "plot_table4_bars",
     "plot_fig12",
     "plot_fig13",
+    "draw_fig9_11",
     "plot_table6",
     "plot_monte_carlo",
     "CONTROLLER_LABELS",
@@ -238,28 +245,46 @@ def plot_fig8(fig8: dict[str, Any], path: str | Path) -> Path | None:
     return save_figure(fig, path)
 
 
-def plot_tracking(table4: dict[str, Any], path: str | Path, reference: str,
-                  fig_label: str = "") -> Path | None:
-    """Figs. 9-11: the traced controllers following one reference, both ends."""
+def draw_fig9_11(table4: dict[str, Any], reference: str, fig_label: str = ""):
+    """Figs. 9-11 as a matplotlib ``Figure`` (not saved), or ``None`` with no trace to draw.
+
+    For each end the traced controllers' forces against the reference and, under them on an
+    axis sharing the time axis, the tracking error (reference minus measured force,
+    :func:`~flexmpc.report.figures.draw_error_panel`).
+    """
     traces = {c: v[reference] for c, v in table4.get("traces", {}).items() if reference in v}
     if not traces:
         return None
-    fig, axes = new_figure(2, 1, width_in=11, height_in=6.5)
+    fig, axes = new_figure(4, 1, width_in=12, height_in=9.0, height_ratios=[2.2, 1.5] * 2,
+                           constrained=True)
     for k in range(2):
-        ax = axes[k, 0]
+        ax = axes[2 * k, 0]
         first = next(iter(traces.values()))
         ax.plot(first["time_s"], np.asarray(first["reference_N"])[:, k], color="k", lw=1.2,
                 ls=":", label="reference")
+        errors = []
         for c, tr in traces.items():
             rm = table4["rmse"].get(c, {}).get(reference, {}).get("rmse_N", [np.nan, np.nan])
-            ax.plot(tr["time_s"], np.asarray(tr["y_N"])[:, k], lw=0.9,
-                    color=CONTROLLER_COLORS.get(c), label=f"{_label(c)} (RMSE {rm[k]:.3f} N)")
+            y = np.asarray(tr["y_N"])[:, k]
+            ax.plot(tr["time_s"], y, lw=0.9, color=CONTROLLER_COLORS.get(c),
+                    label=f"{_label(c)} (RMSE {rm[k]:.3f} N)")
+            errors.append((tr["time_s"], np.asarray(tr["reference_N"])[:, k], y,
+                           CONTROLLER_COLORS.get(c), _label(c)))
+        draw_error_panel(axes[2 * k + 1, 0], ax, errors)
         ax.set_title(f"({'ab'[k]}) {END_NAMES[k]} flexure", fontsize=10)
         ax.set_ylabel("force (N)")
-        ax.legend(fontsize=8, loc="upper right")
-    axes[1, 0].set_xlabel("time (s)")
+        # beside the plot, never over a curve
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle(f"{fig_label} on the {twin_name(table4)}: {reference} reference")
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_tracking(table4: dict[str, Any], path: str | Path, reference: str,
+                  fig_label: str = "") -> Path | None:
+    """Figs. 9-11: :func:`draw_fig9_11` saved as a PNG at ``path``."""
+    fig = draw_fig9_11(table4, reference, fig_label)
+    return None if fig is None else save_figure(fig, path)
 
 
 def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:

@@ -103,11 +103,13 @@ class SimResult:
         return self.to_frame()
 
     def plot(self, path: str | Path | None = None, *, title: str | None = None):
-        """The standard tracking figure of this run: forces against the reference, commands.
+        """The standard tracking figure of this run: forces against the reference, the tracking
+        error, commands.
 
-        Drawn by :func:`flexmpc.report.tracking.draw_tracking`, the figure of ``flexmpc demo``
-        and ``flexmpc compare``, with the commands under the forces and, dashed, the true
-        contact force where known.
+        Drawn by :func:`flexmpc.report.tracking.draw_tracking`, the figure of ``flexmpc demo``,
+        ``flexmpc compare`` and ``flexmpc simulate --figure``: per end the forces (dashed, the
+        true contact force where known), under them the tracking error (reference minus
+        measured force, N, on an axis sharing the time axis) and the commands.
 
         Parameters
         ----------

@@ -1,0 +1,153 @@
+"""The figures show their point: an error panel under every tracking figure."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexmpc.control.protocol import ControllerInfo
+from flexmpc.experiments.paper import paper_values
+from flexmpc.report import plots
+from flexmpc.report.figures import ERROR_LINEAR_N, ERROR_YLABEL, error_limits
+from flexmpc.report.tracking import draw_tracking
+from flexmpc.sim import SimResult
+
+#: Resolution of the twin's load cell, N: a step of it must show on the error axis.
+QUANTUM_N = 0.03
+
+
+def _close(fig) -> None:
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def _step_reference(t: np.ndarray) -> np.ndarray:
+    r = np.where(t < t[-1] / 2, 12.0, 14.0)
+    return np.column_stack([r, r])
+
+
+def _tracked(t: np.ndarray, r: np.ndarray, *, lag: int, offset_N: float, seed: int) -> np.ndarray:
+    """A measured force: the reference ``lag`` samples late (a step's transient), an offset and
+    the load cell's 0.03 N steps of noise."""
+    rng = np.random.default_rng(seed)
+    y = np.vstack([np.repeat(r[:1], lag, axis=0), r[:-lag]]) if lag else r.copy()
+    y = y + offset_N + rng.normal(0.0, 0.02, r.shape)
+    return np.round(y / QUANTUM_N) * QUANTUM_N
+
+
+def _table4(t: np.ndarray, r: np.ndarray, *, lag: int) -> dict:
+    traces, rmse = {}, {}
+    for i, c in enumerate(("pid", "nnmpc", "adaptive")):
+        y = _tracked(t, r, lag=lag, offset_N=0.02 * (1 - i), seed=i)
+        traces[c] = {ref: {"time_s": t.tolist(), "y_N": y.tolist(), "reference_N": r.tolist()}
+                     for ref in ("step", "ramp", "sine")}
+        value = {"rmse_N": [0.05, 0.06], "rmse_mean_N": 0.05 + 0.02 * i}
+        rmse[c] = {ref: value for ref in ("step", "ramp", "sine")}
+    rmse["robust"] = {ref: {"rmse_N": [9.0, 9.0], "rmse_mean_N": 9.0}  # an outlier, clipped
+                      for ref in ("step", "ramp", "sine")}
+    return {"traces": traces, "rmse": rmse, "paper": paper_values()["table4"]}
+
+
+def _sim_result(t: np.ndarray, r: np.ndarray, name: str, *, lag: int, seed: int) -> SimResult:
+    y = _tracked(t, r, lag=lag, offset_N=0.01, seed=seed)
+    info = tuple(ControllerInfo(solve_time_s=1e-5, cost=0.0, status="ok") for _ in t)
+    return SimResult(time_s=t, y_N=y, u_V=np.full_like(y, 4.5), reference_N=r,
+                     true_force_N=y + 0.01, info=info, controller_name=name)
+
+
+def _error_axes(fig) -> list[tuple]:
+    """Each force axis of ``fig`` with the error axis under it (the next axis of its column
+    whose y-label names the error), checked for the label and the shared time axis."""
+    force = [ax for ax in fig.axes if ax.get_ylabel() == "force (N)"]
+    errors = [ax for ax in fig.axes if ax.get_ylabel() == ERROR_YLABEL]
+    assert force and len(errors) == len(force), [ax.get_ylabel() for ax in fig.axes]
+    pairs = []
+    for f in force:
+        below = [e for e in errors if e.get_subplotspec().colspan == f.get_subplotspec().colspan
+                 and e.get_subplotspec().rowspan.start == f.get_subplotspec().rowspan.stop]
+        assert len(below) == 1, "no error axis right under a force axis"
+        e = below[0]
+        assert f.get_shared_x_axes().joined(f, e), "the error axis does not share the time axis"
+        pairs.append((f, e))
+    return pairs
+
+
+def _check_error_axis(err_ax, expected: list[np.ndarray]) -> None:
+    """The error axis draws r − y of each curve, on symmetric limits covering every error,
+    narrow enough for the load cell's 0.03 N steps to show."""
+    lines = [ln.get_ydata() for ln in err_ax.get_lines()]
+    for e in expected:
+        assert any(np.array_equal(np.asarray(ln, dtype=float), e) for ln in lines)
+    lo, hi = err_ax.get_ylim()
+    assert lo == pytest.approx(-hi)
+    peak = max(float(np.max(np.abs(e))) for e in expected)
+    assert hi >= peak
+    assert "error" in ERROR_YLABEL and "(N)" in ERROR_YLABEL
+    if err_ax.get_yscale() == "linear":
+        assert hi <= 2.5 * ERROR_LINEAR_N  # a 0.03 N step spans a sizeable share of the axis
+    else:  # a transient: logarithmic beyond the linear band that shows the 0.03 N steps
+        assert err_ax.get_yscale() == "symlog"
+        assert err_ax.yaxis.get_transform().linthresh == ERROR_LINEAR_N
+        assert QUANTUM_N < ERROR_LINEAR_N < peak
+
+
+@pytest.mark.parametrize("lag", [0, 3])
+@pytest.mark.parametrize("reference", ["step", "ramp", "sine"])
+def test_figs_9_to_11_have_an_error_panel_under_each_end(reference, lag):
+    t = np.arange(200) * 0.02
+    r = _step_reference(t)
+    table4 = _table4(t, r, lag=lag)
+    fig = plots.draw_fig9_11(table4, reference, "Fig. 9")
+    pairs = _error_axes(fig)
+    assert len(pairs) == 2  # inner and outer end
+    for k, (_force_ax, err_ax) in enumerate(pairs):
+        expected = [np.asarray(tr[reference]["reference_N"])[:, k]
+                    - np.asarray(tr[reference]["y_N"])[:, k] for tr in table4["traces"].values()]
+        _check_error_axis(err_ax, expected)
+        assert (err_ax.get_yscale() == "symlog") == (lag > 0)  # a 2 N transient needs the log part
+    _close(fig)
+
+
+@pytest.mark.parametrize("show_commands", [False, True])
+def test_the_demo_and_compare_figure_has_an_error_panel_under_each_force_axis(show_commands):
+    t = np.arange(300) * 0.01
+    r = _step_reference(t)
+    results = {name: {ref: _sim_result(t, r, name, lag=2 * i, seed=i)
+                      for ref in ("step", "ramp", "sine")}
+               for i, name in enumerate(("nnmpc", "adaptive"))}
+    fig = draw_tracking(results, show_commands=show_commands)
+    pairs = _error_axes(fig)
+    assert len(pairs) == 6  # three references, two ends
+    for f, e in pairs:
+        k = 0 if "inner" in f.get_title() else 1
+        ref = f.get_title().split(":")[0]
+        _check_error_axis(e, [res[ref].reference_N[:, k] - res[ref].y_N[:, k]
+                              for res in results.values()])
+    if show_commands:
+        commands = [ax for ax in fig.axes if ax.get_ylabel() == "command (V)"]
+        assert len(commands) == 6
+        for c in commands:
+            assert any(c.get_shared_x_axes().joined(c, f) for f, _e in pairs)
+    _close(fig)
+
+
+def test_a_single_run_figure_has_its_error_panel():
+    t = np.arange(250) * 0.02
+    run = _sim_result(t, _step_reference(t), "pid", lag=1, seed=0)
+    fig = run.plot()
+    pairs = _error_axes(fig)
+    assert len(pairs) == 2
+    for k, (_f, e) in enumerate(pairs):
+        _check_error_axis(e, [run.reference_N[:, k] - run.y_N[:, k]])
+    _close(fig)
+
+
+def test_error_limits_are_symmetric_cover_the_data_and_keep_the_quantum_visible():
+    assert error_limits(0.0) == (ERROR_LINEAR_N, False)
+    assert error_limits(QUANTUM_N) == (ERROR_LINEAR_N, False)
+    lim, log = error_limits(0.15)
+    assert not log and 0.15 <= lim <= 2.5 * ERROR_LINEAR_N
+    lim, log = error_limits(2.0)  # a 2 N step's first sample
+    assert log and lim >= 2.0
+    assert error_limits(float("nan")) == (ERROR_LINEAR_N, False)
