@@ -1,4 +1,5 @@
-"""The figures show their point: an error panel under every tracking figure."""
+"""The figures show their point: an error panel under every tracking figure, one y-scale for
+the bars compared in Table IV."""
 
 from __future__ import annotations
 
@@ -151,3 +152,19 @@ def test_error_limits_are_symmetric_cover_the_data_and_keep_the_quantum_visible(
     lim, log = error_limits(2.0)  # a 2 N step's first sample
     assert log and lim >= 2.0
     assert error_limits(float("nan")) == (ERROR_LINEAR_N, False)
+
+
+def test_table4_bars_of_ours_and_the_papers_share_one_y_scale():
+    t = np.arange(50) * 0.02
+    table4 = _table4(t, _step_reference(t), lag=0)
+    fig = plots.draw_table4_bars(table4)
+    ours, paper = fig.axes[:2]
+    assert "ours" in ours.get_title() and "paper" in paper.get_title()
+    assert ours.get_ylim() == paper.get_ylim()
+    assert ours.get_shared_y_axes().joined(ours, paper)
+    top = ours.get_ylim()[1]
+    paper_heights = [b.get_height() for b in paper.patches]
+    assert paper_heights and max(paper_heights) <= top  # no paper bar is cut
+    assert any("↑" in txt.get_text() for txt in ours.texts)  # the 9 N outlier is clipped, labelled
+    assert paper.get_ylabel() == ours.get_ylabel() == "RMSE (N)"
+    _close(fig)

@@ -33,6 +33,7 @@ __all__ = [
     "plot_fig12",
     "plot_fig13",
     "draw_fig9_11",
+    "draw_table4_bars",
     "plot_table6",
     "plot_monte_carlo",
     "CONTROLLER_LABELS",
@@ -287,8 +288,9 @@ def plot_tracking(table4: dict[str, Any], path: str | Path, reference: str,
     return None if fig is None else save_figure(fig, path)
 
 
-def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
-    """Table IV as grouped bars: ours (mean of the two ends) and the paper's."""
+def draw_table4_bars(table4: dict[str, Any]):
+    """Table IV as grouped bars, ours (mean of the two ends) beside the paper's, on one y-scale
+    (the two axes share it); a ``Figure`` (not saved), or ``None`` with nothing to draw."""
     rmse = {c: v for c, v in table4.get("rmse", {}).items()
             if isinstance(v, dict) and v.get("status") is None}
     if not rmse:
@@ -296,43 +298,59 @@ def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
     refs = ["step", "ramp", "sine"]
     ctrls = list(rmse)
     fig, axes = new_figure(1, 2, width_in=13, height_in=5.4)
+    ours_ax, paper_ax = axes[0, 0], axes[0, 1]
+    paper_ax.sharey(ours_ax)
     width = 0.8 / max(1, len(ctrls))
     table = {c: [rmse[c].get(r, {}).get("rmse_mean_N") or np.nan for r in refs] for c in ctrls}
+    paper = table4["paper"]["rmse_N"]
+    pc = list(paper)
+    paper_v = np.array([paper[c][r] for c in pc for r in refs], dtype=float)
+    paper_v = paper_v[np.isfinite(paper_v)]
     allv = np.array([v for vals in table.values() for v in vals], dtype=float)
     allv = allv[np.isfinite(allv)]
+    # one scale for both: it holds every paper bar and ours but the far outliers (clipped and
+    # labelled with their value)
     top = None
     if allv.size:
         med = float(np.median(allv))
         normal = allv[allv <= 5 * med]
         top = 1.35 * float(normal.max()) if normal.size else None
+    if paper_v.size:
+        top = max(top or 0.0, 1.1 * float(paper_v.max()))
     for i, c in enumerate(ctrls):
         vals = np.asarray(table[c], dtype=float)
         shown = np.minimum(vals, top) if top else vals
         x = np.arange(3) + i * width
-        axes[0, 0].bar(x, shown, width, color=CONTROLLER_COLORS.get(c), label=_label(c))
+        ours_ax.bar(x, shown, width, color=CONTROLLER_COLORS.get(c), label=_label(c))
         if top:
             for xi, v in zip(x, vals, strict=True):
                 if np.isfinite(v) and v > top:
-                    axes[0, 0].text(xi, top * 0.97, f"{v:.1f}↑", ha="center", va="top",
-                                    fontsize=7, rotation=90, color="white")
+                    ours_ax.text(xi, top * 0.97, f"{v:.1f}↑", ha="center", va="top",
+                                 fontsize=7, rotation=90, color="white")
     if top:
-        axes[0, 0].set_ylim(0, top)
-    axes[0, 0].set_xticks(np.arange(3) + 0.4 - width / 2, refs)
-    axes[0, 0].set_ylabel("RMSE (N)")
-    axes[0, 0].set_title(f"ours ({twin_name(table4)}; mean of the two ends' RMSEs; clipped bars "
-                         "give their value)", fontsize=10)
-    axes[0, 0].legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
-    paper = table4["paper"]["rmse_N"]
-    pc = list(paper)
+        ours_ax.set_ylim(0, top)
+    ours_ax.set_xticks(np.arange(3) + 0.4 - width / 2, refs)
+    ours_ax.set_ylabel("RMSE (N)")
+    ours_ax.set_title(f"ours ({twin_name(table4)}; mean of the two ends' RMSEs; clipped bars "
+                      "give their value)", fontsize=10)
+    ours_ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     w2 = 0.8 / len(pc)
     for i, c in enumerate(pc):
-        axes[0, 1].bar(np.arange(3) + i * w2, [paper[c][r] for r in refs], w2,
-                       color=CONTROLLER_COLORS.get(c), label=_label(c))
-    axes[0, 1].set_xticks(np.arange(3) + 0.4 - w2 / 2, refs)
-    axes[0, 1].set_title("paper Table IV (experiments)")
-    axes[0, 1].legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.08))
+        paper_ax.bar(np.arange(3) + i * w2, [paper[c][r] for r in refs], w2,
+                     color=CONTROLLER_COLORS.get(c), label=_label(c))
+    paper_ax.set_xticks(np.arange(3) + 0.4 - w2 / 2, refs)
+    paper_ax.set_ylabel("RMSE (N)")
+    paper_ax.tick_params(labelleft=True)
+    paper_ax.set_title("paper Table IV (experiments); same y-scale as ours", fontsize=10)
+    paper_ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     fig.suptitle(f"Table IV: tracking RMSE per controller and reference ({twin_name(table4)})")
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
+    """Table IV as grouped bars: :func:`draw_table4_bars` saved as a PNG at ``path``."""
+    fig = draw_table4_bars(table4)
+    return None if fig is None else save_figure(fig, path)
 
 
 def plot_fig12(fig12: dict[str, Any], path: str | Path) -> Path | None:
