@@ -1,5 +1,5 @@
-"""The figures show their point: an error panel under every tracking figure, one y-scale for
-the bars compared in Table IV."""
+"""The figures show their point: an error panel under every tracking figure, Fig. 13's colours
+fitted to its pressures, one y-scale for the bars compared in Table IV."""
 
 from __future__ import annotations
 
@@ -154,6 +154,60 @@ def test_error_limits_are_symmetric_cover_the_data_and_keep_the_quantum_visible(
     assert error_limits(float("nan")) == (ERROR_LINEAR_N, False)
 
 
+def _fig13(lo: float = 0.049, hi: float = 0.055) -> dict:
+    rng = np.random.default_rng(0)
+    strips = (np.arange(8) * 11.1 + 61.0).tolist()
+
+    def section(a: float, b: float) -> dict:
+        # a pressure rising across the width from a to b, a little noise along the print
+        p = np.linspace(a, b, 8)[None, :] + rng.uniform(-2e-4, 2e-4, (40, 8))
+        p = np.clip(p, lo, hi)
+        pmap = {"time_s": (np.arange(40) * 0.1).tolist(), "pressure_MPa": p.tolist(),
+                "strip_positions_mm": strips, "contact_width_mm": 88.9,
+                "web_speed_mm_per_s": 1.0}
+        return {"inner_mean_MPa": float(p[:, :4].mean()), "outer_mean_MPa": float(p[:, 4:].mean()),
+                "abs_difference_MPa": float(abs(p[:, 4:].mean() - p[:, :4].mean())), "map": pmap}
+
+    return {"film_range_MPa": [0.05, 0.2], "paper": paper_values()["fig13"],
+            "maps": {"nnmpc": section(0.0515, 0.0525), "adaptive": section(0.052, 0.052)},
+            "mismatch": {"maps": {"nnmpc": section(lo, hi), "adaptive": section(0.051, 0.0515)}}}
+
+
+def _plotted_pressures(fig13: dict) -> np.ndarray:
+    maps = [*fig13["maps"].values(), *fig13["mismatch"]["maps"].values()]
+    return np.concatenate([np.ravel(m["map"]["pressure_MPa"]) for m in maps])
+
+
+def test_fig13_colours_span_the_plotted_pressures_not_the_film_range():
+    fig13 = _fig13()
+    fig = plots.draw_fig13(fig13)
+    data = _plotted_pressures(fig13)
+    images = [im for ax in fig.axes for im in ax.get_images()]
+    assert len(images) == 4
+    tol = 1e-6
+    for im in images:
+        vmin, vmax = im.get_clim()
+        assert data.min() - tol <= vmin < vmax <= data.max() + tol
+        assert (vmin, vmax) != pytest.approx(plots.FILM_RANGE_MPA)
+        assert vmax - vmin <= 1.01 * (data.max() - data.min())  # fitted, not padded
+    assert len({im.get_clim() for im in images}) == 1  # one scale: the panels compare
+    # the paper's scale is stated on the colour bar
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert any("0.05-0.2" in s and "paper" in s for s in labels), labels
+    _close(fig)
+
+
+def test_fig13_one_pressure_everywhere_still_gets_a_scale():
+    fig13 = _fig13()
+    for section in (fig13["maps"], fig13["mismatch"]["maps"]):
+        for v in section.values():
+            v["map"]["pressure_MPa"] = np.full((40, 8), 0.052).tolist()
+    lo, hi = plots.pressure_limits(fig13)
+    assert lo < 0.052 < hi and hi - lo < 2e-3
+    fig = plots.draw_fig13(fig13)
+    _close(fig)
+
+
 def test_table4_bars_of_ours_and_the_papers_share_one_y_scale():
     t = np.arange(50) * 0.02
     table4 = _table4(t, _step_reference(t), lag=0)
@@ -168,3 +222,22 @@ def test_table4_bars_of_ours_and_the_papers_share_one_y_scale():
     assert any("↑" in txt.get_text() for txt in ours.texts)  # the 9 N outlier is clipped, labelled
     assert paper.get_ylabel() == ours.get_ylabel() == "RMSE (N)"
     _close(fig)
+
+
+def test_the_report_still_writes_every_figure_under_its_name(tmp_path):
+    """The report HTML references the PNGs by name: the drawing functions keep them."""
+    from flexmpc.report import writer
+
+    t = np.arange(60) * 0.02
+    table4 = _table4(t, _step_reference(t), lag=2)
+    for name, reference, label in (("fig9_step.png", "step", "Fig. 9"),
+                                   ("fig10_ramp.png", "ramp", "Fig. 10"),
+                                   ("fig11_sine.png", "sine", "Fig. 11")):
+        assert writer.FIGURES[name] == ("table4", plots.plot_tracking, (reference, label))
+        assert plots.plot_tracking(table4, tmp_path / name, reference, label) == tmp_path / name
+    assert writer.FIGURES["table4_bars.png"][1] is plots.plot_table4_bars
+    assert writer.FIGURES["fig13_pressure_film.png"][1] is plots.plot_fig13
+    assert plots.plot_table4_bars(table4, tmp_path / "table4_bars.png").is_file()
+    assert plots.plot_fig13(_fig13(), tmp_path / "fig13_pressure_film.png").is_file()
+    for png in tmp_path.iterdir():
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -34,6 +34,8 @@ __all__ = [
     "plot_fig13",
     "draw_fig9_11",
     "draw_table4_bars",
+    "draw_fig13",
+    "pressure_limits",
     "plot_table6",
     "plot_monte_carlo",
     "CONTROLLER_LABELS",
@@ -403,10 +405,35 @@ def _half_means(m: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return length, p[:, x < c].mean(axis=1), p[:, x > c].mean(axis=1)
 
 
-def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
-    """Fig. 13: pressure across the width along the printed length, in the film's range, for
-    each controller on the nominal and the mismatched twin; below, the mean pressure of the
-    inner and outer half along the length."""
+def pressure_limits(fig13: dict[str, Any]) -> tuple[float, float] | None:
+    """Colour limits of Fig. 13's maps, MPa: the smallest and largest pressure of every map
+    drawn (one scale for all panels, so they compare), or ``None`` without a finite value.
+
+    The twin's pressures fill a sliver of the paper's film range
+    (:data:`FILM_RANGE_MPA`, 0.05-0.2 MPa), which would leave the maps one flat colour.
+    """
+    values = []
+    for maps in (fig13.get("maps", {}), fig13.get("mismatch", {}).get("maps", {})):
+        for c in ("nnmpc", "adaptive"):
+            v = maps.get(c)
+            if isinstance(v, dict) and v.get("map"):
+                p = np.asarray(v["map"]["pressure_MPa"], dtype=float)
+                values.append(p[np.isfinite(p)])
+    allv = np.concatenate(values) if values else np.empty(0)
+    if not allv.size:
+        return None
+    lo, hi = float(allv.min()), float(allv.max())
+    if hi - lo < 1e-9:  # one value everywhere: a scale a hair around it
+        lo, hi = lo - 5e-4, hi + 5e-4
+    return lo, hi
+
+
+def draw_fig13(fig13: dict[str, Any]):
+    """Fig. 13 as a matplotlib ``Figure`` (not saved), or ``None`` with no map to draw: pressure
+    across the width along the printed length for each controller on the nominal and the
+    mismatched twin, on one colour scale fitted to the maps (:func:`pressure_limits`; the
+    paper's film range is stated on the colour bar); below, the mean pressure of the inner and
+    outer half along the length."""
     panels = []
     for cond, maps in ((f"nominal {twin_name(fig13)}", fig13.get("maps", {})),
                        (f"mismatched {twin_name(fig13)}",
@@ -418,9 +445,14 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     if not panels:
         return None
     # lazy: matplotlib is slow to import (and the backend is set first)
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
-    lo, hi = fig13.get("film_range_MPa", FILM_RANGE_MPA)
+    film_lo, film_hi = fig13.get("film_range_MPa", FILM_RANGE_MPA)
+    lo, hi = pressure_limits(fig13) or (film_lo, film_hi)
     n = len(panels)
     fig = plt.figure(figsize=(12, 1.9 * n + 3.0))
     gs = fig.add_gridspec(n + 1, 2, width_ratios=[40, 1], height_ratios=[1] * n + [1.5],
@@ -432,10 +464,10 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
         length = np.asarray(m["time_s"]) * m["web_speed_mm_per_s"]
         width = m["contact_width_mm"]
         ax = fig.add_subplot(gs[i, 0])
-        im = ax.imshow(p, aspect="auto", origin="lower", cmap=plt.get_cmap("Reds"), vmin=lo,
+        im = ax.imshow(p, aspect="auto", origin="lower", cmap=plt.get_cmap("viridis"), vmin=lo,
                        vmax=hi, extent=(length[0], length[-1], 0, width),
                        interpolation="nearest")
-        ax.axhline(width / 2, color="k", lw=0.6, ls="--")
+        ax.axhline(width / 2, color="w", lw=0.8, ls="--")
         ax.set_ylabel("width (mm)", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.set_title(
@@ -445,7 +477,10 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     cax = fig.add_subplot(gs[:n, 1])
     if im is not None:
         cb = fig.colorbar(im, cax=cax)
-        cb.set_label("pressure (MPa), film range 0.05-0.2", fontsize=8)
+        cb.formatter.set_useOffset(False)
+        cb.update_ticks()
+        cb.set_label(f"pressure (MPa), scale fitted to the maps ({lo:.4f}-{hi:.4f}); the "
+                     f"paper's film scale is {film_lo:g}-{film_hi:g} MPa", fontsize=8)
     ax = fig.add_subplot(gs[n, 0])
     styles = {f"nominal {twin_name(fig13)}": "-", f"mismatched {twin_name(fig13)}": "--"}
     for cond, c, v in panels:
@@ -464,11 +499,24 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     pv = fig13["paper"]["inner_outer_difference_MPa"]
     fig.suptitle(f"Fig. 13 on the {twin_name(fig13)}: pressure film (paper: difference {pv['nnmpc']} MPa "
                  f"standard, {pv['adaptive']} MPa adaptive)")
+    return fig
+
+
+def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
+    """Fig. 13: :func:`draw_fig13` saved as a PNG at ``path``."""
+    fig = draw_fig13(fig13)
+    if fig is None:
+        return None
+    # lazy: matplotlib is slow to import (and the backend is set first)
+    import matplotlib.pyplot as plt
+
     # the grid is laid out by hand: save without tight_layout
     path = Path(path)
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")
-    plt.close(fig)
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return path
 
 
