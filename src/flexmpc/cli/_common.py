@@ -24,6 +24,7 @@ from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
 __all__ = [
     "check_input_file",
     "check_path_options",
+    "check_new_output",
     "check_output_path",
     "check_outputs",
     "load_controller_config",
@@ -174,6 +175,21 @@ def check_output_path(path: Path | None, option: str, suffixes: tuple[str, ...])
     if path.is_dir():
         raise InputError(f"{option} {str(path)!r} is a directory, not a file")
     check_writable(path, option)
+
+
+def check_new_output(path: Path | None, option: str, suffixes: tuple[str, ...]) -> None:
+    """Refuse, before any work, an output that must be a new file: one whose path exists (a file,
+    a directory, a link) or whose directory does not, besides what :func:`check_output_path`
+    refuses.  The file is then written with ``exclusive`` (:class:`flexmpc._io.AtomicFile`), so
+    one that appears meanwhile is not replaced either."""
+    if path is None:
+        return
+    check_output_path(path, option, suffixes)
+    if path.exists() or path.is_symlink():
+        raise InputError(f"{option} {str(path)!r} exists; it is not overwritten (name a new file)")
+    parent = path.parent
+    if not parent.is_dir():
+        raise InputError(f"{option} {str(path)!r}: the directory {str(parent)!r} does not exist")
 
 
 def check_outputs(inputs: dict[str, Any], outputs: dict[str, tuple[Path | None, tuple[str, ...]]]

@@ -22,7 +22,8 @@ from flexmpc.cli._options import (
 )
 from flexmpc.errors import InputError
 
-HELP = """One closed-loop (or open-loop) run on the twin; writes metrics as JSON and the trace.
+HELP = """One closed-loop (or open-loop) run on the twin; writes metrics as JSON, the trace and the
+tracking figure.
 
 Examples:
 
@@ -37,11 +38,17 @@ Examples:
 
   flexmpc simulate --controller pid --reference profile.csv
 
+  flexmpc simulate --controller pid --reference step --figure run.png
+
   flexmpc simulate --controller constant --u-V 4.75 1.0 --duration-s 5 \\
       --json out.json
 
 --config C.toml holds a table named controller with settings (e.g. bias_gain = 0.2,
 iterations = 50, warm_start = true); unknown keys are refused.
+
+--figure writes a new PNG (an existing file is never replaced; its directory must exist): the
+forces against the reference, the tracking error (reference minus measured force) and the
+commands, per end.
 """
 
 
@@ -61,9 +68,14 @@ def register(app: typer.Typer) -> None:
         seed: SeedOpt = 0,
         json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="trace, .parquet or .csv")] = None,
+        figure: Annotated[
+            Path | None,
+            typer.Option(help="tracking figure of the run with its error panel, a new .png"),
+        ] = None,
     ) -> None:
         from flexmpc._io import write_json
         from flexmpc.cli._common import (
+            check_new_output,
             check_outputs,
             load_controller_config,
             load_model,
@@ -80,8 +92,10 @@ def register(app: typer.Typer) -> None:
         check_outputs(
             {"--model": model, "--plant": plant, "--config": config,
              "--reference": reference_file(reference)},
-            {"--json": (json_out, (".json",)), "--log": (log, (".parquet", ".csv"))},
+            {"--json": (json_out, (".json",)), "--log": (log, (".parquet", ".csv")),
+             "--figure": (figure, (".png",))},
         )
+        check_new_output(figure, "--figure", (".png",))
         twin = make_twin(plant, seed=seed)
         ref = load_reference(reference, level_n, reachable_force_N(twin))
         ctrl = make_controller(
@@ -109,6 +123,12 @@ def register(app: typer.Typer) -> None:
             write_trace(result, log)
         if json_out is not None:
             write_json(json_out, out)
+        if figure is not None:
+            from flexmpc.report.figures import save_figure
+
+            twin_words = "fast" if plant is None else str(plant)
+            title = f"Closed loop on the twin ({twin_words}): {controller}, {reference} reference"
+            save_figure(result.plot(title=title), figure, exclusive=True)
         typer.echo(
             f"{controller} on {reference}: RMSE {out['rmse_N'][0]:.4f} / {out['rmse_N'][1]:.4f} N "
             f"(inner / outer), mean force {out['mean_force_N'][0]:.3f} / "
