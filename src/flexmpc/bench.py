@@ -16,19 +16,18 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import json
 import os
 import platform
 import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import resources
 from typing import Any
 
 import numba
 import numpy as np
 
+from flexmpc._paper import paper_values
 from flexmpc._validate import check_int, check_number
 from flexmpc.codegen import CompiledStep, find_compiler
 from flexmpc.control import kernels as K
@@ -513,9 +512,7 @@ def closed_loop_periods_per_s(model: Any, duration_s: float, *, seed: int = 0,
 
 
 def _paper_table6() -> dict[tuple[int, int], float]:
-    data = json.loads(resources.files("flexmpc.data").joinpath("paper_values.json")
-                      .read_text(encoding="utf-8"))
-    rows = data["table6"]["rows_from_P_equals_M_ms"]
+    rows = paper_values()["table6"]["rows_from_P_equals_M_ms"]
     out = {}
     for m_text, vals in rows.items():
         m = int(m_text)

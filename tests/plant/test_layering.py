@@ -18,9 +18,10 @@ DESIGN = SRC.parent / "docs" / "design.md"
 
 #: The base every layer may import: errors, atomic files, the JSON sanitiser, the table writer,
 #: the range checks,
-#: the machine's command limits, and the package root (for ``__version__``; its other names load
+#: the machine's command limits, the paper's published values, and the package root (for ``__version__``; its other names load
 #: lazily from their own layers).
-BASE = frozenset({"errors", "_io", "_json", "_tables", "_validate", "_limits", "flexmpc"})
+BASE = frozenset({"errors", "_io", "_json", "_tables", "_validate", "_limits", "_paper",
+                  "flexmpc"})
 
 #: Which flexmpc layers each layer may import (besides itself and the base).  A layer is a
 #: subpackage (``flexmpc.sim``) or a top-level module (``flexmpc.bench``).  This is the table
@@ -32,6 +33,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "_validate": frozenset(),
     "_tables": frozenset(),
     "_limits": frozenset(),
+    "_paper": frozenset(),
     "plant": frozenset(),
     "narx": frozenset(),
     "ident": frozenset({"narx"}),

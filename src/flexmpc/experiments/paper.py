@@ -1,22 +1,8 @@
-"""The paper's published values (``flexmpc/data/paper_values.json``), read once."""
+"""The paper's published values (``flexmpc/data/paper_values.json``): :mod:`flexmpc._paper`,
+under the name the experiments import."""
 
 from __future__ import annotations
 
-import functools
-import json
-from importlib import resources
-from typing import Any
+from flexmpc._paper import PaperValues, paper_values
 
 __all__ = ["PaperValues", "paper_values"]
-
-PaperValues = dict[str, Any]
-
-
-@functools.lru_cache(maxsize=1)
-def _paper_values_text() -> str:
-    return resources.files("flexmpc.data").joinpath("paper_values.json").read_text("utf-8")
-
-
-def paper_values() -> PaperValues:
-    """The paper's published values with the citation (``flexmpc/data/paper_values.json``)."""
-    return json.loads(_paper_values_text())
