@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.experiments.paper import paper_values
@@ -241,3 +243,55 @@ def test_the_report_still_writes_every_figure_under_its_name(tmp_path):
     assert plots.plot_fig13(_fig13(), tmp_path / "fig13_pressure_film.png").is_file()
     for png in tmp_path.iterdir():
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ----------------------------------------------------------------- the rules, for every input
+_peaks = st.floats(min_value=0.0, max_value=1e3, allow_nan=False)
+
+
+@given(_peaks)
+def test_any_error_axis_is_symmetric_covers_its_errors_and_shows_the_quantum(peak):
+    lim, log = error_limits(peak)
+    assert lim >= peak and lim >= ERROR_LINEAR_N
+    assert log == (peak > 2 * ERROR_LINEAR_N)
+    if not log:  # linear: a 0.03 N step spans at least an eighth of the half-range
+        assert QUANTUM_N / lim >= QUANTUM_N / (2.3 * ERROR_LINEAR_N)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(min_value=0.001, max_value=0.3), st.floats(min_value=0.0, max_value=0.1))
+def test_any_fig13_scale_lies_within_its_pressures(low, spread):
+    fig13 = _fig13(lo=low, hi=low + spread)
+    for maps in (fig13["maps"], fig13["mismatch"]["maps"]):
+        for v in maps.values():
+            p = np.asarray(v["map"]["pressure_MPa"])
+            v["map"]["pressure_MPa"] = (low + spread * (p - p.min()) / max(np.ptp(p), 1e-12)
+                                        ).tolist()
+    data = _plotted_pressures(fig13)
+    lo, hi = plots.pressure_limits(fig13)
+    if data.max() - data.min() >= 1e-9:
+        assert (lo, hi) == (pytest.approx(data.min()), pytest.approx(data.max()))
+    else:  # one value: a hair around it
+        assert lo < data.min() <= data.max() < hi and hi - lo <= 1e-3 + 1e-9
+
+
+_rmse_rows = st.lists(st.floats(min_value=1e-3, max_value=50.0, allow_nan=False),
+                      min_size=3, max_size=3)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.lists(_rmse_rows, min_size=1, max_size=6))
+def test_any_table4_bars_share_one_scale_that_holds_every_paper_bar(rows):
+    table4 = {"rmse": {f"c{i}": {r: {"rmse_mean_N": v} for r, v in
+                                 zip(("step", "ramp", "sine"), vals, strict=True)}
+                       for i, vals in enumerate(rows)},
+              "paper": paper_values()["table4"]}
+    fig = plots.draw_table4_bars(table4)
+    ours, paper = fig.axes[:2]
+    assert ours.get_ylim() == paper.get_ylim() and ours.get_ylim()[0] == 0
+    top = ours.get_ylim()[1]
+    assert max(b.get_height() for b in paper.patches) <= top
+    assert max(b.get_height() for b in ours.patches) <= top  # ours clipped to it, not cut
+    clipped = [v for vals in rows for v in vals if v > top]
+    assert len([t for t in ours.texts if "↑" in t.get_text()]) == len(clipped)
+    _close(fig)

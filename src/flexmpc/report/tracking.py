@@ -13,11 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from flexmpc.report.figures import END_NAMES, draw_error_panel, new_figure, save_figure
+from flexmpc.report.plots import CONTROLLER_COLORS
 
 __all__ = ["draw_tracking", "plot_tracking"]
 
-_STYLE = {"adaptive": ("#d62728", "-"), "nnmpc": ("#1f77b4", "-"), "pid": ("#2ca02c", "-"),
-          "robust": ("#9467bd", "-")}
 _TITLE = "Reference tracking on the twin, adaptive vs standard NN-MPC (cf. Figs. 9-11)"
 
 
@@ -73,9 +72,9 @@ def draw_tracking(
                 if not drawn_ref:
                     ax.plot(res.time_s, res.reference_N[:, k], color="k", lw=1.2, label="reference")
                     drawn_ref = True
-                color, ls = _STYLE.get(name, (None, "-"))
-                (line,) = ax.plot(res.time_s, res.y_N[:, k], color=color, ls=ls, lw=0.7,
-                                  label=name)
+                # each controller in the colour it has in every figure (Figs. 9-11, Table IV)
+                (line,) = ax.plot(res.time_s, res.y_N[:, k], color=CONTROLLER_COLORS.get(name),
+                                  lw=0.7, label=name)
                 color = line.get_color()  # the cycle's colour for a controller without a style
                 errors.append((res.time_s, res.reference_N[:, k], res.y_N[:, k], color, name))
                 if name in true_force_of and res.true_force_N is not None:

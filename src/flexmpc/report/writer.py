@@ -382,8 +382,9 @@ def _fig13_blocks(f13: dict[str, Any]) -> list[Block]:
                           "paper difference (MPa)"], rows))
     out.append(("p", (
         "The twin's pressure of each of its 8 strips across the 88.9 mm width, recorded along "
-        "the printed length of the Fig. 12 runs, drawn in the film's 0.05–0.2 MPa range "
-        "(white below 0.05 MPa, as the film stays white). Inner portion: the half of the width "
+        "the printed length of the Fig. 12 runs, drawn on one colour scale fitted to the "
+        "pressures of the maps (the colour bar states it beside the paper's film range, "
+        f"{_film_range(f13)} MPa). Inner portion: the half of the width "
         "nearer the inner flexure. On the nominal twin the identified model is accurate, so "
         "both controllers balance the ends; the paper's machine differed from its model, so "
         "the print is repeated on the twin with the model mismatch of Fig. 8 ("
@@ -391,6 +392,11 @@ def _fig13_blocks(f13: dict[str, Any]) -> list[Block]:
         + ").")))
     out.append(("img", "fig13_pressure_film.png", "Fig. 13: pressure maps"))
     return out
+
+
+def _film_range(f13: dict[str, Any]) -> str:
+    lo, hi = f13.get("film_range_MPa") or plots.FILM_RANGE_MPA
+    return f"{lo:g}–{hi:g}"
 
 
 def _table5_blocks(t5: dict[str, Any]) -> list[Block]:
