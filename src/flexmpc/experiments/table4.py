@@ -22,6 +22,7 @@ from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.reference_specs import reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.tuning.pid_tuner import portable_command
 
 __all__ = ["KEY", "tasks", "assemble", "run", "TRACED"]
 
@@ -87,7 +88,8 @@ def baselines_entry(config: ReproduceConfig) -> dict[str, Any]:
     """The PID baselines' tuning: objective, command and gains (for the report)."""
     doc = pid_gains_document(config)
     return {"objective": doc.get("objective", {}).get("statement"),
-            "command": doc.get("command"), "plant": doc.get("plant"),
+            "command": portable_command(doc["command"]) if doc.get("command") else None,
+            "plant": doc.get("plant"),
             "gains": {name: {"gains": e["gains"], "score_N": e.get("score_N")}
                       for name, e in doc["controllers"].items()}}
 

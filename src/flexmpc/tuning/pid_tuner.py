@@ -22,9 +22,10 @@ gains file (``flexmpc tune-pid --json gains.json``) that ``compare`` and ``repro
 from __future__ import annotations
 
 import json
+import shlex
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -41,7 +42,7 @@ from flexmpc.tuning.pid import simc_config, step_test
 
 __all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
            "load_gains", "gains_configs", "gains_for_plant", "gains_for_loop_delay",
-           "pid_configs_for_loop", "GAIN_FIELDS", "TUNED_CONTROLLERS",
+           "pid_configs_for_loop", "portable_command", "GAIN_FIELDS", "TUNED_CONTROLLERS",
            "SHIPPED_GAINS"]
 
 #: The PIDConfig fields a gains file sets (the rest, limits and period, come from the plant).
@@ -452,6 +453,33 @@ def _controller_entry(r: PIDTuningResult) -> dict:
     return entry
 
 
+def portable_command(command: str) -> str:
+    """``command`` with every argument that is a path reduced to its file name.
+
+    A gains file records the command that tuned it, and reports quote that command; the folder
+    it was written to on the tuning machine (a temporary or home directory) is no part of what
+    reproduces it.
+
+    Examples
+    --------
+    >>> portable_command("flexmpc tune-pid --json /tmp/bl/gains.json --plant calibrated")
+    'flexmpc tune-pid --json gains.json --plant calibrated'
+    """
+    try:
+        parts = shlex.split(command)
+    except ValueError:  # unbalanced quotes: leave the words as they are
+        parts = command.split()
+    out = []
+    for part in parts:
+        flag, eq, value = part.partition("=") if part.startswith("-") else ("", "", part)
+        if not eq:
+            flag, value = "", part
+        if "/" in value and "://" not in value:  # a path, not an address
+            value = PurePosixPath(value).name or value
+        out.append(flag + eq + value)
+    return " ".join(shlex.quote(p) for p in out)
+
+
 def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjective, *,
                    plant: str, command: str, elapsed_s: float | None = None,
                    criteria: MarginCriteria | None = None) -> dict:
@@ -461,7 +489,7 @@ def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjecti
     doc = {
         "kind": "flexmpc-pid-gains",
         "version": 1,
-        "command": command,
+        "command": portable_command(command),
         "plant": plant,
         "objective": {**asdict(objective), "statement": objective.describe()},
         "elapsed_s": elapsed_s,
