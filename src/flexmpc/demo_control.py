@@ -55,9 +55,21 @@ def run_control_comparison(
     write_json(out / "table4.json", comp.to_json())
     png = plot_tracking(comp.results, out / "tracking.png")
     echo(table)
-    echo(f"controller comparison -> {out / 'table4.md'}, {png}")
+    echo(f"controller comparison -> table4.md, table4.json, {png.name}")
     return {
-        "table4": comp.table4,
+        "table4": _story_rows(comp),
         "table": (out / "table4.md").name,
         "figure": png.name,
     }
+
+
+#: The metrics of each run the demo's summary keeps beside Table IV's RMSE (those its verdict
+#: weighs: :func:`flexmpc.report.story.table4_story`).
+STORY_METRICS = ("rmse_true_force_N", "overshoot_true_force_pct", "steady_state_error_N")
+
+
+def _story_rows(comp: Any) -> dict:
+    """Table IV's RMSE per controller and reference, with :data:`STORY_METRICS` of each run."""
+    return {name: {ref: {**entry, **{k: comp.details[name][ref].get(k) for k in STORY_METRICS}}
+                   for ref, entry in row.items()}
+            for name, row in comp.table4.items()}

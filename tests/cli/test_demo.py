@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from flexmpc._io import MARKER
 from flexmpc.cli import main
+from flexmpc.report.story import REFERENCES, plain
+from tests.report.test_no_machine_paths import absolute_paths
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def test_quick_demo_end_to_end(tmp_path):
+def test_quick_demo_end_to_end(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # --out as a user gives it: relative
+    assert main(["demo", "--quick", "--out", "demo"]) == 0
     out = tmp_path / "demo"
-    assert main(["demo", "--quick", "--out", str(out)]) == 0
+    printed = capsys.readouterr()
     for name in ("pulse_train.png", "fig7_identification.png", "tracking.png"):
         data = (out / name).read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 20_000, name
@@ -30,3 +35,21 @@ def test_quick_demo_end_to_end(tmp_path):
     assert "Table IV" in (out / "report.md").read_text()
     # no temporary files left behind, only the marker of a directory flexmpc made
     assert [p.name for p in out.glob(".*")] == [MARKER]
+    # no folder of this machine in anything it wrote or printed
+    texts = {p.name: p.read_text("utf-8") for p in out.iterdir()
+             if p.suffix in (".md", ".html", ".json")}
+    for name, text in {**texts, "stdout": printed.out, "stderr": printed.err}.items():
+        assert not absolute_paths(text, tmp_path, Path.home()), name
+    # the summary, the report and the printout open / end with the verdict, from the results
+    verdict = summary["verdict"]
+    assert next(iter(summary)) == "verdict" and len(verdict) >= 3
+    md = (out / "report.md").read_text()
+    assert md.split("\n## ")[1].startswith("Verdict") and all(p in md for p in verdict)
+    assert printed.out.rstrip().endswith(plain(verdict[-1]))
+    one_step = summary["identification"]["one_step_rmse_N"]["mean"]
+    assert f"{one_step:.4f} N" in verdict[0]
+    wins = next(p for p in verdict if p.startswith("**Who wins.**"))
+    for ref in REFERENCES:
+        rmse = {c: v[ref]["rmse_mean_N"] for c, v in table4.items()}
+        best = min(rmse, key=rmse.get)
+        assert f"{ref} `{best}` {rmse[best]:.4f} N" in wins

@@ -60,6 +60,7 @@ def test_the_report_and_its_printout_name_no_folder(tmp_path, monkeypatch, capsy
     assert {"report.md", "report.html"} <= set(outputs)
     for name, text in {**outputs, "stdout": printed.out, "stderr": printed.err}.items():
         assert not absolute_paths(text, tmp_path, Path.home()), name
+    assert "## Verdict" in outputs["report.md"]
 
 
 def test_the_baselines_quote_their_tuning_command_without_its_folder():

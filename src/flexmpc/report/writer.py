@@ -17,7 +17,7 @@ from typing import Any
 from flexmpc import _io
 from flexmpc._io import atomic_open
 from flexmpc.errors import InputError
-from flexmpc.report import plots
+from flexmpc.report import plots, story
 
 __all__ = ["write_report", "load_results", "build_blocks", "REQUIRED_KEYS", "FIGURES"]
 
@@ -109,6 +109,8 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h1", "Reproduction of Yan & Du (2022) on the digital twin")]
     if isinstance(cit, dict) and cit.get("text"):
         out.append(("p", f"Paper: {cit['text']}"))
+    out += _verdict_blocks(results)
+    out.append(("h2", "The run"))
     out.append(("p", (
         "Every number below was measured on flexmpc's digital twin of the printing module, not "
         "on the paper's machine; the paper's values stand beside ours for comparison. Tables II "
@@ -134,6 +136,47 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
         out.append(("table", ["task", "error"],
                     [[k, v.splitlines()[0] if v else ""] for k, v in list(failed.items())[:30]]))
     return out
+
+
+#: Section titles of the verdicts (``phenomenon``) the opening summarises, in report order.
+VERDICT_TITLES = {"table1": "Table I", "table2": "Table II", "table3": "Table III",
+                  "fig8": "Fig. 8", "table4": "Table IV", "fig12": "Fig. 12", "fig13": "Fig. 13",
+                  "table5": "Table V", "table6": "Table VI", "table7": "Table VII",
+                  "monte_carlo": "Monte Carlo"}
+
+
+def _verdict_blocks(results: dict[str, Any]) -> list[Block]:
+    """The opening: the paper's phenomena that appear here, who wins Table IV on which metric
+    beside the paper's values, and why the controllers that differ do
+    (:mod:`flexmpc.report.story`)."""
+    out: list[Block] = [("h2", "Verdict")]
+    verdicts = {title: results[key]["phenomenon"] for key, title in VERDICT_TITLES.items()
+                if isinstance(results.get(key), dict)
+                and isinstance(results[key].get("phenomenon"), dict)}
+    if verdicts:
+        out.append(("p", story.phenomena_story(verdicts)))
+    t4 = results.get("table4")
+    if not isinstance(t4, dict) or _status(t4) or not isinstance(t4.get("rmse"), dict):
+        return out + [("p", "Table IV has no results to compare the controllers by.")]
+    paper = (t4.get("paper") or {}).get("rmse_N") or {}
+    out += [("p", text) for text in story.table4_story(t4["rmse"], paper,
+                                                        mismatch_N=_mismatch_offsets(results))]
+    return out
+
+
+def _mismatch_offsets(results: dict[str, Any]) -> dict[str, float] | None:
+    """Worst steady-state error per controller under the model mismatch of Fig. 8, N."""
+    laws = (results.get("fig8") or {}).get("laws")
+    if not isinstance(laws, dict):
+        return None
+    out = {}
+    for law in laws.values():
+        if isinstance(law, dict) and law.get("controller") and not law.get("status"):
+            err = [abs(float(v)) for v in law.get("steady_state_error_N") or []
+                   if isinstance(v, (int, float))]
+            if err:
+                out[law["controller"]] = max(err)
+    return out or None
 
 
 def _variant_words(cfg: dict[str, Any]) -> str:
