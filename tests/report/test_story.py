@@ -21,8 +21,8 @@ from flexmpc.report.writer import VERDICT_TITLES, build_blocks
 
 RECORDED = Path(__file__).parent / "data" / "quick_results.json"
 REFS = story.REFERENCES
-CONTROLLERS = ("pid", "pid-ff", "nnmpc", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
-               "full-update")
+CONTROLLERS = ("pid", "pid-ff", "nnmpc", "robust", "adaptive", "adaptive-margin", "adaptive-gd",
+               "adaptive-paper", "full-update")
 
 
 def _recorded() -> dict:
@@ -67,17 +67,20 @@ def _check(rows: dict, paper: dict, text: list[str]) -> None:
         assert "The paper's best: " in beside and f"`{c}` on {words}" in beside
     behind = _behind(rows)
     explained = {c for c in rows if any(p.startswith(f"**`{c}` falls behind**") for p in why)}
-    adaptive_line = any(p.startswith("**`adaptive` is behind") for p in why)
-    assert adaptive_line == any(_rmse(rows, "adaptive", r) > (1 + story.TIE_FRACTION)
-                                * _rmse(rows, "adaptive-gd", r) for r in REFS)
+    # the shipped adaptive (its delay margin) against the same update on the paper's cost
+    pair = next(((m, q) for m, q in story._MARGIN_PAIRS if m in rows and q in rows), None)
+    margin_line = any(p.startswith("**The shipped `adaptive`") for p in why)
+    assert margin_line == (pair is not None and any(
+        _rmse(rows, pair[0], r) > (1 + story.TIE_FRACTION) * _rmse(rows, pair[1], r)
+        for r in REFS))
     here = [_rmse(rows, "nnmpc", r) / _rmse(rows, "adaptive", r) for r in REFS]
     there = [paper["nnmpc"][r] / paper["adaptive"][r] for r in REFS]
     assert (story.MODEL_MATCHES_TWIN in " ".join(why)) == (
         min(there) > 1 + story.TIE_FRACTION and max(here) < min(there))
-    assert explained == behind - ({"adaptive"} if adaptive_line else set())
+    assert explained == behind - ({pair[0]} if margin_line else set())
     for c in rows:  # a mechanism is said exactly where its controller falls behind
         mech = story.MECHANISMS.get(c)
-        if mech and c not in ("adaptive",):
+        if mech and not (margin_line and c == pair[0]):
             shared = [o for o, m in story.MECHANISMS.items() if m == mech and o != c]
             if not any(o in behind for o in shared):
                 assert (mech in " ".join(why)) == (c in behind), c

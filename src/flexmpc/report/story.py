@@ -63,9 +63,9 @@ MECHANISMS: dict[str, str] = {
              "error (docs/control.md, \"The adaptive default\")",
     "nnmpc-gn": "no adaptation: an offset between the model and the plant stays as a "
                 "steady-state error (docs/control.md, \"The adaptive default\")",
-    "adaptive": "its cost also scores the plan one period late (its delay margin), so it "
-                "corrects more gently and moves half-way early before a step (docs/control.md, "
-                "\"The delay in the design\")",
+    "adaptive-margin": "its cost also scores the plan one period late (its delay margin), so "
+                       "it corrects more gently and moves half-way early before a step "
+                       "(docs/control.md, \"The delay in the design\")",
     "constant": "open loop: a fixed command, no feedback",
 }
 
@@ -79,7 +79,11 @@ MODEL_MATCHES_TWIN = (
 PAPER_LABELS: dict[str, str] = {"pid": "PID", "nnmpc": "standard NN-MPC",
                                 "robust": "robust NN-MPC", "adaptive": "adaptive NN-MPC"}
 
-_PAPER_COST_TWIN = "adaptive-gd"  # adaptive's update and model on the paper's cost (4)
+#: The shipped ``adaptive`` (its delay margin) beside the paper's controller on the paper's cost
+#: (4): Table IV's rows ``adaptive-margin`` and ``adaptive``; results written before Table IV
+#: had the margin row held the shipped default as ``adaptive`` and its paper-cost twin as
+#: ``adaptive-gd``.
+_MARGIN_PAIRS = (("adaptive-margin", "adaptive"), ("adaptive", "adaptive-gd"))
 
 
 def _num(x: Any) -> float:
@@ -227,17 +231,20 @@ def _why(rows: Mapping[str, Mapping[str, Any]], paper: Mapping[str, Any],
                          f"steady-state error `nnmpc` {_fmt(mismatch_N['nnmpc'])} N, `adaptive` "
                          f"{_fmt(mismatch_N['adaptive'])} N")
             out.append(line + ".")
-    # the default adaptive against itself on the paper's cost
-    if "adaptive" in ours and _PAPER_COST_TWIN in ours:
-        worse = [r for r, a, g in zip(refs, ours["adaptive"], ours[_PAPER_COST_TWIN], strict=True)
+    # the shipped adaptive against itself on the paper's cost
+    pair = next(((m, p) for m, p in _MARGIN_PAIRS if m in ours and p in ours), None)
+    if pair is not None:
+        shipped, paper_cost = pair
+        worse = [r for r, a, g in zip(refs, ours[shipped], ours[paper_cost], strict=True)
                  if math.isfinite(a) and math.isfinite(g) and a > g * (1 + TIE_FRACTION)]
         if worse:
-            vals = "; ".join(f"{_fmt(ours['adaptive'][refs.index(r)])} N against "
-                             f"{_fmt(ours[_PAPER_COST_TWIN][refs.index(r)])} N"
+            vals = "; ".join(f"{_fmt(ours[shipped][refs.index(r)])} N against "
+                             f"{_fmt(ours[paper_cost][refs.index(r)])} N"
                              + (f" on the {r}" if len(worse) > 1 else "") for r in worse)
-            out.append(f"**`adaptive` is behind `{_PAPER_COST_TWIN}`** (the same update on the "
-                       f"paper's cost) on {_refs(worse)} ({vals}): {MECHANISMS['adaptive']}.")
-            explained.add("adaptive")
+            out.append(f"**The shipped `adaptive` (`{shipped}`) is behind `{paper_cost}`** (the "
+                       f"same update on the paper's cost) on {_refs(worse)} ({vals}): "
+                       f"{MECHANISMS['adaptive-margin']}.")
+            explained.add(shipped)
     # those far behind the best
     best = {r: min((v[i] for v in ours.values() if math.isfinite(v[i])), default=math.nan)
             for i, r in enumerate(refs)}
