@@ -18,8 +18,8 @@ import numpy as np
 from flexmpc import _io
 from flexmpc._io import check_distinct, check_path, check_writable
 from flexmpc.errors import InputError
-from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
-from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.plant.spec import resolve_plant
 
 __all__ = [
     "check_input_file",
@@ -75,19 +75,8 @@ def _read_toml(path: Path, option: str) -> dict:
 
 def load_plant_params(path: Path | str | None) -> PlantParams:
     """The plant parameters of ``--plant``: a variant name (``fast``, ``calibrated``), a TOML
-    file, or the defaults (``fast``) if ``None``."""
-    if path is None:
-        return PlantParams()
-    if str(path) in PLANT_VARIANTS:
-        return plant_variant(str(path))
-    if not str(path).lower().endswith(".toml"):
-        raise InputError(f"--plant {str(path)!r} is neither a plant variant "
-                         f"({', '.join(PLANT_VARIANTS)}) nor a .toml file")
-    check_path(path, "--plant")
-    try:
-        return PlantParams.from_toml(path)
-    except PlantParamsError as exc:
-        raise InputError(f"--plant: {exc}") from None
+    file, or the defaults (``fast``) if ``None`` (:func:`flexmpc.plant.spec.resolve_plant`)."""
+    return resolve_plant(path, option="--plant")
 
 
 def make_twin(path: Path | str | None, seed: int = 0) -> FlexurePrinterTwin:

@@ -65,7 +65,8 @@ def register(app: typer.Typer) -> None:
                               "calibrated for the shipped ones (default: the --plant's)"),
         ] = None,
         plant: Annotated[
-            str, typer.Option(help="the twin every experiment runs on: fast or calibrated")
+            str, typer.Option(help="the twin every experiment runs on: a variant (fast, "
+                                   "calibrated) or a TOML [plant] file")
         ] = "fast",
         lags: Annotated[
             str, typer.Option(help="NARX lag orders of the controllers' model: 'auto' chooses "
@@ -93,17 +94,23 @@ def register(app: typer.Typer) -> None:
             return
         from flexmpc.experiments.config import full_config, quick_config
         from flexmpc.plant.params import PLANT_VARIANTS
-        from flexmpc.tuning.pid_tuner import gains_for_plant, load_gains
+        from flexmpc.plant.spec import plant_name, resolve_plant
+        from flexmpc.tuning.pid_tuner import gains_for_loop_delay, gains_for_plant, load_gains
 
-        if plant not in PLANT_VARIANTS:
-            raise InputError(f"--plant must be one of {', '.join(PLANT_VARIANTS)}, got {plant!r}")
+        params = resolve_plant(plant, option="--plant")
+        variant = plant if plant in PLANT_VARIANTS else None
         lag_orders = _parse_lags(lags)
         gains = None
-        gains_source = pid_gains if pid_gains is not None else gains_for_plant(plant)
+        # a variant's own shipped gains; for a file, those tuned for its loop delay
+        gains_source = pid_gains if pid_gains is not None else (
+            gains_for_plant(variant) if variant is not None
+            else gains_for_loop_delay(params.loop_delay_periods))
         if gains_source is not None:
             gains = load_gains(gains_source)
         config = (quick_config if quick else full_config)(
-            seed=seed, pid_gains=gains, plant_variant=plant, ident_lags=lag_orders)
+            seed=seed, pid_gains=gains, plant_variant=variant or plant_name(plant),
+            plant_params=None if variant is not None else params.to_dict(),
+            ident_lags=lag_orders)
         prepare_output_dir(out, "--out", force=force)
         results = _run_with_progress(config, workers, scheduler)
         write_json(out / "results.json", results)

@@ -9,6 +9,7 @@ from typing import Any
 
 from flexmpc.errors import InputError
 from flexmpc.plant.params import PLANT_VARIANTS
+from flexmpc.plant.spec import resolve_plant
 
 __all__ = ["ReproduceConfig", "quick_config", "full_config", "one_revolution_s"]
 
@@ -113,7 +114,11 @@ class ReproduceConfig:
         The twin every experiment runs on (``flexmpc.plant.PLANT_VARIANTS``: ``fast``, the
         default twin, or ``calibrated``, with the bench's signal chain; docs/twin.md); the
         experiments' own changes (the simulation twin, the Fig. 8 mismatch, the Monte Carlo
-        draws) are made to it.
+        draws) are made to it; with :attr:`plant_params`, that twin's name (the TOML file's
+        stem), which captions use.
+    plant_params : dict or None
+        The twin's every parameter where it is not a variant (``reproduce --plant FILE.toml``:
+        ``PlantParams.to_dict()``); ``None``: the variant :attr:`plant_variant`.
     ident_lags : tuple of int
         NARX lag orders (``n_u = n_y``) to choose from by measurement
         (:func:`flexmpc.ident.select_lags`: the smallest 7-step prediction error on a
@@ -165,6 +170,7 @@ class ReproduceConfig:
     skip_s: float = 1.0
     pid_gains: dict | None = None
     plant_variant: str = "fast"
+    plant_params: dict | None = None
     ident_lags: tuple[int, ...] = (2, 3, 4)
 
     def __post_init__(self) -> None:
@@ -184,7 +190,12 @@ class ReproduceConfig:
                     "sine_frequency_Hz", "table3_hold_s", "fig8_duration_s", "fig12_duration_s",
                     "table5_duration_s", "mc_duration_s", "speed_duration_s"):
             _check_positive(key, getattr(self, key))
-        if self.plant_variant not in PLANT_VARIANTS:
+        if self.plant_params is not None:
+            resolve_plant(self.plant_params, option="plant_params")
+            if not (isinstance(self.plant_variant, str) and self.plant_variant.strip()):
+                raise InputError(f"plant_variant must name the twin of plant_params, got "
+                                 f"{self.plant_variant!r}")
+        elif self.plant_variant not in PLANT_VARIANTS:
             raise InputError(f"plant_variant must be one of {', '.join(PLANT_VARIANTS)}, "
                              f"got {self.plant_variant!r}")
         _check_int_tuple("ident_lags", self.ident_lags, 1, 20)
@@ -212,6 +223,8 @@ class ReproduceConfig:
         """The plant of a task: ``PlantParams`` keys ``overrides`` changed from
         :attr:`plant_variant` (a ``variant`` key where it is not the default twin, read by
         :func:`flexmpc.experiments.plants.make_plant`)."""
+        if self.plant_params is not None:
+            return {**self.plant_params, **(overrides or {})}
         if self.plant_variant == "fast":
             return None if overrides is None else dict(overrides)
         return {"variant": self.plant_variant, **(overrides or {})}

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from flexmpc.plant import FlexurePrinterTwin, PlantParams
-from flexmpc.plant.params import plant_variant
+from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.plant.spec import resolve_plant
 
 __all__ = ["SIMULATION_PLANT", "SIMULATION_SECTIONS", "make_plant", "twin_words",
            "twin_caption", "PressureRecorder"]
@@ -38,11 +38,9 @@ def twin_caption(what: str, variant: str, conditions: str = "", *,
 
 def make_plant(overrides: dict[str, Any] | None = None, seed: int = 0) -> Any:
     """The twin with ``PlantParams`` keys ``overrides`` changed from the nominal values, or from
-    those of the variant named by the key ``variant`` (``flexmpc.plant.PLANT_VARIANTS``)."""
-    changes = dict(overrides or {})
-    variant = changes.pop("variant", "fast")
-    params = PlantParams.from_mapping({**plant_variant(variant).to_dict(), **changes})
-    return FlexurePrinterTwin(params, seed=seed)
+    those of the variant named by the key ``variant`` (``flexmpc.plant.PLANT_VARIANTS``;
+    :func:`flexmpc.plant.spec.resolve_plant`)."""
+    return FlexurePrinterTwin(resolve_plant(overrides or {}), seed=seed)
 
 
 class PressureRecorder:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import gymnasium
@@ -12,7 +11,8 @@ from gymnasium.error import ResetNeeded
 
 from flexmpc._validate import check_int, check_number
 from flexmpc.errors import InputError
-from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.plant.spec import PlantSpec, resolve_plant
 from flexmpc.sim.references import Reference, make_reference
 
 __all__ = ["FlexurePrinterEnv", "OBSERVATION_NAMES", "ACTION_TYPES", "MAX_EPISODE_STEPS"]
@@ -81,8 +81,10 @@ class FlexurePrinterEnv(gymnasium.Env):
 
     Parameters
     ----------
-    plant : PlantParams, str or Path, optional
-        Plant parameters, or a TOML file with a ``[plant]`` table (default: the nominal twin).
+    plant : PlantParams, str, Path or mapping, optional
+        The plant, in any form :func:`flexmpc.plant.spec.resolve_plant` takes: a variant name
+        (``"fast"``, ``"calibrated"``), a TOML file with a ``[plant]`` table, a mapping of
+        parameters over a variant, or ``PlantParams`` (default: the nominal twin).
     reference : Reference or str, optional
         Set-point profile: a :class:`~flexmpc.sim.Reference`, a name (``"step"``, ``"ramp"``,
         ``"sine"``, ``"constant"``) or a ``.csv`` profile (default ``"step"``).
@@ -106,7 +108,7 @@ class FlexurePrinterEnv(gymnasium.Env):
 
     def __init__(
         self,
-        plant: PlantParams | str | Path | None = None,
+        plant: PlantSpec = None,
         reference: Reference | str | None = None,
         episode_s: float | None = None,
         action_type: str = "normalized",
@@ -311,18 +313,8 @@ def _numbers(value: Any, allowed: str) -> np.ndarray:
     return a
 
 
-def _plant_params(plant: PlantParams | str | Path | None) -> PlantParams:
-    if plant is None:
-        return PlantParams()
-    if isinstance(plant, PlantParams):
-        return plant
-    if isinstance(plant, (str, Path)):
-        try:
-            return PlantParams.from_toml(plant)
-        except PlantParamsError as exc:
-            raise InputError(f"plant: {exc}") from None
-    raise InputError(f"plant must be PlantParams or a TOML path, got {type(plant).__name__}",
-                     param="plant")
+def _plant_params(plant: PlantSpec) -> PlantParams:
+    return resolve_plant(plant, option="plant")
 
 
 def _reference(reference: Reference | str | None) -> Reference:
