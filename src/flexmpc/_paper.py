@@ -11,9 +11,12 @@ import json
 from importlib import resources
 from typing import Any
 
-__all__ = ["PaperValues", "paper_values"]
+__all__ = ["PaperValues", "paper_values", "TABLE4_REFERENCES"]
 
 PaperValues = dict[str, Any]
+
+#: The references of the paper's Table IV and Figs. 9-11, in its order.
+TABLE4_REFERENCES: tuple[str, ...] = ("step", "ramp", "sine")
 
 
 @functools.lru_cache(maxsize=1)

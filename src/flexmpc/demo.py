@@ -9,7 +9,7 @@ import numpy as np
 
 from flexmpc._io import write_json
 from flexmpc._json import jsonable
-from flexmpc._paper import paper_values
+from flexmpc._paper import TABLE4_REFERENCES, paper_values
 from flexmpc.demo_control import run_control_comparison
 from flexmpc.ident import NarxConfig, identify_on_plant
 from flexmpc.ident.excitation import pulse_train
@@ -104,7 +104,7 @@ def _write_report(out: Path, summary: dict) -> dict[str, Path]:
     ident = summary["identification"]
     table4 = summary["control"]["table4"]
     paper = paper_values()["table4"]["rmse_N"]
-    refs = ("step", "ramp", "sine")
+    refs = TABLE4_REFERENCES
     blocks = [
         ("h1", "flexmpc demo: the adaptive NN-MPC on the digital twin"),
         ("h2", "Verdict"),

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._paper import TABLE4_REFERENCES
+
 __all__ = ["THRESHOLDS", "judge_all", "PHENOMENA"]
 
 #: The numbers the verdicts use.
@@ -140,7 +142,7 @@ def _fig8(r: dict[str, Any]) -> Verdict:
 
 def _table4(r: dict[str, Any]) -> Verdict:
     rm = r["table4"]["rmse"]
-    refs = ("step", "ramp", "sine")
+    refs = TABLE4_REFERENCES
     baselines = [c for c in ("pid", "pid-ff", "nnmpc", "robust") if c in rm
                  and not rm[c].get("status")]
     if "adaptive" not in rm or rm["adaptive"].get("status") or not baselines:

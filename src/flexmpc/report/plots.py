@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from flexmpc._io import atomic_path
+from flexmpc._paper import TABLE4_REFERENCES
 from flexmpc.report.figures import (
     END_COLORS,
     END_NAMES,
@@ -299,7 +300,7 @@ def draw_table4_bars(table4: dict[str, Any]):
             if isinstance(v, dict) and v.get("status") is None}
     if not rmse:
         return None
-    refs = ["step", "ramp", "sine"]
+    refs = list(TABLE4_REFERENCES)
     ctrls = list(rmse)
     fig, axes = new_figure(1, 2, width_in=13, height_in=5.4)
     ours_ax, paper_ax = axes[0, 0], axes[0, 1]

@@ -15,6 +15,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from flexmpc._paper import TABLE4_REFERENCES
+
 __all__ = [
     "REFERENCES",
     "TIE_FRACTION",
@@ -28,7 +30,8 @@ __all__ = [
 ]
 
 #: The references of Table IV.
-REFERENCES: tuple[str, ...] = ("step", "ramp", "sine")
+#: The references of Table IV (:data:`flexmpc._paper.TABLE4_REFERENCES`).
+REFERENCES: tuple[str, ...] = TABLE4_REFERENCES
 #: A controller within this share of the best on a metric ties with it.
 TIE_FRACTION = 0.05
 #: A controller above this multiple of the best on a reference has fallen behind the rest; its

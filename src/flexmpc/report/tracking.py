@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from flexmpc._paper import TABLE4_REFERENCES
 from flexmpc.report.figures import END_NAMES, draw_error_panel, new_figure, save_figure
 from flexmpc.report.plots import CONTROLLER_COLORS
 
@@ -24,7 +25,7 @@ def draw_tracking(
     results: dict[str, dict[str, Any]],
     *,
     controllers: Sequence[str] = ("nnmpc", "adaptive"),
-    references: Sequence[str] = ("step", "ramp", "sine"),
+    references: Sequence[str] = TABLE4_REFERENCES,
     true_force_of: Sequence[str] = ("adaptive",),
     show_commands: bool = False,
     title: str = _TITLE,
@@ -105,7 +106,7 @@ def plot_tracking(
     path: str | Path,
     *,
     controllers: Sequence[str] = ("nnmpc", "adaptive"),
-    references: Sequence[str] = ("step", "ramp", "sine"),
+    references: Sequence[str] = TABLE4_REFERENCES,
     **options: Any,
 ) -> Path:
     """:func:`draw_tracking` saved as a PNG at ``path`` (atomically); returns ``path``.

@@ -16,6 +16,7 @@ from typing import Any
 
 from flexmpc import _io
 from flexmpc._io import atomic_open
+from flexmpc._paper import TABLE4_REFERENCES
 from flexmpc.errors import InputError
 from flexmpc.report import plots, story
 
@@ -328,7 +329,7 @@ def _fig8_blocks(f8: dict[str, Any]) -> list[Block]:
 def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Table IV and Figs. 9–11 — controllers on step, ramp and sine")]
     paper = t4["paper"]["rmse_N"]
-    refs = ["step", "ramp", "sine"]
+    refs = list(TABLE4_REFERENCES)
     rows = []
     for c, row in t4["rmse"].items():
         if row.get("status"):
@@ -341,8 +342,7 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
                          if v.get("rmse_mean_N") is not None else "—")
         p = paper.get(c, {})
         rows.append([_label(c), *cells, *[_f(p.get(r), 4) for r in refs]])
-    out.append(("table", ["controller", "step", "ramp", "sine", "paper step", "paper ramp",
-                          "paper sine"], rows))
+    out.append(("table", ["controller", *refs, *(f"paper {r}" for r in refs)], rows))
     if t4.get("margin_row") in t4["rmse"]:
         out.append(("p", (
             f"{_label('adaptive')} is the paper's controller on the paper's cost (4) "
@@ -364,7 +364,7 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
         "ends' RMSEs, and in brackets inner / outer. The load cells also carry the web-wrap "
         "load of the tension ripple (and, on the calibrated twin, their signal chain's filter); "
         "against the twin's true contact force the RMSE (inner / outer) is:")))
-    out.append(("table", ["controller", "step", "ramp", "sine"], true_rows))
+    out.append(("table", ["controller", *refs], true_rows))
     over_rows = []
     for c, row in t4["rmse"].items():
         step = row.get("step", {}) if not row.get("status") else {}

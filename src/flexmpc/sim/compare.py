@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._paper import TABLE4_REFERENCES
 from flexmpc.control.registry import TABLE4_CONTROLLERS, make_controller
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
 from flexmpc.sim.closed_loop import SimResult, simulate_closed_loop
@@ -17,7 +18,6 @@ from flexmpc.sim.references import make_reference
 __all__ = ["TABLE4_REFERENCES", "DEFAULT_SETTLE_S", "Comparison", "compare_controllers",
            "format_table4"]
 
-TABLE4_REFERENCES: tuple[str, ...] = ("step", "ramp", "sine")
 #: Closed-loop settling on the reference's first value before each record, s.
 DEFAULT_SETTLE_S = 1.0
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmpc._paper import TABLE4_REFERENCES
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
@@ -131,7 +132,7 @@ def tune_pid(make_plant: Any = None, *, seed: int = 0, tau_c_grid_s=TAU_C_GRID_S
     for tc in tau_c_grid_s:
         cfg = simc_config(model, tc, base)
         row = {}
-        for ref in ("step", "ramp", "sine"):
+        for ref in TABLE4_REFERENCES:
             res = simulate_closed_loop(make_plant(), PIDController(cfg), make_reference(ref),
                                        seed=seed, settle_s=settle_s)
             row[ref] = float(np.mean(rmse_N(res))) if np.all(np.isfinite(res.y_N)) else np.inf
