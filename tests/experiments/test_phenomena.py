@@ -5,6 +5,8 @@ from __future__ import annotations
 import copy
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flexmpc.experiments.phenomena import PHENOMENA, THRESHOLDS, judge_all
 from tests.experiments.test_report import synthetic_results
@@ -78,5 +80,25 @@ def test_imbalance_verdicts_use_the_stated_ratio():
     maps = {"nnmpc": {"abs_difference_MPa": 0.02}, "adaptive": {"abs_difference_MPa": 0.0}}
     res["fig13"] = {"mismatch": {"maps": maps}}
     assert judge_all(res)["fig13"]["appears"] is True
-    maps["adaptive"]["abs_difference_MPa"] = 0.02 / ratio
-    assert judge_all(res)["fig13"]["appears"] is False
+    maps["adaptive"]["abs_difference_MPa"] = 0.02 / (ratio * 1.01)  # a reduction of 5.05x
+    assert judge_all(res)["fig13"]["appears"] is True
+    maps["adaptive"]["abs_difference_MPa"] = 0.02 / 3.0  # 3x: weaker than the paper's ~10x
+    v = judge_all(res)["fig13"]
+    assert v["appears"] is False and v["missing"].startswith("weaker: 3.0x")
+
+
+@settings(max_examples=60, deadline=None)
+@given(std=st.floats(0.0, 1.0), ada=st.floats(0.0, 1.0))
+def test_fig13_and_table5_appear_exactly_at_a_reduction_of_the_ratio(std, ada):
+    res = synthetic_results()
+    ratio = THRESHOLDS["imbalance_ratio"]
+    res["fig13"] = {"mismatch": {"maps": {"nnmpc": {"abs_difference_MPa": std},
+                                          "adaptive": {"abs_difference_MPa": ada}}}}
+    res["table5"] = {"mismatch": {"rows": {"nnmpc": {"difference_um": -std},
+                                           "adaptive": {"difference_um": ada}}}}
+    verdicts = judge_all(res)
+    for key in ("fig13", "table5"):
+        v = verdicts[key]
+        assert v["appears"] is (std > 0 and std >= ratio * ada), (key, v)
+        if not v["appears"]:
+            assert v["missing"]

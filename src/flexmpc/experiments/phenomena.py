@@ -31,8 +31,9 @@ THRESHOLDS: dict[str, float] = {
     "fig8_lost_N": 0.5,
     # Fig. 12: the paper's bound on the RMSE over one revolution, N
     "fig12_bound_N": 0.075,
-    # Fig. 13 / Table V: the standard MPC's imbalance is this many times the adaptive one's
-    "imbalance_ratio": 2.0,
+    # Fig. 13 / Table V: the standard MPC's imbalance is at least this many times the adaptive
+    # one's (the paper shows about 10x; a smaller reduction is reported as "weaker")
+    "imbalance_ratio": 5.0,
     # Table VII: the gradient's share of the step the paper found dominant, %
     "table7_gradient_pct": 50.0,
 }
@@ -179,21 +180,34 @@ def _imbalance(maps: dict[str, Any], key: str) -> tuple[float, float]:
 
 def _fig13(r: dict[str, Any]) -> Verdict:
     std, ada = _imbalance(r["fig13"].get("mismatch", {}).get("maps", {}), "abs_difference_MPa")
-    ratio = THRESHOLDS["imbalance_ratio"]
-    ok = std > ratio * ada
+    ok = _reduced(std, ada)
     return _v("fig13", ok if np.isfinite(std + ada) else None,
               f"mismatched twin: standard {std:.4f} MPa, adaptive {ada:.4f} MPa",
-              f"the standard MPC's imbalance is not {ratio:g}x the adaptive one's")
+              _weaker(std, ada))
 
 
 def _table5(r: dict[str, Any]) -> Verdict:
     std, ada = _imbalance(r["table5"].get("mismatch", {}).get("rows", {}), "difference_um")
     std, ada = abs(std), abs(ada)
-    ratio = THRESHOLDS["imbalance_ratio"]
-    ok = std > ratio * ada
+    ok = _reduced(std, ada)
     return _v("table5", ok if np.isfinite(std + ada) else None,
               f"mismatched twin, |outer - inner| width: standard {std:.2f} µm, adaptive "
-              f"{ada:.2f} µm", f"the standard MPC's difference is not {ratio:g}x the adaptive one's")
+              f"{ada:.2f} µm", _weaker(std, ada))
+
+
+def _reduced(standard: float, adaptive: float) -> bool:
+    """The adaptive MPC's imbalance is at most 1 / ``imbalance_ratio`` of the standard one's
+    (and the standard one has some)."""
+    return bool(standard > 0 and standard >= THRESHOLDS["imbalance_ratio"] * adaptive)
+
+
+def _weaker(standard: float, adaptive: float) -> str:
+    """The "missing" text of a reduction short of ``imbalance_ratio``: ``weaker: Nx``."""
+    ratio = THRESHOLDS["imbalance_ratio"]
+    if not standard > 0:
+        return "the standard MPC shows no imbalance to reduce"
+    got = standard / adaptive if adaptive > 0 else float("inf")
+    return f"weaker: {got:.1f}x, where at least {ratio:g}x counts (the paper shows about 10x)"
 
 
 def _table6(r: dict[str, Any]) -> Verdict:
