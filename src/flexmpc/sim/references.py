@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -23,9 +25,9 @@ __all__ = [
     "MAX_PROFILE_TIME_S",
     "MAX_PROFILE_ROWS",
     "REFERENCE_NAMES",
+    "REFERENCE_KINDS",
+    "reference_from_spec",
 ]
-
-REFERENCE_NAMES = ("step", "ramp", "sine", "constant")
 
 #: Largest reference force any profile may ask for, N (the module's contact forces are tens of
 #: newtons; a machine's own reach, see :func:`check_reference_forces`, is usually lower).
@@ -45,8 +47,25 @@ class Reference:
     ----------
     duration_s : float
         The profile's natural length, s.
+    kind : str
+        The built-in references' name (``"step"``, ...; :data:`REFERENCE_KINDS`); ``""`` for
+        the others.
     """
     duration_s: float = 10.0
+    kind: ClassVar[str] = ""
+
+    def to_spec(self) -> dict[str, Any]:
+        """The reference as plain data, ``{"kind": ..., its parameters}`` (JSON-ready; a
+        task's argument), which :func:`reference_from_spec` turns back into it."""
+        if not self.kind:
+            raise InputError(f"{type(self).__name__} has no spec; only the built-in references "
+                             f"({', '.join(REFERENCE_KINDS)}) do")
+        out: dict[str, Any] = {"kind": self.kind}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            out[f.name] = ([list(x) if isinstance(x, tuple) else x for x in v]
+                           if isinstance(v, tuple) else v)
+        return out
 
     def values_N(self, t_s: np.ndarray) -> np.ndarray:
         """Reference at times ``t_s`` (shape (n,), s) as shape (n, 2), N."""
@@ -83,6 +102,7 @@ class ConstantReference(Reference):
     duration_s : float
         Length, s.
     """
+    kind: ClassVar[str] = "constant"
     level_N: float | tuple[float, float] = 12.0
     duration_s: float = 20.0
 
@@ -106,6 +126,7 @@ class StepReference(Reference):
     hold_s : float
         Time each level is held, s.
     """
+    kind: ClassVar[str] = "step"
     levels_N: tuple = (12.0, 14.0, 11.0, 13.0, 12.0)
     hold_s: float = 2.0
 
@@ -138,6 +159,7 @@ class RampReference(Reference):
     ramp_s : float
         Length of each ramp, s.
     """
+    kind: ClassVar[str] = "ramp"
     low_N: float = 11.0
     high_N: float = 14.0
     hold_s: float = 1.5
@@ -172,6 +194,7 @@ class SineReference(Reference):
     duration_s : float
         Length, s.
     """
+    kind: ClassVar[str] = "sine"
     mean_N: float = 12.5
     amplitude_N: float = 1.5
     frequency_Hz: float = 0.2
@@ -324,17 +347,13 @@ def make_reference(name: str, *, level_N: float = 12.0, max_force_N=MAX_FORCE_N)
     Reference
     """
     ref: Reference | None = None
-    if name == "step":
-        ref = StepReference()
-    elif name == "ramp":
-        ref = RampReference()
-    elif name == "sine":
-        ref = SineReference()
-    elif name == "constant":
+    if name == "constant":
         lv = np.asarray(level_N, dtype=float)
         if not np.all(np.isfinite(lv)):
             raise InputError(f"level_N must be a finite force, N, got {level_N!r}", param="level_N")
         ref = ConstantReference(level_N=level_N)
+    elif name in REFERENCE_KINDS:
+        ref = REFERENCE_KINDS[name]()
     elif name.lower().endswith(".csv"):
         ref = ProfileReference.from_csv(name)
     if ref is not None:
@@ -346,3 +365,30 @@ def make_reference(name: str, *, level_N: float = 12.0, max_force_N=MAX_FORCE_N)
         f"reference {name!r} is not one of {', '.join(REFERENCE_NAMES)} or a .csv profile",
         param="reference",
     )
+
+
+#: The built-in references by their ``kind``.
+REFERENCE_KINDS: dict[str, type[Reference]] = {
+    cls.kind: cls for cls in (StepReference, RampReference, SineReference, ConstantReference)
+}
+#: Their names, the references a command line can name (besides a ``.csv`` profile).
+REFERENCE_NAMES: tuple[str, ...] = tuple(REFERENCE_KINDS)
+
+
+def reference_from_spec(spec: dict[str, Any]) -> Reference:
+    """The built-in reference of a spec ``{"kind": ..., parameters}``
+    (:meth:`Reference.to_spec`); lists stand for tuples."""
+    kind = spec.get("kind") if isinstance(spec, dict) else None
+    if kind not in REFERENCE_KINDS:
+        raise InputError(f"reference kind must be one of {', '.join(REFERENCE_KINDS)}, "
+                         f"got {kind!r}", param="reference")
+    cls = REFERENCE_KINDS[kind]
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(spec) - names - {"kind"})
+    if unknown:
+        raise InputError(f"reference {kind!r} has no parameter {unknown[0]!r}; it takes "
+                         f"{', '.join(sorted(names))}", param="reference")
+    params = {k: (tuple(tuple(x) if isinstance(x, list) else x for x in v)
+                  if isinstance(v, list) else v)
+              for k, v in spec.items() if k != "kind"}
+    return cls(**params)
