@@ -225,9 +225,13 @@ def test_the_episode_length_is_capped_by_the_memory_of_its_set_points():
     assert env.episode_steps == MAX_EPISODE_STEPS
 
 
-def test_a_plant_device_is_refused_before_reading():
-    with pytest.raises(InputError, match="character device"):
+def test_a_plant_device_is_refused_before_reading(tmp_path):
+    with pytest.raises(InputError, match="neither a plant variant"):
         FlexurePrinterEnv(plant="/dev/zero")
+    disguised = tmp_path / "zero.toml"
+    disguised.symlink_to("/dev/zero")
+    with pytest.raises(InputError, match="character device"):
+        FlexurePrinterEnv(plant=disguised)
 
 
 def test_bad_reset_and_step_arguments_raise_input_error():
