@@ -22,9 +22,10 @@ from flexmpc._io import (
     write_json,
 )
 from flexmpc.errors import InputError
+from tests.conftest import examples
 
 UMASKS = st.sampled_from([0o000, 0o002, 0o007, 0o022, 0o027, 0o077])
-_FAST = settings(max_examples=12, deadline=None,
+_FAST = settings(max_examples=examples(12), deadline=None,
                  suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
@@ -134,7 +135,7 @@ def small_model_path(tmp_path_factory):
     return p
 
 
-@settings(max_examples=30, deadline=None,
+@settings(max_examples=examples(30), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(old=st.binary(max_size=64), new=st.binary(max_size=64), fail_after=st.integers(0, 64))
 def test_a_failed_write_leaves_the_target_as_it_was(tmp_path_factory, old, new, fail_after):

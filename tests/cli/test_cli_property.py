@@ -16,8 +16,8 @@ cap (the caps of :mod:`flexmpc._io` are lowered here, so that a file of a few hu
 them) and a path too long for the file system; outputs a path too long.  A FIFO must be refused
 without blocking, the others with exit status 2 (issue 22).
 
-The examples per command default to a small number for CI; ``FLEXMPC_CLI_EXAMPLES=500`` runs a
-longer search.
+The examples per command default to a small number for CI (ten times as many in the "thorough"
+hypothesis profile); ``FLEXMPC_CLI_EXAMPLES=500`` runs a longer search.
 """
 
 from __future__ import annotations
@@ -38,8 +38,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexmpc.cli import app, main
+from tests.conftest import examples
 
-EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", "6"))
+EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", str(examples(6))))
 
 FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
@@ -454,7 +455,7 @@ def test_no_command_line_gives_a_traceback_or_touches_other_files(command, works
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
 
-    @settings(max_examples=EXAMPLES, deadline=None, derandomize=EXAMPLES <= 6,
+    @settings(max_examples=EXAMPLES, deadline=None,
               suppress_health_check=list(HealthCheck))
     @given(case=_command_line(command, workspace, port))
     def check(case):

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from flexmpc.cli import main
 from flexmpc.errors import InputError
+from tests.conftest import examples
 
-_SETTINGS = settings(max_examples=10, deadline=None,
+_SETTINGS = settings(max_examples=examples(10), deadline=None,
                      suppress_health_check=[HealthCheck.function_scoped_fixture])
 OPEN_LOOP = ["simulate", "--controller", "constant", "--u-V", "4.75", "1.0"]
 
@@ -151,7 +152,7 @@ def _record(n=600, seed=0):
     return excitation_data(FlexurePrinterTwin(seed=seed), n_samples=n, seed=seed).to_frame()
 
 
-@settings(max_examples=8, deadline=None,
+@settings(max_examples=examples(8), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(value=st.floats(-5, 20), column=st.sampled_from(
     ["u_inner_V", "u_outer_V", "force_inner_N", "force_outer_N", "all"]))

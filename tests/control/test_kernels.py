@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from flexmpc.control import kernels as K
 from flexmpc.control import kernels_ref as R
 from flexmpc.narx import NarxWeights
+from tests.conftest import examples
 
 
 def problem(rng, *, n_y=2, n_u=2, p=7, m=2, n_fix=0, extra_rows=0, edge=np.inf):
@@ -235,7 +236,7 @@ def test_line_search_gradient_descent_equals_reference(rng, shape, eta):
     np.testing.assert_allclose(ws.ypred, y_ref, atol=1e-12)  # the rollout of the returned plan
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50), deadline=None)
 @given(seed=st.integers(0, 10_000), eta=st.floats(0.01, 100.0))
 def test_line_search_never_lets_the_cost_rise_where_a_fixed_step_may(seed, eta):
     """Whatever the step: the fixed step of (6) diverges where the curvature exceeds 2 / eta;

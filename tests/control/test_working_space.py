@@ -18,6 +18,7 @@ from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.sim import ConstantReference, simulate_closed_loop
 from flexmpc.sim.metrics import steady_state_error_N
 from flexmpc.sim.references import StepReference
+from tests.conftest import examples
 
 #: Steady-state error the adaptive controller must reach wherever the actuators can, N
 #: (issue 10: |error| < 0.03 N over the last 2 s).
@@ -83,7 +84,7 @@ def test_no_windup_while_saturated_and_recovery_to_12_N(model):
     assert dev.max() < 0.03, dev.max(axis=0)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 10_000), name=st.sampled_from(["adaptive", "adaptive-gd",
                                                            "nnmpc-gn"]))
 def test_every_plan_is_within_the_command_limits(model, seed, name):
@@ -100,7 +101,7 @@ def test_every_plan_is_within_the_command_limits(model, seed, name):
         assert np.all(plan >= LIMITS_V[:, 0] - 1e-9) and np.all(plan <= LIMITS_V[:, 1] + 1e-9)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(seed=st.integers(0, 10_000), start=st.floats(1.0, 20.0))
 def test_gauss_newton_never_keeps_an_infeasible_plan(seed, start):
     """A plan that starts outside the box (a shifted warm start, a changed offset) is projected

@@ -23,6 +23,7 @@ from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.report.working_space import plot_working_space
 from flexmpc.sim import simulate_closed_loop
 from flexmpc.sim.references import ProfileReference
+from tests.conftest import examples
 
 #: Offset-free means this close in the mean of the last 2 s, N.
 SSE_BOUND_N = 0.03
@@ -72,7 +73,7 @@ def test_windup_recovery(ws_model):
     assert v["status_counts_high"].get("saturated", 0) > 0.9 * sum(v["status_counts_high"].values())
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(4), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.floats(6.5, 19.5), st.floats(-3.5, 3.5), st.floats(1.5, 3.0)),
                 min_size=2, max_size=4), st.integers(0, 1000))
 def test_random_staircases_never_lose_tracking_for_more_than_1s(ws_model, steps, seed):

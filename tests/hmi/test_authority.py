@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexmpc.hmi.server import COOKIE, HEADER_TIMEOUT_S, MAX_CONNECTIONS, PAGE_HEADER
+from tests.conftest import examples
 from tests.hmi._inproc import SECRET_A, SECRET_B, TOKEN, InProc
 
 pytestmark = pytest.mark.network
@@ -275,7 +276,7 @@ def fuzzed():
     h.close()
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(150), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(method=st.sampled_from([b"GET", b"POST", b"PUT"]),
        path=st.sampled_from([b"/", b"/api/state", b"/api/action", b"/api/lock", b"/ws",
                              b"/static/hmi.js", b"/static/../x", b"/?token=" + TOKEN.encode(),

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from flexmpc.errors import InputError
 from flexmpc.hmi.ring import SlotRing
+from tests.conftest import examples
 
 
 @pytest.fixture
@@ -21,7 +22,7 @@ def ring():
     r.unlink()
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(payloads=st.lists(st.binary(max_size=64), max_size=40), batch=st.integers(1, 9))
 def test_reader_gets_the_latest_payloads_in_order_and_counts_the_rest(payloads, batch):
     w = SlotRing(8, 64)

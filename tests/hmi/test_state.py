@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from flexmpc.hmi.protocol import FIELD, FIELDS, STATES, STATUSES
 from flexmpc.hmi.state import ControlLock, RunView
+from tests.conftest import examples
 
 
 def _rec(k, y=(12.0, 12.0), r=(12.0, 12.0), state="RUNNING", status="ok", missed=0.0):
@@ -42,7 +43,7 @@ def test_counts_gaps_and_missed_deadlines():
     assert v.loop_stats()["solve_time_us"]["p50"] == 41.0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(st.lists(st.tuples(st.floats(0, 30), st.floats(0, 30)), min_size=1, max_size=50),
        st.integers(0, 20))
 def test_rmse_counts_from_the_last_engagement(after, n_before):

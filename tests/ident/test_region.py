@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import examples
 
 from flexmpc.cli import main
 from flexmpc.errors import InputError
@@ -71,7 +72,7 @@ def test_region_box_holds_the_twins_own_command_for_every_vertex(region):
     assert region.static_map.max_fit_error_N() < 0.5
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 @given(st.floats(0.0, 1.0), st.floats(0.0, 1.0))
 def test_accepts_follows_the_true_static_forces(region, a, b):
     twin = FlexurePrinterTwin(QUIET, seed=0)

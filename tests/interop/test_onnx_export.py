@@ -17,6 +17,7 @@ from flexmpc.codegen.onnx_narx import (
 )
 from flexmpc.errors import InputError
 from flexmpc.ident import MinMaxScaler, NarxConfig, NarxNet
+from tests.conftest import examples
 
 onnx = pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
@@ -56,7 +57,7 @@ def test_the_graph_is_double_precision_with_documented_names_and_metadata(ident,
     assert float(props["sample_period_s"]) == ident.model.sample_period_s == 0.01
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15), deadline=None)
 @given(
     n_y=st.integers(1, 4), n_u=st.integers(1, 4), hidden=st.integers(1, 12),
     seed=st.integers(0, 2**31 - 1),

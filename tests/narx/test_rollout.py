@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from flexmpc.narx import NarxWeights, free_run, rollout, rollout_ref
 from flexmpc.narx.rollout import network_ref
+from tests.conftest import examples
 
 
 def _loop(w: NarxWeights, y0_s: np.ndarray, u_s: np.ndarray) -> np.ndarray:
@@ -40,7 +41,7 @@ def _kernel(w, y_hist, u_hist, u_fix, n_fix, edge, U, h):
     return yp, x
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(seed=st.integers(0, 10_000), edge=st.sampled_from([np.inf, 1.0, 1.25, 0.3]),
        spread=st.floats(0.5, 4.0), n_fix=st.integers(0, 1))
 def test_kernel_rollout_equals_reference_inside_and_beyond_the_box(seed, edge, spread, n_fix):

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from flexmpc.ident.excitation import pulse_train
 from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
 from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
-from tests.conftest import settle
+from tests.conftest import examples, settle
 
 
 def readings(params: PlantParams, u: np.ndarray, backend: str = "numba") -> np.ndarray:
@@ -29,7 +29,7 @@ def test_fast_variant_is_the_default_twin_without_chain():
 
 
 @given(st.integers(min_value=1, max_value=4))
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=examples(4), deadline=None)
 def test_command_delay_shifts_the_response_by_whole_periods(delay):
     quiet = PlantParams(disturbances=False, loadcell_resolution_N=0.0)
     u = pulse_train(60, seed=1)
@@ -42,7 +42,7 @@ def test_command_delay_shifts_the_response_by_whole_periods(delay):
 
 
 @given(st.floats(min_value=0.002, max_value=0.2))
-@settings(max_examples=5, deadline=None)
+@settings(max_examples=examples(5), deadline=None)
 def test_loadcell_filter_is_a_first_order_lowpass_of_the_reading(tau_s):
     quiet = PlantParams(disturbances=False, loadcell_resolution_N=0.0)
     u = pulse_train(60, seed=2)

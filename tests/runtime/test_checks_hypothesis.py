@@ -7,6 +7,7 @@ import math
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import examples
 
 from flexmpc.control import ConstantController
 from flexmpc.runtime import (
@@ -37,7 +38,7 @@ def _expected_ok(y, prev):
 
 @given(y=pair, prev=st.one_of(st.none(), st.tuples(
     st.floats(-5, 60), st.floats(-5, 60))))
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 def test_check_measurement_accepts_exactly_the_plausible_readings(y, prev):
     verdict = check_measurement(np.array(y), None if prev is None else np.array(prev), LIMITS)
     assert isinstance(verdict, str)
@@ -48,7 +49,7 @@ def test_check_measurement_accepts_exactly_the_plausible_readings(y, prev):
 
 @given(u=st.tuples(st.floats(-1e300, 1e300), st.floats(-1e300, 1e300)),
        last=st.tuples(st.floats(0, 7), st.floats(-3, 4)))
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 def test_limit_command_stays_within_limits_and_rate(u, last):
     step = np.array([0.5, 0.5])
     out = limit_command(np.array(u), np.array(last), LIM_V, step)
@@ -75,7 +76,7 @@ class _Echo:
 
 @given(readings=st.lists(pair, min_size=1, max_size=60),
        outputs=st.lists(pair, min_size=0, max_size=60))
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150), deadline=None)
 def test_supervisor_commands_are_always_safe(readings, outputs):
     sup = Supervisor(_Echo(outputs), LIM_V, 0.01, config=SupervisorConfig())
     sup.start(np.array([13.0, 13.0]), np.array([4.75, 1.0]))

@@ -34,6 +34,7 @@ from flexmpc.sim.metrics import (
     summary,
     tracking_metrics,
 )
+from tests.conftest import examples
 
 
 def make_result(y, r, *, dt=0.01, times=None, statuses=None):
@@ -284,7 +285,7 @@ _levels = st.lists(st.floats(2.0, 30.0), min_size=2, max_size=5).filter(
     lambda v: all(abs(a - b) > 0.6 for a, b in zip(v, v[1:], strict=False)))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(levels=_levels, settle_n=st.integers(0, 150), offset=st.floats(-5.0, 5.0),
        seed=st.integers(0, 2**16))
 def test_settling_time_is_the_end_of_the_last_excursion(levels, settle_n, offset, seed):
@@ -311,7 +312,7 @@ def test_settling_time_is_the_end_of_the_last_excursion(levels, settle_n, offset
         assert filt["settling_time_s"] <= raw["settling_time_s"] + 0.04 + 1e-9
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(levels=_levels, seed=st.integers(0, 2**16), grow=st.floats(1.0, 3.0))
 def test_a_larger_error_never_settles_sooner(levels, seed, grow):
     t, r = _steps_record(levels, hold_n=120)
