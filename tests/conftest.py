@@ -43,3 +43,45 @@ def settle(params: PlantParams, u_V, n: int = 150) -> np.ndarray:
     for _ in range(n):
         twin.step(np.asarray(u_V, dtype=float))
     return twin.true_contact_force_N
+
+
+# ------------------------------------------------------ identified models: one per size
+# Every test that needs an identified model of the default twin takes one of these; each is
+# identified once per session (docs/testing.md). Tests of identification itself (the
+# `identify` command, fitting, lag selection, `flexmpc reproduce`'s preparation) identify
+# their own.
+@pytest.fixture(scope="session")
+def small_ident():
+    """The small identification: the paper's NARX network on 4000 samples (40 s) of the pulse
+    train in the paper's box, seed 0, 80/20 split, 40 LM iterations from one start
+    (:class:`~flexmpc.ident.IdentResult`: the model, its train and test records, metrics)."""
+    from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
+
+    return identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=4000, seed=0,
+                             config=NarxConfig(max_iter=40, restarts=1, seed=0),
+                             ranges_V=PAPER_RANGES_V)
+
+
+@pytest.fixture(scope="session")
+def small_model_file(small_ident, tmp_path_factory):
+    """The small model as a ``.npz`` file (``m.npz``), for the command-line tests."""
+    path = tmp_path_factory.mktemp("small_model") / "m.npz"
+    small_ident.model.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def paper_model():
+    """The paper-size model: the paper's NARX network on 8000 samples (80 s) of the pulse
+    train in the paper's box, seed 0, 80/20 split, the default LM iterations from one start."""
+    from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
+
+    res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=8000, seed=0,
+                            config=NarxConfig(restarts=1, seed=0), ranges_V=PAPER_RANGES_V)
+    return res.model
+
+
+@pytest.fixture(scope="session")
+def model(paper_model):
+    """The controller and C-export tests' model: the paper-size one."""
+    return paper_model

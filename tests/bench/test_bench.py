@@ -25,8 +25,8 @@ STAT_KEYS = {"median_us", "p99_us", "max_us", "cost_excess"}
 
 
 @pytest.fixture(scope="module")
-def result(model):
-    return run_bench(model, TINY)
+def result(small_ident):
+    return run_bench(small_ident.model, TINY)
 
 
 def test_json_has_the_issue_keys(result):
@@ -121,11 +121,10 @@ def test_bad_config_is_refused():
         BenchConfig(closed_loop_s=-1.0)
 
 
-def test_bench_command_writes_json(model, tmp_path, monkeypatch):
+def test_bench_command_writes_json(small_model_file, tmp_path, monkeypatch):
     import flexmpc.bench as B
 
-    path = tmp_path / "m.npz"
-    model.save(path)
+    path = small_model_file
     monkeypatch.setattr(B.BenchConfig, "quick", classmethod(lambda cls: TINY))
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--model", str(path), "--json", str(out)]) == 0

@@ -59,13 +59,9 @@ def test_console_script_help_and_usage_error():
     assert proc.returncode == 2
 
 
-def test_a_model_of_another_sample_period_exits_2_naming_both(tmp_path, capsys):
-    from flexmpc.ident import NarxConfig, identify_on_plant
-    from flexmpc.plant import FlexurePrinterTwin
-
-    res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=600, seed=0,
-                            config=NarxConfig(restarts=1, seed=0, max_iter=5))
-    path = res.model.save(tmp_path / "m.npz")
+def test_a_model_of_another_sample_period_exits_2_naming_both(tmp_path, capsys,
+                                                              small_model_file):
+    path = small_model_file  # identified on the twin at 0.01 s
     plant = tmp_path / "p.toml"
     plant.write_text("[plant]\ncontrol_period_s = 0.005\n")
     rc = main(["simulate", "--model", str(path), "--controller", "adaptive", "--plant",

@@ -1,20 +1,10 @@
-"""Shared fixtures of the controller tests: one identified model of the default twin."""
+"""Shared fixtures of the controller tests (their model, ``model``, is tests/conftest.py's
+paper-size one)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from flexmpc.ident import PAPER_RANGES_V, NarxConfig, identify_on_plant
-from flexmpc.plant import FlexurePrinterTwin
-
-
-@pytest.fixture(scope="session")
-def model():
-    """The paper's NARX network fitted on 8000 samples (80 s) of the pulse train, seed 0."""
-    res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=8000, seed=0,
-                            config=NarxConfig(restarts=1, seed=0), ranges_V=PAPER_RANGES_V)
-    return res.model
 
 
 @pytest.fixture()

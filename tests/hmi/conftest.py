@@ -21,15 +21,9 @@ SRC = str(Path(__file__).resolve().parents[2] / "src")
 
 
 @pytest.fixture(scope="session")
-def hmi_model(tmp_path_factory) -> Path:
-    """A small identified model of the twin."""
-    from flexmpc.cli import main
-
-    out = tmp_path_factory.mktemp("hmi_model") / "m.npz"
-    rc = main(["identify", "--samples", "3000", "--restarts", "1", "--max-iter", "30",
-               "--seed", "0", "--out", str(out), "--no-progress"])
-    assert rc == 0
-    return out
+def hmi_model(small_model_file) -> Path:
+    """A small identified model of the twin (tests/conftest.py's, as ``m.npz``)."""
+    return small_model_file
 
 
 class LiveHmi:

@@ -1,11 +1,11 @@
-"""Shared fixtures of the identification tests: one small twin record, one small fitted model."""
+"""Shared fixtures of the identification tests: one small twin record and its fitted model."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from flexmpc.ident import NarxConfig, NarxNet, excitation_data
+from flexmpc.ident import NarxConfig, excitation_data
 from flexmpc.plant import FlexurePrinterTwin
 
 
@@ -16,10 +16,13 @@ def twin_record():
 
 
 @pytest.fixture(scope="session")
-def small_net(twin_record):
-    """A paper-sized NARX network fitted quickly on the first 3200 samples."""
-    cfg = NarxConfig(max_iter=40, restarts=1, seed=0)
-    return NarxNet(cfg).fit(twin_record.u[:3200], twin_record.y[:3200])
+def small_net(small_ident, twin_record):
+    """A paper-sized NARX network fitted quickly on the first 3200 samples of ``twin_record``:
+    tests/conftest.py's small model, identified on that same record."""
+    net = small_ident.model
+    assert np.array_equal(small_ident.train.u, twin_record.u[:3200])
+    assert net.config == NarxConfig(max_iter=40, restarts=1, seed=0)
+    return net
 
 
 @pytest.fixture()

@@ -8,20 +8,12 @@ import numpy as np
 import pytest
 
 from flexmpc.cli import main
-from flexmpc.ident import PAPER_RANGES_V, NarxConfig, NarxNet, identify_on_plant
-from flexmpc.plant import FlexurePrinterTwin
+from flexmpc.ident import NarxConfig, NarxNet
 
 
-@pytest.fixture(scope="module")
-def quick_result():
-    return identify_on_plant(
-        FlexurePrinterTwin(seed=0), n_samples=3000, seed=0,
-        config=NarxConfig(max_iter=25, restarts=1), ranges_V=PAPER_RANGES_V)
-
-
-def test_identify_on_plant_splits_fits_and_reports(quick_result):
-    res = quick_result
-    assert res.train.n_samples == 2400 and res.test.n_samples == 600
+def test_identify_on_plant_splits_fits_and_reports(small_ident):
+    res = small_ident  # identify_on_plant on 4000 samples (tests/conftest.py)
+    assert res.train.n_samples == 3200 and res.test.n_samples == 800
     m = res.metrics
     for key in ("one_step_rmse_N", "multi_step_rmse_N", "free_run_rmse_N"):
         assert len(m[key]["per_output"]) == 2
@@ -74,14 +66,14 @@ def test_cli_identify_refuses_bad_usage(tmp_path, capsys, monkeypatch, args, mes
     assert not (tmp_path / "m.npz").exists()
 
 
-def test_compare_models_rows_share_the_test_split(quick_result):
+def test_compare_models_rows_share_the_test_split(small_ident):
     from flexmpc.ident.comparison import compare_models
 
-    rows = compare_models(quick_result, names=("arx", "msvr"), kernel_subset=300)
+    rows = compare_models(small_ident, names=("arx", "msvr"), kernel_subset=300)
     assert [r["model"] for r in rows] == ["nn", "arx", "msvr"]
     nn = rows[0]
-    assert nn["rmse_N"] == pytest.approx(quick_result.metrics["one_step_rmse_N"]["mean"])
-    assert nn["fit_time_s"] == quick_result.metrics["fit_time_s"]
+    assert nn["rmse_N"] == pytest.approx(small_ident.metrics["one_step_rmse_N"]["mean"])
+    assert nn["fit_time_s"] == small_ident.metrics["fit_time_s"]
     for r in rows:
         assert np.isfinite(r["rmse_N"]) and 0 < r["rmse_N"] < 0.2
         assert r["predict_time_s"] > 0

@@ -27,8 +27,8 @@ def _rel(got: np.ndarray, want: np.ndarray) -> float:
     return float(np.max(np.abs(got - want) / np.abs(want)))
 
 
-def test_onnxruntime_matches_the_model_on_the_test_split(ident, tmp_path):
-    net, test = ident.model, ident.test
+def test_onnxruntime_matches_the_model_on_the_test_split(small_ident, tmp_path):
+    net, test = small_ident.model, small_ident.test
     path = export_onnx(net, tmp_path / "m.onnx")
     onnx.checker.check_model(str(path), full_check=True)
     y_past, u_past = narx_windows(test.u, test.y, net.n_y, net.n_u)
@@ -40,8 +40,9 @@ def test_onnxruntime_matches_the_model_on_the_test_split(ident, tmp_path):
     assert np.sqrt(np.mean((got - test.y[net.max_lag:]) ** 2)) < 0.2
 
 
-def test_the_graph_is_double_precision_with_documented_names_and_metadata(ident, model_path):
-    model = narx_onnx_model(ident.model)
+def test_the_graph_is_double_precision_with_documented_names_and_metadata(small_ident,
+                                                                          small_model_file):
+    model = narx_onnx_model(small_ident.model)
     g = model.graph
     assert [i.name for i in g.input] == ["y_past_N", "u_past_V"]
     assert [o.name for o in g.output] == ["y_next_N"]
@@ -53,8 +54,8 @@ def test_the_graph_is_double_precision_with_documented_names_and_metadata(ident,
     assert props["format"] == ONNX_FORMAT
     assert (int(props["n_y"]), int(props["n_u"]), int(props["hidden"])) == (2, 2, 7)
     # the hash of the .npz the model is saved as (model_io's), linking the two files
-    assert props["source_arrays_sha256"] == NarxNet.load(model_path).metadata_["arrays_sha256"]
-    assert float(props["sample_period_s"]) == ident.model.sample_period_s == 0.01
+    assert props["source_arrays_sha256"] == NarxNet.load(small_model_file).metadata_["arrays_sha256"]
+    assert float(props["sample_period_s"]) == small_ident.model.sample_period_s == 0.01
 
 
 @settings(max_examples=examples(15), deadline=None)
@@ -82,9 +83,9 @@ def test_any_lags_and_hidden_size_export_exactly(tmp_path_factory, n_y, n_u, hid
     assert np.max(np.abs(onnx_predict(path, y_past, u_past) - want)) <= 1e-9 * np.max(np.abs(want))
 
 
-def test_library_refusals(ident, tmp_path):
+def test_library_refusals(small_ident, tmp_path):
     with pytest.raises(InputError, match="must end in .onnx"):
-        export_onnx(ident.model, tmp_path / "m.txt")
+        export_onnx(small_ident.model, tmp_path / "m.txt")
     with pytest.raises(InputError, match="not fitted"):
         export_onnx(NarxNet(), tmp_path / "m.onnx")
     with pytest.raises(InputError, match="must be a fitted NarxNet"):
@@ -92,23 +93,24 @@ def test_library_refusals(ident, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_cli_writes_the_model_and_reports_the_check(model_path, tmp_path, capsys):
+def test_cli_writes_the_model_and_reports_the_check(small_model_file, tmp_path, capsys):
     out = tmp_path / "sub" / "m.onnx"
-    assert main(["export-onnx", "--model", str(model_path), "--out", str(out)]) == 0
+    assert main(["export-onnx", "--model", str(small_model_file), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "onnxruntime matches the model" in text
     onnx.checker.check_model(str(out))
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")], "temporary file left"
 
 
-def test_cli_bad_input_exits_2_and_writes_nothing(model_path, tmp_path, capsys):
+def test_cli_bad_input_exits_2_and_writes_nothing(small_model_file, tmp_path, capsys):
     keep = tmp_path / "keep.onnx"
     keep.write_bytes(b"user file")
     cases = [
         (["--model", str(tmp_path / "missing.npz"), "--out", str(keep)], "does not exist"),
-        (["--model", str(model_path), "--out", str(tmp_path / "m.npz")], "must end in .onnx"),
+        (["--model", str(small_model_file), "--out", str(tmp_path / "m.npz")],
+         "must end in .onnx"),
         (["--model", str(tmp_path), "--out", str(keep)], "must end in .npz"),
-        (["--model", str(model_path), "--out", str(tmp_path)], "must end in .onnx"),
+        (["--model", str(small_model_file), "--out", str(tmp_path)], "must end in .onnx"),
     ]
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 not a zip")

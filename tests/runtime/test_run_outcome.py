@@ -10,9 +10,6 @@ import numpy as np
 import pytest
 
 from flexmpc.cli import main
-from flexmpc.ident import NarxConfig, identify_on_plant
-from flexmpc.ident.model_io import save_narx
-from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.runtime.outcome import run_outcome
 from flexmpc.runtime.runlog import read_run_log
 
@@ -41,17 +38,10 @@ def test_exit_status_table(kw, status):
     assert out["exit_status"] == status and out["reason"]
 
 
-@pytest.fixture(scope="module")
-def fast_model(tmp_path_factory):
-    res = identify_on_plant(FlexurePrinterTwin(seed=0), n_samples=6000, seed=0,
-                            config=NarxConfig(max_iter=40, restarts=1, seed=0))
-    return save_narx(res.model, tmp_path_factory.mktemp("m") / "fast.npz")
-
-
-def test_a_model_of_another_delay_is_refused_before_the_twin_moves(fast_model, tmp_path,
+def test_a_model_of_another_delay_is_refused_before_the_twin_moves(small_model_file, tmp_path,
                                                                     capsys):
     code = main(["run", "--machine", "twin", "--plant", "calibrated", "--simulated-time",
-                 "--model", str(fast_model), "--controller", "adaptive", "--duration-s", "2",
+                 "--model", str(small_model_file), "--controller", "adaptive", "--duration-s", "2",
                  "--json", str(tmp_path / "r.json")])
     assert code == 2
     err = capsys.readouterr().err
@@ -70,14 +60,14 @@ def test_poor_tracking_is_status_3(tmp_path):
 
 
 @pytest.mark.parametrize("controller", ["pid", "adaptive"])
-def test_two_periods_more_delay_holds_or_stops_within_2_s(controller, fast_model, tmp_path):
+def test_two_periods_more_delay_holds_or_stops_within_2_s(controller, small_model_file, tmp_path):
     toml = tmp_path / "slow_link.toml"
     toml.write_text("[plant]\ncommand_delay_periods = 2\n")  # the fast twin, d = 3
     js, log = tmp_path / "r.json", tmp_path / "r.parquet"
     args = ["run", "--machine", "twin", "--simulated-time", "--plant", str(toml),
             "--controller", controller, "--duration-s", "10", "--json", str(js)]
     if controller == "adaptive":
-        args += ["--model", str(fast_model)]
+        args += ["--model", str(small_model_file)]
         # a model of another delay: refused before the run, the cause named
         assert main(args) == 2 and not js.exists()
         return
