@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -28,6 +29,19 @@ EXAMPLES_FACTOR = 10 if HYPOTHESIS_PROFILE == "thorough" else 1
 def examples(n: int) -> int:
     """A property test's example count: ``n`` in CI, ten times ``n`` in "thorough"."""
     return n * EXAMPLES_FACTOR
+
+
+def wait_until(pred, what: str, timeout_s: float = 30.0, every_s: float = 0.01):
+    """Poll ``pred()`` until it returns a true value, and return that value; fail naming
+    ``what`` after ``timeout_s`` of wall time. For conditions another thread or process brings
+    about (a server's tick, a flushed file): a generous deadline instead of a fixed sleep."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        value = pred()
+        if value:
+            return value
+        assert time.monotonic() < t_end, f"not within {timeout_s} s: {what}"
+        time.sleep(every_s)
 
 
 @pytest.fixture(scope="session")

@@ -31,11 +31,12 @@ class FakeClock:
 
 
 class InProc:
-    """A served HMI over its own rings; ``close()`` stops it."""
+    """A served HMI over its own rings, on a free port (``port``); ``close()`` stops it."""
 
     def __init__(self, **config) -> None:
         self.link = HmiLink((5.0, 20.0))
         self.clock = FakeClock()
+        config.setdefault("port", 0)  # any free port: never another run's (or test's) 8050
         self.config = HmiConfig(token=TOKEN, rings=self.link.names, setpoint_range_N=[5.0, 20.0],
                                 info={"period_s": 0.01}, **config)
         self.loop = asyncio.new_event_loop()

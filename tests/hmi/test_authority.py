@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexmpc.hmi.server import COOKIE, HEADER_TIMEOUT_S, MAX_CONNECTIONS, PAGE_HEADER
-from tests.conftest import examples
+from tests.conftest import examples, wait_until
 from tests.hmi._inproc import SECRET_A, SECRET_B, TOKEN, InProc
 
 pytestmark = pytest.mark.network
@@ -97,7 +97,8 @@ def test_the_lock_survives_a_reload_and_expires_unseen(hmi):
 
     def later(out):  # while page A's channel is open the lease holds, however long
         hmi.clock.advance(30.0)
-        time.sleep(0.3)  # a few of the server's 20 Hz ticks
+        ticks = hmi.server._frame
+        wait_until(lambda: hmi.server._frame >= ticks + 3, "3 of the server's 20 Hz ticks")
         out.append({"type": "mark", "holder": hmi.server.lock.holder})
 
     msgs = _ws_messages(hmi, SECRET_A, later, n_after=1)
@@ -110,8 +111,7 @@ def test_the_lock_survives_a_reload_and_expires_unseen(hmi):
     msgs = _ws_messages(hmi, SECRET_A, n_after=1)
     assert msgs[[m["type"] for m in msgs].index("page")]["lock"]["holder"] == holder
     hmi.clock.advance(10.5)
-    time.sleep(0.3)
-    assert hmi.server.lock.holder is None
+    wait_until(lambda: hmi.server.lock.holder is None, "the lock freed by the server's next tick")
     assert any("unseen for 10 s" in str(e.get("detail")) for e in hmi.events())
     assert hmi.post("/api/lock", {"take": True}, page=SECRET_B)[0] == 200
 
@@ -144,6 +144,7 @@ def test_the_cookie_is_a_session_value_not_the_token(hmi):
 
 
 # ------------------------------------------------------------------------------------ D4
+@pytest.mark.wallclock  # the server's header timeout is an asyncio timer on the wall clock
 def test_a_request_that_never_finishes_its_headers_is_closed():
     """D4: half a request's headers are closed after the header timeout (lowered here to 1 s;
     this measures real time: a margin of 4 s for a loaded two-core machine)."""
@@ -170,12 +171,12 @@ def test_connections_beyond_the_limit_are_refused_without_a_traceback(caplog):
         held = [socket.create_connection(("127.0.0.1", h.port), timeout=10) for _ in range(4)]
         for s in held:
             s.sendall(b"GET / HTTP/1.1\r\n")  # half a request each
-        time.sleep(0.3)
+        wait_until(lambda: len(h.runner.server.connections) == 4, "the 4 connections accepted")
         for _ in range(20):
             assert h.request("GET", "/api/state")[0] == 503
         for s in held:
             s.close()
-        time.sleep(0.3)
+        wait_until(lambda: not h.runner.server.connections, "the 4 connections closed")
         assert h.request("GET", "/api/state")[0] == 200
     finally:
         h.close()

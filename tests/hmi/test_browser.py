@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = [pytest.mark.browser, pytest.mark.network]
+# wallclock: a live `flexmpc hmi --twin` runs in real time and Chromium renders on its own
+# schedule
+pytestmark = [pytest.mark.browser, pytest.mark.network, pytest.mark.wallclock]
 
 SHOT = Path(os.environ.get("FLEXMPC_HMI_SCREENSHOT", "")) if os.environ.get(
     "FLEXMPC_HMI_SCREENSHOT") else None

@@ -90,6 +90,7 @@ def test_repeated_noop_retracts_add_at_most_20_records():
 
 # ------------------------------------------------------------------------------------ D8
 @pytest.mark.network
+@pytest.mark.wallclock  # 2 s is the requirement on a real process's death, on the wall clock
 def test_the_hmis_death_is_warned_within_2_s_and_it_is_restarted_3_times(caplog):
     """D8: SIGKILL of the HMI process: a warning within 2 s (real time: the watchdog waits on
     the process's sentinel; 2 s is the requirement, detection takes milliseconds), a restart
@@ -132,6 +133,7 @@ def test_the_hmis_death_is_warned_within_2_s_and_it_is_restarted_3_times(caplog)
 
 
 @pytest.mark.network
+@pytest.mark.wallclock  # the same 2 s requirement, end to end through `flexmpc hmi`
 def test_the_run_json_records_the_hmis_death(tmp_path):
     """D8, end to end: `flexmpc hmi` whose page process is killed: the run goes on, the
     restart's address is printed, the run's JSON names the death and the restart."""
@@ -145,8 +147,7 @@ def test_the_run_json_records_the_hmis_death(tmp_path):
         assert len(kids) == 1
         t_kill = time.time()
         kids[0].kill()
-        time.sleep(0.5)
-        h.proc.wait(90)
+        h.proc.wait(90)  # the 12 s run goes on to its end
     finally:
         text = h.stop()
     run = json.loads(out.read_text())

@@ -111,6 +111,18 @@ def assert_commands_safe(commands, *, limits_V=LIMITS_V, max_step_V=0.5, u_start
         assert np.array_equal(u[-1], final), "the last command is not the retract command"
 
 
+def log_rows_on_disk(log):
+    """The rows of the live run log ``log`` that are on disk now (None before its first
+    flush)."""
+    from flexmpc.errors import InputError
+    from flexmpc.runtime.runlog import read_run_log
+
+    try:
+        return read_run_log(log)
+    except InputError:  # no part yet
+        return None
+
+
 @pytest.fixture(scope="session")
 def pki(tmp_path_factory):
     """Self-signed server and client certificates."""

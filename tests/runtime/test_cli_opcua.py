@@ -48,8 +48,7 @@ def test_certs_serve_twin_and_run_close_the_loop_secure(tmp_path, port):
         stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env,
     )
     try:
-        _wait_for(server, "serving the twin")
-        time.sleep(1.0)
+        _wait_for(server, "serving the twin")  # printed once the server listens: no wait
         out, log = tmp_path / "run.json", tmp_path / "run.parquet"
         r = subprocess.run(
             CLI + ["run", "--machine", f"opc.tcp://127.0.0.1:{port}", "--cert",

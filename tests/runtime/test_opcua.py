@@ -7,12 +7,15 @@ import time
 
 import numpy as np
 import pytest
+from tests.conftest import wait_until
 
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.runtime import (
     Backoff,
+    InlineCall,
     MachineConnectionError,
     Runner,
+    SimulatedClock,
     State,
     Supervisor,
     WallClock,
@@ -51,8 +54,12 @@ def test_secure_loop_closes_with_sign_and_encrypt(pki, port, server_thread, chec
         m = _client(pki, port, timeout_s=3.0)
         assert m.security.insecure is False
         rec = RecordingMachine(m)
-        sup = Supervisor(make_pi(), np.array([[0.0, 7.0], [-3.0, 4.0]]), 0.01)
-        res = Runner(rec, sup, ConstantReference(12.0), clock=WallClock()).run(1.5)
+        # the lock-step server steps once per command: simulated time, as `flexmpc run` runs
+        # against it (default_clock), so every one of the 150 periods is sent and counted
+        clock = SimulatedClock()
+        sup = Supervisor(make_pi(), np.array([[0.0, 7.0], [-3.0, 4.0]]), 0.01,
+                         call=InlineCall(clock.now), timer=clock.now)
+        res = Runner(rec, sup, ConstantReference(12.0), clock=clock).run(1.5)
         m.close()
     received = np.asarray(srv.commands_received)
     sent = np.asarray(rec.commands_V)
@@ -60,16 +67,16 @@ def test_secure_loop_closes_with_sign_and_encrypt(pki, port, server_thread, chec
     check_commands(sent, u_start=rec.initial_command_V)
     s = res.summary
     assert s["disconnected_periods"] == 0 and s["reconnects"] == 0
-    assert s["periods"] - s["liftoff_periods"] + s["skipped_periods"] == 150
-    assert s["periods"] >= 50  # one shared core may lose periods; none may be doubled
-    # no fault took the loop to FALLBACK or SAFE before the end of the run (a DEGRADED period
-    # from a stalled process on a loaded box is tolerated)
+    assert s["periods"] - s["liftoff_periods"] == 150 and s["skipped_periods"] == 0
+    assert s["missed_deadlines"] == 0
+    # no fault took the loop to FALLBACK or SAFE before the end of the run
     stops = [t for t in res.transitions if t.to_state in (State.SAFE, State.FALLBACK)]
     assert stops == []
     assert (res.transitions[-1].to_state, res.transitions[-1].cause) == (State.DISARMED, "run finished")
     assert s["mean_force_N"][0] == pytest.approx(12.0, abs=1.0)
 
 
+@pytest.mark.wallclock  # a real server's stop and restart under a real-time loop
 def test_server_restart_mid_run_reconnects_disarmed(pki, port, server_thread, check_commands,
                                                      make_pi):
     first = server_thread(_server(pki, port))
@@ -81,22 +88,34 @@ def test_server_restart_mid_run_reconnects_disarmed(pki, port, server_thread, ch
     rec = RecordingMachine(m)
     sup = Supervisor(make_pi(), np.array([[0.0, 7.0], [-3.0, 4.0]]), 0.01)
     events = {}
+    running, done = threading.Event(), threading.Event()
 
     def restart():
-        time.sleep(0.6)
+        # each step waits for what it needs, not for a fixed time: the loop has run 30
+        # periods, the server stops, the loop has seen the loss (SAFE), the new server starts
+        running.wait(60)
+        if done.is_set():
+            return
         first.stop()
-        time.sleep(0.3)
+        while sup.state is not State.SAFE and not done.is_set():
+            time.sleep(0.01)
         second.__enter__()
 
     def operator(runner, t_s):
+        if t_s >= 0.3:
+            running.set()
+        got = len(second_server.commands_received)
         if runner.reconnects and "reconnected_at" not in events:
-            events["reconnected_at"] = t_s
+            events["reconnected_at"] = got  # commands the new server has received
             events["state_after_reconnect"] = runner.supervisor.state
-        if "reconnected_at" in events and t_s - events["reconnected_at"] >= 0.4 and "armed" not in events:
-            events["armed"] = t_s
-            events["commands_before_arm"] = len(second_server.commands_received)
+        # 40 commands after the reconnect (the ramp to the retract command takes 24), arm;
+        # 60 commands after the arm, stop
+        if "reconnected_at" in events and got - events["reconnected_at"] >= 40 \
+                and "armed" not in events:
+            events["armed"] = got
+            events["commands_before_arm"] = got
             runner.request_arm()
-        if "armed" in events and t_s - events["armed"] >= 0.5:
+        if "armed" in events and got - events["armed"] >= 60:
             runner.request_stop("test done")
 
     t = threading.Thread(target=restart)
@@ -104,8 +123,10 @@ def test_server_restart_mid_run_reconnects_disarmed(pki, port, server_thread, ch
     try:
         runner = Runner(rec, sup, ConstantReference(12.0), clock=WallClock(),
                         backoff=Backoff(0.05, 0.2, 60), on_period=operator)
-        res = runner.run(20.0)  # bounded; the operator stops it 0.5 s after arming
+        res = runner.run(20.0)  # bound; the operator stops it 60 commands after arming
     finally:
+        done.set()
+        running.set()
         t.join()
         m.close()
         second.stop()
@@ -132,6 +153,7 @@ def test_server_restart_mid_run_reconnects_disarmed(pki, port, server_thread, ch
     assert np.all(np.diff(ramp[:, 0]) <= 1e-12) and np.all(np.diff(ramp[:, 1]) <= 1e-12)
 
 
+@pytest.mark.wallclock  # a refused client must fail in bounded real time, not hang
 @pytest.mark.parametrize("case", ["wrong password", "untrusted certificate", "insecure client"])
 def test_refused_clients(pki, port, server_thread, case):
     with server_thread(_server(pki, port)):
@@ -152,6 +174,7 @@ def test_refused_clients(pki, port, server_thread, case):
             m.close()
 
 
+@pytest.mark.wallclock  # the real-time server's own ticks, on the wall clock
 def test_realtime_server_watchdog_retracts(pki, port, server_thread):
     srv = _server(pki, port, lock_step=False)
     with server_thread(srv):
@@ -160,16 +183,25 @@ def test_realtime_server_watchdog_retracts(pki, port, server_thread):
             m.connect()
             assert m.mode == "realtime"
             y0, s0 = m.read()
-            time.sleep(0.1)
-            y1, s1 = m.read()
-            assert s1 > s0, "the real-time server does not advance its measurement counter"
+            # the counter advances with the server's 10 ms ticks (polled, no fixed wait)
+            wait_until(lambda: m.read()[1] > s0,
+                       "the real-time server's measurement counter advancing", timeout_s=10.0)
+            _, s_write = m.read()
             m.write(np.array([4.75, 1.0]))
-            time.sleep(0.8)  # > 20 periods without a command
-            st = m.status()
+
+            def retracted():  # the status is only read (never a command) while polling
+                st = m.status()
+                return st if st["applied_command_V"] == [0.0, -2.0] else None
+
+            st = wait_until(retracted, "the watchdog's retract", timeout_s=10.0)
+            _, s_retracted = m.read()
         finally:
             m.close()
     assert st["status"] == "watchdog: retracting"
     assert st["applied_command_V"] == [0.0, -2.0]
+    # counted in the server's ticks, not in seconds: 20 periods without a command, then the
+    # ramp of 0.2 V a period from 4.75 V (24 periods)
+    assert s_retracted - s_write >= 20 + 23
 
 
 def test_server_refuses_to_start_insecure_without_the_flag(pki, tmp_path):

@@ -78,6 +78,7 @@ def test_bad_credential_files_exit_2(pki, tmp_path, capsys, monkeypatch, what, c
 
 
 @pytest.mark.network
+@pytest.mark.wallclock  # a wrong pin must fail in bounded real time, not hang
 def test_a_wrong_pin_is_named_before_any_login(pki, port, server_thread):
     with server_thread(_server(pki, port)):
         cert, key = pki["client"]

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from tests.runtime.conftest import log_rows_on_disk
 
 from flexmpc.cli import main
 from flexmpc.control import ConstantController
@@ -34,6 +35,7 @@ def _env():
     return env
 
 
+@pytest.mark.wallclock  # a real process, killed on the wall clock while its loop runs
 def test_log_survives_sigkill_up_to_its_last_second(tmp_path):
     log, out = tmp_path / "run.parquet", tmp_path / "run.json"
     proc = subprocess.Popen(
@@ -48,7 +50,14 @@ def test_log_survives_sigkill_up_to_its_last_second(tmp_path):
             line = proc.stderr.readline()
             assert line or proc.poll() is None, "the run ended before its loop started"
         started = time.monotonic()
-        time.sleep(3.0)
+        # no fixed wait: kill once the log has at least 1 s (100 periods) of rows on disk
+        seen = None
+        while time.monotonic() < t_end:
+            assert proc.poll() is None, "the run ended before it was killed"
+            seen = log_rows_on_disk(log)
+            if seen is not None and len(seen) >= 100 and seen["time_s"].iloc[-1] >= 1.0:
+                break
+            time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)
         killed_after_s = time.monotonic() - started
@@ -57,14 +66,17 @@ def test_log_survives_sigkill_up_to_its_last_second(tmp_path):
             proc.kill()
             proc.wait(30)
         proc.stderr.close()
+    assert seen is not None and len(seen) >= 100, "the log had no second of rows within 120 s"
     assert not log.exists(), "a killed run cannot have compacted its log"
     parts = run_log_parts(log)
     assert [p.name for p in parts] == ["run.0.arrows"]
     df = read_run_log(log)
     t = df["time_s"].to_numpy()
-    # the rows up to the last second before the kill are there (a 2-core box may stall the loop,
-    # so only the last flush second and the loss of periods are allowed)
-    assert len(df) >= 100 and t[-1] >= 1.0
+    # every row on disk before the kill is still there after it, unchanged
+    assert len(df) >= len(seen) >= 100 and t[-1] >= 1.0
+    assert df.iloc[: len(seen)].equals(seen)
+    # the log holds no period the wall clock has not seen (slack 0.5 s for the parent reading
+    # "running at" late; typically the last row is 0.15 s behind the kill)
     assert t[-1] <= killed_after_s + 0.5
     assert np.all(np.diff(t) > 0)
     assert not out.exists()  # SIGKILL leaves no JSON: the log is the record
@@ -96,6 +108,7 @@ def test_new_run_log_refuses_old_parts_and_never_reads_another_runs_part(tmp_pat
 
 
 @pytest.mark.network
+@pytest.mark.wallclock  # a real-time server dies; the run must end within its real duration
 def test_server_death_ends_the_run_within_its_duration_with_a_json(tmp_path, port, server_thread):
     twin = FlexurePrinterTwin(seed=0)
     server = TwinServer(twin, port=port, security=ServerSecurity(insecure=True), lock_step=False)
@@ -126,6 +139,7 @@ RUN_ON_TWIN = ["run", "--machine", "twin", "--controller", "constant", "--u-V", 
                "--no-scheduling", "--settle-s", "0"]
 
 
+@pytest.mark.wallclock  # the refusal must come before the 1 s run would have ended
 def test_a_log_name_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys):
     out = tmp_path / "run.json"
     name = tmp_path / os.fsdecode(b"run-\xff.parquet")  # not UTF-8
@@ -152,13 +166,15 @@ def test_a_directory_planted_at_the_log_during_the_run_fails_the_log_alone(tmp_p
             log.mkdir()
 
     monkeypatch.setattr(session, "RunLogWriter", Planted)
-    rc = main([*RUN_ON_TWIN, "--duration-s", "0.5", "--log", str(log), "--json", str(out)])
+    # in simulated time: the 50 periods are all there, however loaded the machine
+    rc = main([*RUN_ON_TWIN, "--simulated-time", "--duration-s", "0.5", "--log", str(log),
+               "--json", str(out)])
     cap = capsys.readouterr()
     assert "Traceback" not in cap.err
     summary = json.loads(out.read_text())  # the JSON is written
     assert rc == (1 if summary["aborted"] else rc) and rc in (0, 1), cap.err
     assert not summary["aborted"] and summary["stop_cause"] == "run finished"
-    assert summary["periods"] >= 40
+    assert summary["periods"] >= 50
     failed = [w for w in summary["warnings"] if w.get("kind") == "run-log"]
     assert len(failed) == 1 and "directory" in failed[0]["message"], summary["warnings"]
     assert "directory" in summary["log_error"]

@@ -8,10 +8,13 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
 import pytest
+from tests.conftest import wait_until
+from tests.runtime.conftest import log_rows_on_disk
 
 from flexmpc.control import ConstantController
 from flexmpc.errors import InputError
@@ -40,6 +43,7 @@ def _setup(clock=None):
     return rec, sup
 
 
+@pytest.mark.wallclock  # measures the wall clock's own period and drift
 def test_wall_clock_loop_keeps_the_period(check_commands):
     rec, sup = _setup()
     res = Runner(rec, sup, ConstantReference(12.0), clock=WallClock()).run(0.5)
@@ -85,22 +89,38 @@ def test_run_log_is_rotated_and_complete(tmp_path):
 
 
 def test_slow_disk_never_blocks_the_loop(tmp_path, monkeypatch):
+    """The writer is held in its first write for the whole run (a disk that never answers):
+    the loop, in simulated time, runs to its end all the same and drops what the queue cannot
+    hold. A loop that waited for the disk would never end while the write is held."""
     real = RunLogWriter._write
+    entered, loop_done = threading.Event(), threading.Event()
+    held = []  # the first write's wait: True when the end of the run let it go
 
-    def slow(*a, **k):
-        time.sleep(0.2)
+    def stuck(*a, **k):
+        if not held:  # the first write waits for the end of the run
+            entered.set()
+            held.append(loop_done.wait(60))
         return real(*a, **k)
 
-    monkeypatch.setattr(RunLogWriter, "_write", staticmethod(slow))
+    monkeypatch.setattr(RunLogWriter, "_write", staticmethod(stuck))
     clock = SimulatedClock()
     rec, sup = _setup(clock)
     log = RunLogWriter(tmp_path / "run.parquet", batch_rows=10, queue_rows=50)
-    t0 = time.perf_counter()
-    Runner(rec, sup, ConstantReference(12.0), clock=clock, log=log).run(5.0)
-    loop_s = time.perf_counter() - t0
-    assert loop_s < 1.5, f"the loop waited for the disk ({loop_s:.2f} s)"
+
+    def writer_stuck_early(runner, t_s):
+        if t_s >= 0.2 and not entered.is_set():  # a full batch is queued: the writer is in it
+            assert entered.wait(60), "the writer never started its first write"
+
+    runner = Runner(rec, sup, ConstantReference(12.0), clock=clock, log=log,
+                    on_period=writer_stuck_early)
+    try:
+        res = runner.run(5.0)
+    finally:
+        loop_done.set()  # the run is over: let the held write go
+    assert res.summary["periods"] >= 500
     assert log.dropped_rows > 0
     log.close()
+    assert held == [True], "the held write was let go by its timeout, not by the end of the run"
     assert log.written_rows + log.dropped_rows >= 500
 
 
@@ -125,7 +145,10 @@ def test_sigterm_stops_cleanly_with_retract_last(tmp_path):
             assert proc.poll() is None, proc.communicate()
             if ready:
                 line = proc.stderr.readline()
-        time.sleep(1.0)
+        # stopped mid-run: once the loop's first rows are on disk (no fixed wait)
+        wait_until(lambda: log_rows_on_disk(log) is not None and proc.poll() is None,
+                   "the run's first rows on disk", timeout_s=60.0, every_s=0.05)
+        assert proc.poll() is None, "the run ended before it was stopped"
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=30)
     finally:

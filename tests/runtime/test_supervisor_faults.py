@@ -174,6 +174,7 @@ def test_deadline_overrun_in_simulated_time(make_harness, check_commands, make_p
     assert len(u) == n + ramp + 1 and s["liftoff_periods"] == ramp
 
 
+@pytest.mark.wallclock  # a real thread overruns on the wall clock (its twin in simulated time: above)
 def test_deadline_overrun_threaded_sends_a_command_every_period(check_commands, make_pi):
     """On the wall clock, a step that sleeps 60 ms must not stop the 10 ms commands."""
     from flexmpc.plant import FlexurePrinterTwin
