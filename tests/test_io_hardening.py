@@ -100,7 +100,7 @@ def test_modes_follow_the_content_not_only_the_umask(tmp_path_factory, mask):
         assert mode(dd) == 0o777 & ~mask & ~0o002, (dd.name, oct(mode(dd)))
 
 
-def test_model_trace_and_run_log_modes_under_umask_000(tmp_path, small_model_path):
+def test_model_trace_and_run_log_modes_under_umask_000(tmp_path, small_model_file):
     """Under umask 000 nothing is world-writable and a report can still be read by others."""
     from flexmpc.cli import main
     from flexmpc.runtime.runlog import RUN_LOG_COLUMNS, RunLogWriter
@@ -117,22 +117,10 @@ def test_model_trace_and_run_log_modes_under_umask_000(tmp_path, small_model_pat
         log.close()
         from flexmpc.ident import NarxNet
 
-        NarxNet.load(small_model_path).save(tmp_path / "copy.npz")
+        NarxNet.load(small_model_file).save(tmp_path / "copy.npz")
     for f in ("s.json", "s.parquet", "copy.npz", "logs/run.parquet"):
         assert mode(tmp_path / f) == 0o664, (f, oct(mode(tmp_path / f)))
     assert mode(tmp_path / "logs") == 0o775
-
-
-@pytest.fixture(scope="module")
-def small_model_path(tmp_path_factory):
-    from flexmpc.ident import NarxConfig, NarxNet, excitation_data
-    from flexmpc.plant import FlexurePrinterTwin
-
-    rec = excitation_data(FlexurePrinterTwin(seed=0), n_samples=600, seed=0)
-    net = NarxNet(NarxConfig(max_iter=3, restarts=1)).fit(rec.u, rec.y)
-    p = tmp_path_factory.mktemp("model") / "m.npz"
-    net.save(p)
-    return p
 
 
 @settings(max_examples=examples(30), deadline=None,
@@ -186,18 +174,18 @@ def test_an_output_naming_an_input_is_refused(tmp_path):
     check_distinct({"--reference": p}, {"--log": tmp_path / "y.csv", "--json": None})
 
 
-def test_export_c_never_overwrites_a_users_readme(tmp_path, small_model_path):
+def test_export_c_never_overwrites_a_users_readme(tmp_path, small_model_file):
     from flexmpc.cli import main
 
     out = tmp_path / "c"
     out.mkdir()
     (out / "README.md").write_text("my own readme")
-    assert main(["export-c", "--model", str(small_model_path), "--out", str(out)]) == 2
+    assert main(["export-c", "--model", str(small_model_file), "--out", str(out)]) == 2
     assert (out / "README.md").read_text() == "my own readme"
     assert sorted(p.name for p in out.iterdir()) == ["README.md"]
     fresh = tmp_path / "fresh"
-    assert main(["export-c", "--model", str(small_model_path), "--out", str(fresh)]) == 0
-    assert main(["export-c", "--model", str(small_model_path), "--out", str(fresh)]) == 0
+    assert main(["export-c", "--model", str(small_model_file), "--out", str(fresh)]) == 0
+    assert main(["export-c", "--model", str(small_model_file), "--out", str(fresh)]) == 0
     assert (fresh / "flexmpc_step.c").is_file()
 
 

@@ -28,6 +28,7 @@ import hashlib
 import io
 import os
 import re
+import shutil
 import threading
 from pathlib import Path
 
@@ -302,14 +303,11 @@ def _snapshot(root: Path) -> dict[Path, str]:
 
 # ------------------------------------------------------------------------------- workspace
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
-    from flexmpc.ident import NarxConfig, NarxNet, excitation_data
-    from flexmpc.plant import FlexurePrinterTwin
+def workspace(tmp_path_factory, small_model_file):
     from flexmpc.runtime.security import make_self_signed
 
     ws = tmp_path_factory.mktemp("cli_ws")
-    rec = excitation_data(FlexurePrinterTwin(seed=0), n_samples=600, seed=0)
-    NarxNet(NarxConfig(max_iter=3, restarts=1)).fit(rec.u, rec.y).save(ws / "good.npz")
+    shutil.copyfile(small_model_file, ws / "good.npz")
     (ws / "good.toml").write_text("[plant]\nflexure_stiffness_N_per_mm = 20.0\n")
     (ws / "profile.csv").write_text("time_s,ref_inner_N,ref_outer_N\n0,12,12\n0.1,13,13\n")
     (ws / "password.txt").write_text("correct horse\n")

@@ -6,7 +6,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -282,19 +281,6 @@ def test_the_checkers_raise_under_python_O():
                           timeout=300)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert proc.stdout.count("refused:") == 3
-
-
-@pytest.fixture(scope="module")
-def small_model_file(tmp_path_factory):
-    from flexmpc.ident import NarxConfig, NarxNet, excitation_data
-    from flexmpc.plant import FlexurePrinterTwin
-
-    rec = excitation_data(FlexurePrinterTwin(seed=0), n_samples=600, seed=0)
-    net = NarxNet(NarxConfig(max_iter=3, restarts=1)).fit(rec.u, rec.y)
-    p = tmp_path_factory.mktemp("model") / "m.npz"
-    net.save(p)
-    assert np.isfinite(net.w1_).all()
-    return p
 
 
 # -------------------------------- issue 22, D12: one bounded reader for every input file
