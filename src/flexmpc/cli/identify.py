@@ -7,11 +7,10 @@ from typing import Annotated
 
 import typer
 
+from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
 from flexmpc.cli._options import SEED_MAX, PlantOpt, finite, voltage_pair_opt
 from flexmpc.errors import InputError
-from flexmpc.ident.excitation import PAPER_RANGES_V
-from flexmpc.ident.region import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, find_command_region
 
 #: Fewest and most pulse-train samples (and dataset rows): 2 s to 10,000 s at 10 ms.
 MIN_SAMPLES, MAX_SAMPLES = 200, 1_000_000
@@ -30,9 +29,11 @@ Examples:
 
   flexmpc identify --force-range-N 8 16 --max-split-N 2 --out m.npz
 
-  flexmpc identify --inner-range-V 4 5.5 --outer-range-V 0.5 1.5 --out paper_box.npz
+  flexmpc identify --inner-range-V 4 5.5 --outer-range-V 0.5 1.5 \\
+      --out paper_box.npz
 
-  flexmpc identify --plant my_plant.toml --out m.npz --compare --json id.json --figure fig7.png
+  flexmpc identify --plant my_plant.toml --out m.npz --compare \\
+      --json id.json --figure fig7.png
 
   flexmpc identify --data log.parquet --out m.npz --training multi_step
 """
@@ -52,11 +53,14 @@ def register(app: typer.Typer) -> None:
             int, typer.Option(help="seed of excitation, twin and weights", min=0, max=SEED_MAX)
         ] = 0,
         data: Annotated[
-            Path | None, typer.Option(help="fit to this log (.parquet or .csv) instead")
+            Path | None, typer.Option(help="fit to this log instead: .parquet or .csv with the "
+                                           "columns time_s, u_inner_V, u_outer_V, force_inner_N, "
+                                           "force_outer_N, a row every sample period")
         ] = None,
         json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
         compare: Annotated[
-            bool, typer.Option(help="also fit ARX, GP, GMR and MSVR and fill table1")
+            bool, typer.Option(help="also fit the multi-step NN (unless --training multi_step), "
+                                    "ARX, GP, GMR, MSVR and SVR on the same split and fill table1")
         ] = False,
         training: Annotated[
             str, typer.Option(help="one_step (paper) or multi_step (horizon error)")
@@ -105,12 +109,15 @@ def register(app: typer.Typer) -> None:
         client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
         tare: TareOpt = None,
     ) -> None:
+        # lazy: the identification (numpy, numba) loads only when the command runs
         import dataclasses
 
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_outputs, load_plant_params
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
+        from flexmpc.ident.excitation import PAPER_RANGES_V
         from flexmpc.ident.identify import excitation_data
+        from flexmpc.ident.region import find_command_region
         from flexmpc.plant import FlexurePrinterTwin
 
         check_outputs(

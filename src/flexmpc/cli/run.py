@@ -41,9 +41,13 @@ Exit status: 0 held; 1 a fault (FALLBACK or SAFE) or the machine lost; 2 bad inp
 
 Examples:
 
-  flexmpc run --machine opc.tcp://127.0.0.1:4840 --cert pki/client_cert.der --key pki/client_key.pem --server-cert pki/server_cert.der --user operator --model model.npz --controller adaptive --duration-s 60 --json run.json
+  flexmpc run --machine opc.tcp://127.0.0.1:4840 \\
+      --cert pki/client_cert.der --key pki/client_key.pem \\
+      --server-cert pki/server_cert.der --user operator \\
+      --model model.npz --controller adaptive --duration-s 60 --json run.json
 
-  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 --duration-s 5 --log run.parquet
+  flexmpc run --machine twin --controller constant --u-V 4.75 1.0 \\
+      --duration-s 5 --log run.parquet
 """
 
 
@@ -99,7 +103,10 @@ def register(app: typer.Typer) -> None:
                               "receive the forces by an OPC UA subscription (its own timer: the "
                               "loop delay may vary) or poll them phase-locked to the machine's "
                               "measurement counter (a fixed delay)") = False,
-        plant: Annotated[Path | None, typer.Option(help="twin parameters (--machine twin)")] = None,
+        plant: Annotated[
+            Path | None, typer.Option(help="plant of --machine twin: a variant (fast, calibrated) "
+                                           "or a TOML [plant] file")
+        ] = None,
         simulated_time: switch_opt("--simulated-time/--wall-clock",
                                    "--machine twin: step the twin in simulated time, as fast as "
                                    "it computes (the same supervised run, not real time)") = False,
@@ -163,6 +170,7 @@ def execute(
     from flexmpc.runtime.session import make_fallback, run_session
     from flexmpc.runtime.supervisor import SupervisorConfig
     from flexmpc.runtime.tare import Tare, TaredMachine
+    from flexmpc.tuning.pid_tuner import gains_for_loop_delay, pid_configs_for_loop
 
     # every option and file is checked here, before anything connects
     check_outputs(
@@ -199,6 +207,7 @@ def execute(
     twin_delay = None if twin is None else twin.params.loop_delay_periods
     # refused now, not after connecting
     make_controller(controller, model=net, u_V=u_v, loop_delay_periods=twin_delay)
+    loop_delay = twin_delay if twin is not None else model_loop_delay(net)
     config = SupervisorConfig(
         measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v, hold_s=hold_s,
     )
@@ -214,6 +223,7 @@ def execute(
     if tare_record is not None:
         target = TaredMachine(target, tare_record)
     head = {"controller": controller, "reference": reference, "machine": machine,
+            "pid_gains": gains_for_loop_delay(loop_delay) or "registry",
             "tare": None if tare_record is None else dataclasses.asdict(tare_record)}
 
     def fail(cause: str, status: int = 1) -> None:
@@ -238,8 +248,11 @@ def execute(
                 f"--duration-s {duration_s!r} is shorter than one control period of the "
                 f"machine ({target.control_period_s} s)"
             )
-        ctrl = make_controller(controller, model=net, u_V=u_v, **opts)
-        fb = make_fallback(fallback, net, **opts)
+        # a PID (the primary or the fallback) with the gains tuned for this loop's delay
+        pid_configs = pid_configs_for_loop(loop_delay)
+        ctrl = make_controller(controller, model=net, u_V=u_v, config=pid_configs.get(controller),
+                               **opts)
+        fb = make_fallback(fallback, net, config=pid_configs.get(fallback), **opts)
     except BaseException:
         target.close()
         raise
