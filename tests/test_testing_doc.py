@@ -1,5 +1,6 @@
 """docs/testing.md's table of wall-clock tests names exactly the tests marked `wallclock`, each
-with a bound and a reason, and each marker carries its reason beside it."""
+with a bound and a reason, and each marker carries its reason beside it; every property test's
+example count scales with the hypothesis profile."""
 
 from __future__ import annotations
 
@@ -69,3 +70,14 @@ def test_every_marker_has_its_reason_beside_it():
 def test_the_marker_is_registered():
     text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
     assert re.search(r'"wallclock: [^"]+"', text)
+
+
+def test_property_tests_take_their_example_counts_through_the_profile():
+    """A count written as a literal number would stay that number in the thorough profile:
+    every count goes through ``examples()`` (tests/conftest.py)."""
+    literal = re.compile(r"max_examples\s*=\s*\d")
+    found = [f"{p.relative_to(ROOT)}:{i}"
+             for p in sorted((ROOT / "tests").rglob("*.py")) if p.name != "conftest.py"
+             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+             if literal.search(line)]
+    assert not found, found

@@ -14,6 +14,7 @@ from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.sim import simulate_closed_loop
 from flexmpc.sim.references import StepReference
+from tests.conftest import examples
 
 _REF = StepReference(levels_N=(12.0, 14.5, 10.5, 13.0), hold_s=0.3)
 
@@ -34,7 +35,7 @@ def _same_info(a, b) -> bool:
             and np.array_equal(a.output_bias, b.output_bias) and a.extra == b.extra)
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     disturbance=st.sampled_from(["input", "output"]),
     bias_gain=st.sampled_from([0.0, 0.3, 1.0]),

@@ -14,6 +14,7 @@ from flexmpc.report import plots
 from flexmpc.report.figures import ERROR_LINEAR_N, ERROR_YLABEL, error_limits
 from flexmpc.report.tracking import draw_tracking
 from flexmpc.sim import SimResult
+from tests.conftest import examples
 
 #: Resolution of the twin's load cell, N: a step of it must show on the error axis.
 QUANTUM_N = 0.03
@@ -258,7 +259,7 @@ def test_any_error_axis_is_symmetric_covers_its_errors_and_shows_the_quantum(pea
         assert QUANTUM_N / lim >= QUANTUM_N / (2.3 * ERROR_LINEAR_N)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 @given(st.floats(min_value=0.001, max_value=0.3), st.floats(min_value=0.0, max_value=0.1))
 def test_any_fig13_scale_lies_within_its_pressures(low, spread):
     fig13 = _fig13(lo=low, hi=low + spread)
@@ -279,7 +280,7 @@ _rmse_rows = st.lists(st.floats(min_value=1e-3, max_value=50.0, allow_nan=False)
                       min_size=3, max_size=3)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(st.lists(_rmse_rows, min_size=1, max_size=6))
 def test_any_table4_bars_share_one_scale_that_holds_every_paper_bar(rows):
     table4 = {"rmse": {f"c{i}": {r: {"rmse_mean_N": v} for r, v in

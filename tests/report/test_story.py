@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from flexmpc._paper import paper_values
 from flexmpc.report import story
 from flexmpc.report.writer import VERDICT_TITLES, build_blocks
+from tests.conftest import examples
 
 RECORDED = Path(__file__).parent / "data" / "quick_results.json"
 REFS = story.REFERENCES
@@ -165,7 +166,7 @@ def test_a_controller_that_did_not_run_is_said_so():
 _rmse_values = st.floats(min_value=0.01, max_value=20.0, allow_nan=False)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(st.lists(st.lists(_rmse_values, min_size=3, max_size=3), min_size=len(CONTROLLERS),
                 max_size=len(CONTROLLERS)))
 def test_any_table_s_story_names_its_winners_and_those_behind(values):
