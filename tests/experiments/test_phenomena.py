@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexmpc.experiments.phenomena import PHENOMENA, THRESHOLDS, judge_all
+from tests.conftest import examples
 from tests.experiments.test_report import synthetic_results
 
 
@@ -87,7 +88,7 @@ def test_imbalance_verdicts_use_the_stated_ratio():
     assert v["appears"] is False and v["missing"].startswith("weaker: 3.0x")
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(std=st.floats(0.0, 1.0), ada=st.floats(0.0, 1.0))
 def test_fig13_and_table5_appear_exactly_at_a_reduction_of_the_ratio(std, ada):
     res = synthetic_results()

@@ -14,6 +14,7 @@ from flexmpc.experiments.plants import make_plant
 from flexmpc.plant import PlantParams
 from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
 from flexmpc.plant.spec import plant_mapping, plant_name, resolve_plant
+from tests.conftest import examples
 
 #: Parameters a user changes, with values inside their ranges.
 _CHANGES = st.fixed_dictionaries({}, optional={
@@ -34,7 +35,7 @@ def test_every_form_of_a_variant_names_the_same_plant(tmp_path):
     assert resolve_plant(None) == PlantParams() == resolve_plant({})
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(variant=st.sampled_from(PLANT_VARIANTS), changes=_CHANGES)
 def test_a_mapping_and_its_toml_file_are_the_same_plant(tmp_path_factory, variant, changes):
     spec = {"variant": variant, **changes}

@@ -22,6 +22,7 @@ from flexmpc.sim.references import (
     make_reference,
     reference_from_spec,
 )
+from tests.conftest import examples
 
 _F = st.floats(1.0, 30.0)
 _REFS = st.one_of(
@@ -38,7 +39,7 @@ _REFS = st.one_of(
 )
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80), deadline=None)
 @given(ref=_REFS)
 def test_a_spec_is_plain_data_and_turns_back_into_the_same_reference(ref):
     spec = ref.to_spec()
