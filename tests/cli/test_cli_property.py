@@ -16,8 +16,8 @@ cap (the caps of :mod:`flexmpc._io` are lowered here, so that a file of a few hu
 them) and a path too long for the file system; outputs a path too long.  A FIFO must be refused
 without blocking, the others with exit status 2 (issue 22).
 
-The examples per command default to a small number for CI; ``FLEXMPC_CLI_EXAMPLES=500`` runs a
-longer search.
+The examples per command default to a small number for CI (ten times as many in the "thorough"
+hypothesis profile); ``FLEXMPC_CLI_EXAMPLES=500`` runs a longer search.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import hashlib
 import io
 import os
 import re
+import shutil
 import threading
 from pathlib import Path
 
@@ -38,8 +39,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexmpc.cli import app, main
+from tests.conftest import examples
 
-EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", "6"))
+EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", str(examples(6))))
 
 FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
@@ -301,14 +303,11 @@ def _snapshot(root: Path) -> dict[Path, str]:
 
 # ------------------------------------------------------------------------------- workspace
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
-    from flexmpc.ident import NarxConfig, NarxNet, excitation_data
-    from flexmpc.plant import FlexurePrinterTwin
+def workspace(tmp_path_factory, small_model_file):
     from flexmpc.runtime.security import make_self_signed
 
     ws = tmp_path_factory.mktemp("cli_ws")
-    rec = excitation_data(FlexurePrinterTwin(seed=0), n_samples=600, seed=0)
-    NarxNet(NarxConfig(max_iter=3, restarts=1)).fit(rec.u, rec.y).save(ws / "good.npz")
+    shutil.copyfile(small_model_file, ws / "good.npz")
     (ws / "good.toml").write_text("[plant]\nflexure_stiffness_N_per_mm = 20.0\n")
     (ws / "profile.csv").write_text("time_s,ref_inner_N,ref_outer_N\n0,12,12\n0.1,13,13\n")
     (ws / "password.txt").write_text("correct horse\n")
@@ -454,7 +453,7 @@ def test_no_command_line_gives_a_traceback_or_touches_other_files(command, works
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
 
-    @settings(max_examples=EXAMPLES, deadline=None, derandomize=EXAMPLES <= 6,
+    @settings(max_examples=EXAMPLES, deadline=None,
               suppress_health_check=list(HealthCheck))
     @given(case=_command_line(command, workspace, port))
     def check(case):

@@ -6,15 +6,15 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexmpc.cli import main
 from flexmpc.errors import InputError
+from tests.conftest import examples
 
-_SETTINGS = settings(max_examples=10, deadline=None,
+_SETTINGS = settings(max_examples=examples(10), deadline=None,
                      suppress_health_check=[HealthCheck.function_scoped_fixture])
 OPEN_LOOP = ["simulate", "--controller", "constant", "--u-V", "4.75", "1.0"]
 
@@ -151,7 +151,7 @@ def _record(n=600, seed=0):
     return excitation_data(FlexurePrinterTwin(seed=seed), n_samples=n, seed=seed).to_frame()
 
 
-@settings(max_examples=8, deadline=None,
+@settings(max_examples=examples(8), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(value=st.floats(-5, 20), column=st.sampled_from(
     ["u_inner_V", "u_outer_V", "force_inner_N", "force_outer_N", "all"]))
@@ -281,19 +281,6 @@ def test_the_checkers_raise_under_python_O():
                           timeout=300)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert proc.stdout.count("refused:") == 3
-
-
-@pytest.fixture(scope="module")
-def small_model_file(tmp_path_factory):
-    from flexmpc.ident import NarxConfig, NarxNet, excitation_data
-    from flexmpc.plant import FlexurePrinterTwin
-
-    rec = excitation_data(FlexurePrinterTwin(seed=0), n_samples=600, seed=0)
-    net = NarxNet(NarxConfig(max_iter=3, restarts=1)).fit(rec.u, rec.y)
-    p = tmp_path_factory.mktemp("model") / "m.npz"
-    net.save(p)
-    assert np.isfinite(net.w1_).all()
-    return p
 
 
 # -------------------------------- issue 22, D12: one bounded reader for every input file
