@@ -31,13 +31,14 @@ class FakeClock:
 
 
 class InProc:
-    """A served HMI over its own rings; ``close()`` stops it."""
+    """A served HMI over its own rings (or ``link``'s); ``close()`` stops it."""
 
-    def __init__(self, **config) -> None:
-        self.link = HmiLink((5.0, 20.0))
+    def __init__(self, link: HmiLink | None = None, info: dict | None = None, **config) -> None:
+        self.link = link or HmiLink((5.0, 20.0))
         self.clock = FakeClock()
+        self.closed = False
         self.config = HmiConfig(token=TOKEN, rings=self.link.names, setpoint_range_N=[5.0, 20.0],
-                                info={"period_s": 0.01}, **config)
+                                info=info or {"period_s": 0.01}, **config)
         self.loop = asyncio.new_event_loop()
         self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
         self.thread.start()
@@ -48,16 +49,19 @@ class InProc:
         """Run ``coro`` in the server's loop; its result."""
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
 
-    def close(self) -> None:
+    def close(self, unlink: bool = True) -> None:
+        """Stop serving (the pages lose their link); free the rings unless ``unlink`` is false."""
         async def stop():
             self.listener.close()
             await self.runner.cleanup()
 
+        self.closed = True
         self.run(stop())
         self.loop.call_soon_threadsafe(self.loop.stop)
         self.thread.join(10)
         self.loop.close()
-        self.link.unlink()
+        if unlink:
+            self.link.unlink()
 
     # ------------------------------------------------------------------------- raw HTTP
     def raw(self, data: bytes, timeout_s: float = 10.0) -> tuple[int, dict, bytes]:

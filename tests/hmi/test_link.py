@@ -101,3 +101,58 @@ def test_a_reader_that_never_reads_costs_the_loop_nothing_but_old_records(link):
     ks = np.array([r[FIELD["k"]] for r in recs])
     assert np.all(np.diff(ks) == 1) and ks[-1] >= 9_999  # the newest ones, in order
     reader.close()
+
+
+class _OffsetPI(PI):
+    """The tests' PI; from ``at_s`` on its command is off by 1.5 V on the inner end."""
+
+    def __init__(self, at_s: float) -> None:
+        super().__init__()
+        self.at_s, self.t = at_s, 0.0
+
+    def step(self, y, r):
+        self.t += self.dt
+        u = super().step(y, r)
+        return u + (np.array([1.5, 0.0]) if self.t >= self.at_s else 0.0)
+
+
+def test_a_fault_is_published_before_its_transitions_all_on_the_wall_clock(link):
+    h = Harness(primary=_OffsetPI(at_s=1.0), fallback=PI())
+    h.runner.telemetry = link
+    res = h.run(4.0)
+    ev = _events(link)
+    kinds = [(e["kind"], e.get("fault") or e.get("to")) for e in ev]
+    at = [i for i, k in enumerate(kinds) if k == ("fault", "tracking_loss")]
+    assert len(at) == res.summary["fault_counts"]["tracking_loss"] == 2  # each one, once
+    assert kinds[at[0] + 1: at[0] + 3] == [("transition", "DEGRADED"), ("transition", "FALLBACK")]
+    assert kinds[at[1] + 1] == ("transition", "SAFE")  # the slow PI fallback did not help
+    assert all(ev[i]["cause"].startswith("tracking loss: RMS error") for i in at)
+    # one time base: every event carries its wall time, in order with the records'
+    walls = [e["wall_time"] for e in ev]
+    assert walls == sorted(walls) and walls[0] > 1e9
+    reader = SlotRing(name=link.records.name)
+    recs = np.array(reader.read_floats())
+    reader.close()
+    w = recs[:, FIELD["wall_time_s"]]
+    assert np.all(np.diff(w) >= 0) and w[0] - 1.0 <= walls[0] <= w[-1] + 1.0
+    # the set point the controller follows, nan while retracting; whether arming would be taken
+    states = [STATES[int(s)] for s in recs[:, FIELD["state"]]]
+    sp = recs[:, [FIELD["sp_inner_N"], FIELD["sp_outer_N"]]]
+    running = np.array([s == "RUNNING" for s in states])
+    np.testing.assert_allclose(sp[running], 12.0)
+    retracting = np.array([s in ("DISARMED", "SAFE") for s in states])
+    assert retracting.any() and np.all(np.isnan(sp[retracting]))
+    assert set(recs[:, FIELD["armable"]]) <= {0.0, 1.0} and recs[-1, FIELD["armable"]] == 1.0
+
+
+def test_the_loop_refuses_an_action_that_does_not_apply_in_its_state(link):
+    src = "browser 01ab at 127.0.0.1"
+    acts = [(0.5, {"id": 1, "action": "arm", "source": src}),
+            (1.0, {"id": 2, "action": "retract", "source": src}),
+            (1.5, {"id": 3, "action": "disarm", "source": src})]
+    h, res = _run(link, 2.0, acts)
+    acks = {e["id"]: e for e in _events(link) if e["kind"] == "ack"}
+    assert not acks[1]["ok"] and acks[1]["detail"].startswith("arm does not apply while RUNNING")
+    assert acks[2]["ok"]
+    assert not acks[3]["ok"] and "disarm does not apply while DISARMED" in acks[3]["detail"]
+    assert not any("operator armed" in t.cause for t in res.transitions)

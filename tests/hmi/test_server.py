@@ -101,7 +101,11 @@ def test_actions_are_checked_on_the_server(hmi):
     code, body = hmi.post("/api/action", {"action": "retract"})
     assert code == 202
     t_end = time.monotonic() + 10
-    while time.monotonic() < t_end and hmi.state()["now"]["state"] != "DISARMED":
+
+    def acked(ev):
+        return any(e.get("kind") == "ack" and e["action"] == "retract" and e["ok"] for e in ev)
+
+    while time.monotonic() < t_end and not acked(hmi.events()):
         time.sleep(0.1)
     assert hmi.state()["now"]["state"] == "DISARMED"
     ev = hmi.events()

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from flexmpc.hmi.alarms import FAULT_ALARMS
 from flexmpc.hmi.protocol import (
     EVENT_BYTES,
     EVENT_SLOTS,
@@ -28,6 +29,7 @@ from flexmpc.hmi.protocol import (
     SOURCES,
     STATES,
     STATUSES,
+    action_refusal,
     code_of,
 )
 from flexmpc.hmi.ring import SlotRing
@@ -53,6 +55,7 @@ class HmiLink:
         self.inbox = SlotRing(INBOX_SLOTS, INBOX_BYTES)
         self._rec = np.zeros(len(FIELDS))
         self._n_transitions = 0
+        self._faults: dict[str, int] = {}
         self.actions_applied = 0
         self.noops_unrecorded = 0
         self._noop: tuple[str, int] | None = None
@@ -100,12 +103,23 @@ class HmiLink:
         rec[14] = (done - wake) * 1e3
         rec[15] = 1.0 if missed else 0.0
         rec[16] = 1.0 if engaged else 0.0
+        rec[17] = wall = time.time()
+        sp = sup.last_setpoint_N
+        rec[18], rec[19] = sp[0], sp[1]
+        rec[20] = 0.0 if sup.arm_blocker else 1.0
         self.records.write_floats(rec)
+        if sup.fault_counts != self._faults:  # a new fault of the period: before its transitions
+            for key, n in sup.fault_counts.items():
+                if key in FAULT_ALARMS and n != self._faults.get(key, 0):
+                    self._event({"kind": "fault", "fault": key, "time_s": t_run,
+                                 "wall_time": wall, "cause": sup.last_fault})
+            self._faults = dict(sup.fault_counts)
         if len(sup.transitions) != self._n_transitions:
             for tr in sup.transitions[self._n_transitions :]:
                 self._event({
                     "kind": "transition", "time_s": tr.time_s, "from": tr.from_state.value,
                     "to": tr.to_state.value, "cause": tr.cause,
+                    "wall_time": wall - (t_run - tr.time_s),
                 })
             self._n_transitions = len(sup.transitions)
         if self.inbox.written != self.inbox.read_count:
@@ -164,9 +178,12 @@ class HmiLink:
         sup = runner.supervisor
         if getattr(runner, "stopping", False) and name != "retract":
             return False, "refused: the run is stopping"
+        refusal = action_refusal(name, sup.state.value)
+        if refusal:
+            return False, refusal
         if name == "arm":
             if sup.arm(t_run, f"operator armed ({source})"):
-                return True, "armed: RUNNING"
+                return True, f"armed: {sup.state.value}"
             return False, f"arm refused: {sup.arm_refusal}"
         if name == "retract":  # at once: the ramp to the retract command
             if sup.state.value in ("SAFE", "DISARMED"):
@@ -176,8 +193,6 @@ class HmiLink:
                 sup.disarm(t_run, f"operator retract ({source})", fault=False)
             return True, f"{sup.state.value}: ramping to the retract command"
         if name == "disarm":  # a commanded lift-off (set point ramps down first, if configured)
-            if sup.state.value in ("SAFE", "DISARMED"):
-                return False, f"already {sup.state.value}"
             if sup.lift_off(t_run, f"operator disarmed ({source})"):
                 return True, f"{sup.state.value}: lifting off"
             return True, f"{sup.state.value}: ramping to the retract command"

@@ -13,6 +13,8 @@ __all__ = [
     "SOURCES",
     "STATUSES",
     "ACTIONS",
+    "ACTION_STATES",
+    "action_refusal",
     "LOCKED_ACTIONS",
     "CONFIRMED_ACTIONS",
     "RECORD_SLOTS",
@@ -39,6 +41,9 @@ FIELDS: tuple[str, ...] = (
     "compute_ms",
     "missed",  # 1.0 when the command went out after the next deadline
     "engaged",  # 1.0 while the roller is engaged under control (the run's RMSE counts these)
+    "wall_time_s",  # the period's wall-clock time (Unix time, s): the page's one time base
+    "sp_inner_N", "sp_outer_N",  # the set point the controller follows (nan while retracting)
+    "armable",  # 1.0 when the supervisor would accept an arm now (enough good readings)
 )
 FIELD = {name: i for i, name in enumerate(FIELDS)}
 
@@ -54,6 +59,51 @@ STATUSES: tuple[str, ...] = (
 ACTIONS: tuple[str, ...] = ("arm", "disarm", "retract", "setpoint")
 LOCKED_ACTIONS = frozenset({"arm", "disarm", "setpoint"})
 CONFIRMED_ACTIONS = frozenset({"arm", "setpoint"})
+
+#: The supervisor's states in which each operator action means something: the page enables a
+#: control only there, and the server and the loop refuse the action elsewhere.
+#:
+#: * ``arm`` (:meth:`~flexmpc.runtime.supervisor.Supervisor.arm`): from ``DISARMED`` or
+#:   ``SAFE`` (touchdown, then the primary), or from ``FALLBACK`` (control back to the primary,
+#:   which only an operator gives).  Elsewhere the primary drives already (``RUNNING``), is
+#:   recovering by itself (``DEGRADED``) or the roller is being moved (``APPROACH``,
+#:   ``LIFTOFF``).
+#: * ``disarm`` (the commanded lift-off): while engaged or approaching.  Retracting already
+#:   (``DISARMED``, ``SAFE``) or lifting off (``LIFTOFF``: RETRACT ends it at once) it adds
+#:   nothing.
+#: * ``setpoint``: in every state but ``LIFTOFF`` (whose set point ramps to the lift-off force);
+#:   while not engaged it is the set point of the next engagement.
+#: * ``retract``: always (one click, no lock: never withheld from the operator).
+ACTION_STATES: dict[str, frozenset[str]] = {
+    "arm": frozenset({"DISARMED", "SAFE", "FALLBACK"}),
+    "disarm": frozenset({"APPROACH", "RUNNING", "DEGRADED", "FALLBACK"}),
+    "setpoint": frozenset(STATES) - {"LIFTOFF"},
+    "retract": frozenset(STATES),
+}
+
+
+def action_refusal(action: str, state: str | None) -> str:
+    """Why ``action`` does not apply in the supervisor state ``state`` (``""``: it applies).
+
+    Parameters
+    ----------
+    action : str
+        One of :data:`ACTIONS`.
+    state : str or None
+        The supervisor's state; ``None`` (not known yet) refuses nothing: the loop decides.
+
+    Returns
+    -------
+    str
+        The refusal, naming the state and where the action applies; ``""`` when it applies.
+    """
+    allowed = ACTION_STATES.get(action)
+    if allowed is None:
+        return f"unknown action {action!r}"
+    if state is None or state in allowed:
+        return ""
+    where = ", ".join(s for s in STATES if s in allowed)
+    return f"{action} does not apply while {state}; it applies in {where}"
 
 #: Ring sizes: 8192 periods (82 s at 10 ms) of records; events and actions as JSON text.
 RECORD_SLOTS = 8192

@@ -35,12 +35,16 @@ from aiohttp.http_exceptions import HttpProcessingError
 
 # The imports, __all__ and logger are alike in shape to runtime/opcua_client.py's preamble
 # (a duplicated-code report pairs them): module boilerplate, nothing to share.
+from flexmpc.hmi.alarms import AlarmBook
 from flexmpc.hmi.protocol import (
+    ACTION_STATES,
     ACTIONS,
     CONFIRMED_ACTIONS,
     FIELD,
     INBOX_SLOTS,
     LOCKED_ACTIONS,
+    STATES,
+    action_refusal,
 )
 from flexmpc.hmi.ring import SlotRing
 from flexmpc.hmi.state import ControlLock, RunView
@@ -77,8 +81,10 @@ _STATIC = {
     "uPlot.min.css": "text/css",
     "uPlot.LICENSE.txt": "text/plain",
 }
-_TRACE = (("t", "time_s"), ("fi", "force_inner_N"), ("fo", "force_outer_N"),
-          ("ri", "ref_inner_N"), ("ro", "ref_outer_N"), ("ui", "u_inner_V"), ("uo", "u_outer_V"))
+#: The charts' series: the wall time (the page's one time base), the forces, the set points the
+#: controller follows (nan, a gap, while not tracking) and the commands.
+_TRACE = (("t", "wall_time_s"), ("fi", "force_inner_N"), ("fo", "force_outer_N"),
+          ("ri", "sp_inner_N"), ("ro", "sp_outer_N"), ("ui", "u_inner_V"), ("uo", "u_outer_V"))
 
 
 @dataclass
@@ -226,6 +232,7 @@ class HmiServer:
         self.events = SlotRing(name=r["events"])
         self.inbox = SlotRing(name=r["inbox"])
         self.view = RunView()
+        self.alarms = AlarmBook()
         self.lock = ControlLock(config.lease_s, clock)
         self.sessions = Sessions(config.session_idle_s, clock)
         self.clients: dict[str, _Client] = {}
@@ -245,6 +252,7 @@ class HmiServer:
         app.router.add_get("/api/state", self.state)
         app.router.add_post("/api/lock", self.lock_action)
         app.router.add_post("/api/action", self.action)
+        app.router.add_post("/api/ack", self.acknowledge)
         app.router.add_get("/api/trace.csv", self.trace_csv)
         app.router.add_get("/api/events.jsonl", self.events_jsonl)
         app.on_startup.append(self._start_poll)
@@ -415,6 +423,9 @@ class HmiServer:
                           + (f" (held by {self.lock.holder_source})" if self.lock.holder else "")
                           + ("" if page is not None else f"; a page's secret ({PAGE_HEADER}) "
                              "holds it"))
+        refusal = action_refusal(name, self._state())
+        if refusal:
+            return _error(409, refusal)
         if name in CONFIRMED_ACTIONS and body.get("confirmed") is not True:
             return _error(400, f"{name} needs a confirmation (confirmed: true)")
         act = {"action": name, "source": source}
@@ -440,6 +451,47 @@ class HmiServer:
                     "detail": {k: v for k, v in act.items() if k.endswith("_N")}})
         return web.json_response({"queued": True, "id": act["id"]}, status=202)
 
+    async def acknowledge(self, request: web.Request) -> web.Response:
+        """Acknowledge alarm ``tag`` (``null`` or absent: every alarm waiting); needs the lock."""
+        body = await _json_body(request, self.config.body_timeout_s)
+        page = self._page(request)
+        tag = body.get("tag")
+        if tag is not None and not isinstance(tag, str):
+            return _error(400, f"tag must be an alarm's name or null, got {_short(tag)}")
+        self._expire_lock()
+        held = page is not None and self.lock.holds(page.key)
+        source = page.source if page is not None else f"request from {request.remote}"
+        res = self.alarms.acknowledge(tag, by=source, wall_time=time.time(), has_lock=held)
+        if not res.ok:
+            extra = ""
+            if not held:
+                extra = (f" (held by {self.lock.holder_source})" if self.lock.holder else
+                         " (free: take control first)")
+            return _error(409, res.detail + extra)
+        self._note_alarms(list(self.alarms.journal)[-len(res.tags):])
+        return web.json_response({"acknowledged": list(res.tags),
+                                  "alarms": self.alarms.as_dict()})
+
+    def _state(self) -> str | None:
+        """The supervisor's state in the latest record (``None`` before the first)."""
+        rec = self.view.latest
+        return None if rec is None else STATES[int(rec[FIELD["state"]])]
+
+    def _note_alarms(self, entries: list[dict]) -> None:
+        for e in entries:
+            self._note(dict(e))
+
+    def _feed_alarms(self, event: dict) -> None:
+        """A transition or a fault from the loop: to the alarm book, its changes noted."""
+        wall = event.get("wall_time")
+        wall = float(wall) if isinstance(wall, int | float) else time.time()
+        if event.get("kind") == "transition":
+            self._note_alarms(self.alarms.transition(str(event.get("from")), str(event.get("to")),
+                                                     str(event.get("cause", "")), wall))
+        elif event.get("kind") == "fault":
+            self._note_alarms(self.alarms.fault(str(event.get("fault")),
+                                                str(event.get("cause", "")), wall))
+
     def _expire_lock(self) -> None:
         gone = self.lock.expire()
         if gone is not None:
@@ -453,6 +505,7 @@ class HmiServer:
         return {
             "type": "hello", "viewer": client.id,
             "info": self.config.info, "setpoint_range_N": self.config.setpoint_range_N,
+            "action_states": {k: [s for s in STATES if s in v] for k, v in ACTION_STATES.items()},
             "trace": _trace(rec), "events": list(self.view.events)[-100:],
             **self._snapshot(),
         }
@@ -464,7 +517,8 @@ class HmiServer:
         return {
             "now": self.view.now(), "counts": self.view.status_counts,
             "sources": self.view.source_counts, "stats": self._stats or self.view.loop_stats(),
-            "rmse_N": self.view.rmse_N(), "lock": self.lock.as_dict(),
+            "rmse_N": self.view.rmse_N(), "engagement": self.view.engagement(),
+            "alarms": self.alarms.as_dict(), "lock": self.lock.as_dict(),
             "clients": len(self.clients), "ended": self.ended,
         }
 
@@ -523,9 +577,12 @@ class HmiServer:
                 keep = arr[arr[:, FIELD["k"]] % stride == 0]
             for raw in self.events.read_bytes():
                 try:
-                    self._note(json.loads(raw.decode()))
+                    event = json.loads(raw.decode())
                 except (ValueError, UnicodeDecodeError):
-                    pass
+                    continue
+                if isinstance(event, dict):
+                    self._note(event)
+                    self._feed_alarms(event)
             self._keep_alive()
             if self.records.writer_closed and not self.ended:
                 self.ended = True

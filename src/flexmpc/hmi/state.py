@@ -50,6 +50,8 @@ class RunView:
         self._e2 = np.zeros(2)
         self._n_eng = 0
         self._last_engaged = False
+        self._engaged_since: float | None = None  # wall time, s
+        self._engaged_until: float | None = None
         self.events: deque[dict] = deque(maxlen=500)
         self.latest: np.ndarray | None = None
 
@@ -72,10 +74,13 @@ class RunView:
             src = int(rec[_F["source"]])
             if 0 <= src < len(SOURCES):
                 self.source_counts[SOURCES[src]] += 1
-            engaged = rec[_F["engaged"]] > 0
+            engaged = bool(rec[_F["engaged"]] > 0)
             if engaged and not self._last_engaged:
                 self._e2[:] = 0.0  # engaged again: the RMSE starts over
                 self._n_eng = 0
+                self._engaged_since, self._engaged_until = float(rec[_F["wall_time_s"]]), None
+            elif self._last_engaged and not engaged:
+                self._engaged_until = float(rec[_F["wall_time_s"]])
             if engaged:
                 y = rec[[_F["force_inner_N"], _F["force_outer_N"]]]
                 r = rec[[_F["ref_inner_N"], _F["ref_outer_N"]]]
@@ -124,12 +129,19 @@ class RunView:
             return [None, None]
         return [_clean(v) for v in np.sqrt(self._e2 / self._n_eng)]
 
+    def engagement(self) -> dict:
+        """The RMSE's engagement: whether it goes on, its start and end (Unix time, s; ``None``
+        while not known or not ended)."""
+        return {"engaged": self._last_engaged, "since_wall_time": self._engaged_since,
+                "until_wall_time": self._engaged_until, "periods": self._n_eng}
+
     def now(self) -> dict | None:
         """The latest period's values."""
         rec = self.latest
         if rec is None:
             return None
         out = {name: _clean(rec[i]) for i, name in enumerate(FIELDS)}
+        out["wall_time_s"] = _clean(rec[_F["wall_time_s"]], 3)
         out["state"] = STATES[int(rec[_F["state"]])]
         out["source"] = SOURCES[int(rec[_F["source"]])] if rec[_F["source"]] >= 0 else "?"
         st = int(rec[_F["status"]])

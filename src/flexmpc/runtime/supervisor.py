@@ -446,15 +446,9 @@ class Supervisor:
             reset the controller with, the controller is still busy with a late step, or its
             ``reset`` raised.
         """
-        refusal = ""
-        if self._good_run < self.config.history:
-            refusal = (
-                "no good measurement yet" if self._last_good_y is None else
-                f"only {self._good_run} good readings in a row, {self.config.history} needed"
-            )
-        elif getattr(self._call, "busy", False):
-            refusal = "the controller is still busy with a late step"
-        elif self.engagement is not None and self.state in (*_RETRACTING, State.APPROACH):
+        refusal = self.arm_blocker
+        if not refusal and self.engagement is not None \
+                and self.state in (*_RETRACTING, State.APPROACH):
             self._bad = self._good = 0
             self._approach = Approach(self.engagement, self.period_s, self._last_sent, t_s)
             self._fit_rows = []
@@ -462,7 +456,7 @@ class Supervisor:
             self.engagement_record = {"armed_s": float(t_s)}
             self._set_state(t_s, State.APPROACH, cause)
             return True
-        else:
+        if not refusal:
             refusal = self._reset_primary()
         if refusal:
             self.arm_refusal = refusal
@@ -473,6 +467,17 @@ class Supervisor:
         self.loop_delay.clear_window()
         self._set_state(t_s, State.RUNNING, cause)
         return True
+
+    @property
+    def arm_blocker(self) -> str:
+        """Why :meth:`arm` would be refused now, ``""`` when it would not (a controller whose
+        ``reset`` raises is refused by :meth:`arm` alone)."""
+        if self._good_run < self.config.history:
+            return ("no good measurement yet" if self._last_good_y is None else
+                    f"only {self._good_run} good readings in a row, {self.config.history} needed")
+        if getattr(self._call, "busy", False):
+            return "the controller is still busy with a late step"
+        return ""
 
     def _reset_primary(self) -> str:
         """Reset the primary from the history; the refusal, or ``""``."""
