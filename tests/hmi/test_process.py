@@ -251,3 +251,44 @@ def test_a_name_that_does_not_resolve_exits_2_without_a_traceback(capsys):
 def test_hmi_without_twin_still_refused_first(capsys):
     assert main(["hmi", "--duration-s", "1"]) == 2
     assert "--twin" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------ issue 24, item 1
+@pytest.mark.parametrize(("argv", "armed"), [
+    (["hmi", "--twin", "--controller", "pid", "--port", "0"], False),
+    (["run", "--machine", "twin", "--controller", "pid", "--hmi", "0", "--duration-s", "5"], True),
+])
+def test_hmi_twin_waits_disarmed_off_the_web_and_run_hmi_arms_as_run_does(argv, armed,
+                                                                           monkeypatch):
+    """``flexmpc hmi --twin`` starts DISARMED with the roller lifted (the retract command) and
+    waits for Arm; ``flexmpc run --hmi`` arms at its start as ``run`` does without the page."""
+    import flexmpc.runtime.session as session
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def no_run(machine, *args, **kwargs):
+        seen.update(kwargs, start_V=machine.initial_command_V.tolist())
+        raise Stop
+
+    monkeypatch.setattr(session, "run_session", no_run)
+    monkeypatch.setenv("FLEXMPC_HMI_TOKEN", TOKEN)
+    with pytest.raises(Stop):
+        main(argv)
+    assert seen["arm_at_start"] is armed
+    if not armed:
+        assert seen["start_V"] == [0.0, -2.0]
+    assert seen["hmi"].info["tracking_error_N"] == 0.5  # the page's least force range
+
+
+def test_the_help_says_who_arms():
+    from typer.testing import CliRunner
+
+    from flexmpc.cli import app
+
+    hmi = CliRunner().invoke(app, ["hmi", "--help"], env={"COLUMNS": "200"}).output
+    run = CliRunner().invoke(app, ["run", "--help"], env={"COLUMNS": "200"}).output
+    assert "starts DISARMED" in hmi and "until the operator arms" in hmi
+    assert "arms at its start as without the page" in " ".join(run.split())

@@ -12,9 +12,9 @@ from flexmpc.errors import InputError
 
 HELP = """The operator's web page (HMI) for a controller running on the twin, in real time.
 
-The loop runs in this process; the page is served by its own process and shows the forces against their set points, the commands, the supervisor's state and transitions, the controller's status counts, the loop's timing and the model. The operator can arm, disarm, retract (one click, no lock, not an emergency stop) and change the set points within --setpoint-range-N. Every request needs the token: $FLEXMPC_HMI_TOKEN (never printed), else one is generated and printed with the page's address. Bound to 127.0.0.1 unless --host says otherwise; off loopback it serves HTTPS (--hmi-cert/--hmi-key from `flexmpc certs`) unless --insecure-http.
+The loop runs in this process; the page is served by its own process and shows the forces against their set points, the commands, the supervisor's state and transitions, the alarms, the controller's status counts, the loop's timing and the model. The run starts DISARMED, the roller lifted: nothing touches the web until the operator arms on the page. The operator can arm, disarm, retract (one click, no lock, not an emergency stop), change the set points within --setpoint-range-N and acknowledge alarms. Every request needs the token: $FLEXMPC_HMI_TOKEN (never printed), else one is generated and printed with the page's address. Bound to 127.0.0.1 unless --host says otherwise; off loopback it serves HTTPS (--hmi-cert/--hmi-key from `flexmpc certs`) unless --insecure-http.
 
-For a run on a machine: `flexmpc run ... --hmi [HOST:]PORT`.
+For a run on a machine: `flexmpc run ... --hmi [HOST:]PORT` (that run arms at its start, as without the page).
 
 Examples:
 
@@ -74,5 +74,5 @@ def register(app: typer.Typer) -> None:
             plant=plant, seed=seed,
             settle_s=2.0, json_out=json_out, log=log, host=host, port=port,
             setpoint_range_n=setpoint_range_n, hmi_cert=hmi_cert, hmi_key=hmi_key,
-            insecure_http=insecure_http,
+            insecure_http=insecure_http, arm_at_start=False,
         )

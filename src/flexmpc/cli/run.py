@@ -116,7 +116,9 @@ def register(app: typer.Typer) -> None:
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
         hmi: Annotated[
             str | None,
-            typer.Option(help="serve the operator's web page on [HOST:]PORT (127.0.0.1 unless HOST)"),
+            typer.Option(help="serve the operator's web page on [HOST:]PORT (127.0.0.1 unless "
+                         "HOST); the run arms at its start as without the page (flexmpc hmi "
+                         "--twin starts disarmed)"),
         ] = None,
         setpoint_range_n: Annotated[
             tuple[float, float] | None,
@@ -128,12 +130,13 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--insecure-http", help="HMI over plain HTTP off loopback")
         ] = False,
     ) -> None:
+        params = {k: v for k, v in locals().items() if k != "hmi"}  # the options, nothing else
         host, port = (None, None)
         if hmi is not None:
             from flexmpc.hmi.process import parse_bind
 
             host, port = parse_bind(hmi)
-        execute(**{k: v for k, v in locals().items() if k not in ("hmi",)})
+        execute(**params, host=host, port=port)
 
 
 def execute(
@@ -141,7 +144,7 @@ def execute(
     hold_s, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
     setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None,
     fit_check=True, scheduling=True, cpu=None, subscribe=False, max_rmse_n=0.5,
-    simulated_time=False,
+    simulated_time=False, arm_at_start=True,
 ) -> None:
     """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
     the JSON is written on every exit path after the checks."""
@@ -209,13 +212,17 @@ def execute(
     config = SupervisorConfig(
         measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v, hold_s=hold_s,
     )
+    if hmi_options is not None:  # the page's chart shows at least this band
+        hmi_options.info["tracking_error_N"] = config.tracking_error_N
     if log is not None:
         check_new_run_log(log)
     tare_record = Tare.load(tare) if tare is not None else None
     if simulated_time and twin is None:
         raise InputError("--simulated-time needs --machine twin (a machine runs in real time)")
     if twin is not None:
-        target = SimulatedMachine(twin, seed=seed, simulated_time=simulated_time)
+        # a run that waits for an arm starts with the roller lifted (the retract command)
+        target = SimulatedMachine(twin, seed=seed, simulated_time=simulated_time,
+                                  start_V=None if arm_at_start else retract_v)
     else:
         target = open_machine(machine, client, subscribe=subscribe)
     if tare_record is not None:
@@ -263,6 +270,7 @@ def execute(
             log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
             hmi=hmi_options, fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
             design_delay_periods=model_loop_delay(net) if net is not None else None,
+            arm_at_start=arm_at_start,
         )
     except (MachineConnectionError, RunAborted) as exc:
         fail(str(exc))

@@ -64,6 +64,7 @@ def run_session(
     scheduling_cpu: int | None = None,
     hmi=None,
     design_delay_periods: int | None = None,
+    arm_at_start: bool = True,
 ) -> dict:
     """Connect, run the supervised loop, stop safely; return the summary.
 
@@ -104,6 +105,9 @@ def run_session(
         The loop delay the controller was designed for (the model's); a loop whose first
         periods show another delay stops at once (SAFE; the summary's
         ``loop_delay_periods["mismatch"]``).
+    arm_at_start : bool
+        Arm in the first period (default) or start ``DISARMED`` and wait for an arm (the HMI's
+        *Arm*, SIGUSR1).
 
     Returns
     -------
@@ -143,7 +147,7 @@ def run_session(
         runner = Runner(
             machine, sup, reference, clock=clock, log=log, keep_trace=False,
             backoff=backoff, settle_s=settle_s, telemetry=link,
-            design_delay_periods=design_delay_periods,
+            design_delay_periods=design_delay_periods, arm_at_start=arm_at_start,
         )
     except BaseException:
         machine.close()
