@@ -49,27 +49,34 @@ def test_page_is_refused_without_the_token(browser, live_hmi):
     assert "401" in d.find_element("tag name", "body").text and "force" not in d.page_source
 
 
-def test_values_update_live_with_the_token(browser, live_hmi, tmp_path):
+def _num(text: str) -> float | None:
+    """The number a value cell shows, ``None`` for a dash (not engaged) or nothing yet."""
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def test_values_update_live_and_the_run_waits_disarmed(browser, live_hmi, tmp_path):
     d = _open(browser, live_hmi)
     assert "token=" not in d.current_url  # the token went into a cookie, out of the address bar
-    ids = ("force-inner-N", "force-outer-N", "setpoint-inner-N", "setpoint-outer-N")
-    _wait(lambda: all(_text(d, i) not in ("", "—") for i in ids), what="first values")
-    first = [float(_text(d, i)) for i in ids]
-    assert all(0.0 <= v < 60.0 for v in first)
-    assert _text(d, "supervisor-state") in ("RUNNING", "DEGRADED", "FALLBACK", "SAFE", "DISARMED",
-                                            "APPROACH", "LIFTOFF")
+    ids = ("force-inner-N", "force-outer-N")
+    _wait(lambda: all(_num(_text(d, i)) is not None for i in ids), what="first values")
+    # `flexmpc hmi --twin` starts DISARMED, the roller lifted, and waits for Arm
+    _wait(lambda: d.execute_script("return window.hmi.last.now.time_s") > 3.0, what="3 s of run")
+    assert _text(d, "supervisor-state") == "DISARMED"
+    assert [(e["to"], e["cause"]) for e in live_hmi.events() if e.get("kind") == "transition"] \
+        == [("DISARMED", "started disarmed")]
+    assert all(abs(_num(_text(d, i))) < 1.0 for i in ids)  # off the web
+    assert _text(d, "setpoint-inner-N") == "—" and "not engaged" in _text(d, "setpoint-note")
     t0 = d.execute_script("return window.hmi.last.now.time_s")
     n0 = d.execute_script("return window.hmi.updates")
-    time.sleep(2.0)
-    t1 = d.execute_script("return window.hmi.last.now.time_s")
-    n1 = d.execute_script("return window.hmi.updates")
-    assert t1 > t0  # the twin runs on: the page's run time moved
-    assert n1 > n0  # frames keep arriving (their rate: benchmarks/hmi_load.py)
-    forces = set()
-    for _ in range(10):
-        forces.add((_text(d, "force-inner-N"), _text(d, "force-outer-N")))
-        time.sleep(0.1)
-    assert len(forces) > 1  # measured forces change (noise, runout) while the twin runs
+    _wait(lambda: d.execute_script("return window.hmi.last.now.time_s") > t0 + 1.0,
+          what="the run time moving on the page")  # the twin runs on
+    assert d.execute_script("return window.hmi.updates") > n0  # frames keep arriving
+    seen = set()
+    _wait(lambda: seen.add((_text(d, "force-inner-N"), _text(d, "force-outer-N")))
+          or len(seen) > 1, what="the measured forces changing (noise)")
     # the charts hold points, the model and the timing panels are filled in
     assert d.execute_script("return window.hmi.last.stats.periods") > 100
     assert "m.npz" in _text(d, "model")
@@ -97,8 +104,9 @@ def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, 
     d.find_element("id", "btn-arm").click()
     assert d.find_element("id", "confirm").is_displayed()
     d.find_element("id", "confirm-no").click()
-    time.sleep(0.5)
+    _wait(lambda: "cancelled" in _text(d, "action-result"), what="the arm cancelled")
     assert _text(d, "supervisor-state") == "DISARMED"
+    assert not any(e.get("action") == "arm" for e in live_hmi.events())
     d.find_element("id", "btn-arm").click()
     d.find_element("id", "confirm-yes").click()
     # the loop acknowledges (on a loaded machine the NN-MPC may overrun and hand over to the
@@ -125,11 +133,12 @@ def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, 
         el.send_keys(str(target))
     d.find_element("id", "btn-setpoint").click()
     d.find_element("id", "confirm-yes").click()
-    _wait(lambda: abs(float(_text(d, "setpoint-inner-N")) - target) < 1e-6, what="new set point")
-    _wait(lambda: abs(float(_text(d, "force-inner-N")) - target) < 0.6
-          and abs(float(_text(d, "force-outer-N")) - target) < 0.6, timeout_s=20,
+    _wait(lambda: _num(_text(d, "setpoint-inner-N")) == target, timeout_s=30,
+          what="the new set point (after the touchdown and the ramp)", hmi=live_hmi)
+    _wait(lambda: abs(_num(_text(d, "force-inner-N")) - target) < 0.6
+          and abs(_num(_text(d, "force-outer-N")) - target) < 0.6, timeout_s=20,
           what="forces at the new set point")
-    assert abs(float(_text(watcher, "setpoint-outer-N")) - target) < 1e-6
+    _wait(lambda: _num(_text(watcher, "setpoint-outer-N")) == target, what="the other page")
     # retract again, then the log: every action with its time and source
     d.find_element("id", "btn-retract").click()
     _wait(lambda: _text(d, "supervisor-state") == "DISARMED", what="DISARMED after the second retract")
@@ -149,8 +158,16 @@ def test_arm_setpoint_and_retract_act_on_the_controller_and_are_logged(browser, 
         _wait(lambda: d.find_element("id", "btn-arm").is_enabled(), what="the lock")
         d.find_element("id", "btn-arm").click()
         d.find_element("id", "confirm-yes").click()
-        time.sleep(8.0)
+        _wait(lambda: d.execute_script("return window.hmi.last.now.engaged") == 1,
+              timeout_s=30, what="engaged again", hmi=live_hmi)
+        _wait(lambda: d.execute_script("return window.hmi.last.now.wall_time_s - "
+                                       "window.hmi.last.engagement.since_wall_time") > 31,
+              timeout_s=60, what="a whole chart window engaged")
         d.save_screenshot(str(SHOT))
+        d.find_element("id", "btn-retract").click()  # as the test found it, for the next one
+        _wait(lambda: _text(d, "supervisor-state") == "DISARMED", what="DISARMED again")
+        d.find_element("id", "btn-lock").click()
+        _wait(lambda: "control: free" in _text(watcher, "lock-status"), what="released again")
 
 
 SECRET_KEY = "flexmpc-hmi-page-secret"
