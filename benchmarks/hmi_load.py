@@ -1,7 +1,8 @@
 """The loop with the HMI watched: missed deadlines with and without connected browsers.
 
-Runs ``flexmpc hmi --twin`` (real time, 10 ms) for ``--duration-s`` under each condition, one
-after the other, and reads its JSON summary:
+Runs ``flexmpc run --machine twin --hmi 127.0.0.1:0`` (real time, 10 ms; armed at its start, as
+``run`` is: ``flexmpc hmi --twin`` would wait disarmed for an operator) for ``--duration-s`` under
+each condition, one after the other, and reads its JSON summary:
 
 Runs with pages last until the pages (started after the loop) have been watched for
 ``--duration-s`` - 25 s, then stop on SIGTERM; the others run ``--duration-s``.
@@ -52,7 +53,7 @@ def _start(args, duration_s):
     )
     url = None
     lines = []
-    if "hmi" in args[0]:
+    if "--hmi" in args:
         while True:
             line = proc.stdout.readline()
             if not line:
@@ -61,6 +62,8 @@ def _start(args, duration_s):
             m = re.search(r"HMI at (\S+)", line)
             if m:
                 url = m.group(1)
+                if "?token=" not in url:  # a token of $FLEXMPC_HMI_TOKEN is not printed
+                    url = url.rstrip("/") + f"/?token={TOKEN}"
                 break
     drain = threading.Thread(target=proc.stdout.read, daemon=True)
     drain.start()
@@ -166,7 +169,7 @@ def main() -> None:
         if cond == "no-hmi":
             proc, url, out = _start(["run", "--machine", "twin", *common], D)
         else:  # with pages: until the pages have been watched, then SIGTERM
-            proc, url, out = _start(["hmi", "--twin", "--port", "0", *common],
+            proc, url, out = _start(["run", "--machine", "twin", "--hmi", "127.0.0.1:0", *common],
                                     None if watched else D)
         row = {}
         t_watch = max(5.0, D - 25.0)
