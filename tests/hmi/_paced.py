@@ -93,7 +93,9 @@ class PacedLoop:
                                                       start_V=[0.0, -2.0]))
         opts = {"input_limits_V": twin.input_limits_V, "control_period_s": twin.control_period_s}
         self.primary = SwitchController(make_controller("pid", **opts))
-        config = SupervisorConfig(engagement=EngagementConfig(handover_N=2.0, liftoff_N=2.0))
+        # a slow approach (1 V/s): APPROACH lasts seconds, long enough for a page to show it
+        config = SupervisorConfig(engagement=EngagementConfig(
+            handover_N=2.0, liftoff_N=2.0, approach_rate_V_per_s=1.0))
         self.supervisor = Supervisor(
             self.primary, twin.input_limits_V, twin.control_period_s,
             fallback=make_controller("pid", **opts),

@@ -61,7 +61,9 @@ def test_values_update_live_and_the_run_waits_disarmed(browser, live_hmi, tmp_pa
     d = _open(browser, live_hmi)
     assert "token=" not in d.current_url  # the token went into a cookie, out of the address bar
     ids = ("force-inner-N", "force-outer-N")
-    _wait(lambda: all(_num(_text(d, i)) is not None for i in ids), what="first values")
+    # the loop starts after its controller compiled: a minute on a loaded two-core machine
+    _wait(lambda: all(_num(_text(d, i)) is not None for i in ids), timeout_s=90,
+          what="first values")
     # `flexmpc hmi --twin` starts DISARMED, the roller lifted, and waits for Arm
     _wait(lambda: d.execute_script("return window.hmi.last.now.time_s") > 3.0, what="3 s of run")
     assert _text(d, "supervisor-state") == "DISARMED"

@@ -75,11 +75,12 @@ def _take_lock(d, loop):
     _until(d, lambda d: "you hold control" in _text(d, "lock-status"), "the lock", loop=loop)
 
 
-def _arm(d, loop, until="RUNNING"):
+def _arm(d, loop, until=("RUNNING",)):
     d.find_element("id", "btn-arm").click()
     _until(d, lambda d: d.find_element("id", "confirm").is_displayed(), "the confirmation")
     d.find_element("id", "confirm-yes").click()
-    _until(d, lambda d: _text(d, "supervisor-state") == until, f"{until} on the page", loop=loop)
+    _until(d, lambda d: _text(d, "supervisor-state") in until, f"{' or '.join(until)} on the page",
+           loop=loop)
 
 
 def _secret(d) -> str:
@@ -112,6 +113,8 @@ def test_the_controls_follow_the_supervisors_state(browser, loop, shots):
     secret = _secret(d)
     code, body = loop.hmi.post("/api/action", {"action": "disarm"}, page=secret)
     assert code == 409 and "disarm does not apply while DISARMED" in body["error"]
+    if os.environ.get("FLEXMPC_HMI_SHOTS"):  # the shot: some of the chart's window filled
+        _until(d, lambda d: _js(d, "window.hmi.last.now.time_s") > 15, "15 s of run")
     d.save_screenshot(str(shots / "hmi_disarmed.png"))
     # arm: APPROACH (touchdown), then RUNNING; Arm off, Disarm on in both
     d.find_element("id", "btn-arm").click()
@@ -185,6 +188,7 @@ def test_the_banner_latches_degraded_and_safe_until_acknowledged(browser, loop, 
     _take_lock(d, loop)
     _until(d, lambda d: _enabled(d, "btn-arm"), "Arm enabled")
     _arm(d, loop)
+    _until(d, lambda d: _js(d, "window.hmi.last.now.engaged") == 1, "engaged", loop=loop)
     banner = d.find_element("id", "alarm-banner")
     assert not banner.is_displayed()
     # a forced DEGRADED (three NaN readings): the supervisor recovers, the alarm stays
@@ -225,7 +229,7 @@ def test_the_banner_latches_degraded_and_safe_until_acknowledged(browser, loop, 
            "the acknowledgement in the operator's actions")
     # arming again ends SAFE: acknowledged and cleared, the alarm leaves; the banner goes
     _until(d, lambda d: _enabled(d, "btn-arm"), "Arm enabled again", loop=loop)
-    _arm(d, loop, until="APPROACH")
+    _arm(d, loop, until=("APPROACH", "RUNNING"))
     _until(d, lambda d: not banner.is_displayed(), "no banner", loop=loop)
     assert _text(d, "alarm-count") == "none"
 

@@ -71,12 +71,18 @@
     return [lo - m, hi + m];
   }
   hmi.forceRangeOf = forceRangeOf;
+  function timeTicks(u, splits) {  // tenths where the ticks are closer than a second
+    const tenths = splits.length > 1 && splits[1] - splits[0] < 0.999;
+    return splits.map((v) => timeOfDay(v, tenths));
+  }
   function mkChart(el, series, yLabel, yRange) {
     const axis = { stroke: "#8b97a6", grid: { stroke: "#2b3340" }, ticks: { stroke: "#2b3340" } };
     const opts = {
       width: el.clientWidth || 800, height: 240, pxAlign: 0,
-      scales: { x: { time: true }, y: yRange ? { range: yRange } : {} },
-      axes: [{ ...axis, label: "local time", values: (u, splits) => splits.map((v) => timeOfDay(v, false)) },
+      // a strip chart: always the last WINDOW_S seconds, the newest at the right
+      scales: { x: { time: true, range: (u, lo, hi) => (hi === null ? [0, WINDOW_S] : [hi - WINDOW_S, hi]) },
+        y: yRange ? { range: yRange } : {} },
+      axes: [{ ...axis, label: "local time", values: timeTicks },
         { ...axis, label: yLabel, size: 60 }],
       legend: { live: false },
       cursor: { drag: { x: false, y: false } },
@@ -130,7 +136,7 @@
   // ------------------------------------------------------------------------- values
   const fmt = (v, d) => (v === null || v === undefined || Number.isNaN(v) ? "—" : Number(v).toFixed(d));
   const finite = (v) => typeof v === "number" && isFinite(v);
-  function setText(id, text) { const el = $(id); if (el.textContent !== text) el.textContent = text; }
+  function setText(id, text) { const el = $(id); if (el && el.textContent !== text) el.textContent = text; }
   function setClass(el, cls, on) { if (el.classList.contains(cls) !== on) el.classList.toggle(cls, on); }
   const applies = (action, st) => !!(actionStates[action] && actionStates[action].includes(st));
   const where = (action) => (actionStates[action] || []).join(", ");
@@ -341,7 +347,7 @@
       ["controller", (info.controller || "—") + (info.fallback ? " (fallback " + info.fallback + ")" : "")],
       ["machine", info.machine || "—"],
       ["period", info.period_s ? fmt(1000 * info.period_s, 1) + " ms" : "—"],
-      ["run time", "<span id=\"run-time\">—</span>"],
+      ["run time", ""],
       ["model", m.file ? m.file.split("/").pop() : "none"],
       ["box, V", m.box_V ? m.box_V.map((r) => r.map((v) => fmt(v, 2)).join("…")).join(" / ") : "—"],
       ["force range, N", m.force_range_N ? m.force_range_N.map((r) => r.map((v) => fmt(v, 1)).join("…")).join(" / ") : "—"],
@@ -349,7 +355,13 @@
       ["retract, V", info.retract_V ? info.retract_V.join(" / ") : "—"],
       ["run log", info.log || "not written"],
     ];
-    $("model").innerHTML = rows.map(([k, v]) => `<tr><td>${k}</td><td title="${String(v).replace(/<[^>]*>/g, "")}">${v}</td></tr>`).join("");
+    const table = $("model");  // text only: a file name is never markup
+    table.textContent = "";
+    for (const [k, v] of rows) {
+      const row = table.insertRow(), name = row.insertCell(), value = row.insertCell();
+      name.textContent = k; value.textContent = v; value.title = v;
+      if (k === "run time") value.id = "run-time";
+    }
   }
 
   function addEvent(e) {
