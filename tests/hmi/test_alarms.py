@@ -18,6 +18,7 @@ from flexmpc.hmi.alarms import (
     Priority,
 )
 from flexmpc.hmi.protocol import STATES
+from tests.conftest import examples
 
 TAGS = [d.tag for d in (*STATE_ALARMS.values(), *FAULT_ALARMS.values())]
 OP = "browser 0a1b2c3d at 127.0.0.1"
@@ -182,13 +183,13 @@ def _replay(ops):
     return book
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.lists(_op, max_size=60))
 def test_every_sequence_keeps_the_alarm_rules(ops):
     _replay(ops)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(st.lists(_op, max_size=40))
 def test_after_acknowledging_all_only_active_alarms_remain(ops):
     book = _replay(ops)
@@ -197,7 +198,7 @@ def test_after_acknowledging_all_only_active_alarms_remain(ops):
     assert book.as_dict()["unacked"] == 0
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(st.lists(_op, max_size=40), st.one_of(st.none(), st.sampled_from(TAGS)))
 def test_without_the_lock_nothing_is_ever_acknowledged(ops, tag):
     book = AlarmBook()
