@@ -109,7 +109,7 @@ def test_existing_scheduler_gives_the_serial_results(context):
     with SweepRunner(workers=1) as runner:
         serial = runner.run(tasks)
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
         with SweepRunner(scheduler=cluster.scheduler_address) as runner:
             assert runner.mode == "scheduler"
             remote = runner.run(tasks)

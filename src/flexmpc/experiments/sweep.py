@@ -172,7 +172,7 @@ class SweepRunner:
                 threads_per_worker=1,
                 processes=True,
                 host=self.host,
-                dashboard_address=None,
+                dashboard_address=":0",  # a free port: never one another cluster holds
                 silence_logs=logging.ERROR,
             )
             self._client = Client(self._cluster, set_as_default=False)
