@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from flexmpc._io import (
     MARKER,
     atomic_open,
+    atomic_path,
     check_distinct,
     ensure_dir,
     prepare_output_dir,
@@ -22,9 +23,10 @@ from flexmpc._io import (
     write_json,
 )
 from flexmpc.errors import InputError
+from tests.conftest import examples
 
 UMASKS = st.sampled_from([0o000, 0o002, 0o007, 0o022, 0o027, 0o077])
-_FAST = settings(max_examples=12, deadline=None,
+_FAST = settings(max_examples=examples(12), deadline=None,
                  suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
@@ -99,7 +101,7 @@ def test_modes_follow_the_content_not_only_the_umask(tmp_path_factory, mask):
         assert mode(dd) == 0o777 & ~mask & ~0o002, (dd.name, oct(mode(dd)))
 
 
-def test_model_trace_and_run_log_modes_under_umask_000(tmp_path, small_model_path):
+def test_model_trace_and_run_log_modes_under_umask_000(tmp_path, small_model_file):
     """Under umask 000 nothing is world-writable and a report can still be read by others."""
     from flexmpc.cli import main
     from flexmpc.runtime.runlog import RUN_LOG_COLUMNS, RunLogWriter
@@ -116,25 +118,13 @@ def test_model_trace_and_run_log_modes_under_umask_000(tmp_path, small_model_pat
         log.close()
         from flexmpc.ident import NarxNet
 
-        NarxNet.load(small_model_path).save(tmp_path / "copy.npz")
+        NarxNet.load(small_model_file).save(tmp_path / "copy.npz")
     for f in ("s.json", "s.parquet", "copy.npz", "logs/run.parquet"):
         assert mode(tmp_path / f) == 0o664, (f, oct(mode(tmp_path / f)))
     assert mode(tmp_path / "logs") == 0o775
 
 
-@pytest.fixture(scope="module")
-def small_model_path(tmp_path_factory):
-    from flexmpc.ident import NarxConfig, NarxNet, excitation_data
-    from flexmpc.plant import FlexurePrinterTwin
-
-    rec = excitation_data(FlexurePrinterTwin(seed=0), n_samples=600, seed=0)
-    net = NarxNet(NarxConfig(max_iter=3, restarts=1)).fit(rec.u, rec.y)
-    p = tmp_path_factory.mktemp("model") / "m.npz"
-    net.save(p)
-    return p
-
-
-@settings(max_examples=30, deadline=None,
+@settings(max_examples=examples(30), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(old=st.binary(max_size=64), new=st.binary(max_size=64), fail_after=st.integers(0, 64))
 def test_a_failed_write_leaves_the_target_as_it_was(tmp_path_factory, old, new, fail_after):
@@ -156,6 +146,29 @@ def test_a_link_at_the_target_is_replaced_not_followed(tmp_path):
     write_json(link, {"x": 1})
     assert victim.read_text() == "{}"
     assert not link.is_symlink() and json.loads(link.read_text()) == {"x": 1}
+
+
+def test_an_exclusive_write_never_replaces_a_file_that_appeared_meanwhile(tmp_path):
+    """``exclusive`` (``simulate --figure``): the target is linked, not renamed, onto: a file
+    or a link that appears at it while the content is written is left as it was."""
+    target = tmp_path / "fig.png"
+    with atomic_path(target, exclusive=True) as tmp:
+        tmp.write_bytes(b"new")
+    assert target.read_bytes() == b"new" and stat.S_IMODE(target.stat().st_mode) & 0o002 == 0
+    victim = tmp_path / "victim.png"
+    victim.write_bytes(b"user's")
+    for planted in ("file", "link"):
+        target = tmp_path / f"{planted}.png"
+        with pytest.raises(InputError, match="exists; it is not overwritten"):
+            with atomic_path(target, exclusive=True) as tmp:
+                tmp.write_bytes(b"new")
+                if planted == "file":
+                    target.write_bytes(b"user's")
+                else:
+                    target.symlink_to(victim)
+        assert target.read_bytes() == b"user's" and victim.read_bytes() == b"user's"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "fig.png", "file.png", "link.png", "victim.png"]
 
 
 def test_output_directories_are_guarded(tmp_path):
@@ -185,18 +198,18 @@ def test_an_output_naming_an_input_is_refused(tmp_path):
     check_distinct({"--reference": p}, {"--log": tmp_path / "y.csv", "--json": None})
 
 
-def test_export_c_never_overwrites_a_users_readme(tmp_path, small_model_path):
+def test_export_c_never_overwrites_a_users_readme(tmp_path, small_model_file):
     from flexmpc.cli import main
 
     out = tmp_path / "c"
     out.mkdir()
     (out / "README.md").write_text("my own readme")
-    assert main(["export-c", "--model", str(small_model_path), "--out", str(out)]) == 2
+    assert main(["export-c", "--model", str(small_model_file), "--out", str(out)]) == 2
     assert (out / "README.md").read_text() == "my own readme"
     assert sorted(p.name for p in out.iterdir()) == ["README.md"]
     fresh = tmp_path / "fresh"
-    assert main(["export-c", "--model", str(small_model_path), "--out", str(fresh)]) == 0
-    assert main(["export-c", "--model", str(small_model_path), "--out", str(fresh)]) == 0
+    assert main(["export-c", "--model", str(small_model_file), "--out", str(fresh)]) == 0
+    assert main(["export-c", "--model", str(small_model_file), "--out", str(fresh)]) == 0
     assert (fresh / "flexmpc_step.c").is_file()
 
 

@@ -25,8 +25,8 @@ STAT_KEYS = {"median_us", "p99_us", "max_us", "cost_excess"}
 
 
 @pytest.fixture(scope="module")
-def result(model):
-    return run_bench(model, TINY)
+def result(small_ident):
+    return run_bench(small_ident.model, TINY)
 
 
 def test_json_has_the_issue_keys(result):
@@ -49,6 +49,30 @@ def test_ipopt_and_ratio(result):
     assert STAT_KEYS <= set(ip)
     assert result["ipopt_over_numba"] == pytest.approx(
         ip["median_us"] / result["methods"]["numba"]["median_us"])
+
+
+def test_a_solver_that_did_not_converge_is_marked_and_left_out_of_every_ratio(result):
+    from flexmpc.bench import CONVERGED_COST_EXCESS, _speed_ratio
+
+    for m in result["methods"].values():
+        if m is not None:
+            assert m["converged"] == (m["cost_excess"] <= CONVERGED_COST_EXCESS)
+    methods = {k: (None if v is None else dict(v)) for k, v in result["methods"].items()}
+    assert _speed_ratio(methods, "numpy", "numba") == pytest.approx(
+        methods["numpy"]["median_us"] / methods["numba"]["median_us"])
+    methods["numba"]["cost_excess"], methods["numba"]["converged"] = 8e7, False
+    assert _speed_ratio(methods, "numpy", "numba") is None
+    marked = format_table({**result, "methods": methods})
+    assert "8.00e+07 (not converged)" in marked
+    assert "left out of every ratio: numba" in marked
+
+
+def test_the_controller_in_the_loop_is_reported_against_its_kernel(result):
+    il, ratio = result["controller_in_loop_us"], result["controller_in_loop_over_kernel"]
+    cpu = result["per_cpu_s"]
+    assert il == pytest.approx(1e6 / cpu["closed_loop_periods"] - 1e6 / cpu["twin_periods"])
+    assert ratio == pytest.approx(il / result["methods"]["numba"]["median_us"])
+    assert "the kernel's median step" in format_table(result)
 
 
 def test_default_is_gauss_newton_and_the_paper_gd_is_timed_beside_it(result):
@@ -125,11 +149,10 @@ def test_bad_config_is_refused():
         BenchConfig(closed_loop_s=-1.0)
 
 
-def test_bench_command_writes_json(model, tmp_path, monkeypatch):
+def test_bench_command_writes_json(small_model_file, tmp_path, monkeypatch):
     import flexmpc.bench as B
 
-    path = tmp_path / "m.npz"
-    model.save(path)
+    path = small_model_file
     monkeypatch.setattr(B.BenchConfig, "quick", classmethod(lambda cls: TINY))
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--model", str(path), "--json", str(out)]) == 0

@@ -7,6 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.conftest import examples
+
 gym = pytest.importorskip("gymnasium")
 
 from gymnasium.utils.env_checker import check_env  # noqa: E402
@@ -155,7 +157,7 @@ def test_plant_toml_and_bad_options(tmp_path):
         env.step(np.array([np.nan, 0.0]))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 @given(
     actions=st.lists(
         st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)), min_size=1, max_size=40
@@ -225,9 +227,13 @@ def test_the_episode_length_is_capped_by_the_memory_of_its_set_points():
     assert env.episode_steps == MAX_EPISODE_STEPS
 
 
-def test_a_plant_device_is_refused_before_reading():
-    with pytest.raises(InputError, match="character device"):
+def test_a_plant_device_is_refused_before_reading(tmp_path):
+    with pytest.raises(InputError, match="neither a plant variant"):
         FlexurePrinterEnv(plant="/dev/zero")
+    disguised = tmp_path / "zero.toml"
+    disguised.symlink_to("/dev/zero")
+    with pytest.raises(InputError, match="character device"):
+        FlexurePrinterEnv(plant=disguised)
 
 
 def test_bad_reset_and_step_arguments_raise_input_error():

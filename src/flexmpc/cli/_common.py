@@ -18,12 +18,13 @@ import numpy as np
 from flexmpc import _io
 from flexmpc._io import check_distinct, check_path, check_writable
 from flexmpc.errors import InputError
-from flexmpc.plant import FlexurePrinterTwin, PlantParams, PlantParamsError
-from flexmpc.plant.params import PLANT_VARIANTS, plant_variant
+from flexmpc.plant import FlexurePrinterTwin, PlantParams
+from flexmpc.plant.spec import resolve_plant
 
 __all__ = [
     "check_input_file",
     "check_path_options",
+    "check_new_output",
     "check_output_path",
     "check_outputs",
     "load_controller_config",
@@ -74,19 +75,8 @@ def _read_toml(path: Path, option: str) -> dict:
 
 def load_plant_params(path: Path | str | None) -> PlantParams:
     """The plant parameters of ``--plant``: a variant name (``fast``, ``calibrated``), a TOML
-    file, or the defaults (``fast``) if ``None``."""
-    if path is None:
-        return PlantParams()
-    if str(path) in PLANT_VARIANTS:
-        return plant_variant(str(path))
-    if not str(path).lower().endswith(".toml"):
-        raise InputError(f"--plant {str(path)!r} is neither a plant variant "
-                         f"({', '.join(PLANT_VARIANTS)}) nor a .toml file")
-    check_path(path, "--plant")
-    try:
-        return PlantParams.from_toml(path)
-    except PlantParamsError as exc:
-        raise InputError(f"--plant: {exc}") from None
+    file, or the defaults (``fast``) if ``None`` (:func:`flexmpc.plant.spec.resolve_plant`)."""
+    return resolve_plant(path, option="--plant")
 
 
 def make_twin(path: Path | str | None, seed: int = 0) -> FlexurePrinterTwin:
@@ -174,6 +164,21 @@ def check_output_path(path: Path | None, option: str, suffixes: tuple[str, ...])
     if path.is_dir():
         raise InputError(f"{option} {str(path)!r} is a directory, not a file")
     check_writable(path, option)
+
+
+def check_new_output(path: Path | None, option: str, suffixes: tuple[str, ...]) -> None:
+    """Refuse, before any work, an output that must be a new file: one whose path exists (a file,
+    a directory, a link) or whose directory does not, besides what :func:`check_output_path`
+    refuses.  The file is then written with ``exclusive`` (:class:`flexmpc._io.AtomicFile`), so
+    one that appears meanwhile is not replaced either."""
+    if path is None:
+        return
+    check_output_path(path, option, suffixes)
+    if path.exists() or path.is_symlink():
+        raise InputError(f"{option} {str(path)!r} exists; it is not overwritten (name a new file)")
+    parent = path.parent
+    if not parent.is_dir():
+        raise InputError(f"{option} {str(path)!r}: the directory {str(parent)!r} does not exist")
 
 
 def check_outputs(inputs: dict[str, Any], outputs: dict[str, tuple[Path | None, tuple[str, ...]]]

@@ -14,7 +14,14 @@ from typing import Any
 import numpy as np
 
 from flexmpc._io import atomic_path
-from flexmpc.report.figures import END_COLORS, END_NAMES, new_figure, save_figure
+from flexmpc._paper import TABLE4_REFERENCES
+from flexmpc.report.figures import (
+    END_COLORS,
+    END_NAMES,
+    draw_error_panel,
+    new_figure,
+    save_figure,
+)
 from flexmpc.report.figures_ident import plot_identification
 
 __all__ = [
@@ -26,6 +33,10 @@ __all__ = [
     "plot_table4_bars",
     "plot_fig12",
     "plot_fig13",
+    "draw_fig9_11",
+    "draw_table4_bars",
+    "draw_fig13",
+    "pressure_limits",
     "plot_table6",
     "plot_monte_carlo",
     "CONTROLLER_LABELS",
@@ -42,6 +53,7 @@ CONTROLLER_LABELS = {
     "nnmpc": "NN standard MPC",
     "robust": "NN robust MPC",
     "adaptive": "NN adaptive MPC",
+    "adaptive-margin": "NN adaptive MPC, delay margin (default)",
     "adaptive-gd": "NN adaptive MPC (gradient descent)",
     "adaptive-paper": "NN adaptive MPC (gain 1)",
     "adaptive-terminal": "NN adaptive MPC + terminal",
@@ -54,6 +66,7 @@ CONTROLLER_COLORS = {
     "nnmpc": "#ff7f0e",
     "robust": "#9467bd",
     "adaptive": "#2ca02c",
+    "adaptive-margin": "#006d2c",
     "adaptive-gd": "#98df8a",
     "adaptive-paper": "#e377c2",
     "adaptive-terminal": "#8c564b",
@@ -238,76 +251,111 @@ def plot_fig8(fig8: dict[str, Any], path: str | Path) -> Path | None:
     return save_figure(fig, path)
 
 
-def plot_tracking(table4: dict[str, Any], path: str | Path, reference: str,
-                  fig_label: str = "") -> Path | None:
-    """Figs. 9-11: the traced controllers following one reference, both ends."""
+def draw_fig9_11(table4: dict[str, Any], reference: str, fig_label: str = ""):
+    """Figs. 9-11 as a matplotlib ``Figure`` (not saved), or ``None`` with no trace to draw.
+
+    For each end the traced controllers' forces against the reference and, under them on an
+    axis sharing the time axis, the tracking error (reference minus measured force,
+    :func:`~flexmpc.report.figures.draw_error_panel`).
+    """
     traces = {c: v[reference] for c, v in table4.get("traces", {}).items() if reference in v}
     if not traces:
         return None
-    fig, axes = new_figure(2, 1, width_in=11, height_in=6.5)
+    fig, axes = new_figure(4, 1, width_in=12, height_in=9.0, height_ratios=[2.2, 1.5] * 2,
+                           constrained=True)
     for k in range(2):
-        ax = axes[k, 0]
+        ax = axes[2 * k, 0]
         first = next(iter(traces.values()))
         ax.plot(first["time_s"], np.asarray(first["reference_N"])[:, k], color="k", lw=1.2,
                 ls=":", label="reference")
+        errors = []
         for c, tr in traces.items():
             rm = table4["rmse"].get(c, {}).get(reference, {}).get("rmse_N", [np.nan, np.nan])
-            ax.plot(tr["time_s"], np.asarray(tr["y_N"])[:, k], lw=0.9,
-                    color=CONTROLLER_COLORS.get(c), label=f"{_label(c)} (RMSE {rm[k]:.3f} N)")
+            y = np.asarray(tr["y_N"])[:, k]
+            ax.plot(tr["time_s"], y, lw=0.9, color=CONTROLLER_COLORS.get(c),
+                    label=f"{_label(c)} (RMSE {rm[k]:.3f} N)")
+            errors.append((tr["time_s"], np.asarray(tr["reference_N"])[:, k], y,
+                           CONTROLLER_COLORS.get(c), _label(c)))
+        draw_error_panel(axes[2 * k + 1, 0], ax, errors)
         ax.set_title(f"({'ab'[k]}) {END_NAMES[k]} flexure", fontsize=10)
         ax.set_ylabel("force (N)")
-        ax.legend(fontsize=8, loc="upper right")
-    axes[1, 0].set_xlabel("time (s)")
+        # beside the plot, never over a curve
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle(f"{fig_label} on the {twin_name(table4)}: {reference} reference")
-    return save_figure(fig, path)
+    return fig
 
 
-def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
-    """Table IV as grouped bars: ours (mean of the two ends) and the paper's."""
+def plot_tracking(table4: dict[str, Any], path: str | Path, reference: str,
+                  fig_label: str = "") -> Path | None:
+    """Figs. 9-11: :func:`draw_fig9_11` saved as a PNG at ``path``."""
+    fig = draw_fig9_11(table4, reference, fig_label)
+    return None if fig is None else save_figure(fig, path)
+
+
+def draw_table4_bars(table4: dict[str, Any]):
+    """Table IV as grouped bars, ours (mean of the two ends) beside the paper's, on one y-scale
+    (the two axes share it); a ``Figure`` (not saved), or ``None`` with nothing to draw."""
     rmse = {c: v for c, v in table4.get("rmse", {}).items()
             if isinstance(v, dict) and v.get("status") is None}
     if not rmse:
         return None
-    refs = ["step", "ramp", "sine"]
+    refs = list(TABLE4_REFERENCES)
     ctrls = list(rmse)
     fig, axes = new_figure(1, 2, width_in=13, height_in=5.4)
+    ours_ax, paper_ax = axes[0, 0], axes[0, 1]
+    paper_ax.sharey(ours_ax)
     width = 0.8 / max(1, len(ctrls))
     table = {c: [rmse[c].get(r, {}).get("rmse_mean_N") or np.nan for r in refs] for c in ctrls}
+    paper = table4["paper"]["rmse_N"]
+    pc = list(paper)
+    paper_v = np.array([paper[c][r] for c in pc for r in refs], dtype=float)
+    paper_v = paper_v[np.isfinite(paper_v)]
     allv = np.array([v for vals in table.values() for v in vals], dtype=float)
     allv = allv[np.isfinite(allv)]
+    # one scale for both: it holds every paper bar and ours but the far outliers (clipped and
+    # labelled with their value)
     top = None
     if allv.size:
         med = float(np.median(allv))
         normal = allv[allv <= 5 * med]
         top = 1.35 * float(normal.max()) if normal.size else None
+    if paper_v.size:
+        top = max(top or 0.0, 1.1 * float(paper_v.max()))
     for i, c in enumerate(ctrls):
         vals = np.asarray(table[c], dtype=float)
         shown = np.minimum(vals, top) if top else vals
         x = np.arange(3) + i * width
-        axes[0, 0].bar(x, shown, width, color=CONTROLLER_COLORS.get(c), label=_label(c))
+        ours_ax.bar(x, shown, width, color=CONTROLLER_COLORS.get(c), label=_label(c))
         if top:
             for xi, v in zip(x, vals, strict=True):
                 if np.isfinite(v) and v > top:
-                    axes[0, 0].text(xi, top * 0.97, f"{v:.1f}↑", ha="center", va="top",
-                                    fontsize=7, rotation=90, color="white")
+                    ours_ax.text(xi, top * 0.97, f"{v:.1f}↑", ha="center", va="top",
+                                 fontsize=7, rotation=90, color="white")
     if top:
-        axes[0, 0].set_ylim(0, top)
-    axes[0, 0].set_xticks(np.arange(3) + 0.4 - width / 2, refs)
-    axes[0, 0].set_ylabel("RMSE (N)")
-    axes[0, 0].set_title(f"ours ({twin_name(table4)}; mean of the two ends' RMSEs; clipped bars "
-                         "give their value)", fontsize=10)
-    axes[0, 0].legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
-    paper = table4["paper"]["rmse_N"]
-    pc = list(paper)
+        ours_ax.set_ylim(0, top)
+    ours_ax.set_xticks(np.arange(3) + 0.4 - width / 2, refs)
+    ours_ax.set_ylabel("RMSE (N)")
+    ours_ax.set_title(f"ours ({twin_name(table4)}; mean of the two ends' RMSEs; clipped bars "
+                      "give their value)", fontsize=10)
+    ours_ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     w2 = 0.8 / len(pc)
     for i, c in enumerate(pc):
-        axes[0, 1].bar(np.arange(3) + i * w2, [paper[c][r] for r in refs], w2,
-                       color=CONTROLLER_COLORS.get(c), label=_label(c))
-    axes[0, 1].set_xticks(np.arange(3) + 0.4 - w2 / 2, refs)
-    axes[0, 1].set_title("paper Table IV (experiments)")
-    axes[0, 1].legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.08))
+        paper_ax.bar(np.arange(3) + i * w2, [paper[c][r] for r in refs], w2,
+                     color=CONTROLLER_COLORS.get(c), label=_label(c))
+    paper_ax.set_xticks(np.arange(3) + 0.4 - w2 / 2, refs)
+    paper_ax.set_ylabel("RMSE (N)")
+    paper_ax.tick_params(labelleft=True)
+    paper_ax.set_title("paper Table IV (experiments); same y-scale as ours", fontsize=10)
+    paper_ax.legend(fontsize=7, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     fig.suptitle(f"Table IV: tracking RMSE per controller and reference ({twin_name(table4)})")
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_table4_bars(table4: dict[str, Any], path: str | Path) -> Path | None:
+    """Table IV as grouped bars: :func:`draw_table4_bars` saved as a PNG at ``path``."""
+    fig = draw_table4_bars(table4)
+    return None if fig is None else save_figure(fig, path)
 
 
 def plot_fig12(fig12: dict[str, Any], path: str | Path) -> Path | None:
@@ -360,10 +408,35 @@ def _half_means(m: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return length, p[:, x < c].mean(axis=1), p[:, x > c].mean(axis=1)
 
 
-def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
-    """Fig. 13: pressure across the width along the printed length, in the film's range, for
-    each controller on the nominal and the mismatched twin; below, the mean pressure of the
-    inner and outer half along the length."""
+def pressure_limits(fig13: dict[str, Any]) -> tuple[float, float] | None:
+    """Colour limits of Fig. 13's maps, MPa: the smallest and largest pressure of every map
+    drawn (one scale for all panels, so they compare), or ``None`` without a finite value.
+
+    The twin's pressures fill a sliver of the paper's film range
+    (:data:`FILM_RANGE_MPA`, 0.05-0.2 MPa), which would leave the maps one flat colour.
+    """
+    values = []
+    for maps in (fig13.get("maps", {}), fig13.get("mismatch", {}).get("maps", {})):
+        for c in ("nnmpc", "adaptive"):
+            v = maps.get(c)
+            if isinstance(v, dict) and v.get("map"):
+                p = np.asarray(v["map"]["pressure_MPa"], dtype=float)
+                values.append(p[np.isfinite(p)])
+    allv = np.concatenate(values) if values else np.empty(0)
+    if not allv.size:
+        return None
+    lo, hi = float(allv.min()), float(allv.max())
+    if hi - lo < 1e-9:  # one value everywhere: a scale a hair around it
+        lo, hi = lo - 5e-4, hi + 5e-4
+    return lo, hi
+
+
+def draw_fig13(fig13: dict[str, Any]):
+    """Fig. 13 as a matplotlib ``Figure`` (not saved), or ``None`` with no map to draw: pressure
+    across the width along the printed length for each controller on the nominal and the
+    mismatched twin, on one colour scale fitted to the maps (:func:`pressure_limits`; the
+    paper's film range is stated on the colour bar); below, the mean pressure of the inner and
+    outer half along the length."""
     panels = []
     for cond, maps in ((f"nominal {twin_name(fig13)}", fig13.get("maps", {})),
                        (f"mismatched {twin_name(fig13)}",
@@ -375,9 +448,14 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     if not panels:
         return None
     # lazy: matplotlib is slow to import (and the backend is set first)
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    # lazy: matplotlib is slow to import (and the backend is set first)
     import matplotlib.pyplot as plt
 
-    lo, hi = fig13.get("film_range_MPa", FILM_RANGE_MPA)
+    film_lo, film_hi = fig13.get("film_range_MPa", FILM_RANGE_MPA)
+    lo, hi = pressure_limits(fig13) or (film_lo, film_hi)
     n = len(panels)
     fig = plt.figure(figsize=(12, 1.9 * n + 3.0))
     gs = fig.add_gridspec(n + 1, 2, width_ratios=[40, 1], height_ratios=[1] * n + [1.5],
@@ -389,10 +467,10 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
         length = np.asarray(m["time_s"]) * m["web_speed_mm_per_s"]
         width = m["contact_width_mm"]
         ax = fig.add_subplot(gs[i, 0])
-        im = ax.imshow(p, aspect="auto", origin="lower", cmap=plt.get_cmap("Reds"), vmin=lo,
+        im = ax.imshow(p, aspect="auto", origin="lower", cmap=plt.get_cmap("viridis"), vmin=lo,
                        vmax=hi, extent=(length[0], length[-1], 0, width),
                        interpolation="nearest")
-        ax.axhline(width / 2, color="k", lw=0.6, ls="--")
+        ax.axhline(width / 2, color="w", lw=0.8, ls="--")
         ax.set_ylabel("width (mm)", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.set_title(
@@ -402,7 +480,10 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     cax = fig.add_subplot(gs[:n, 1])
     if im is not None:
         cb = fig.colorbar(im, cax=cax)
-        cb.set_label("pressure (MPa), film range 0.05-0.2", fontsize=8)
+        cb.formatter.set_useOffset(False)
+        cb.update_ticks()
+        cb.set_label(f"pressure (MPa), scale fitted to the maps ({lo:.4f}-{hi:.4f}); the "
+                     f"paper's film scale is {film_lo:g}-{film_hi:g} MPa", fontsize=8)
     ax = fig.add_subplot(gs[n, 0])
     styles = {f"nominal {twin_name(fig13)}": "-", f"mismatched {twin_name(fig13)}": "--"}
     for cond, c, v in panels:
@@ -421,11 +502,24 @@ def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
     pv = fig13["paper"]["inner_outer_difference_MPa"]
     fig.suptitle(f"Fig. 13 on the {twin_name(fig13)}: pressure film (paper: difference {pv['nnmpc']} MPa "
                  f"standard, {pv['adaptive']} MPa adaptive)")
+    return fig
+
+
+def plot_fig13(fig13: dict[str, Any], path: str | Path) -> Path | None:
+    """Fig. 13: :func:`draw_fig13` saved as a PNG at ``path``."""
+    fig = draw_fig13(fig13)
+    if fig is None:
+        return None
+    # lazy: matplotlib is slow to import (and the backend is set first)
+    import matplotlib.pyplot as plt
+
     # the grid is laid out by hand: save without tight_layout
     path = Path(path)
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")
-    plt.close(fig)
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -16,8 +16,9 @@ from typing import Any
 
 from flexmpc import _io
 from flexmpc._io import atomic_open
+from flexmpc._paper import TABLE4_REFERENCES
 from flexmpc.errors import InputError
-from flexmpc.report import plots
+from flexmpc.report import plots, story
 
 __all__ = ["write_report", "load_results", "build_blocks", "REQUIRED_KEYS", "FIGURES"]
 
@@ -109,6 +110,8 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h1", "Reproduction of Yan & Du (2022) on the digital twin")]
     if isinstance(cit, dict) and cit.get("text"):
         out.append(("p", f"Paper: {cit['text']}"))
+    out += _verdict_blocks(results)
+    out.append(("h2", "The run"))
     out.append(("p", (
         "Every number below was measured on flexmpc's digital twin of the printing module, not "
         "on the paper's machine; the paper's values stand beside ours for comparison. Tables II "
@@ -134,6 +137,47 @@ def _meta_blocks(results: dict[str, Any]) -> list[Block]:
         out.append(("table", ["task", "error"],
                     [[k, v.splitlines()[0] if v else ""] for k, v in list(failed.items())[:30]]))
     return out
+
+
+#: Section titles of the verdicts (``phenomenon``) the opening summarises, in report order.
+VERDICT_TITLES = {"table1": "Table I", "table2": "Table II", "table3": "Table III",
+                  "fig8": "Fig. 8", "table4": "Table IV", "fig12": "Fig. 12", "fig13": "Fig. 13",
+                  "table5": "Table V", "table6": "Table VI", "table7": "Table VII",
+                  "monte_carlo": "Monte Carlo"}
+
+
+def _verdict_blocks(results: dict[str, Any]) -> list[Block]:
+    """The opening: the paper's phenomena that appear here, who wins Table IV on which metric
+    beside the paper's values, and why the controllers that differ do
+    (:mod:`flexmpc.report.story`)."""
+    out: list[Block] = [("h2", "Verdict")]
+    verdicts = {title: results[key]["phenomenon"] for key, title in VERDICT_TITLES.items()
+                if isinstance(results.get(key), dict)
+                and isinstance(results[key].get("phenomenon"), dict)}
+    if verdicts:
+        out.append(("p", story.phenomena_story(verdicts)))
+    t4 = results.get("table4")
+    if not isinstance(t4, dict) or _status(t4) or not isinstance(t4.get("rmse"), dict):
+        return out + [("p", "Table IV has no results to compare the controllers by.")]
+    paper = (t4.get("paper") or {}).get("rmse_N") or {}
+    out += [("p", text) for text in story.table4_story(t4["rmse"], paper,
+                                                        mismatch_N=_mismatch_offsets(results))]
+    return out
+
+
+def _mismatch_offsets(results: dict[str, Any]) -> dict[str, float] | None:
+    """Worst steady-state error per controller under the model mismatch of Fig. 8, N."""
+    laws = (results.get("fig8") or {}).get("laws")
+    if not isinstance(laws, dict):
+        return None
+    out = {}
+    for law in laws.values():
+        if isinstance(law, dict) and law.get("controller") and not law.get("status"):
+            err = [abs(float(v)) for v in law.get("steady_state_error_N") or []
+                   if isinstance(v, (int, float))]
+            if err:
+                out[law["controller"]] = max(err)
+    return out or None
 
 
 def _variant_words(cfg: dict[str, Any]) -> str:
@@ -285,7 +329,7 @@ def _fig8_blocks(f8: dict[str, Any]) -> list[Block]:
 def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Table IV and Figs. 9–11 — controllers on step, ramp and sine")]
     paper = t4["paper"]["rmse_N"]
-    refs = ["step", "ramp", "sine"]
+    refs = list(TABLE4_REFERENCES)
     rows = []
     for c, row in t4["rmse"].items():
         if row.get("status"):
@@ -298,8 +342,18 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
                          if v.get("rmse_mean_N") is not None else "—")
         p = paper.get(c, {})
         rows.append([_label(c), *cells, *[_f(p.get(r), 4) for r in refs]])
-    out.append(("table", ["controller", "step", "ramp", "sine", "paper step", "paper ramp",
-                          "paper sine"], rows))
+    out.append(("table", ["controller", *refs, *(f"paper {r}" for r in refs)], rows))
+    if t4.get("margin_row") in t4["rmse"]:
+        out.append(("p", (
+            f"{_label('adaptive')} is the paper's controller on the paper's cost (4) "
+            "(lambda = 0.1), as every baseline here, none of which keeps a delay margin; the "
+            f"verdict judges it. {_label(t4['margin_row'])} is the shipped `adaptive`, which "
+            "also plans for a loop one period slower (" + ", ".join(
+                f"{k.replace('_', ' ')} {v:g}" for k, v in t4.get("margin_settings", {}).items())
+            + ") so that one "
+            "period more delay than designed does not make "
+            "it ring: what that margin costs is its row's difference from the paper's "
+            "controller (docs/control.md, \"Delay margin\").")))
     true_rows = []
     for c, row in t4["rmse"].items():
         if row.get("status"):
@@ -310,7 +364,7 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
         "ends' RMSEs, and in brackets inner / outer. The load cells also carry the web-wrap "
         "load of the tension ripple (and, on the calibrated twin, their signal chain's filter); "
         "against the twin's true contact force the RMSE (inner / outer) is:")))
-    out.append(("table", ["controller", "step", "ramp", "sine"], true_rows))
+    out.append(("table", ["controller", *refs], true_rows))
     over_rows = []
     for c, row in t4["rmse"].items():
         step = row.get("step", {}) if not row.get("status") else {}
@@ -382,8 +436,9 @@ def _fig13_blocks(f13: dict[str, Any]) -> list[Block]:
                           "paper difference (MPa)"], rows))
     out.append(("p", (
         "The twin's pressure of each of its 8 strips across the 88.9 mm width, recorded along "
-        "the printed length of the Fig. 12 runs, drawn in the film's 0.05–0.2 MPa range "
-        "(white below 0.05 MPa, as the film stays white). Inner portion: the half of the width "
+        "the printed length of the Fig. 12 runs, drawn on one colour scale fitted to the "
+        "pressures of the maps (the colour bar states it beside the paper's film range, "
+        f"{_film_range(f13)} MPa). Inner portion: the half of the width "
         "nearer the inner flexure. On the nominal twin the identified model is accurate, so "
         "both controllers balance the ends; the paper's machine differed from its model, so "
         "the print is repeated on the twin with the model mismatch of Fig. 8 ("
@@ -391,6 +446,11 @@ def _fig13_blocks(f13: dict[str, Any]) -> list[Block]:
         + ").")))
     out.append(("img", "fig13_pressure_film.png", "Fig. 13: pressure maps"))
     return out
+
+
+def _film_range(f13: dict[str, Any]) -> str:
+    lo, hi = f13.get("film_range_MPa") or plots.FILM_RANGE_MPA
+    return f"{lo:g}–{hi:g}"
 
 
 def _table5_blocks(t5: dict[str, Any]) -> list[Block]:
