@@ -11,6 +11,7 @@ apply, so a page that drops its command fails here too) and the two ports.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -23,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+from tests.conftest import wait_until
 
 pytestmark = pytest.mark.network
 
@@ -79,17 +82,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _wait_for_port(port: int, proc: subprocess.Popen, log: Path, timeout_s: float = 60.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            pytest.fail(f"the server exited with {proc.returncode}:\n{log.read_text()}")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-                return
-        except OSError:
-            time.sleep(0.2)
-    pytest.fail(f"no server on port {port} after {timeout_s} s:\n{log.read_text()}")
+def _listening(port: int, proc: subprocess.Popen, log: Path) -> bool:
+    """Whether the server ``proc`` accepts connections on ``port`` (fails if it exited)."""
+    if proc.poll() is not None:
+        pytest.fail(f"the server exited with {proc.returncode}:\n{log.read_text()}")
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
 
 
 def test_the_page_has_the_steps_of_a_tuning():
@@ -148,7 +149,9 @@ def test_the_guide_runs_in_order(tmp_path):
                     proc = subprocess.Popen(["bash", "-c", f"exec {command}"], cwd=work,
                                             env=env, stdout=fh, stderr=subprocess.STDOUT)
                 servers.append(proc)
-                _wait_for_port(int(re.search(r"--port (\d+)", command)[1]), proc, log)
+                port = int(re.search(r"--port (\d+)", command)[1])
+                wait_until(functools.partial(_listening, port, proc, log),
+                           f"the server of {command!r}", timeout_s=60.0, every_s=0.2)
             else:
                 res = subprocess.run(["bash", "-c", command], cwd=work, env=env,
                                      capture_output=True, text=True, timeout=300)
