@@ -1,10 +1,11 @@
 """How long the long commands take on the reference machine: one table of measured runs.
 
-Each :class:`Measured` row is one run of a command line, timed once on the reference machine
-(:data:`REFERENCE_MACHINE`) with the load average beside it.  The commands' ``--help``
+Each :class:`Measured` row is one run of a command line on the reference machine
+(:data:`REFERENCE_MACHINE`), with the load average beside it.  The commands' ``--help``
 (:func:`time_help`) and the table of ``docs/performance.md`` (:func:`markdown_table`, written
-there by ``scripts/command_times.py``; a test holds the two equal) are drawn from :data:`TIMES`, so a time is stated in one place.  A command
-whose defaults take more than ten seconds has a row at its defaults.
+there by ``scripts/command_times.py``; a test holds the two equal) are drawn from
+:data:`TIMES`, so a time is stated in one place.  A command whose defaults take more than ten
+seconds has a row at its defaults.
 
 The help texts round the times generously (:func:`about`); the machine is shared, and the load
 average beside each time says how busy it was.
@@ -77,8 +78,8 @@ TIMES: dict[str, tuple[Measured, ...]] = {
 def about(seconds: float) -> str:
     """``seconds`` rounded generously for a reader: "about 50 s", "about 6 min", "about 1.5 h".
 
-    Below 90 s to the next 10 s (at least 10 s); below 10 min to the minute; below an hour to
-    five minutes; beyond, to the half hour.
+    Below 90 s to the nearest 10 s (at least 10 s); below 10 min to the minute; below an hour
+    to five minutes; beyond, to the half hour.
     """
     if not seconds > 0:
         raise ValueError(f"a measured time must be positive, got {seconds!r}")
@@ -97,8 +98,8 @@ def time_help(name: str) -> str:
     """The help paragraph of command ``name`` stating its measured times."""
     runs = TIMES[name]
     parts = "; ".join(f"{about(m.wall_s)} {m.label}" for m in runs)
-    return (f"Time on the reference machine ({REFERENCE_MACHINE.split(',')[0]}, shared; each "
-            f"measured once, docs/performance.md has the load beside it): {parts}.")
+    return (f"Time on the reference machine ({REFERENCE_MACHINE.split(',')[0]}, shared; one "
+            f"run each, docs/performance.md has the load beside it): {parts}.")
 
 
 def markdown_table() -> str:
