@@ -28,6 +28,7 @@ import numpy as np
 from flexmpc.errors import InputError
 from flexmpc.runtime.loop_delay import measured_delay
 from flexmpc.runtime.machine import Machine, MachineConnectionError, machine_extras
+from flexmpc.runtime.phase_lock import PhaseLock
 from flexmpc.runtime.realtime import gc_out_of_the_period
 from flexmpc.runtime.run_metrics import run_metrics
 from flexmpc.runtime.runlog import RunLogWriter
@@ -48,15 +49,6 @@ _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension", "reje
                "s1")
 #: States in which a period counts as engaged (once the set point has reached the reference).
 _ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
-#: Phase lock: a read that waited for the machine's tick moves the next wake-up this long past
-#: the tick, s (room for the wake-up's jitter; the command still reaches the machine ~8 ms
-#: before its next tick at 10 ms).
-PHASE_LEAD_S = 1e-3
-#: Phase lock: a read that found the new measurement at once moves the next wake-up this much
-#: earlier, s (one extra poll about every PHASE_LEAD_S / PHASE_CREEP_S periods).
-PHASE_CREEP_S = 5e-5
-
-
 def _percentiles(v: np.ndarray) -> dict | None:
     """``{p50, p99, max}`` of ``v`` (None when empty)."""
     if not v.size:
@@ -253,6 +245,7 @@ class Runner:
         self._engaged_delays: Counter = Counter()
         self._phase_locked = (bool(getattr(self.machine, "phase_locked", False))
                               and not getattr(clock, "simulated", False))
+        self._phase_lock = PhaseLock(T)
         stack = contextlib.ExitStack()
         self._collect = None
         if not getattr(clock, "simulated", False):  # the collector runs in the slack only
@@ -354,8 +347,8 @@ class Runner:
     def _acquire_phase(self) -> None:
         """On a phase-locked machine, before period 0: wait for one of the machine's ticks and
         put period 0 just after the next, so the loop runs on the machine's phase from its
-        first period (the creep of :meth:`_follow_phase` alone would take up to a second and a
-        half to bring a wake-up late in the machine's period back to its tick)."""
+        first period (:class:`~flexmpc.runtime.phase_lock.PhaseLock` then finds the tick's
+        boundary within a second and tracks it)."""
         if not self._phase_locked:
             return
         for _ in range(3):
@@ -363,23 +356,17 @@ class Runner:
             _, self._last_seq = self.machine.read()
             phase = getattr(self.machine, "read_phase_s", None)
             if phase is not None:
-                self._t0 = t + float(phase) + self.period_s + 0.5 * PHASE_LEAD_S
+                self._t0 = t + self._phase_lock.start_offset_s(float(phase))
                 return
 
     def _follow_phase(self) -> None:
-        """Keep the periods on the machine's: a phase-locked read that had to wait for the
-        machine's tick moves the next wake-up to just after it (by the wait plus
-        ``PHASE_LEAD_S``); one that found the new measurement at once moves it
-        ``PHASE_CREEP_S`` earlier, so the wake-up never drifts away from the tick.  The command
-        then reaches the machine well before its next tick: the loop delay stays fixed."""
+        """Keep the periods on the machine's tick (:class:`~flexmpc.runtime.phase_lock.PhaseLock`
+        turns the read's polls and wait into the move of the next wake-up): the command then
+        reaches the machine well before its next tick, and the loop delay stays fixed."""
         if not self._phase_locked:
             return
-        polls = int(getattr(self.machine, "read_polls", 1))
-        phase = getattr(self.machine, "read_phase_s", None)
-        if phase is not None:
-            self._t0 += min(float(phase) + PHASE_LEAD_S, 0.5 * self.period_s)
-        elif polls <= 1:
-            self._t0 -= PHASE_CREEP_S
+        self._t0 += self._phase_lock.step(int(getattr(self.machine, "read_polls", 1)),
+                                          getattr(self.machine, "read_phase_s", None))
 
     # ------------------------------------------------------------------------------ helpers
     def _record(self, k, t_run, y, u, r_now, wake, deadline, extras, missed=None,
@@ -584,6 +571,7 @@ class Runner:
         if u_applied is None:  # a stop request came while reconnecting
             return k, self.clock.now() - k * self.period_s, -1
         self.reconnects += 1
+        self._phase_lock.reset()  # the machine's tick is found again
         sup.resync(u_applied)
         sup.note(k * self.period_s, "reconnected; disarmed until armed")
         t0 = self.clock.now() - k * self.period_s
