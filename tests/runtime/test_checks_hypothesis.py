@@ -81,14 +81,21 @@ def test_supervisor_commands_are_always_safe(readings, outputs):
     sup = Supervisor(_Echo(outputs), LIM_V, 0.01, config=SupervisorConfig())
     sup.start(np.array([13.0, 13.0]), np.array([4.75, 1.0]))
     last = np.array([4.75, 1.0])
+    reported = list(sup.decision_without_step().transitions)  # those of the start
     for k, y in enumerate(readings):
-        u = sup.step(k * 0.01, np.array(y), np.full((1, 2), 12.0))
+        d = sup.step(k * 0.01, np.array(y), np.full((1, 2), 12.0))
+        u = d.command_V
+        reported += d.transitions
+        assert d.state is sup.state
+        assert d.rejected or _expected_ok(y, None)  # an implausible reading is never used
         assert u.shape == (2,) and np.all(np.isfinite(u))
         assert np.all(u >= LIM_V[:, 0]) and np.all(u <= LIM_V[:, 1])
         assert np.all(np.abs(u - last) <= sup.max_step_V + 1e-12)
         last = u
         if not _expected_ok(y, None):
             assert sup.state is not State.RUNNING
+    # the decisions hand out every transition once, in order
+    assert reported == sup.transitions
     # every transition has a cause, and SAFE is never left without arm()
     seen_safe = False
     for tr in sup.transitions[1:]:

@@ -231,7 +231,7 @@ def test_arm_after_a_measurement_fault_resets_with_aligned_history():
         y = m.read()[0]
         if 20 <= k < 30:
             y = np.array([np.nan, 12.0])
-        u = sup.step(k * 0.01, y, np.full((1, 2), 12.0))
+        u = sup.step(k * 0.01, y, np.full((1, 2), 12.0)).command_V
         m.write(u)
         ys.append(y)
         us.append(u)

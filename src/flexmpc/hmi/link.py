@@ -54,7 +54,6 @@ class HmiLink:
         self.events = SlotRing(EVENT_SLOTS, EVENT_BYTES)
         self.inbox = SlotRing(INBOX_SLOTS, INBOX_BYTES)
         self._rec = np.zeros(len(FIELDS))
-        self._n_transitions = 0
         self._faults: dict[str, int] = {}
         self.actions_applied = 0
         self.noops_unrecorded = 0
@@ -66,8 +65,8 @@ class HmiLink:
         return {"records": self.records.name, "events": self.events.name, "inbox": self.inbox.name}
 
     # ------------------------------------------------------------------ called by the loop
-    def period(self, runner, k, t_run, y, u, r, wake, prev_wake, deadline, done, missed,
-               engaged=False) -> None:
+    def period(self, runner, k, t_run, y, decision, r, wake, prev_wake, deadline, done,
+               missed) -> None:
         """Publish period ``k`` and apply at most one pending operator action.
 
         Parameters
@@ -77,34 +76,35 @@ class HmiLink:
             Period index.
         t_run : float
             Run time, s.
-        y, u, r : ndarray, shape (2,)
-            Measurement N, command V, reference N of the period.
+        y, r : ndarray, shape (2,)
+            Measurement N and reference N of the period.
+        decision : PeriodDecision
+            The supervisor's decision of the period (command, state, source, fault, set point,
+            the controller's report, the new transitions, engaged).
         wake, prev_wake, deadline, done : float or None
             Clock readings of the period, s.
         missed : bool
-        engaged : bool
-            Whether the period counts as engaged (the runner's RMSE figure).
         """
         sup = runner.supervisor
         rec = self._rec
         yy = np.asarray(y, dtype=float).reshape(-1)
-        info = sup.last_info
+        info, u = decision.info, decision.command_V
         rec[0] = k
         rec[1] = t_run
         rec[2], rec[3] = yy[0], yy[1]
         rec[4], rec[5] = r[0], r[1]
         rec[6], rec[7] = u[0], u[1]
-        rec[8] = code_of(STATES, sup.state.value)
-        rec[9] = code_of(SOURCES, sup.last_source)
+        rec[8] = code_of(STATES, decision.state.value)
+        rec[9] = code_of(SOURCES, decision.source)
         rec[10] = -1 if info is None else code_of(STATUSES, info.status, len(STATUSES) - 1)
-        rec[11] = sup.last_solve_time_s * 1e6
+        rec[11] = decision.solve_time_s * 1e6
         rec[12] = (wake - prev_wake) * 1e3 if prev_wake is not None else math.nan
         rec[13] = (wake - deadline) * 1e3
         rec[14] = (done - wake) * 1e3
         rec[15] = 1.0 if missed else 0.0
-        rec[16] = 1.0 if engaged else 0.0
+        rec[16] = 1.0 if decision.engaged else 0.0
         rec[17] = wall = time.time()
-        sp = sup.last_setpoint_N
+        sp = decision.setpoint_N
         rec[18], rec[19] = sp[0], sp[1]
         rec[20] = 0.0 if sup.arm_blocker else 1.0
         self.records.write_floats(rec)
@@ -112,16 +112,14 @@ class HmiLink:
             for key, n in sup.fault_counts.items():
                 if key in FAULT_ALARMS and n != self._faults.get(key, 0):
                     self._event({"kind": "fault", "fault": key, "time_s": t_run,
-                                 "wall_time": wall, "cause": sup.last_fault})
+                                 "wall_time": wall, "cause": decision.fault})
             self._faults = dict(sup.fault_counts)
-        if len(sup.transitions) != self._n_transitions:
-            for tr in sup.transitions[self._n_transitions :]:
-                self._event({
-                    "kind": "transition", "time_s": tr.time_s, "from": tr.from_state.value,
-                    "to": tr.to_state.value, "cause": tr.cause,
-                    "wall_time": wall - (t_run - tr.time_s),
-                })
-            self._n_transitions = len(sup.transitions)
+        for tr in decision.transitions:
+            self._event({
+                "kind": "transition", "time_s": tr.time_s, "from": tr.from_state.value,
+                "to": tr.to_state.value, "cause": tr.cause,
+                "wall_time": wall - (t_run - tr.time_s),
+            })
         if self.inbox.written != self.inbox.read_count:
             for raw in self.inbox.read_bytes(limit=1):
                 self._apply(runner, t_run, raw)

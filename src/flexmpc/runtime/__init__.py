@@ -5,6 +5,7 @@ See ``docs/runtime.md``.  The OPC UA parts (:mod:`flexmpc.runtime.opcua_server`,
 """
 
 from flexmpc.runtime.checks import MeasurementLimits, check_measurement, limit_command
+from flexmpc.runtime.decision import EngagementRecord, PeriodDecision
 from flexmpc.runtime.machine import Machine, MachineConnectionError, SimulatedMachine
 from flexmpc.runtime.runlog import RUN_LOG_COLUMNS, RunLogWriter, read_run_log
 from flexmpc.runtime.runner import Backoff, RunAborted, Runner, RunResult, stop_on_signals
@@ -22,11 +23,13 @@ from flexmpc.runtime.timing import LoopStats, SimulatedClock, WallClock
 __all__ = [
     "Backoff",
     "DEFAULT_RETRACT_V",
+    "EngagementRecord",
     "InlineCall",
     "LoopStats",
     "Machine",
     "MachineConnectionError",
     "MeasurementLimits",
+    "PeriodDecision",
     "RUN_LOG_COLUMNS",
     "RunAborted",
     "RunLogWriter",

@@ -32,7 +32,7 @@ from flexmpc.runtime.phase_lock import PhaseLock
 from flexmpc.runtime.realtime import gc_out_of_the_period
 from flexmpc.runtime.run_metrics import run_metrics
 from flexmpc.runtime.runlog import RunLogWriter
-from flexmpc.runtime.supervisor import State, Supervisor, Transition
+from flexmpc.runtime.supervisor import PeriodDecision, State, Supervisor, Transition
 from flexmpc.runtime.timing import GrowingBuffer, LoopStats, SimulatedClock, WallClock
 from flexmpc.sim.references import Reference
 
@@ -47,8 +47,8 @@ _COLLECT_EVERY = 50
 _BUDGET_KEYS = ("wake_ms", "read_ms", "supervisor_and_controller_ms", "write_ms")
 _TRACE_KEYS = ("t", "y0", "y1", "r0", "r1", "engaged", "speed", "tension", "rejected", "s0",
                "s1")
-#: States in which a period counts as engaged (once the set point has reached the reference).
-_ENGAGED_STATES = frozenset({"RUNNING", "DEGRADED", "FALLBACK"})
+
+
 def _percentiles(v: np.ndarray) -> dict | None:
     """``{p50, p99, max}`` of ``v`` (None when empty)."""
     if not v.size:
@@ -153,8 +153,9 @@ class Runner:
         loop shows at its start is the design delay.
     telemetry : object, optional
         Called once per recorded period, after its command went out, as
-        ``telemetry.period(runner, k, t_s, y, u, r, wake, prev_wake, deadline, done, missed,
-        engaged)``; it must not block (the HMI's :class:`~flexmpc.hmi.link.HmiLink`: a
+        ``telemetry.period(runner, k, t_s, y, decision, r, wake, prev_wake, deadline, done,
+        missed)`` (``decision``: the period's :class:`~flexmpc.runtime.decision.PeriodDecision`);
+        it must not block (the HMI's :class:`~flexmpc.hmi.link.HmiLink`: a
         shared-memory record, at most one operator action).
     """
 
@@ -261,7 +262,6 @@ class Runner:
         t0 = self._t0
         self._t_end = None if duration_s is None else t0 + duration_s
         self._prev_wake = None
-        self._n_logged = 0
         self._aborted = ""
         self._liftoff_from = 0
         try:
@@ -290,8 +290,8 @@ class Runner:
                     sup.disarm(t_run, f"connection lost: {exc}")
                     nan2 = np.full(2, np.nan)
                     rr = self.reference.preview(t_run - T, self._preview + 1, T)
-                    self._record(k, t_run, nan2, sup.last_command_V, rr[0], wake, deadline, {},
-                                 missed=True)
+                    self._record(k, t_run, nan2, sup.decision_without_step(), rr[0], wake,
+                                 deadline, {}, missed=True)
                     k += 1
                     k, self._t0, self._last_seq = self._reconnect(k, t_run, exc, stats)
                     self._stale = 0
@@ -332,15 +332,15 @@ class Runner:
         self._stale = self._stale + 1 if seq == self._last_seq else 0
         self._last_seq = seq
         delay = measured_delay(extras)
-        u = sup.step(t_run, y, rr[1:], stale_periods=self._stale,
-                     machine_fault=extras.get("fault", ""), loop_delay_periods=delay)
+        decision = sup.step(t_run, y, rr[1:], stale_periods=self._stale,
+                            machine_fault=extras.get("fault", ""), loop_delay_periods=delay)
         t_step = clock.now()
-        self.machine.write(u)
+        self.machine.write(decision.command_V)
         if budget:  # the latency budget covers the periods before the lift-off
             self._budget_add(wake - deadline, t_read - wake, t_step - t_read,
                              clock.now() - t_step)
         self._follow_phase()
-        self._record(k, t_run, y, u, rr[0], wake, deadline, extras, delay=delay)
+        self._record(k, t_run, y, decision, rr[0], wake, deadline, extras, delay=delay)
         if sup.loop_delay.mismatch and not self._stop.is_set():
             self.request_stop(sup.loop_delay.mismatch)
 
@@ -369,28 +369,25 @@ class Runner:
                                           getattr(self.machine, "read_phase_s", None))
 
     # ------------------------------------------------------------------------------ helpers
-    def _record(self, k, t_run, y, u, r_now, wake, deadline, extras, missed=None,
-                delay=None) -> None:
-        """Count and log one period (every logged row is a counted period)."""
+    def _record(self, k, t_run, y, decision: PeriodDecision, r_now, wake, deadline, extras,
+                missed=None, delay=None) -> None:
+        """Count and log one period (every logged row is a counted period): the trace, the run
+        log and the telemetry all read the period's decision."""
         done = self.clock.now()
         if missed is None:
             missed = done > deadline + self.period_s
         self._stats.record(wake, deadline, done, missed=missed)
         y = np.asarray(y, dtype=float).reshape(-1)[:2]
         self._last_y = y
-        sup = self.supervisor
-        sp = sup.last_setpoint_N
+        sp, u, engaged = decision.setpoint_N, decision.command_V, decision.engaged
         tr = self._trace
-        state = sup.state.value
+        state = decision.state.value
         speed = float(extras.get("web_speed_mm_per_s", math.nan))
         tension = float(extras.get("web_tension_N", math.nan))
-        engaged = "engaged_s" in sup.engagement_record if sup.engagement is not None else \
-            state == "RUNNING"
-        engaged = engaged and state in _ENGAGED_STATES
         if engaged:
             self._engaged_delays["unknown" if delay is None else int(delay)] += 1
         # a reading the supervisor refused (NaN, 1e308, a spike ...) is left out of the figures
-        rejected = sup.last_fault.startswith("measurement:")
+        rejected = decision.rejected
         for key, v in (("t", t_run), ("y0", y[0]), ("y1", y[1]), ("r0", r_now[0]),
                        ("r1", r_now[1]), ("engaged", float(engaged)), ("speed", speed),
                        ("tension", tension), ("rejected", float(rejected)), ("s0", sp[0]),
@@ -400,11 +397,11 @@ class Runner:
         if self.keep_trace:
             self._u_trace.append(np.asarray(u, dtype=float).copy())
         if self.log is not None:
-            self._log_row(t_run, y, u, r_now, sp, wake, deadline, done, missed, speed, tension,
-                          delay)
+            self._log_row(t_run, y, decision, r_now, wake, deadline, done, missed, speed,
+                          tension, delay)
         if self.telemetry is not None:
-            self.telemetry.period(self, k, t_run, y, u, r_now, wake, self._prev_wake, deadline,
-                                  done, missed, engaged)
+            self.telemetry.period(self, k, t_run, y, decision, r_now, wake, self._prev_wake,
+                                  deadline, done, missed)
         self._prev_wake = wake
         if self._collect is not None and k % _COLLECT_EVERY == 0:
             self._collect()  # after the write, in the period's slack
@@ -444,7 +441,7 @@ class Runner:
             setpoint_N=np.column_stack([tr["s0"], tr["s1"]])[:m] if tr["t"].size else None,
         )
         loop = stats.summary()
-        eng = dict(sup.engagement_record)
+        eng = sup.engagement_record.to_dict() if sup.engagement_record is not None else {}
         summary = {
             "duration_s": float(stats.n_periods * T),
             **metrics,
@@ -499,23 +496,20 @@ class Runner:
                                           if total and design is not None else None)
         return out
 
-    def _log_row(self, t_run, y, u, r, sp, wake, deadline, done, missed, speed, tension,
-                 delay) -> None:
-        sup = self.supervisor
-        new = sup.transitions[self._n_logged :]
-        self._n_logged = len(sup.transitions)
-        info = sup.last_info
+    def _log_row(self, t_run, y, d: PeriodDecision, r, wake, deadline, done, missed, speed,
+                 tension, delay) -> None:
+        u, sp, info = d.command_V, d.setpoint_N, d.info
         bias = info.output_bias if info is not None else (math.nan, math.nan)
         status = str(info.status) if info is not None else ""
         prev_wake = self._prev_wake
         self._n_rows += 1
         self.log.append((
             float(t_run), float(u[0]), float(u[1]), float(y[0]), float(y[1]),
-            float(r[0]), float(r[1]), float(sp[0]), float(sp[1]), sup.state.value,
-            sup.last_source, sup.last_fault, status,
-            "; ".join(f"{tr.from_state}->{tr.to_state}: {tr.cause}" for tr in new),
+            float(r[0]), float(r[1]), float(sp[0]), float(sp[1]), d.state.value,
+            d.source, d.fault, status,
+            "; ".join(f"{tr.from_state}->{tr.to_state}: {tr.cause}" for tr in d.transitions),
             (wake - prev_wake) * 1e3 if prev_wake is not None else math.nan,
-            (wake - deadline) * 1e3, (done - wake) * 1e3, sup.last_solve_time_s * 1e6,
+            (wake - deadline) * 1e3, (done - wake) * 1e3, d.solve_time_s * 1e6,
             float(bias[0]), float(bias[1]), speed, tension, bool(missed),
             -1 if delay is None else int(delay),
         ))

@@ -35,7 +35,6 @@ Every transition is recorded (:attr:`Supervisor.transitions`) and logged with it
 
 from __future__ import annotations
 
-import enum
 import logging
 import math
 import time
@@ -52,6 +51,14 @@ from flexmpc._validate import check_int, check_number
 from flexmpc.control.protocol import Controller, ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import MeasurementLimits, check_measurement, limit_command
+from flexmpc.runtime.decision import (
+    ENGAGED_STATES,
+    TRANSITIONS,
+    EngagementRecord,
+    PeriodDecision,
+    State,
+    Transition,
+)
 from flexmpc.runtime.engagement import Approach, EngagementConfig, SetpointShaper
 from flexmpc.runtime.loop_delay import LoopDelayWatch, LoopDelayWindow
 from flexmpc.runtime.model_fit import ModelFitCheck
@@ -60,6 +67,7 @@ from flexmpc.runtime.tracking import TrackingWindow
 __all__ = [
     "State",
     "Transition",
+    "PeriodDecision",
     "SupervisorConfig",
     "Supervisor",
     "InlineCall",
@@ -73,42 +81,10 @@ _log = logging.getLogger("flexmpc.runtime")
 DEFAULT_RETRACT_V: tuple[float, float] = RETRACT_V
 
 
-class State(enum.StrEnum):
-    """Supervisor states."""
-    RUNNING = "RUNNING"
-    DEGRADED = "DEGRADED"
-    FALLBACK = "FALLBACK"
-    SAFE = "SAFE"
-    DISARMED = "DISARMED"
-    APPROACH = "APPROACH"
-    LIFTOFF = "LIFTOFF"
-
-
 #: States whose command is the ramp to the retract command.
 _RETRACTING = frozenset({State.SAFE, State.DISARMED})
 #: States in which the roller is commanded in contact (a loss of contact is a web break).
 _IN_CONTACT = frozenset({State.RUNNING, State.DEGRADED, State.FALLBACK, State.LIFTOFF})
-
-
-@dataclass(frozen=True)
-class Transition:
-    """One state change.
-
-    Attributes
-    ----------
-    time_s : float
-        Run time of the period, s.
-    period : int
-        Period index.
-    from_state, to_state : State
-    cause : str
-    """
-
-    time_s: float
-    period: int
-    from_state: State
-    to_state: State
-    cause: str
 
 
 @dataclass(frozen=True)
@@ -370,7 +346,9 @@ class Supervisor:
         self.last_solve_time_s = 0.0
         self.last_setpoint_N = np.full(2, np.nan)
         self.arm_refusal = ""
-        self.engagement_record: dict = {}
+        #: The engagement of the last arming (None before the first with engagement settings).
+        self.engagement_record: EngagementRecord | None = None
+        self._reported = 0  # transitions already handed out with a decision
         h = self.config.history
         self._y_hist: deque[np.ndarray] = deque(maxlen=h)
         self._u_hist: deque[np.ndarray] = deque(maxlen=h)
@@ -453,7 +431,7 @@ class Supervisor:
             self._approach = Approach(self.engagement, self.period_s, self._last_sent, t_s)
             self._fit_rows = []
             self._shaper = None
-            self.engagement_record = {"armed_s": float(t_s)}
+            self.engagement_record = EngagementRecord(armed_s=float(t_s))
             self._set_state(t_s, State.APPROACH, cause)
             return True
         if not refusal:
@@ -568,7 +546,7 @@ class Supervisor:
     def step(
         self, t_s: float, y_N: np.ndarray, reference_future_N: np.ndarray, *,
         stale_periods: int = 0, machine_fault: str = "", loop_delay_periods: int | None = None,
-    ) -> np.ndarray:
+    ) -> PeriodDecision:
         """One period: check ``y_N``, choose and check the command.
 
         Parameters
@@ -589,8 +567,10 @@ class Supervisor:
 
         Returns
         -------
-        ndarray, shape (2,)
-            The command to send, V: finite, within the limits and the rate limit.
+        PeriodDecision
+            The command to send (finite, within the limits and the rate limit), the state, what
+            chose the command, the fault, the set point, the controller's report, the
+            transitions since the last decision and whether the period counts as engaged.
         """
         self.period += 1
         cfg = self.config
@@ -655,7 +635,30 @@ class Supervisor:
             self._fit_rows.append((y.copy(), u_out.copy()))
             del self._fit_rows[: max(0, len(self._fit_rows) - 20 * self.fit_check.samples)]
         self._push_history(y if not fault else self._last_good_y, u_out, good=not fault)
-        return u_out.copy()
+        return self._decision(u_out.copy())
+
+    def decision_without_step(self) -> PeriodDecision:
+        """The decision of a period in which no step ran (the machine unreachable): the last
+        command sent, the state now and the transitions since the last decision."""
+        return self._decision(self._last_sent.copy())
+
+    @property
+    def engaged(self) -> bool:
+        """Whether a period now counts as engaged: a controller drives (RUNNING, DEGRADED,
+        FALLBACK) and, with engagement settings, the set point has reached the reference since
+        the last arming."""
+        if self.state not in ENGAGED_STATES:
+            return False
+        if self.engagement is None:
+            return self.state is State.RUNNING
+        return self.engagement_record is not None and self.engagement_record.engaged
+
+    def _decision(self, u_V: np.ndarray) -> PeriodDecision:
+        new = tuple(self.transitions[self._reported:])
+        self._reported = len(self.transitions)
+        return PeriodDecision(u_V, self.state, self.last_source, self.last_fault,
+                              self.last_setpoint_N.copy(), self.last_info,
+                              self.last_solve_time_s, new, self.engaged)
 
     # ------------------------------------------------------------------------------- pieces
     def _retract_ramp(self) -> np.ndarray:
@@ -714,19 +717,17 @@ class Supervisor:
         self._last_good_u = u
         self.last_setpoint_N = np.full(2, ap.target_N)
         rec = self.engagement_record
-        rec["contact_s"] = [None if math.isnan(v) else float(v) for v in ap.contact_s]
-        rec["touchdown_overshoot_N"] = [
-            None if math.isnan(v) else float(v) for v in ap.overshoot_N
-        ]
+        assert rec is not None
+        rec.touchdown(ap.contact_s, ap.overshoot_N)
         if not ap.done:
             return u
-        if self.fit_check is not None and "model_fit" not in rec:
+        if self.fit_check is not None and rec.model_fit is None:
             rows = self._fit_rows
             verdict = self.fit_check.evaluate(np.array([r[0] for r in rows] + [y]),
                                               np.array([r[1] for r in rows] + [u]))
             if verdict is None:
                 return u  # hold at the hand-over force until the fit is known
-            rec["model_fit"] = verdict
+            rec.model_fit = verdict
             if not verdict["fits"]:
                 self._set_state(t_s, State.SAFE, (
                     f"model does not fit the machine: one-step RMSE "
@@ -744,8 +745,8 @@ class Supervisor:
             return self.retract_V
         self._slipped = False
         self._shaper = SetpointShaper(self.engagement.setpoint_rate_N_per_s, self.period_s, y)
-        rec["handover_s"] = float(t_s)
-        rec["handover_force_N"] = [float(v) for v in y]
+        rec.handover_s = float(t_s)
+        rec.handover_force_N = [float(v) for v in y]
         self._bad = self._good = 0
         self._tracking.clear()
         self._set_state(t_s, State.RUNNING, (
@@ -763,11 +764,10 @@ class Supervisor:
             if self.state is State.LIFTOFF:
                 r = np.full_like(r, eng.liftoff_N)
             rs = self._shaper.shape(r)
-            if "engaged_s" not in self.engagement_record and "handover_s" in self.engagement_record \
+            rec = self.engagement_record
+            if rec is not None and not rec.engaged and rec.handover_s is not None \
                     and self._shaper.reached(r[0]) and self.state is not State.LIFTOFF:
-                rec = self.engagement_record
-                rec["engaged_s"] = float(t_s)
-                rec["engagement_time_s"] = float(t_s - rec["armed_s"])
+                rec.engaged_s = float(t_s)
         else:
             rs = r
         self.last_setpoint_N = rs[0].copy()
@@ -922,6 +922,8 @@ class Supervisor:
 
     def _set_state(self, t_s: float, new: State, cause: str) -> None:
         old = self.state
+        if new not in TRANSITIONS[old]:  # a defect of the supervisor, never of its input
+            raise RuntimeError(f"supervisor: no transition {old} -> {new} ({cause})")
         self.transitions.append(Transition(float(t_s), self.period, old, new, cause))
         level = logging.INFO if new in (State.RUNNING, State.APPROACH, State.DISARMED) else logging.WARNING
         _log.log(level, "%.3f s: %s -> %s: %s", t_s, old, new, cause)
