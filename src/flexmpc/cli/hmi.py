@@ -8,6 +8,8 @@ from typing import Annotated
 import typer
 
 from flexmpc.cli._options import PlantOpt, SeedOpt
+from flexmpc.cli.run_spec import RUN_DEFAULTS as _D
+from flexmpc.cli.run_spec import RunSpec
 from flexmpc.errors import InputError
 
 HELP = """The operator's web page (HMI) for a controller running on the twin, in real time.
@@ -31,13 +33,13 @@ def register(app: typer.Typer) -> None:
         twin: Annotated[bool, typer.Option("--twin", help="run the controller on the embedded twin")] = False,
         model: Annotated[Path | None, typer.Option(help="identified model, .npz")] = None,
         controller: Annotated[str, typer.Option(help="controller name")] = "adaptive",
-        fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
+        fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = _D.fallback,
         plant: PlantOpt = None,
-        seed: SeedOpt = 0,
+        seed: SeedOpt = _D.seed,
         reference: Annotated[
             str, typer.Option(help="step, ramp, sine, constant or a CSV profile (until a set point is given)")
-        ] = "constant",
-        level_n: Annotated[float, typer.Option("--level-N", help="force of --reference constant, N")] = 12.0,
+        ] = _D.reference,
+        level_n: Annotated[float, typer.Option("--level-N", help="force of --reference constant, N")] = _D.level_N,
         host: Annotated[str, typer.Option(help="bind address of the page")] = "127.0.0.1",
         port: Annotated[int, typer.Option(help="TCP port of the page (0: any free port)")] = 8050,
         setpoint_range_n: Annotated[
@@ -55,7 +57,6 @@ def register(app: typer.Typer) -> None:
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
     ) -> None:
-        from flexmpc.cli._machine import ClientOptions
         from flexmpc.cli.run import execute
         from flexmpc.hmi.process import check_port
         from flexmpc.runtime.security import check_host_name
@@ -66,13 +67,10 @@ def register(app: typer.Typer) -> None:
             )
         check_port(port)
         check_host_name(host, "--host")
-        execute(
-            machine="twin", controller=controller, model=model, u_v=None, fallback=fallback,
-            reference=reference, level_n=level_n, duration_s=duration_s, retract_v=(0.0, -2.0),
-            hold_s=0.1, max_rate=50.0, client=ClientOptions(), tare=None, engage=True,
-            handover_n=None, fit_check=True, scheduling=True, cpu=None, subscribe=False,
-            plant=plant, seed=seed,
-            settle_s=2.0, json_out=json_out, log=log, host=host, port=port,
-            setpoint_range_n=setpoint_range_n, hmi_cert=hmi_cert, hmi_key=hmi_key,
+        execute(RunSpec(
+            machine="twin", controller=controller, model=model, fallback=fallback,
+            reference=reference, level_N=level_n, duration_s=duration_s, plant=plant, seed=seed,
+            json_out=json_out, log=log, hmi_host=host, hmi_port=port,
+            setpoint_range_N=setpoint_range_n, hmi_cert=hmi_cert, hmi_key=hmi_key,
             insecure_http=insecure_http, arm_at_start=False,
-        )
+        ))

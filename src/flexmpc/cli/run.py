@@ -7,7 +7,6 @@ from typing import Annotated
 
 import typer
 
-from flexmpc._limits import RETRACT_V
 from flexmpc.cli._machine import (
     DEFAULT_CLIENT,
     ClientOptions,
@@ -29,6 +28,8 @@ from flexmpc.cli._options import (
     settle_opt,
     switch_opt,
 )
+from flexmpc.cli.run_spec import RUN_DEFAULTS as _D
+from flexmpc.cli.run_spec import RunSpec
 from flexmpc.errors import InputError
 
 HELP = """The supervised real-time loop against an OPC UA machine (or the twin).
@@ -56,62 +57,62 @@ def register(app: typer.Typer) -> None:
     @client_options
     def run(
         machine: Annotated[str, typer.Option(help="opc.tcp://HOST:PORT or twin")],
-        controller: ControllerOpt = "constant",
+        controller: ControllerOpt = _D.controller,
         model: ModelOpt = None,
         u_v: UOpt = None,
-        fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = "pid",
-        reference: ReferenceOpt = "constant",
-        level_n: LevelOpt = 12.0,
+        fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = _D.fallback,
+        reference: ReferenceOpt = _D.reference,
+        level_n: LevelOpt = _D.level_N,
         duration_s: duration_opt("run time, s (default: until Ctrl-C)", MAX_RUN_S) = None,
-        retract_v: RetractOpt = RETRACT_V,
+        retract_v: RetractOpt = _D.retract_V,
         hold_s: Annotated[
             float, typer.Option("--hold-s", help="time of bad periods (a stale or implausible "
                                 "reading, a failed step) ridden through on the last good "
                                 "command before fallback or safe state, s",
                                 callback=finite("--hold-s", 0.0, 10.0, lo_open=True))
-        ] = 0.1,
+        ] = _D.hold_s,
         max_rmse_n: Annotated[
             float, typer.Option("--max-rmse-N", help="RMSE after engagement above which the "
                                 "run exits with status 3, N",
                                 callback=finite("--max-rmse-N", 0.0, 100.0, lo_open=True))
-        ] = 0.5,
+        ] = _D.max_rmse_N,
         max_rate: Annotated[
             float, typer.Option("--max-rate-V-per-s", help="command rate limit, V/s (at most 1e4)",
                                 callback=finite("--max-rate-V-per-s", 0.0, 1e4, lo_open=True))
-        ] = 50.0,
+        ] = _D.max_rate_V_per_s,
         client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
         tare: TareOpt = None,
         engage: switch_opt("--engage/--no-engage",
                            "arm through touchdown and a bumpless hand-over; lift off at the end "
-                           "(--no-engage: hand over at once, as in contact)") = True,
+                           "(--no-engage: hand over at once, as in contact)") = _D.engage,
         handover_n: Annotated[
             float | None,
             typer.Option("--handover-N", help="force both ends are brought to before the "
                          "controller takes over, N (default: inside the model's force range, "
                          "or 1 N without a model)", callback=finite("--handover-N", 0.5, 100.0)),
-        ] = None,
+        ] = _D.handover_N,
         fit_check: switch_opt("--fit-check/--no-fit-check",
                               "refuse a model whose one-step error on the first contact is far "
-                              "above its identification accuracy") = True,
+                              "above its identification accuracy") = _D.fit_check,
         scheduling: switch_opt("--scheduling/--no-scheduling",
-                               "ask the OS for real-time scheduling where it grants it") = True,
+                               "ask the OS for real-time scheduling where it grants it") = _D.scheduling,
         cpu: Annotated[
             int | None, typer.Option(help="pin the loop to this CPU, where the OS allows",
                                      min=0, max=4095)
-        ] = None,
+        ] = _D.cpu,
         subscribe: switch_opt("--subscribe/--poll",
                               "receive the forces by an OPC UA subscription (its own timer: the "
                               "loop delay may vary) or poll them phase-locked to the machine's "
-                              "measurement counter (a fixed delay)") = False,
+                              "measurement counter (a fixed delay)") = _D.subscribe,
         plant: Annotated[
             Path | None, typer.Option(help="plant of --machine twin: a variant (fast, calibrated) "
                                            "or a TOML [plant] file")
-        ] = None,
+        ] = _D.plant,
         simulated_time: switch_opt("--simulated-time/--wall-clock",
                                    "--machine twin: step the twin in simulated time, as fast as "
-                                   "it computes (the same supervised run, not real time)") = False,
-        seed: SeedOpt = 0,
-        settle_s: settle_opt("rmse_settled_N counts from this time on, s") = 2.0,
+                                   "it computes (the same supervised run, not real time)") = _D.simulated_time,
+        seed: SeedOpt = _D.seed,
+        settle_s: settle_opt("rmse_settled_N counts from this time on, s") = _D.settle_s,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
         hmi: Annotated[
@@ -130,24 +131,26 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--insecure-http", help="HMI over plain HTTP off loopback")
         ] = False,
     ) -> None:
-        params = {k: v for k, v in locals().items() if k != "hmi"}  # the options, nothing else
         host, port = (None, None)
         if hmi is not None:
             from flexmpc.hmi.process import parse_bind
 
             host, port = parse_bind(hmi)
-        execute(**params, host=host, port=port)
+        execute(RunSpec(
+            machine=machine, controller=controller, model=model, u_V=u_v, fallback=fallback,
+            reference=reference, level_N=level_n, duration_s=duration_s, retract_V=retract_v,
+            hold_s=hold_s, max_rmse_N=max_rmse_n, max_rate_V_per_s=max_rate, client=client,
+            tare=tare, engage=engage, handover_N=handover_n, fit_check=fit_check,
+            scheduling=scheduling, cpu=cpu, subscribe=subscribe, plant=plant,
+            simulated_time=simulated_time, seed=seed, settle_s=settle_s, json_out=json_out,
+            log=log, hmi_host=host, hmi_port=port, setpoint_range_N=setpoint_range_n,
+            hmi_cert=hmi_cert, hmi_key=hmi_key, insecure_http=insecure_http,
+        ))
 
 
-def execute(
-    *, machine, controller, model, u_v, fallback, reference, level_n, duration_s, retract_v,
-    hold_s, max_rate, client, plant, seed, settle_s, json_out, log, host, port,
-    setpoint_range_n, hmi_cert, hmi_key, insecure_http, tare=None, engage=True, handover_n=None,
-    fit_check=True, scheduling=True, cpu=None, subscribe=False, max_rmse_n=0.5,
-    simulated_time=False, arm_at_start=True,
-) -> None:
-    """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect, run, report;
-    the JSON is written on every exit path after the checks."""
+def execute(spec: RunSpec) -> None:
+    """``flexmpc run`` (and ``flexmpc hmi --twin``): check everything, connect once, build the
+    controllers once, run, report; the JSON is written on every exit path after the checks."""
     import dataclasses
 
     from flexmpc._io import write_json
@@ -162,7 +165,12 @@ def execute(
         reachable_force_N,
         reference_file,
     )
-    from flexmpc.control.registry import CONTROLLER_NAMES, make_controller, model_loop_delay
+    from flexmpc.control.registry import (
+        CONTROLLER_NAMES,
+        check_request,
+        make_controller,
+        model_loop_delay,
+    )
     from flexmpc.runtime.checks import MeasurementLimits
     from flexmpc.runtime.engagement import EngagementConfig, default_handover_N
     from flexmpc.runtime.machine import MachineConnectionError, SimulatedMachine
@@ -174,6 +182,11 @@ def execute(
     from flexmpc.runtime.supervisor import SupervisorConfig
     from flexmpc.runtime.tare import Tare, TaredMachine
     from flexmpc.tuning.pid_tuner import gains_for_loop_delay, pid_configs_for_loop
+
+    machine, controller, model, u_v = spec.machine, spec.controller, spec.model, spec.u_V
+    fallback, reference, plant, seed = spec.fallback, spec.reference, spec.plant, spec.seed
+    client, tare, log, json_out = spec.client, spec.tare, spec.log, spec.json_out
+    retract_v, duration_s, host = spec.retract_V, spec.duration_s, spec.hmi_host
 
     # every option and file is checked here, before anything connects
     check_outputs(
@@ -190,43 +203,45 @@ def execute(
     twin = make_twin(plant, seed=seed) if machine == "twin" else None
     # the twin's reach is known; a machine's is bounded by what its load cells may read
     reach = reachable_force_N(twin) if twin is not None else limits.range_N[1]
-    ref = load_reference(reference, level_n, reach)
+    ref = load_reference(reference, spec.level_N, reach)
     net = load_model(model)
     hmi_options = None
     if host is not None:
         from flexmpc.hmi.options import HmiOptions, default_setpoint_range_N, model_info
 
         hmi_options = HmiOptions(
-            host=host, port=port,
-            setpoint_range_N=setpoint_range_n or default_setpoint_range_N(net),
-            cert=hmi_cert, key=hmi_key, insecure_http=insecure_http,
+            host=host, port=spec.hmi_port,
+            setpoint_range_N=spec.setpoint_range_N or default_setpoint_range_N(net),
+            cert=spec.hmi_cert, key=spec.hmi_key, insecure_http=spec.insecure_http,
             info={"controller": controller, "fallback": fallback, "machine": machine,
                   "reference": reference, "model": model_info(model, net),
                   "retract_V": list(retract_v), "log": str(log) if log else None},
         )
-    elif setpoint_range_n is not None or hmi_cert or hmi_key or insecure_http:
+    elif spec.setpoint_range_N is not None or spec.hmi_cert or spec.hmi_key \
+            or spec.insecure_http:
         raise InputError("--setpoint-range-N, --hmi-cert, --hmi-key and --insecure-http need --hmi")
     # the twin's loop delay is known before connecting: its own I/O delay and one period
     twin_delay = None if twin is None else twin.params.loop_delay_periods
-    # refused now, not after connecting
-    make_controller(controller, model=net, u_V=u_v, loop_delay_periods=twin_delay)
+    # refused now, not after connecting (the controller is built once, connected)
+    check_request(controller, model=net, u_V=u_v, loop_delay_periods=twin_delay)
     loop_delay = twin_delay if twin is not None else model_loop_delay(net)
     config = SupervisorConfig(
-        measurement=limits, max_rate_V_per_s=max_rate, retract_V=retract_v, hold_s=hold_s,
+        measurement=limits, max_rate_V_per_s=spec.max_rate_V_per_s, retract_V=retract_v,
+        hold_s=spec.hold_s,
     )
     if hmi_options is not None:  # the page's chart shows at least this band
         hmi_options.info["tracking_error_N"] = config.tracking_error_N
     if log is not None:
         check_new_run_log(log)
     tare_record = Tare.load(tare) if tare is not None else None
-    if simulated_time and twin is None:
+    if spec.simulated_time and twin is None:
         raise InputError("--simulated-time needs --machine twin (a machine runs in real time)")
     if twin is not None:
         # a run that waits for an arm starts with the roller lifted (the retract command)
-        target = SimulatedMachine(twin, seed=seed, simulated_time=simulated_time,
-                                  start_V=None if arm_at_start else retract_v)
+        target = SimulatedMachine(twin, seed=seed, simulated_time=spec.simulated_time,
+                                  start_V=None if spec.arm_at_start else retract_v)
     else:
-        target = open_machine(machine, client, subscribe=subscribe)
+        target = open_machine(machine, client, subscribe=spec.subscribe)
     if tare_record is not None:
         target = TaredMachine(target, tare_record)
     head = {"controller": controller, "reference": reference, "machine": machine,
@@ -264,24 +279,25 @@ def execute(
         target.close()
         raise
     engagement = None
-    if engage:
-        hand = handover_n if handover_n is not None else default_handover_N(net)
+    if spec.engage:
+        hand = spec.handover_N if spec.handover_N is not None else default_handover_N(net)
         engagement = EngagementConfig(handover_N=hand, liftoff_N=max(hand, 1.5))
     config = dataclasses.replace(config, engagement=engagement)
     check = (ModelFitCheck.for_model(net, target.control_period_s)
-             if (net is not None and fit_check and engage) else None)
+             if (net is not None and spec.fit_check and spec.engage) else None)
     try:
         summary = run_session(
             target, ctrl, ref, duration_s=duration_s, fallback=fb, config=config,
-            log_path=log, announce=lambda line: typer.echo(line, err=True), settle_s=settle_s,
-            hmi=hmi_options, fit_check=check, scheduling=scheduling, scheduling_cpu=cpu,
+            log_path=log, announce=lambda line: typer.echo(line, err=True),
+            settle_s=spec.settle_s, hmi=hmi_options, fit_check=check,
+            scheduling=spec.scheduling, scheduling_cpu=spec.cpu,
             design_delay_periods=model_loop_delay(net) if net is not None else None,
-            arm_at_start=arm_at_start,
+            arm_at_start=spec.arm_at_start,
         )
     except (MachineConnectionError, RunAborted) as exc:
         fail(str(exc))
     out = {**head, **summary}
-    out["outcome"] = run_outcome(out, max_rmse_N=max_rmse_n)
+    out["outcome"] = run_outcome(out, max_rmse_N=spec.max_rmse_N)
     if json_out is not None:
         write_json(json_out, out)
     pm = out["period_ms"]

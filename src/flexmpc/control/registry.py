@@ -22,6 +22,7 @@ __all__ = [
     "CONTROLLER_NAMES",
     "TABLE4_CONTROLLERS",
     "make_controller",
+    "check_request",
     "default_config",
 ]
 
@@ -172,6 +173,31 @@ def check_model_delay(model_delay_periods: int | None, loop_delay_periods: int |
             "(the same --plant, or identify --machine)", param="model")
 
 
+def check_request(name: str, *, model: Any = None, u_V: Any = None,
+                  loop_delay_periods: int | None = None) -> None:
+    """Refuse, without building it, a controller :func:`make_controller` would refuse for its
+    name, its model, its command and the loop's delay (a run checks before it connects and
+    builds the controller once, connected).
+
+    Raises
+    ------
+    InputError
+        Naming the argument: ``controller`` unknown, ``u_V`` missing for ``constant``, ``model``
+        missing for a model-based controller or identified at another loop delay.
+    """
+    if name not in CONTROLLER_NAMES:
+        raise InputError(f"controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}",
+                         param="controller")
+    if name == "constant" and u_V is None:
+        raise InputError("controller 'constant' needs u_V, the command (inner, outer), V",
+                         param="u_V")
+    if name in _NNMPC_DEFAULTS:
+        if model is None:
+            raise InputError(f"controller {name!r} needs model, an identified network (.npz file)",
+                             param="model")
+        check_model_delay(model_loop_delay(model), loop_delay_periods)
+
+
 def make_controller(name: str, *, model: Any = None, config: dict | None = None, **options: Any):
     """Build the controller called ``name``.
 
@@ -198,6 +224,8 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
         Call ``reset(y_past, u_past)`` then ``step(y, r_future)`` each period (as
         :func:`~flexmpc.sim.simulate_closed_loop` does).
     """
+    check_request(name, model=model, u_V=options.get("u_V"),
+                  loop_delay_periods=options.get("loop_delay_periods"))
     config = dict(config or {})
     limits = options.get("input_limits_V")
     if limits is not None:
@@ -205,13 +233,9 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
     if "input_limits_V" in config:
         config["input_limits_V"] = _limits_pairs(config["input_limits_V"], "input_limits_V")
     if name == "constant":
-        u_V = options.get("u_V")
-        if u_V is None:
-            raise InputError("controller 'constant' needs u_V, the command (inner, outer), V",
-                             param="u_V")
         if config:
             raise InputError("controller 'constant' takes no config settings", param="config")
-        return ConstantController(u_V)
+        return ConstantController(options["u_V"])
     if name in _PID_DEFAULTS:
         base = _PID_DEFAULTS[name]
         if limits is not None:
@@ -220,9 +244,6 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
             base = replace(base, control_period_s=float(options["control_period_s"]))
         return PIDController(PIDConfig.from_mapping(config, base), name=name)
     if name in _NNMPC_DEFAULTS:
-        if model is None:
-            raise InputError(f"controller {name!r} needs model, an identified network (.npz file)",
-                             param="model")
         base = _NNMPC_DEFAULTS[name]
         if limits is not None:
             base = replace(base, input_limits_V=limits)
@@ -230,7 +251,6 @@ def make_controller(name: str, *, model: Any = None, config: dict | None = None,
             box = robust_box_N(model)
             if box is not None:
                 base = replace(base, robust_bias_N=box)
-        check_model_delay(model_loop_delay(model), options.get("loop_delay_periods"))
         period = options.get("control_period_s")
         return NNMPC(model, NNMPCConfig.from_mapping(config, base), name=name,
                      control_period_s=None if period is None else float(period))
