@@ -172,6 +172,7 @@ def execute(spec: RunSpec) -> None:
         model_loop_delay,
     )
     from flexmpc.runtime.checks import MeasurementLimits
+    from flexmpc.runtime.delay_scheduled import DelayScheduled
     from flexmpc.runtime.engagement import EngagementConfig, default_handover_N
     from flexmpc.runtime.machine import MachineConnectionError, SimulatedMachine
     from flexmpc.runtime.model_fit import ModelFitCheck
@@ -181,7 +182,11 @@ def execute(spec: RunSpec) -> None:
     from flexmpc.runtime.session import make_fallback, run_session
     from flexmpc.runtime.supervisor import SupervisorConfig
     from flexmpc.runtime.tare import Tare, TaredMachine
-    from flexmpc.tuning.pid_tuner import gains_for_loop_delay, pid_configs_for_loop
+    from flexmpc.tuning.pid_tuner import (
+        TUNED_CONTROLLERS,
+        gains_for_loop_delay,
+        pid_configs_for_loop,
+    )
 
     machine, controller, model, u_v = spec.machine, spec.controller, spec.model, spec.u_V
     fallback, reference, plant, seed = spec.fallback, spec.reference, spec.plant, spec.seed
@@ -270,11 +275,23 @@ def execute(spec: RunSpec) -> None:
                 f"--duration-s {duration_s!r} is shorter than one control period of the "
                 f"machine ({target.control_period_s} s)"
             )
-        # a PID (the primary or the fallback) with the gains tuned for this loop's delay
-        pid_configs = pid_configs_for_loop(loop_delay)
-        ctrl = make_controller(controller, model=net, u_V=u_v, config=pid_configs.get(controller),
-                               **opts)
-        fb = make_fallback(fallback, net, config=pid_configs.get(fallback), **opts)
+        # a PID (the primary or the fallback) with the gains tuned for this loop's delay; where
+        # it is known only once the run has measured it, the gains follow the measured delay
+        def pid_for(name: str):
+            return lambda d: make_controller(
+                name, model=net, u_V=u_v,
+                config=pid_configs_for_loop(loop_delay if d is None else d).get(name), **opts)
+
+        def scheduled(name: str):
+            return DelayScheduled(pid_for(name),
+                                  label=lambda d: gains_for_loop_delay(d) or "registry")
+
+        follows = loop_delay is None
+        ctrl = (scheduled(controller) if follows and controller in TUNED_CONTROLLERS
+                else pid_for(controller)(None))
+        fb = (scheduled(fallback) if follows and fallback in TUNED_CONTROLLERS
+              else make_fallback(fallback, net, config=pid_configs_for_loop(loop_delay).get(fallback),
+                                 **opts))
     except BaseException:
         target.close()
         raise
@@ -297,6 +314,10 @@ def execute(spec: RunSpec) -> None:
     except (MachineConnectionError, RunAborted) as exc:
         fail(str(exc))
     out = {**head, **summary}
+    for c in (ctrl, fb):  # the gains a PID drove with once the run had measured its delay
+        if isinstance(c, DelayScheduled):
+            out["pid_gains"] = c.settings_label
+            break
     out["outcome"] = run_outcome(out, max_rmse_N=spec.max_rmse_N)
     if json_out is not None:
         write_json(json_out, out)

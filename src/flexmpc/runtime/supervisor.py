@@ -349,6 +349,7 @@ class Supervisor:
         #: The engagement of the last arming (None before the first with engagement settings).
         self.engagement_record: EngagementRecord | None = None
         self._reported = 0  # transitions already handed out with a decision
+        self._scheduled_delay: int | None = None  # the loop delay the controllers were told
         h = self.config.history
         self._y_hist: deque[np.ndarray] = deque(maxlen=h)
         self._u_hist: deque[np.ndarray] = deque(maxlen=h)
@@ -596,6 +597,8 @@ class Supervisor:
             self.fault_counts["machine"] = self.fault_counts.get("machine", 0) + 1
             self._set_state(t_s, State.SAFE, f"machine fault: {machine_fault}")
         delay_fault = self.loop_delay.update(loop_delay_periods)
+        if self.loop_delay.design_periods not in (None, self._scheduled_delay):
+            self._schedule_delay(t_s, self.loop_delay.design_periods)
         if delay_fault and self.loop_delay.mismatch:
             self.fault_counts["loop_delay_mismatch"] = 1
             self.last_fault = delay_fault
@@ -661,6 +664,19 @@ class Supervisor:
                               self.last_solve_time_s, new, self.engaged)
 
     # ------------------------------------------------------------------------------- pieces
+    def _schedule_delay(self, t_s: float, delay_periods: int) -> None:
+        """Tell the controllers that follow the loop delay (``set_loop_delay``,
+        :class:`~flexmpc.runtime.delay_scheduled.DelayScheduled`) the delay the run has
+        established; a change of settings is noted."""
+        self._scheduled_delay = delay_periods
+        y_hist, u_hist = np.array(self._y_hist), np.array(self._u_hist)
+        for role, ctrl in (("primary", self.primary), ("fallback", self.fallback)):
+            follow = getattr(ctrl, "set_loop_delay", None)
+            if follow is not None and follow(delay_periods, y_hist, u_hist):
+                label = getattr(ctrl, "settings_label", "")
+                self.note(t_s, f"{role}: the settings for a loop delay of {delay_periods} "
+                               f"period(s){f' ({label})' if label else ''}")
+
     def _retract_ramp(self) -> np.ndarray:
         self.last_source = "retract"
         self.last_setpoint_N = np.full(2, np.nan)
