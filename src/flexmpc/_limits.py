@@ -9,7 +9,7 @@ that the command line can show it without importing the identification.
 from __future__ import annotations
 
 __all__ = ["COMMAND_MIN_V", "COMMAND_MAX_V", "DEFAULT_INPUT_LIMITS_V", "RETRACT_V",
-           "DEFAULT_FORCE_RANGE_N", "DEFAULT_MAX_SPLIT_N"]
+           "DEFAULT_FORCE_RANGE_N", "DEFAULT_MAX_SPLIT_N", "MAX_SENSOR_FILTER_S"]
 
 #: Lowest command of the (inner, outer) amplifier, V.
 COMMAND_MIN_V: tuple[float, float] = (0.0, -3.0)
@@ -25,3 +25,6 @@ RETRACT_V: tuple[float, float] = (0.0, -2.0)
 DEFAULT_FORCE_RANGE_N: tuple[float, float] = (6.0, 20.0)
 #: The largest difference between the two ends' set points by default, N.
 DEFAULT_MAX_SPLIT_N: float = 4.0
+#: The longest load-cell conditioning filter time constant a plant or a model file states, s
+#: (:class:`~flexmpc.plant.PlantParams` and ``identify --sensor-filter-s``).
+MAX_SENSOR_FILTER_S: float = 1.0

@@ -12,7 +12,7 @@ from flexmpc.errors import InputError
 from flexmpc.ident import NarxConfig, excitation_data, identify_on_data
 from flexmpc.ident.delay import estimate_loop_delay
 from flexmpc.ident.identify import data_loop_delay
-from flexmpc.ident.model_io import read_narx, save_narx
+from flexmpc.ident.model_io import FORMAT_VERSION, read_narx, save_narx
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.plant.params import plant_variant
 
@@ -47,7 +47,7 @@ def test_the_model_file_carries_the_delay_and_lags_shorter_are_refused(tmp_path)
     res = identify_on_data(data, config=dataclasses.replace(QUICK, n_u=2, n_y=2))
     path = save_narx(res.model, tmp_path / "m.npz")
     f = read_narx(path)
-    assert f.metadata["loop_delay_periods"] == 2 and f.metadata["format_version"] == 3
+    assert f.metadata["loop_delay_periods"] == 2 and f.metadata["format_version"] == FORMAT_VERSION
     assert res.metrics["loop_delay"] == {"periods": 2, "recorded": 2, "estimated": 2}
 
 

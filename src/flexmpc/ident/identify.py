@@ -13,6 +13,12 @@ from typing import Any
 import numpy as np
 
 from flexmpc.errors import InputError
+from flexmpc.ident.chain import (
+    check_sensor_filter_s,
+    data_dominant_lag,
+    data_sensor_filter,
+    warn_if_sensor_exceeds_lag,
+)
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.dataset import IdentData, check_excitation, collect
 from flexmpc.ident.delay import estimate_loop_delay
@@ -121,8 +127,12 @@ def identify_on_data(
     test_fraction: float = 0.2,
     callback: FitCallback | None = None,
     progress: bool = False,
+    sensor_filter_s: float | None = None,
 ) -> IdentResult:
     """Split ``data`` chronologically, fit a :class:`NarxNet` on the training part, test it.
+
+    Beside the fit it records the chain the record shows (:mod:`flexmpc.ident.chain`): the
+    loop delay, the dominant lag per end, and the sensor's filter with its source.
 
     Parameters
     ----------
@@ -134,18 +144,29 @@ def identify_on_data(
         Passed to :meth:`NarxNet.fit`.
     progress : bool
         Show a progress bar over the LM iterations (on stderr).
+    sensor_filter_s : float, optional
+        The load-cell conditioner's filter time constant, s, as stated by the user (source
+        ``"option"``); without it the twin's own for a twin run, else unknown.
 
     Returns
     -------
     IdentResult
+        The model's metadata holds ``dominant_lag_s``, ``dominant_lag_resolution_s``,
+        ``sensor_filter_s`` and ``sensor_filter_source`` for its file (the metrics are
+        unchanged).
     """
     config = config or NarxConfig()
+    if sensor_filter_s is not None:
+        check_sensor_filter_s(sensor_filter_s)
     if not isinstance(config, NarxConfig):
         raise InputError(f"config must be a NarxConfig, got {type(config).__name__}")
     check_excitation(data.u, data.y, config.n_y, config.n_u,
                      name=str(data.source.get("file", "data")))
     delay = data_loop_delay(data)
     check_lags_cover_delay(config.n_u, delay["periods"])
+    lag = data_dominant_lag(data, delay["periods"])
+    sensor = data_sensor_filter(data, sensor_filter_s)
+    warn_if_sensor_exceeds_lag(lag, sensor)
     train, test = data.split(test_fraction)
     if test.n_samples <= config.max_lag + config.horizon_steps:
         raise InputError(
@@ -178,6 +199,9 @@ def identify_on_data(
         "metrics": metrics,
         "region": data.source.get("region") or data_region(data).to_dict(),
         "loop_delay_periods": delay["periods"],
+        "dominant_lag_s": None if lag is None else lag["lag_s"],
+        "dominant_lag_resolution_s": None if lag is None else lag["resolution_s"],
+        **sensor,
     }
     metrics["loop_delay"] = delay
     if "plant_params" in data.source:
@@ -251,6 +275,7 @@ def identify_on_plant(
     progress: bool = False,
     callback: FitCallback | None = None,
     lag_candidates: Sequence[int] | None = None,
+    sensor_filter_s: float | None = None,
 ) -> IdentResult:
     """Identification on a plant: pulse train, 80/20 split, NARX fit, test metrics.
 
@@ -283,6 +308,8 @@ def identify_on_plant(
     lag_candidates : sequence of int, optional
         Choose the lag order among these by measurement (:func:`select_lags`; ``metrics``
         then holds ``lag_selection``) instead of ``config``'s.
+    sensor_filter_s : float, optional
+        The load-cell filter as stated, s (:func:`identify_on_data`); default the twin's own.
 
     Returns
     -------
@@ -304,11 +331,11 @@ def identify_on_plant(
     collect_time_s = time.perf_counter() - t0
     if lag_candidates is not None:
         res, _ = select_lags(data, lag_candidates, config=config, test_fraction=test_fraction,
-                             progress=progress)
+                             progress=progress, sensor_filter_s=sensor_filter_s)
     else:
         res = identify_on_data(
             data, config=config, test_fraction=test_fraction, callback=callback,
-            progress=progress
+            progress=progress, sensor_filter_s=sensor_filter_s
         )
     res.metrics["collect_time_s"] = collect_time_s
     return res
@@ -324,6 +351,7 @@ def select_lags(
     test_fraction: float = 0.2,
     validation_fraction: float = 0.25,
     progress: bool = False,
+    sensor_filter_s: float | None = None,
 ) -> tuple[IdentResult, dict[str, Any]]:
     """Choose the NARX lag order by measurement, then fit with it.
 
@@ -347,6 +375,8 @@ def select_lags(
         Share of the training split that scores the candidates, in (0, 0.5].
     progress : bool
         Progress bars over the fits.
+    sensor_filter_s : float, optional
+        The load-cell filter as stated, s, for the chosen fit (:func:`identify_on_data`).
 
     Returns
     -------
@@ -363,6 +393,8 @@ def select_lags(
         ``validation_fraction`` is outside (0, 0.5].
     """
     config = config or NarxConfig()
+    if sensor_filter_s is not None:
+        check_sensor_filter_s(sensor_filter_s)
     lags = [int(v) for v in candidates]
     if not lags or any(not 1 <= v <= 20 for v in lags) or len(set(lags)) != len(lags):
         raise InputError(f"candidates must be distinct lag orders in [1, 20], got {list(candidates)!r}",
@@ -391,7 +423,8 @@ def select_lags(
                       f"{validation_fraction:.0%} of the training split"),
     }
     result = identify_on_data(data, config=dataclasses.replace(config, n_u=chosen, n_y=chosen),
-                              test_fraction=test_fraction, progress=progress)
+                              test_fraction=test_fraction, progress=progress,
+                              sensor_filter_s=sensor_filter_s)
     result.metrics["lag_selection"] = selection
     result.model.metadata_["metrics"] = result.metrics
     return result, selection

@@ -1,11 +1,15 @@
 """Model files of :class:`~flexmpc.ident.NarxNet`: ``.npz`` without pickle, JSON metadata.
 
-Layout (format ``flexmpc-narx``, version 3): float64 arrays ``w1`` (hidden, n_in), ``b1``
+Layout (format ``flexmpc-narx``, version 4): float64 arrays ``w1`` (hidden, n_in), ``b1``
 (hidden,), ``w2`` (2, hidden), ``b2`` (2,), ``u_min``, ``u_max``, ``y_min``, ``y_max`` (2,);
 int64 ``lags`` = [n_y, n_u]; and ``metadata``, a 0-d unicode array holding a JSON object with
 ``format``, ``format_version``, ``n_y``, ``n_u``, ``hidden``, ``scaling``, ``config``,
 ``region`` (version 2), ``loop_delay_periods`` (version 3: the loop delay of the record it was
-fitted on, periods; ``null`` where unknown), ``arrays_sha256`` (of the arrays above) and optional
+fitted on, periods; ``null`` where unknown), ``dominant_lag_s`` (version 4: the dominant lag of
+each end's reading, [inner, outer] s, or ``null``), ``dominant_lag_resolution_s`` (the smallest
+lag the record resolves, s, or ``null``), ``sensor_filter_s`` (the load cell's filter time
+constant, s, or ``null``) and ``sensor_filter_source`` (``"option"``, ``"twin"`` or
+``"unknown"``; :mod:`flexmpc.ident.chain`), ``arrays_sha256`` (of the arrays above) and optional
 ``training_data_sha256``, ``plant_params``, ``metrics`` and ``fit_info``.
 """
 
@@ -22,20 +26,31 @@ import numpy as np
 from flexmpc import _io
 from flexmpc._io import atomic_path, check_path, load_npz
 from flexmpc._json import jsonable
+from flexmpc._limits import MAX_SENSOR_FILTER_S
 from flexmpc.errors import InputError
 from flexmpc.ident.config import NarxConfig
 from flexmpc.ident.region import CommandRegion, model_region
 from flexmpc.ident.scaling import MinMaxScaler
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "NarxFile", "save_narx", "read_narx", "arrays_sha256", "sniff_file_kind"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "NarxFile", "SENSOR_FILTER_SOURCES", "UNKNOWN_CHAIN",
+           "save_narx", "read_narx", "arrays_sha256", "sniff_file_kind"]
 
 FORMAT = "flexmpc-narx"
 #: Version 2 adds ``region`` (the command box and the force range it covers, see
 #: :class:`~flexmpc.ident.region.CommandRegion`); version 1 files still load, their region
 #: taken from the scaling.  Version 3 adds ``loop_delay_periods`` (older files: not known, so
-#: not checked against the loop).
-FORMAT_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+#: not checked against the loop).  Version 4 adds the chain: ``dominant_lag_s``,
+#: ``dominant_lag_resolution_s``, ``sensor_filter_s`` and ``sensor_filter_source`` (older
+#: files: all unknown, as :data:`UNKNOWN_CHAIN`).
+FORMAT_VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)
+#: The chain entries of a model file that does not know them (versions 1-3, or a fit whose
+#: record showed no lag and whose sensor was not stated).
+UNKNOWN_CHAIN: dict[str, Any] = {"dominant_lag_s": None, "dominant_lag_resolution_s": None,
+                                 "sensor_filter_s": None, "sensor_filter_source": "unknown"}
+#: Where a file's ``sensor_filter_s`` comes from: the user's statement of the conditioner's
+#: setting, the twin's plant model, or nowhere (:mod:`flexmpc.ident.chain`).
+SENSOR_FILTER_SOURCES: tuple[str, ...] = ("option", "twin", "unknown")
 _FLOAT_KEYS = ("w1", "b1", "w2", "b2", "u_min", "u_max", "y_min", "y_max")
 _KEYS = frozenset(_FLOAT_KEYS + ("lags", "metadata"))
 
@@ -84,6 +99,9 @@ def save_narx(net: Any, path: str | Path, *, metadata: dict[str, Any] | None = N
     if meta.get("region") is None:
         meta["region"] = model_region(net).to_dict()
     meta.setdefault("loop_delay_periods", None)
+    for key, value in UNKNOWN_CHAIN.items():
+        meta.setdefault(key, value)
+    _check_chain(meta, lambda why: InputError(f"model metadata refused: {why}"))
     if getattr(net, "fit_info_", None) is not None and "fit_info" not in meta:
         meta["fit_info"] = net.fit_info_
     meta.update(
@@ -216,6 +234,10 @@ def read_narx(path: str | Path) -> NarxFile:
                               or not 1 <= delay <= n_u):
         raise _bad(path, f"loop_delay_periods {delay!r} must be null or an integer from 1 to the "
                          f"input lags {n_u}")
+    if version >= 4:
+        _check_chain(meta, lambda why: _bad(path, why))
+    else:
+        meta.update(UNKNOWN_CHAIN)
     if meta.get("hidden") != config.hidden:
         raise _bad(path, f"hidden {meta.get('hidden')!r} disagrees with config {config.hidden}")
     hidden, n_in = config.hidden, config.n_in
@@ -243,3 +265,32 @@ def read_narx(path: str | Path) -> NarxFile:
         raise _bad(path, "scaling in the metadata disagrees with the arrays")
     weights = (arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"])
     return NarxFile(config, weights, scaler, meta)
+
+
+def _is_number(v: Any, low: float, high: float) -> bool:
+    return (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+            and low <= v <= high)
+
+
+def _check_chain(meta: dict[str, Any], bad: Any) -> None:
+    """Refuse chain entries of the wrong kind (``bad(why)`` builds the error)."""
+    lag = meta.get("dominant_lag_s")
+    if lag is not None and not (isinstance(lag, (list, tuple)) and len(lag) == 2
+                                and all(_is_number(v, 0.0, 1e3) for v in lag)):
+        raise bad(f"dominant_lag_s {lag!r} must be null or two numbers in [0, 1000] s")
+    res = meta.get("dominant_lag_resolution_s")
+    if res is not None and not _is_number(res, 0.0, 1e3):
+        raise bad(f"dominant_lag_resolution_s {res!r} must be null or a number in [0, 1000] s")
+    if (lag is None) != (res is None):
+        raise bad("dominant_lag_s and dominant_lag_resolution_s must be both null or both set")
+    source = meta.get("sensor_filter_source")
+    if source not in SENSOR_FILTER_SOURCES:
+        raise bad(f"sensor_filter_source {source!r} must be one of "
+                  f"{list(SENSOR_FILTER_SOURCES)}")
+    value = meta.get("sensor_filter_s")
+    if source == "unknown":
+        if value is not None:
+            raise bad(f"sensor_filter_s {value!r} must be null when its source is unknown")
+    elif not _is_number(value, 0.0, MAX_SENSOR_FILTER_S):
+        raise bad(f"sensor_filter_s {value!r} must be a number in [0, {MAX_SENSOR_FILTER_S}] s "
+                  f"(source {source!r})")

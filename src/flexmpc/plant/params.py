@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from flexmpc import _io
-from flexmpc._limits import COMMAND_MAX_V, COMMAND_MIN_V
+from flexmpc._limits import COMMAND_MAX_V, COMMAND_MIN_V, MAX_SENSOR_FILTER_S
 from flexmpc._validate import check_bool, check_int, check_number
 from flexmpc.errors import InputError
 
@@ -101,7 +101,7 @@ class PlantParams:
     # --- load-cell signal chain ----------------------------------------------------------------
     #: First-order low-pass of the load-cell conditioning (bridge amplifier / ADC filter), s; 0:
     #: none. Applied to the period-mean force before the noise and quantisation of the reading.
-    loadcell_filter_time_constant_s: float = _param(0.0, 0.0, 1.0)
+    loadcell_filter_time_constant_s: float = _param(0.0, 0.0, MAX_SENSOR_FILTER_S)
     # --- amplifier and voice-coil actuators ----------------------------------------------------
     amplifier_gain_A_per_V: float = _param(0.1, 1e-3, 10.0)
     amplifier_time_constant_s: float = _param(2e-4, 1e-6, 0.01)
