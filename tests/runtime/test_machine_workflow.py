@@ -52,6 +52,12 @@ def test_tare_identify_engage_hold_lift_off(tmp_path, port, server_thread, capsy
         assert src["machine"].startswith("opc.tcp://") and src["tare"]["offsets_N"] == t["offsets_N"]
         net = NarxNet.load(model)
         assert net.metadata_["data_source"]["machine"] == src["machine"]
+        # the chain: the delay the machine measured, the lag the data show (the default twin's
+        # is below what 10 ms resolves), the sensor's share unknown (nobody stated it)
+        assert net.metadata_["loop_delay_periods"] == params.loop_delay_periods
+        assert max(net.metadata_["dominant_lag_s"]) < net.metadata_["dominant_lag_resolution_s"]
+        assert (net.metadata_["sensor_filter_s"], net.metadata_["sensor_filter_source"]) == (
+            None, "unknown")
         steps_before_run = server.steps
 
         # 3. run: touchdown, engagement, hold through the web profile, lift-off

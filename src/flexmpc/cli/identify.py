@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N
+from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, MAX_SENSOR_FILTER_S
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
 from flexmpc.cli._options import SEED_MAX, PlantOpt, finite, voltage_pair_opt
 from flexmpc.cli._times import time_help
@@ -39,6 +39,12 @@ Examples:
       --json id.json --figure fig7.png
 
   flexmpc identify --data log.parquet --out m.npz --training multi_step
+
+  flexmpc identify --data log.parquet --sensor-filter-s 0.02 --out m.npz
+
+The model file records the loop delay and the dominant lag per end estimated from the
+record, and the load cell's filter from a stated source (--sensor-filter-s, the twin's own on
+a twin run, else unknown): the data alone cannot split a lag between plant and sensor.
 """
 
 
@@ -104,6 +110,15 @@ def register(app: typer.Typer) -> None:
         outer_range_v: voltage_pair_opt(
             "--outer-range-V", "explicit pulse amplitudes of the outer VCA, LOW HIGH, V (no sweep)"
         ) = None,
+        sensor_filter_s: Annotated[
+            float | None,
+            typer.Option("--sensor-filter-s",
+                         help="the load-cell conditioner's filter time constant, s (its setting; "
+                              f"0 to {MAX_SENSOR_FILTER_S:g}): recorded as the sensor's share of "
+                              "the loop's lag. Default: the twin's own on a twin run, else "
+                              "unknown; the data cannot tell it",
+                         callback=finite("--sensor-filter-s", 0.0, MAX_SENSOR_FILTER_S)),
+        ] = None,
         progress: Annotated[bool, typer.Option(help="progress bar over LM iterations")] = True,
         machine: Annotated[
             str | None, typer.Option(help="identify on this machine, opc.tcp://HOST:PORT: the "
@@ -118,6 +133,7 @@ def register(app: typer.Typer) -> None:
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_outputs, load_plant_params
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
+        from flexmpc.ident.chain import describe_chain
         from flexmpc.ident.excitation import PAPER_RANGES_V
         from flexmpc.ident.identify import excitation_data
         from flexmpc.ident.region import find_command_region
@@ -179,7 +195,7 @@ def register(app: typer.Typer) -> None:
         if save_data is not None:
             write_dataset(record, save_data)
         res = identify_on_data(record, config=config, test_fraction=test_fraction,
-                               progress=progress)
+                               progress=progress, sensor_filter_s=sensor_filter_s)
         summary = dict(res.metrics)
         summary["config"] = dataclasses.asdict(config)
         summary["model_file"] = str(out)
@@ -217,6 +233,7 @@ def register(app: typer.Typer) -> None:
             + (f"; {len(reg['unreachable_N'])} boundary points unreachable"
                if reg["unreachable_N"] else "")
         )
+        typer.echo(f"chain: {describe_chain(res.model.metadata_)}")
         for band in summary.get("one_step_rmse_by_band_N", []):
             lo_b, hi_b = band["band_N"]
             cells = " / ".join("-" if v is None else f"{v:.4f}" for v in band["rmse_N"])
