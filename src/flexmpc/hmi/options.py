@@ -16,14 +16,19 @@ __all__ = ["HmiOptions", "model_info", "default_setpoint_range_N"]
 
 
 def model_info(path: Path | None, net) -> dict:
-    """What the page shows about the model: file, box (command range), force range."""
+    """What the page shows about the model: file, box (command range), force range, and the
+    chain its file records (loop delay, dominant lag, sensor filter and its source)."""
     if net is None or getattr(net, "scaler_", None) is None:
         return {"file": str(path) if path else None}
+    # lazy: the HMI process imports this module and needs no identification code
+    from flexmpc.runtime.model_file import model_chain
+
     s = net.scaler_
     return {
         "file": str(path) if path else None,
         "box_V": [[float(s.u_min_[c]), float(s.u_max_[c])] for c in range(2)],
         "force_range_N": [[float(s.y_min_[c]), float(s.y_max_[c])] for c in range(2)],
+        "chain": model_chain(net),
     }
 
 

@@ -20,9 +20,10 @@ import numpy as np
 from flexmpc import _io
 from flexmpc.errors import InputError
 from flexmpc.ident import NarxNet
+from flexmpc.ident.chain import describe_chain
 from flexmpc.ident.model_io import sniff_file_kind
 
-__all__ = ["check_npz", "load_model"]
+__all__ = ["check_npz", "load_model", "model_chain"]
 
 _ALLOWED_KINDS = frozenset("biufU")
 
@@ -93,3 +94,11 @@ def load_model(path: str | Path, option: str = "--model") -> Any:
         raise InputError(f"{option} {str(path)!r}: {exc}") from None
     except (ValueError, KeyError, TypeError, OSError, zipfile.BadZipFile) as exc:
         raise InputError(f"{option} {str(path)!r} is not a valid model: {exc}") from None
+
+
+def model_chain(net: Any) -> str | None:
+    """The chain a loaded model's file records, in words (loop delay, dominant lag per end,
+    sensor filter and its source; :func:`flexmpc.ident.chain.describe_chain`), or ``None`` for a
+    model without file metadata."""
+    meta = getattr(net, "metadata_", None)
+    return describe_chain(meta) if isinstance(meta, dict) and meta else None

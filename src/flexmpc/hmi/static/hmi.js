@@ -351,6 +351,7 @@
       ["model", m.file ? m.file.split("/").pop() : "none"],
       ["box, V", m.box_V ? m.box_V.map((r) => r.map((v) => fmt(v, 2)).join("…")).join(" / ") : "—"],
       ["force range, N", m.force_range_N ? m.force_range_N.map((r) => r.map((v) => fmt(v, 1)).join("…")).join(" / ") : "—"],
+      ["chain", m.chain || "—"],
       ["tracking bound, N", info.tracking_error_N ? fmt(info.tracking_error_N, 2) : "—"],
       ["retract, V", info.retract_V ? info.retract_V.join(" / ") : "—"],
       ["run log", info.log || "not written"],
