@@ -13,9 +13,18 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
   Tables II and IV, which report one RMSE per end and average them (not the RMS over both ends
   pooled, which weighs the worse end more).
 - ``rmse_true_force_N``: as ``rmse_N`` against the twin's true contact force.
-- ``overshoot_true_force_pct``: ``overshoot_pct`` of the twin's true contact force (what the
-  print feels; behind a load-cell filter a controller can overdrive the stamp while the
-  reading barely overshoots).
+- ``overshoot_true_force_pct`` (:func:`step_overshoot_pct`): per end, for each step of the
+  reference (a jump of more than :data:`STEP_MIN_JUMP_N` between two samples, at sample ``k``,
+  from ``r0`` to ``r1``), the peak of the twin's true contact force beyond the new set point in
+  the step's direction, ``max(0, max(sign(r1 - r0) (f - r1)))``, over the samples from the
+  step to :data:`OVERSHOOT_WINDOW_S` after it (or to the next step, if sooner), over the
+  step's size ``|r1 - r0|``, in %: a down-step's undershoot counts as an up-step's overshoot;
+  the mean over the steps (nan without a step, or where a step's window holds a non-finite
+  force). It is what the print feels: behind a load-cell filter a controller can overdrive
+  the stamp while the reading barely overshoots.
+- ``line_width_deviation_um`` (:func:`line_width_deviation_um`): per end, after ``skip_s``,
+  ``sqrt(mean((w(f) - w(r))**2))`` with ``w`` the width a contact force prints (the curve
+  of Table V's fit the caller passes, ``docs/reproduce.md``), µm; reported, never judged.
 - ``max_abs_error_N``: ``max(|e|)`` per end after ``skip_s``.
 - ``steady_state_error_N``: ``mean(e)`` per end over the last :data:`STEADY_STATE_WINDOW_S`
   of the run (the samples with ``t > t_end - window_s``); ``late_rms_error_N`` is
@@ -27,7 +36,8 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
   jump of more than :data:`STEP_MIN_JUMP_N` between two samples, from ``r0`` to ``r1``), over
   the samples from :data:`STEP_LEAD_S` before it (a previewing controller moves early; not
   before the previous step) to the next step, with ``f = (y - r0) / (r1 - r0)``: overshoot
-  ``max(0, max(f) - 1)`` in %; rise time from the first time ``f`` reaches 0.1 to the first it
+  ``max(0, max(f) - 1)`` in % (the peak of ``overshoot_true_force_pct`` over this window, of
+  the measured force: the paper's Table III figure); rise time from the first time ``f`` reaches 0.1 to the first it
   reaches 0.9, crossings interpolated linearly between samples; time to 90 % from the step to
   that crossing (negative if before it); each averaged over the steps.
 - ``settling_time_s`` (:func:`step_settling`): for each step of the reference (as above, at
@@ -53,11 +63,13 @@ Definitions (the error is ``e = r - y``, per end; "after ``skip_s``" keeps the s
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from flexmpc._json import jsonable
+from flexmpc.errors import InputError
 from flexmpc.sim.closed_loop import SimResult
 
 __all__ = [
@@ -77,6 +89,10 @@ __all__ = [
     "max_abs_error_N",
     "step_response_metrics",
     "step_response",
+    "OVERSHOOT_WINDOW_S",
+    "step_overshoots",
+    "step_overshoot_pct",
+    "line_width_deviation_um",
     "SETTLE_BAND_FRACTION",
     "SETTLE_BAND_MIN_N",
     "SETTLE_FILTER_S",
@@ -97,6 +113,8 @@ STEP_MIN_JUMP_N = 0.5
 #: The search for a step's response starts this long before the step (a controller that
 #: previews the reference moves early), s.
 STEP_LEAD_S = 0.2
+#: The true force's overshoot of a step is its peak within this long after the step, s.
+OVERSHOOT_WINDOW_S = 1.0
 #: Settling band of :func:`step_settling`: this share of the step's size, ...
 SETTLE_BAND_FRACTION = 0.1
 #: ... and at least this, N.
@@ -136,13 +154,29 @@ def _crossing_s(t: np.ndarray, frac: np.ndarray, level: float) -> float:
     return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
 
 
+def _peak_beyond_pct(y: np.ndarray, r0: float, r1: float) -> float:
+    """The one overshoot formula: the peak of ``y`` (shape (m,)) beyond the new set point
+    ``r1`` in the step's direction, over the step's size ``|r1 - r0|``, in % (0 if it never
+    passes ``r1``; nan if ``y`` is empty or holds a non-finite value)."""
+    if y.size == 0 or not np.all(np.isfinite(y)):
+        return float("nan")
+    beyond = float(np.max(np.sign(r1 - r0) * (y - r1)))
+    return max(0.0, beyond) / abs(r1 - r0) * 100.0
+
+
+def _step_starts(r: np.ndarray, min_jump_N: float) -> np.ndarray:
+    """The samples ``k`` at which the reference (shape (n,)) jumps by more than ``min_jump_N``
+    from ``r[k - 1]``."""
+    return np.nonzero(np.abs(np.diff(r)) > min_jump_N)[0] + 1
+
+
 def _step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
                    min_jump_N: float = STEP_MIN_JUMP_N, lead_s: float = STEP_LEAD_S
                    ) -> dict[str, np.ndarray]:
     out = {key: np.full(2, np.nan) for key in ("overshoot_pct", "rise_time_ms", "time_to_90_ms")}
     for c in range(2):
         r, y = r_N[:, c], y_N[:, c]
-        ks = np.nonzero(np.abs(np.diff(r)) > min_jump_N)[0] + 1
+        ks = _step_starts(r, min_jump_N)
         per_step: list[tuple[float, float, float]] = []
         for i, k in enumerate(ks):
             start = max(int(np.searchsorted(t_s, t_s[k] - lead_s)), ks[i - 1] if i > 0 else 0)
@@ -151,7 +185,7 @@ def _step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
             frac = (y[start:end] - r0) / (r1 - r0)  # 0 at the old level, 1 at the new one
             a = _crossing_s(t_s[start:end], frac, 0.1)
             b = _crossing_s(t_s[start:end], frac, 0.9)
-            per_step.append((max(0.0, (float(np.max(frac)) - 1.0) * 100.0), (b - a) * 1e3,
+            per_step.append((_peak_beyond_pct(y[start:end], r0, r1), (b - a) * 1e3,
                              (b - t_s[k]) * 1e3))
         if per_step:
             vals = np.array(per_step)
@@ -159,6 +193,130 @@ def _step_response(t_s: np.ndarray, y_N: np.ndarray, r_N: np.ndarray, *,
                 col = vals[:, j][np.isfinite(vals[:, j])]
                 out[key][c] = float(np.mean(col)) if col.size else np.nan
     return out
+
+
+def step_overshoots(t_s: np.ndarray, f_N: np.ndarray, r_N: np.ndarray, *,
+                    within_s: float = OVERSHOOT_WINDOW_S,
+                    min_jump_N: float = STEP_MIN_JUMP_N) -> list[dict[str, Any]]:
+    """The overshoot of each step of the reference, per end (the definition of
+    ``overshoot_true_force_pct`` in the module docstring).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s, increasing.
+    f_N : ndarray, shape (n, 2)
+        The force judged (inner, outer), N: the twin's true contact force.
+    r_N : ndarray, shape (n, 2)
+        Reference (inner, outer), N.
+    within_s : float
+        The peak is sought over the samples with ``t_k <= t < t_k + within_s`` (and before the
+        next step), s; positive.
+    min_jump_N : float
+        A jump of the reference between two samples larger than this is a step, N.
+
+    Returns
+    -------
+    list of dict
+        One per step and end, in time order: ``end`` (0 inner, 1 outer), ``time_s`` (of the
+        step's first sample), ``jump_N`` (``r1 - r0``), ``overshoot_pct`` (nan where the window
+        holds a non-finite force).
+
+    Raises
+    ------
+    InputError
+        On arrays of other shapes, or a ``within_s`` that is not a positive number.
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    f = np.asarray(f_N, dtype=float)
+    r = np.asarray(r_N, dtype=float)
+    if f.shape != (t.size, 2) or r.shape != (t.size, 2):
+        raise InputError(f"f_N and r_N must have shape ({t.size}, 2) as t_s has {t.size} "
+                         f"samples, got {f.shape} and {r.shape}")
+    if not (isinstance(within_s, (int, float)) and math.isfinite(within_s) and within_s > 0):
+        raise InputError(f"within_s must be a positive number of seconds, got {within_s!r}")
+    out: list[dict[str, Any]] = []
+    for c in range(2):
+        ks = _step_starts(r[:, c], min_jump_N)
+        for i, k in enumerate(ks):
+            end = int(np.searchsorted(t, t[k] + within_s - _EDGE_S))
+            if i + 1 < ks.size:
+                end = min(end, int(ks[i + 1]))
+            r0, r1 = float(r[k - 1, c]), float(r[k, c])
+            out.append({"end": c, "time_s": float(t[k]), "jump_N": r1 - r0,
+                        "overshoot_pct": _peak_beyond_pct(f[k:end, c], r0, r1)})
+    out.sort(key=lambda s: (s["time_s"], s["end"]))
+    return out
+
+
+def step_overshoot_pct(t_s: np.ndarray, f_N: np.ndarray, r_N: np.ndarray, *,
+                       within_s: float = OVERSHOOT_WINDOW_S,
+                       min_jump_N: float = STEP_MIN_JUMP_N) -> np.ndarray:
+    """``overshoot_true_force_pct``: the mean over the reference's steps of each end's
+    :func:`step_overshoots` (arguments as there).
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        Mean overshoot per end, %; nan at an end without a step or with a step whose window
+        holds a non-finite force.
+    """
+    steps = step_overshoots(t_s, f_N, r_N, within_s=within_s, min_jump_N=min_jump_N)
+    out = np.full(2, np.nan)
+    for c in range(2):
+        vals = [s["overshoot_pct"] for s in steps if s["end"] == c]
+        if vals:
+            out[c] = float(np.mean(vals))
+    return out
+
+
+def line_width_deviation_um(t_s: np.ndarray, f_N: np.ndarray, r_N: np.ndarray,
+                            width_curve: tuple[np.ndarray, np.ndarray], *,
+                            skip_s: float = 0.0) -> np.ndarray:
+    """RMS deviation of the line width a force prints from the width at the set point, per end.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s, increasing.
+    f_N : ndarray, shape (n, 2)
+        The force that prints (inner, outer), N: the twin's true contact force.
+    r_N : ndarray, shape (n, 2)
+        Reference (inner, outer), N.
+    width_curve : (ndarray, ndarray), shapes (m,) and (m,)
+        Contact forces, N, strictly increasing (m >= 2), and the line width each prints, µm
+        (Table V's fit: :func:`flexmpc.experiments.line_width.line_width_curve`); between
+        them linearly interpolated, beyond them held at the end values.
+    skip_s : float
+        Start-up left out (the samples with ``t >= skip_s`` count), s.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        ``sqrt(mean((w(f) - w(r))**2))`` per end, µm (nan without a counted sample).
+
+    Raises
+    ------
+    InputError
+        On arrays of other shapes, or a curve that is not finite and increasing in force.
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    f = np.asarray(f_N, dtype=float)
+    r = np.asarray(r_N, dtype=float)
+    if f.shape != (t.size, 2) or r.shape != (t.size, 2):
+        raise InputError(f"f_N and r_N must have shape ({t.size}, 2) as t_s has {t.size} "
+                         f"samples, got {f.shape} and {r.shape}")
+    force, width = (np.asarray(a, dtype=float).reshape(-1) for a in width_curve)
+    if (force.size < 2 or force.shape != width.shape or not np.all(np.isfinite(force))
+            or not np.all(np.isfinite(width)) or not np.all(np.diff(force) > 0)):
+        raise InputError("width_curve must be two finite arrays of one length >= 2, forces "
+                         f"strictly increasing, got forces {force.tolist()[:6]} and widths "
+                         f"{width.tolist()[:6]}")
+    after = _after(t, skip_s)
+    if t[after].size == 0:
+        return np.full(2, np.nan)
+    dev = np.interp(f[after], force, width) - np.interp(r[after], force, width)
+    return _rms(dev)
 
 
 def counted_rows(y_N: np.ndarray, r_N: np.ndarray, rejected: Any = None) -> tuple[np.ndarray, int]:
@@ -221,6 +379,7 @@ def tracking_metrics(
     skip_s: float = 0.0,
     window_s: float = STEADY_STATE_WINDOW_S,
     true_force_N: np.ndarray | None = None,
+    width_curve: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Every tracking figure of a record, JSON-ready (definitions in the module docstring).
 
@@ -237,6 +396,9 @@ def tracking_metrics(
     true_force_N : ndarray, shape (n, 2), optional
         The twin's true contact force; adds ``rmse_true_force_N`` and
         ``overshoot_true_force_pct``.
+    width_curve : (ndarray, ndarray), optional
+        Forces (N) and the line widths they print (µm), as :func:`line_width_deviation_um`;
+        with ``true_force_N``, adds ``line_width_deviation_um``.
 
     Returns
     -------
@@ -245,7 +407,8 @@ def tracking_metrics(
         ``max_abs_error_N``, ``steady_state_error_N``, ``late_rms_error_N``, ``mean_force_N``,
         ``peak_to_peak_force_N``, ``overshoot_pct``, ``rise_time_ms``, ``time_to_90_ms`` (pairs are [inner, outer];
         ``None`` where undefined, e.g. no step or a non-finite reading), and
-        ``rmse_true_force_N`` where ``true_force_N`` is given.
+        ``rmse_true_force_N`` and ``overshoot_true_force_pct`` where ``true_force_N`` is
+        given, and ``line_width_deviation_um`` where ``width_curve`` is given too.
     """
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(y_N, dtype=float)
@@ -269,7 +432,10 @@ def tracking_metrics(
     if true_force_N is not None:
         true = np.asarray(true_force_N, dtype=float)
         out["rmse_true_force_N"] = _rms((r - true)[after])
-        out["overshoot_true_force_pct"] = _step_response(t, true, r)["overshoot_pct"]
+        out["overshoot_true_force_pct"] = step_overshoot_pct(t, true, r)
+        if width_curve is not None:
+            out["line_width_deviation_um"] = line_width_deviation_um(t, true, r, width_curve,
+                                                                     skip_s=skip_s)
     return jsonable(out)
 
 
@@ -370,7 +536,8 @@ def step_response_metrics(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Overshoot (%) and 10-90 % rise time (ms) per end, averaged over the reference's steps
     (the module docstring defines them); ``true_force=True``: of the twin's true contact force
-    (all nan where the run has none).
+    (all nan where the run has none), the overshoot then ``overshoot_true_force_pct``
+    (:func:`step_overshoot_pct`).
 
     Returns
     -------
@@ -383,6 +550,10 @@ def step_response_metrics(
     m = _step_response(np.asarray(result.time_s, dtype=float), np.asarray(y, dtype=float),
                        np.asarray(result.reference_N, dtype=float), min_jump_N=min_jump_N,
                        lead_s=lead_s)
+    if true_force:
+        over = step_overshoot_pct(result.time_s, result.true_force_N, result.reference_N,
+                                  min_jump_N=min_jump_N)
+        return over, m["rise_time_ms"]
     return m["overshoot_pct"], m["rise_time_ms"]
 
 
@@ -488,16 +659,20 @@ def status_counts(result: SimResult) -> dict:
 
 
 def summary(result: SimResult, *, skip_s: float = 0.0, window_s: float = STEADY_STATE_WINDOW_S,
-            limits_V: np.ndarray | None = None) -> dict:
+            limits_V: np.ndarray | None = None,
+            width_curve: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Every metric of a run, JSON-ready (units in the keys; ``None`` where undefined).
 
-    Keys: those of :func:`tracking_metrics` (with ``rmse_true_force_N`` where the plant reports
-    its true force) and of :func:`input_metrics`, ``solve_time_us`` {median, p99, max},
+    Keys: those of :func:`tracking_metrics` (with ``rmse_true_force_N`` and
+    ``overshoot_true_force_pct`` where the plant reports its true force, and
+    ``line_width_deviation_um`` where ``width_curve`` is given too) and of
+    :func:`input_metrics`, ``solve_time_us`` {median, p99, max},
     ``status_counts``, ``iterations_mean``, ``cost_mean`` and, for a controller that reports
     it, ``terminal_residual_N`` {median, max}.
     """
     out = tracking_metrics(result.time_s, result.y_N, result.reference_N, skip_s=skip_s,
-                           window_s=window_s, true_force_N=result.true_force_N)
+                           window_s=window_s, true_force_N=result.true_force_N,
+                           width_curve=width_curve)
     out["finite"] = out["finite"] and bool(np.all(np.isfinite(result.u_V)))
     out.update(input_metrics(result.time_s, result.u_V, window_s=window_s, limits_V=limits_V))
     costs = np.array([i.cost for i in result.info])
