@@ -13,6 +13,7 @@ import numpy as np
 
 from flexmpc.errors import InputError
 from flexmpc.experiments.controllers import build_controller
+from flexmpc.experiments.line_width import line_width_curve
 from flexmpc.experiments.plants import PressureRecorder, make_plant
 from flexmpc.experiments.records import round_list
 from flexmpc.experiments.reference_specs import make_reference_from_spec
@@ -67,7 +68,9 @@ def closed_loop(
     -------
     dict
         The run's :func:`flexmpc.sim.metrics.summary` (``late_s`` its final window, with the
-        twin's amplifier limits), ``faults`` and ``wall_s``; the trace (``trace``: time_s,
+        twin's amplifier limits and, for ``line_width_deviation_um``, the width the nominal
+        stamp prints at each force, :func:`~flexmpc.experiments.line_width.line_width_curve`),
+        ``faults`` and ``wall_s``; the trace (``trace``: time_s,
         y_N, reference_N, u_V, true_force_N) and the pressure map (``pressure``: time_s,
         pressure_MPa) when asked for; ``diverged`` with the reason if the run stopped on a
         non-finite value.
@@ -87,7 +90,8 @@ def closed_loop(
             "rmse_N": [None, None], "rmse_mean_N": None, "faults": list(twin.faults),
             "wall_s": time.perf_counter() - t0,
         }
-    out = summary(res, skip_s=skip_s, window_s=late_s, limits_V=twin.input_limits_V)
+    out = summary(res, skip_s=skip_s, window_s=late_s, limits_V=twin.input_limits_V,
+                  width_curve=line_width_curve())
     out["faults"] = list(twin.faults)
     out["wall_s"] = time.perf_counter() - t0
     if trace_every_steps:

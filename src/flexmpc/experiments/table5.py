@@ -1,17 +1,8 @@
 """Table V: printed line width at the inner and outer portion, from the twin's pressure.
 
-Pressure-to-line-width model (documented in ``docs/reproduce.md``)::
-    w = w0 + S (p - p0)
-
-* ``w0 = 45 um``: the stamp's line width, printed at the nominal pressure ``p0``;
-* ``p0``: the mean pressure across the width of the disturbance-free twin in static equilibrium
-  with exactly 15 N at both ends (the paper prints its 45 um lines at 15 N);
-* ``S = (45.31 - 45.02) um / 0.0082 MPa = 35.4 um/MPa``: the paper's inner/outer line-width
-  difference under adaptive control (Table V) over its inner/outer pressure difference under
-  the same control (Fig. 13);
-* within a portion the lines also vary by ``sigma0 = 0.5 um`` for reasons other than pressure
-  (ink, etching, imaging; the paper's Table V standard deviation), independent of the pressure,
-  so ``std(w) = sqrt(sigma0**2 + S**2 var(p))``.
+The pressure-to-line-width model is Table V's fit (:mod:`flexmpc.experiments.line_width`,
+documented in ``docs/reproduce.md``); within a portion the lines vary by ``sigma0`` for reasons
+other than pressure, independent of it, so ``std(w) = sqrt(sigma0**2 + S**2 var(p))``.
 
 The adaptive and the standard NN-MPC print the 88.9 mm pattern at 15 N and 1 mm/s on the default
 twin, and again on the twin with the model mismatch of Fig. 8 (as Fig. 13); the pressure of
@@ -29,10 +20,10 @@ from flexmpc.experiments.base import Context, outcome_value, run_module, task_er
 from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import controller_available
+from flexmpc.experiments.line_width import FORCE_N, line_width_model, nominal_pressure_MPa
 from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
-from flexmpc.plant import FlexurePrinterTwin, PlantParams
 
 __all__ = [
     "KEY", "tasks", "assemble", "run", "line_width_model", "nominal_pressure_MPa", "CONTROLLERS",
@@ -40,58 +31,6 @@ __all__ = [
 
 KEY = "table5"
 CONTROLLERS = ("adaptive", "nnmpc")
-FORCE_N = 15.0
-
-
-def line_width_model() -> dict[str, float]:
-    """Parameters of the pressure-to-line-width model, derived from the paper's values."""
-    pv = paper_values()
-    t5, f13 = pv["table5"], pv["fig13"]
-    dw = t5["outer"]["mean_um"] - t5["inner"]["mean_um"]
-    dp = f13["inner_outer_difference_MPa"]["adaptive"]
-    return {
-        "w0_um": float(t5["line_width_nominal_um"]),
-        "sensitivity_um_per_MPa": float(dw / dp),
-        "sigma0_um": float(t5["inner"]["std_um"]),
-        "derivation": (
-            f"S = ({t5['outer']['mean_um']} - {t5['inner']['mean_um']}) um / {dp} MPa "
-            f"= {dw / dp:.1f} um/MPa (Table V over Fig. 13, both under adaptive control)"
-        ),
-    }
-
-
-def nominal_pressure_MPa(force_N: float = FORCE_N, iterations: int = 12) -> dict[str, Any]:
-    """Mean pressure of the disturbance-free twin in static equilibrium at ``force_N`` per end.
-
-    The command is found by Newton's method on the static map (finite-difference gains).
-
-    Returns
-    -------
-    dict
-        ``p0_MPa``, ``command_V``, ``force_N`` (reached), ``profile_MPa`` (per strip).
-    """
-    twin = FlexurePrinterTwin(PlantParams(disturbances=False, loadcell_resolution_N=0.0), seed=0)
-    target = np.array([force_N, force_N])
-
-    def force(u: np.ndarray) -> np.ndarray:
-        twin.reset(seed=0, u0_V=u)
-        return twin.true_contact_force_N
-
-    u = twin.initial_command_V.copy()
-    for _ in range(iterations):
-        f = force(u)
-        if np.max(np.abs(f - target)) < 1e-6:
-            break
-        gain = np.empty((2, 2))
-        for j in range(2):
-            du = np.zeros(2)
-            du[j] = 1e-3
-            gain[:, j] = (force(u + du) - f) / 1e-3
-        u = u + np.linalg.solve(gain, target - f)
-    f = force(u)
-    prof = twin.pressure_profile_MPa()
-    return {"p0_MPa": float(prof.mean()), "command_V": u.tolist(), "force_N": f.tolist(),
-            "profile_MPa": prof.tolist()}
 
 
 def line_width_stats(pressure: dict[str, Any], skip_s: float, model: dict[str, float],
