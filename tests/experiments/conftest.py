@@ -17,7 +17,8 @@ def tiny_config(**overrides) -> ReproduceConfig:
         sine_duration_s=2.0, table3_hold_s=0.8, fig8_duration_s=2.5, fig12_duration_s=3.0,
         table5_duration_s=2.5, timing_steps=20, timing_M=(2,), timing_P=(2, 7), mc_draws=2,
         mc_duration_s=2.0, mc_controllers=("pid", "adaptive"), speed_sweep_mm_per_s=(1.0, 30.0),
-        speed_duration_s=2.0, table4_controllers=("pid", "nnmpc", "adaptive"), ident_lags=(2,),
+        speed_duration_s=2.0, table4_controllers=("pid", "nnmpc", "adaptive"), table4_seeds=2,
+        ident_lags=(2,),
     )
     base.update(overrides)
     return quick_config(**base)

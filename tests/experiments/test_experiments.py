@@ -46,7 +46,11 @@ def test_config_validation_names_the_argument():
         quick_config(ident_samples=10)
     with pytest.raises(InputError, match="speed_sweep_mm_per_s"):
         quick_config(speed_sweep_mm_per_s=(0.0,))
+    for bad in (0, 2.5, True):
+        with pytest.raises(InputError, match="table4_seeds"):
+            quick_config(table4_seeds=bad)
     full = full_config()
+    assert full.table4_seeds == 5 and quick_config().table4_seeds == 3
     assert len(full.grid_cells) == 155 and len(full.timing_cells) == 155
     assert abs(full.fig12_duration_s - 169.646) < 1e-2
     assert isinstance(quick_config(), ReproduceConfig)
@@ -119,7 +123,19 @@ def test_table4_rows_and_traces(tiny, context):
     assert r["margin_row"] == table4.MARGIN_ROW
     for ctrl in r["rmse"]:
         for ref in ("step", "ramp", "sine"):
-            assert 0 < r["rmse"][ctrl][ref]["rmse_mean_N"] < 1.5
+            cell = r["rmse"][ctrl][ref]
+            assert 0 < cell["rmse_mean_N"] < 1.5
+            # a cell over the seeds, the same for every row: the mean of its runs, their spread
+            assert cell["seeds"] == table4.seeds(tiny, ref) and cell["n_seeds"] == 2
+            assert len(set(cell["seeds"])) == 2
+            per = cell["per_seed"]["rmse_mean_N"]
+            assert cell["rmse_mean_N"] == pytest.approx(np.mean(per))
+            assert cell["spread"]["rmse_mean_N"] == pytest.approx(np.std(per, ddof=1))
+            assert len(cell["per_seed"]["line_width_deviation_um"]) == 2
+            assert all(0 <= w < 1.0 for w in cell["line_width_deviation_um"])
+        assert r["rmse"][ctrl]["step"]["overshoot_true_force_pct"][0] >= 0
+        assert r["rmse"][ctrl]["sine"]["overshoot_true_force_pct"] == [None, None]
+    assert r["n_seeds"] == 2 and "mean over 2 twin seeds" in r["caption"]
     assert set(r["traces"]) >= {"adaptive", "nnmpc"}
     rows = table4.rows(tiny)
     assert rows["adaptive"] == ("adaptive", registry.paper_cost_overrides("adaptive"))

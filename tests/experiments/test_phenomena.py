@@ -4,19 +4,33 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexmpc.experiments.phenomena import PHENOMENA, THRESHOLDS, judge_all
+from flexmpc.experiments.seed_cells import seed_cell
 from tests.conftest import examples
 from tests.experiments.test_report import synthetic_results
 
 
-def _table4(adaptive: float, pid: float) -> dict:
-    runs = {"adaptive": adaptive, "pid": pid, "nnmpc": 0.2, "robust": 0.3}
-    return {"rmse": {c: {r: {"rmse_mean_N": v} for r in ("step", "ramp", "sine")}
-                     for c, v in runs.items()}}
+def _table4(adaptive: float, pid: float, *, n_seeds: int = 5, noise: float = 0.0004,
+            seed: int = 0) -> dict:
+    """Table IV's cells over ``n_seeds`` seeds: each controller's RMSE plus the seed's share
+    (common to every controller, as a seed's noise and runout are) and its own noise."""
+    rng = np.random.default_rng(seed)
+    common = 0.002 * rng.standard_normal(n_seeds)
+    means = {"adaptive": adaptive, "pid": pid, "nnmpc": 0.2, "robust": 0.3}
+    seeds = list(range(n_seeds))
+
+    def cell(v):
+        runs = [{"rmse_mean_N": float(v + common[i] + noise * rng.standard_normal())}
+                for i in seeds]
+        return seed_cell(runs, seeds)
+
+    return {"rmse": {c: {r: cell(v) for r in ("step", "ramp", "sine")}
+                     for c, v in means.items()}}
 
 
 def test_every_section_gets_a_verdict_and_a_failed_one_is_not_judged():
@@ -29,15 +43,36 @@ def test_every_section_gets_a_verdict_and_a_failed_one_is_not_judged():
         assert v["paper"] and isinstance(v["evidence"], str)
 
 
-@pytest.mark.parametrize("adaptive, pid, appears", [(0.03, 0.05, True), (0.05, 0.03, False),
-                                                    (0.04, 0.04, False)])
-def test_table4_appears_only_when_adaptive_beats_every_baseline(adaptive, pid, appears):
+@pytest.mark.parametrize("adaptive, pid, appears, missing", [
+    (0.030, 0.050, True, ""),
+    (0.050, 0.030, False, "worse than pid"),
+    (0.040, 0.040, False, "not distinguishable from pid"),
+    # 0.1 mN lower on average, where the seeds' own noise is 0.4 mN: no verdict of "better"
+    (0.0330, 0.0331, False, "not distinguishable from pid"),
+])
+def test_table4_appears_only_when_adaptive_is_better_than_every_baseline_over_the_seeds(
+        adaptive, pid, appears, missing):
     res = synthetic_results()
     res["table4"] = _table4(adaptive, pid)
     v = judge_all(res)["table4"]
     assert v["appears"] is appears
-    if not appears:
-        assert "pid" in v["missing"]
+    assert "over 5 paired twin seeds" in v["evidence"]
+    assert missing in v.get("missing", "")
+
+
+def test_table4_on_one_seed_cannot_find_a_difference():
+    res = synthetic_results()
+    res["table4"] = _table4(0.030, 0.050, n_seeds=1)
+    v = judge_all(res)["table4"]
+    assert v["appears"] is False and "not distinguishable from pid" in v["missing"]
+
+
+def test_table4_with_a_seed_that_diverged_is_not_a_win():
+    res = synthetic_results()
+    res["table4"] = _table4(0.030, 0.050)
+    res["table4"]["rmse"]["adaptive"]["ramp"]["per_seed"]["rmse_mean_N"][2] = None
+    v = judge_all(res)["table4"]
+    assert v["appears"] is False and "ramp" in v["missing"]
 
 
 def _table3(rise_ms, overshoot_pct):

@@ -125,6 +125,14 @@ def register(app: typer.Typer) -> None:
             f"({meta['runner']['workers']} worker(s)) -> {out / 'results.json'}, "
             f"{paths['report.html']}"
         )
+        t4 = results.get("table4")
+        if isinstance(t4, dict) and t4.get("n_seeds"):
+            v = t4.get("phenomenon") or {}
+            words = {True: "appears", False: "does not appear"}.get(v.get("appears"),
+                                                                    "not judged")
+            typer.echo(f"Table IV: {t4['n_seeds']} paired twin seeds per cell (full: "
+                       f"{full_config().table4_seeds}); the paper's phenomenon {words}"
+                       + (f": {v['missing']}" if v.get("missing") else ""))
         failed = meta["failed_tasks"]
         if failed:
             for key, err in list(failed.items())[:10]:

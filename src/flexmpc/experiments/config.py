@@ -87,6 +87,10 @@ class ReproduceConfig:
         Plant parameters of the mismatch of Fig. 8 (``PlantParams`` keys).
     table4_controllers : tuple of str
         Controllers of Table IV (every registered one that is listed).
+    table4_seeds : int
+        Twin seeds (noise and runout phases) each Table IV cell runs on, the same for every
+        controller; its cells are the mean and spread over them and its verdict the paired rule
+        (:func:`flexmpc.sim.paired.paired_verdict`; full 5, quick 3).
     fig12_duration_s : float
         Length of the constant-force run of Figs. 12-13 (full: one revolution at 1 mm/s).
     pressure_every_steps : int
@@ -156,6 +160,7 @@ class ReproduceConfig:
         "pid", "pid-ff", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
         "adaptive-terminal", "full-update",
     )
+    table4_seeds: int = 5
     fig12_duration_s: float = field(default_factory=one_revolution_s)
     pressure_every_steps: int = 10
     table5_duration_s: float = 88.9
@@ -179,7 +184,7 @@ class ReproduceConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"seed must be a non-negative integer, got {self.seed!r}")
         for key in ("ident_samples", "table1_gp_subset", "pressure_every_steps", "timing_steps",
-                    "mc_draws"):
+                    "mc_draws", "table4_seeds"):
             _check_positive(key, getattr(self, key), integer=True)
         for key in ("ident_restarts", "ident_max_iter", "table1_gmr_subset"):
             if getattr(self, key) is not None:
@@ -277,6 +282,7 @@ def quick_config(**overrides: Any) -> ReproduceConfig:
         timing_steps=60,
         timing_M=(1, 2, 5, 10),
         timing_P=(1, 2, 7, 10, 15, 20),
+        table4_seeds=3,
         mc_draws=6,
         mc_duration_s=4.0,
         speed_sweep_mm_per_s=(1.0, 5.0, 20.0, 50.0, 100.0),

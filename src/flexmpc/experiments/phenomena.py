@@ -14,8 +14,13 @@ from typing import Any
 import numpy as np
 
 from flexmpc._paper import TABLE4_REFERENCES
+from flexmpc.experiments.seed_cells import per_seed_values
+from flexmpc.sim.paired import MIN_WIN_SHARE, SPREADS, paired_verdict
 
-__all__ = ["THRESHOLDS", "judge_all", "PHENOMENA"]
+__all__ = ["THRESHOLDS", "judge_all", "PHENOMENA", "TABLE4_BASELINES"]
+
+#: The baselines Table IV's verdict compares ``adaptive`` with, each by the paired rule.
+TABLE4_BASELINES: tuple[str, ...] = ("pid", "pid-ff", "nnmpc", "robust")
 
 #: The numbers the verdicts use.
 THRESHOLDS: dict[str, float] = {
@@ -142,20 +147,51 @@ def _fig8(r: dict[str, Any]) -> Verdict:
 
 
 def _table4(r: dict[str, Any]) -> Verdict:
+    """The paired rule (:func:`~flexmpc.sim.paired.paired_verdict`) on each reference's
+    per-seed ``rmse_mean_N``: adaptive must be "better" than every baseline on every
+    reference."""
     rm = r["table4"]["rmse"]
     refs = TABLE4_REFERENCES
-    baselines = [c for c in ("pid", "pid-ff", "nnmpc", "robust") if c in rm
-                 and not rm[c].get("status")]
+    baselines = [c for c in TABLE4_BASELINES if c in rm and not rm[c].get("status")]
     if "adaptive" not in rm or rm["adaptive"].get("status") or not baselines:
         return _v("table4", None, "adaptive or every baseline missing")
     lost, ev = [], []
+    n_seeds = 0
     for ref in refs:
-        a = _num(rm["adaptive"].get(ref, {}).get("rmse_mean_N"))
-        vals = {c: _num(rm[c].get(ref, {}).get("rmse_mean_N")) for c in baselines}
-        best = min(vals, key=vals.get)
-        ev.append(f"{ref}: adaptive {a:.4f} N, best baseline {best} {vals[best]:.4f} N")
-        if not a < vals[best]:
-            lost.append(f"{best} is as good or better on the {ref}")
+        cell = rm["adaptive"].get(ref, {})
+        a = per_seed_values(cell, "rmse_mean_N")
+        n_seeds = max(n_seeds, len(a))
+        if cell.get("status") or any(v is None for v in a):
+            ev.append(f"{ref}: adaptive has no finite RMSE on every seed")
+            lost.append(f"adaptive did not run on the {ref} on every seed")
+            continue
+        judged = []
+        for c in baselines:
+            b = per_seed_values(rm[c].get(ref, {}), "rmse_mean_N")
+            if len(b) != len(a) or any(v is None for v in b):
+                ev.append(f"{ref}: {c} not compared (no finite RMSE on every seed)")
+                continue
+            judged.append((c, paired_verdict(a, b), _num(rm[c][ref].get("rmse_mean_N"))))
+        if not judged:
+            lost.append(f"no baseline to compare with on the {ref}")
+            continue
+        best, _, best_mean = min(judged, key=lambda j: j[2])
+        spread = (cell.get("spread") or {}).get("rmse_mean_N")
+        ev.append(f"{ref}: adaptive {_num(cell.get('rmse_mean_N')):.4f} N"
+                  + (f" (spread {spread:.4f})" if spread is not None else "")
+                  + f", best baseline {best} {best_mean:.4f} N; "
+                  + ", ".join(f"{v['verdict']} than {c}" if v["verdict"] != "not distinguishable"
+                              else f"{v['verdict']} from {c}" for c, v, _ in judged))
+        for c, v, _ in judged:
+            if v["verdict"] != "better":
+                sd = v["std_difference"]
+                lost.append(f"{ref}: {v['verdict']} {'than' if v['verdict'] == 'worse' else 'from'}"
+                            f" {c} (paired difference {v['mean_difference']:+.4f} N"
+                            + (f" ± {sd:.4f}" if sd is not None else "")
+                            + f", adaptive lower in {v['wins']} of {v['n_seeds']} seeds)")
+    ev.insert(0, f"over {n_seeds} paired twin seed{'s' if n_seeds != 1 else ''} (better: mean "
+                 f"paired difference above {SPREADS:g} of its standard deviations and lower in "
+                 f"at least {MIN_WIN_SHARE:.0%} of the seeds)")
     margin = rm.get(r["table4"].get("margin_row") or "", {})
     if margin and not margin.get("status"):
         # the shipped default beside the paper's controller: what its delay margin costs

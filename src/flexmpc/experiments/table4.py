@@ -2,7 +2,11 @@
 
 On the default twin (runout, web-tension ripple, drift, load-cell noise and quantisation), as
 the paper's experiments.  RMSE is on the measured force (as in the paper) and, beside it, on the
-twin's true contact force.
+twin's true contact force, with the true force's per-step overshoot and the line-width deviation
+it prints.  Each cell runs on ``config.table4_seeds`` twin seeds, the same for every controller
+(:func:`seeds`), and reports the mean and spread over them
+(:func:`flexmpc.experiments.seed_cells.seed_cell`); the verdict compares the runs seed by seed
+(:func:`flexmpc.sim.paired.paired_verdict`).
 
 The paper's proposed controller is ``adaptive`` on the paper's cost (4) (lambda = 0.1, no late
 scenario: :func:`flexmpc.control.registry.paper_cost_overrides`), as in Tables II and III: the
@@ -29,10 +33,11 @@ from flexmpc.experiments.controllers import (
 from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.plants import twin_caption
 from flexmpc.experiments.reference_specs import reference_specs
+from flexmpc.experiments.seed_cells import seed_cell
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
 from flexmpc.tuning.pid_tuner import portable_command
 
-__all__ = ["KEY", "tasks", "assemble", "run", "TRACED", "MARGIN_ROW", "rows"]
+__all__ = ["KEY", "tasks", "assemble", "run", "TRACED", "MARGIN_ROW", "rows", "seeds"]
 
 KEY = "table4"
 #: The row of the shipped ``adaptive`` (its defaults: the delay margin of one period).
@@ -55,27 +60,43 @@ def rows(config: ReproduceConfig) -> dict[str, tuple[str, dict[str, Any] | None]
     return out
 
 
+def seeds(config: ReproduceConfig, reference: str) -> list[int]:
+    """The twin seeds of ``reference``'s cells, ``config.table4_seeds`` of them: the same for
+    every row, so that the rows compare seed by seed (the first is the one seed of earlier
+    versions, ``task_seed(config.seed, "table4/<reference>")``)."""
+    return [task_seed(config.seed, f"table4/{reference}" + (f"/{i}" if i else ""))
+            for i in range(config.table4_seeds)]
+
+
+def _key(row: str, reference: str, i: int) -> str:
+    return f"table4/{row}/{reference}" + (f"/seed{i}" if i else "")
+
+
 def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
-    """One task per row and reference; the seed depends on the reference only."""
+    """One task per row, reference and seed (:func:`seeds`); the first seed's run of a row of
+    :data:`TRACED` keeps its trace."""
     out = []
     for row, (ctrl, settings) in rows(config).items():
         if not controller_available(ctrl):
             continue
         for name, spec in reference_specs(config).items():
-            out.append(Task(
-                f"table4/{row}/{name}", closed_loop,
-                {"controller": ctrl, "model": context.spec, "reference": spec,
-                 "seed": task_seed(config.seed, f"table4/{name}"),
-                 "settings": settings, "plant": config.plant(),
-                 "trace_every_steps": 2 if row in TRACED else 0},
-                cost_s=3.0,
-            ))
+            for i, seed in enumerate(seeds(config, name)):
+                out.append(Task(
+                    _key(row, name, i), closed_loop,
+                    {"controller": ctrl, "model": context.spec, "reference": spec,
+                     "seed": seed, "settings": settings, "plant": config.plant(),
+                     "trace_every_steps": 2 if row in TRACED and i == 0 else 0},
+                    cost_s=3.0,
+                ))
     return out
 
 
 def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, TaskOutcome]
              ) -> dict[str, Any]:
-    """RMSE per controller and reference (both ends and their mean), beside the paper's."""
+    """Per controller and reference, the cell over the seeds (every figure of a run: RMSE of
+    both ends and their mean, of the true force, its per-step overshoot, the line-width
+    deviation, ...; mean, ``spread`` and ``per_seed``), beside the paper's; a cell with a
+    failed seed is an error naming it."""
     refs = list(reference_specs(config))
     paper = paper_values()["table4"]
     table: dict[str, Any] = {}
@@ -87,19 +108,23 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
             continue
         row: dict[str, Any] = {}
         for name in refs:
-            key = f"table4/{label}/{name}"
-            v = outcome_value(outcomes, key)
-            if v is None:
-                row[name] = {"status": "error", "reason": task_error(outcomes.get(key))}
+            keys = [_key(label, name, i) for i in range(config.table4_seeds)]
+            runs = [outcome_value(outcomes, key) for key in keys]
+            failed = [key for key, v in zip(keys, runs, strict=True) if v is None]
+            if failed:
+                row[name] = {"status": "error", "reason": "; ".join(
+                    f"{key}: {task_error(outcomes.get(key))}" for key in failed)}
                 continue
-            trace = v.pop("trace", None)
+            trace = runs[0].pop("trace", None)
             if trace is not None:
                 traces.setdefault(label, {})[name] = trace
-            row[name] = v
+            row[name] = seed_cell(runs, seeds(config, name))
         table[label] = row
     return {
         "caption": twin_caption("RMSE (N) of the measured force for each controller and "
-                                "reference", config.plant_variant),
+                                "reference", config.plant_variant,
+                                f"mean over {config.table4_seeds} twin seeds"),
+        "n_seeds": config.table4_seeds,
         "margin_row": MARGIN_ROW if MARGIN_ROW in table else None,
         "margin_settings": dict(registry.DELAY_MARGIN),
         "references": reference_specs(config),

@@ -158,8 +158,15 @@ def _who_wins(rows: Mapping[str, Mapping[str, Any]], refs: Sequence[str]) -> str
             f"{r} {_winner_words(v, unit)}" for r, v in per_ref.items()))
     over = _metric(rows, "step", "overshoot_true_force_pct") if "step" in refs else {}
     if over:
-        parts.append("least overshoot of the true contact force on the step: "
+        parts.append("least overshoot of the true contact force on the step (per step, its "
+                     "peak within 1 s beyond the new level, in % of the step): "
                      + _winner_words(over, "%", 1))
+    width = {r: _metric(rows, r, "line_width_deviation_um") for r in refs}
+    width = {r: v for r, v in width.items() if v}
+    if width:
+        parts.append("least line-width deviation the true force prints (Table V's fit; "
+                     "reported, not judged): " + "; ".join(
+                         f"{r} {_winner_words(v, 'µm', 3)}" for r, v in width.items()))
     if not parts:
         return "**Who wins.** No controller has a finite RMSE to compare."
     return "**Who wins.** " + ". ".join(p[0].upper() + p[1:] for p in parts) + "."
@@ -280,8 +287,9 @@ def table4_story(rows: Mapping[str, Any], paper: Mapping[str, Any], *,
     rows : mapping
         ``{controller: {reference: run}}`` (a Table IV of ``flexmpc demo`` or of the
         reproduction), each run with ``rmse_mean_N`` (N) and, where known, ``rmse_true_force_N``
-        (inner, outer; N), ``overshoot_true_force_pct`` (inner, outer; %) and
-        ``steady_state_error_N`` (inner, outer; N, the mean error of the last second); a
+        (inner, outer; N), ``overshoot_true_force_pct`` (inner, outer; %),
+        ``line_width_deviation_um`` (inner, outer; µm) and ``steady_state_error_N`` (inner,
+        outer; N, the mean error of the last second); a
         controller that did not run: ``{"status": ..., "reason": ...}``.
     paper : mapping
         The paper's Table IV, ``{controller: {reference: RMSE (N)}}``.

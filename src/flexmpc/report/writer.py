@@ -326,6 +326,26 @@ def _fig8_blocks(f8: dict[str, Any]) -> list[Block]:
     return out
 
 
+def _line_width_blocks(t4: dict[str, Any], refs: list[str]) -> list[Block]:
+    """The line-width deviation the true force prints, per controller and reference (none where
+    the results have none)."""
+    rows = []
+    for c, row in t4["rmse"].items():
+        if row.get("status"):
+            continue
+        cells = [row.get(r, {}).get("line_width_deviation_um") for r in refs]
+        if any(v is not None for v in cells):
+            rows.append([_label(c), *[_pair(v, 3) for v in cells]])
+    if not rows:
+        return []
+    return [("p", (
+        "The line width the true contact force prints, by Table V's fit (docs/reproduce.md, "
+        "\"The width a contact force prints\"): the RMS deviation from the width at the set "
+        "point, µm (inner / outer), mean over the seeds. Reported, not judged: at 15 N a 1 N "
+        "error prints about 0.1 µm.")),
+        ("table", ["controller", *refs], rows)]
+
+
 def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
     out: list[Block] = [("h2", "Table IV and Figs. 9–11 — controllers on step, ramp and sine")]
     paper = t4["paper"]["rmse_N"]
@@ -338,11 +358,22 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
         cells = []
         for r in refs:
             v = row.get(r, {})
-            cells.append(f"{_f(v.get('rmse_mean_N'), 4)} ({_pair(v.get('rmse_N'), 3)})"
+            spread = (v.get("spread") or {}).get("rmse_mean_N")
+            cells.append(f"{_f(v.get('rmse_mean_N'), 4)}"
+                         + (f" ± {_f(spread, 4)}" if spread is not None else "")
+                         + f" ({_pair(v.get('rmse_N'), 3)})"
                          if v.get("rmse_mean_N") is not None else "—")
         p = paper.get(c, {})
         rows.append([_label(c), *cells, *[_f(p.get(r), 4) for r in refs]])
     out.append(("table", ["controller", *refs, *(f"paper {r}" for r in refs)], rows))
+    n_seeds = t4.get("n_seeds")
+    if n_seeds:
+        out.append(("p", (
+            f"Each cell is the mean over {n_seeds} twin seed{'s' if n_seeds != 1 else ''} "
+            "(noise and runout phases), the same seeds for every controller, ± the standard "
+            "deviation over them; the verdict below compares the controllers seed by seed "
+            "(\"better\": the mean paired difference above twice its standard deviation and "
+            "better in at least 80 % of the seeds; `flexmpc.sim.paired`).")))
     if t4.get("margin_row") in t4["rmse"]:
         out.append(("p", (
             f"{_label('adaptive')} is the paper's controller on the paper's cost (4) "
@@ -373,9 +404,13 @@ def _table4_blocks(t4: dict[str, Any]) -> list[Block]:
                               _pair(step.get("overshoot_true_force_pct"), 1)])
     out.append(("p", (
         "Overshoot on the step reference, in % of the step (inner / outer): of the measured "
-        "force, which the controllers see, and of the true contact force, which the print "
-        "feels. A controller that wins on the reading by overdriving the stamp has not won.")))
+        "force, which the controllers see (to the next step, Table III's figure), and of the "
+        "true contact force, which the print feels: per step, its peak beyond the new set point "
+        "in the step's direction within 1 s of the step, over the step's size (a down-step's "
+        "undershoot alike), the mean over the steps and seeds. A controller that wins on the "
+        "reading by overdriving the stamp has not won.")))
     out.append(("table", ["controller", "measured force", "true contact force"], over_rows))
+    out += _line_width_blocks(t4, refs)
     base = t4.get("baselines")
     if base:
         out.append(("p", (
