@@ -43,10 +43,12 @@ from tests.conftest import examples
 
 EXAMPLES = int(os.environ.get("FLEXMPC_CLI_EXAMPLES", str(examples(6))))
 
-FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--max-rate-V-per-s",
+FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--rmse-from-s",
+              "--max-rate-V-per-s",
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
               "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
-              "--max-std-N", "--setpoint-range-N", "--hold-s", "--max-rmse-N"}
+              "--max-std-N", "--setpoint-range-N", "--hold-s", "--max-rmse-N",
+              "--sensor-filter-s"}
 INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
             "--port", "--watchdog-periods", "--extra-delay-periods", "--days", "--workers", "--cpu",
             "--lags", "--max-evaluations", "--delay-margin-periods"}
@@ -77,7 +79,7 @@ DIR_OUT_COMMANDS = {"certs", "export-c", "reproduce", "demo"}
 BASE = {
     "simulate": ["--controller", "constant", "--u-V", "4.75", "1.0", "--duration-s", "0.2"],
     "run": ["--machine", "twin", "--controller", "constant", "--u-V", "4.75", "1.0",
-            "--duration-s", "0.1", "--settle-s", "0"],
+            "--duration-s", "0.1", "--rmse-from-s", "0"],
     "serve-twin": ["--insecure", "--lock-step", "--duration-s", "0.05", "--port", "{port}"],
     "identify": ["--samples", "600", "--max-iter", "1", "--restarts", "1", "--no-progress",
                  "--out", "{ws}/id_out.npz"],

@@ -212,7 +212,7 @@ def test_random_bytes_in_a_model_file_are_not_called_pickles(tmp_path_factory, d
 
 def test_run_refuses_a_bad_level_before_connecting(capsys):
     """No server listens on port 9: a check after connecting would say 'run failed'."""
-    for argv in (["--level-N", "1e9"], ["--level-N", "-3"], ["--settle-s", "1e300"],
+    for argv in (["--level-N", "1e9"], ["--level-N", "-3"], ["--rmse-from-s", "1e300"],
                  ["--hold-s", "0"], ["--max-rate-V-per-s", "inf"]):
         rc = main(["run", "--machine", "opc.tcp://127.0.0.1:9", "--insecure", "--controller",
                    "constant", "--u-V", "4.75", "1.0", *argv])

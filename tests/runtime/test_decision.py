@@ -6,13 +6,13 @@ import dataclasses
 
 import numpy as np
 import pytest
+from tests.runtime.conftest import PI
 
 from flexmpc.control.registry import make_controller
+from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.runtime import SimulatedMachine, Supervisor, SupervisorConfig
 from flexmpc.runtime.decision import TRANSITIONS, EngagementRecord, PeriodDecision, State
 from flexmpc.runtime.engagement import EngagementConfig
-from flexmpc.plant import FlexurePrinterTwin
-from tests.runtime.conftest import PI
 
 
 def test_every_state_has_a_row_and_safe_is_reachable_from_every_state():

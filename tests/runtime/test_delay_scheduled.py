@@ -10,8 +10,14 @@ import pytest
 from flexmpc.control.registry import make_controller
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.plant.spec import resolve_plant
-from flexmpc.runtime import InlineCall, Runner, SimulatedClock, SimulatedMachine, Supervisor
-from flexmpc.runtime import SupervisorConfig
+from flexmpc.runtime import (
+    InlineCall,
+    Runner,
+    SimulatedClock,
+    SimulatedMachine,
+    Supervisor,
+    SupervisorConfig,
+)
 from flexmpc.runtime.delay_scheduled import DelayScheduled
 from flexmpc.runtime.engagement import EngagementConfig
 from flexmpc.sim import StepReference

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import examples
 
 from flexmpc.errors import InputError
 from flexmpc.runtime.opcua_client import POLL_GAP_S
 from flexmpc.runtime.phase_lock import PhaseLock, PhaseLockSettings
-from tests.conftest import examples
 
 T = 0.01
 

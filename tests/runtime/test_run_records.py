@@ -136,7 +136,7 @@ def test_server_death_ends_the_run_within_its_duration_with_a_json(tmp_path, por
 
 # ---------------------------------------- issue 22, D11: a log that fails, fails alone
 RUN_ON_TWIN = ["run", "--machine", "twin", "--controller", "constant", "--u-V", "4.75", "1.0",
-               "--no-scheduling", "--settle-s", "0"]
+               "--no-scheduling", "--rmse-from-s", "0"]
 
 
 @pytest.mark.wallclock  # the refusal must come before the 1 s run would have ended

@@ -24,14 +24,18 @@ __all__ = [
     "ControllerOpt",
     "LevelOpt",
     "ModelOpt",
+    "PLANT_HELP",
+    "PlantNameOpt",
     "PlantOpt",
     "ReferenceOpt",
     "RetractOpt",
+    "RmseFromOpt",
+    "SEED_HELP",
     "SeedOpt",
+    "SettleOpt",
     "UOpt",
     "duration_opt",
     "finite",
-    "settle_opt",
     "switch_opt",
     "voltage_pair_opt",
 ]
@@ -105,13 +109,20 @@ def duration_opt(help: str, hi: float):
     ]
 
 
-def settle_opt(help: str):
-    """``--settle-s``, a duration in [0, MAX_SETTLE_S]."""
+def _seconds_opt(option: str, help: str):
+    """A duration option in [0, MAX_SETTLE_S] s."""
     return Annotated[
         float,
-        typer.Option("--settle-s", help=f"{help} (at most {MAX_SETTLE_S:g} s)",
-                     callback=finite("--settle-s", 0.0, MAX_SETTLE_S)),
+        typer.Option(option, help=f"{help} (at most {MAX_SETTLE_S:g} s)",
+                     callback=finite(option, 0.0, MAX_SETTLE_S)),
     ]
+
+
+#: ``--settle-s``: unrecorded settling before a simulated run (simulate, compare).
+SettleOpt = _seconds_opt("--settle-s", "unrecorded settling on the first reference value "
+                                       "before each run, s")
+#: ``--rmse-from-s``: where a real-time run's ``rmse_settled_N`` starts (run).
+RmseFromOpt = _seconds_opt("--rmse-from-s", "rmse_settled_N counts from this time on, s")
 
 
 def switch_opt(flags: str, help: str):
@@ -127,9 +138,11 @@ def voltage_pair_opt(option: str, help: str):
     ]
 
 
-SeedOpt = Annotated[
-    int, typer.Option(help="seed of the twin's noise and runout", min=0, max=SEED_MAX)
-]
+#: What ``--seed`` means in every command: one seed for all the command draws.
+SEED_HELP = ("seed of everything the command draws: the twin's noise and runout, and where "
+             "the command identifies the excitation and the network's first weights (the base "
+             "of every task's seed in reproduce)")
+SeedOpt = Annotated[int, typer.Option("--seed", help=SEED_HELP, min=0, max=SEED_MAX)]
 ControllerOpt = Annotated[
     str, typer.Option(help="controller name: adaptive, nnmpc, pid, constant, ...")
 ]
@@ -139,9 +152,11 @@ UOpt = Annotated[
     typer.Option("--u-V", help="constant command INNER OUTER, V (controller constant)",
                  callback=finite("--u-V", -MAX_COMMAND_V, MAX_COMMAND_V)),
 ]
-PlantOpt = Annotated[
-    Path | None, typer.Option(help="plant: a variant (fast, calibrated) or a TOML [plant] file")
-]
+#: What ``--plant`` means in every command.
+PLANT_HELP = "plant: a variant (fast, calibrated) or a TOML [plant] file"
+PlantOpt = Annotated[Path | None, typer.Option("--plant", help=PLANT_HELP)]
+#: ``--plant`` where the command keeps the name as given (reproduce records it).
+PlantNameOpt = Annotated[str, typer.Option("--plant", help=PLANT_HELP)]
 ConfigOpt = Annotated[Path | None, typer.Option(help="controller settings, TOML [controller]")]
 ReferenceOpt = Annotated[
     str, typer.Option(help="step, ramp, sine, constant or a CSV profile")

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._options import SEED_MAX
+from flexmpc.cli._options import SeedOpt
 from flexmpc.cli._times import time_help
 
 HELP = """Time one control step of the default adaptive NN-MPC (numba, M = 2, P = 7,
@@ -41,9 +41,7 @@ def register(app: typer.Typer) -> None:
         model: Annotated[
             Path | None, typer.Option(help="identified model, .npz (default: fit one)")
         ] = None,
-        seed: Annotated[
-            int, typer.Option(help="seed of the twin (and of the fit)", min=0, max=SEED_MAX)
-        ] = 0,
+        seed: SeedOpt = 0,
     ) -> None:
         import dataclasses
 

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._options import PlantOpt, SeedOpt, settle_opt
+from flexmpc.cli._options import PlantOpt, SeedOpt, SettleOpt
 from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
             str | None, typer.Option(help="comma-separated names (default: all of Table IV)")
         ] = None,
         seed: SeedOpt = 0,
-        settle_s: settle_opt("unrecorded settling before each run, s") = 1.0,
+        settle_s: SettleOpt = 1.0,
         figure: Annotated[
             Path | None, typer.Option(help="PNG like Figs. 9-11 (adaptive vs standard)")
         ] = None,

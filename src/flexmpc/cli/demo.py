@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._options import SEED_MAX
+from flexmpc.cli._options import SeedOpt
 from flexmpc.cli._times import time_help
 
 HELP = """The main job end to end on the embedded twin; writes its figures and summary to --out.
@@ -27,9 +27,7 @@ def register(app: typer.Typer) -> None:
     def demo(
         out: Annotated[Path, typer.Option(help="output directory")] = Path("demo_out"),
         quick: Annotated[bool, typer.Option(help="shorter runs")] = False,
-        seed: Annotated[
-            int, typer.Option(help="seed of the twin and the excitation", min=0, max=SEED_MAX)
-        ] = 0,
+        seed: SeedOpt = 0,
         force: Annotated[
             bool, typer.Option(help="write into an existing directory flexmpc did not make")
         ] = False,

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import PlantOpt
+
 HELP = """Write C99 source and header of the NN-MPC step (default: the adaptive controller)
 with the model's weights and sizes fixed in: no heap, only libm, an API of init, reset, step
 (measurement and reference preview to command) and the bias state; and a README.
@@ -41,10 +43,7 @@ def register(app: typer.Typer) -> None:
         config: Annotated[
             Path | None, typer.Option(help="controller settings, TOML [controller]")
         ] = None,
-        plant: Annotated[
-            Path | None, typer.Option(help="plant whose command limits apply: a variant (fast, "
-                                           "calibrated) or a TOML [plant] file")
-        ] = None,
+        plant: PlantOpt = None,  # whose command limits apply
         force: Annotated[
             bool, typer.Option(help="write into an existing directory flexmpc did not make")
         ] = False,

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._options import PlantOpt, SeedOpt
+from flexmpc.cli._options import ControllerOpt, LevelOpt, PlantOpt, ReferenceOpt, SeedOpt
 from flexmpc.cli.run_spec import RUN_DEFAULTS as _D
 from flexmpc.cli.run_spec import RunSpec
 from flexmpc.errors import InputError
@@ -32,14 +32,12 @@ def register(app: typer.Typer) -> None:
     def hmi(
         twin: Annotated[bool, typer.Option("--twin", help="run the controller on the embedded twin")] = False,
         model: Annotated[Path | None, typer.Option(help="identified model, .npz")] = None,
-        controller: Annotated[str, typer.Option(help="controller name")] = "adaptive",
+        controller: ControllerOpt = "adaptive",
         fallback: Annotated[str, typer.Option(help="fallback controller, or none")] = _D.fallback,
         plant: PlantOpt = None,
         seed: SeedOpt = _D.seed,
-        reference: Annotated[
-            str, typer.Option(help="step, ramp, sine, constant or a CSV profile (until a set point is given)")
-        ] = _D.reference,
-        level_n: Annotated[float, typer.Option("--level-N", help="force of --reference constant, N")] = _D.level_N,
+        reference: ReferenceOpt = _D.reference,  # until the operator sets a set point
+        level_n: LevelOpt = _D.level_N,
         host: Annotated[str, typer.Option(help="bind address of the page")] = "127.0.0.1",
         port: Annotated[int, typer.Option(help="TCP port of the page (0: any free port)")] = 8050,
         setpoint_range_n: Annotated[

@@ -9,7 +9,7 @@ import typer
 
 from flexmpc._limits import DEFAULT_FORCE_RANGE_N, DEFAULT_MAX_SPLIT_N, MAX_SENSOR_FILTER_S
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, TareOpt, client_options
-from flexmpc.cli._options import SEED_MAX, PlantOpt, finite, voltage_pair_opt
+from flexmpc.cli._options import PlantOpt, SeedOpt, finite, voltage_pair_opt
 from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
@@ -58,9 +58,7 @@ def register(app: typer.Typer) -> None:
             int, typer.Option(help=f"pulse-train samples (paper: 50000; {MIN_SAMPLES} to {MAX_SAMPLES})",
                               min=MIN_SAMPLES, max=MAX_SAMPLES)
         ] = 50_000,
-        seed: Annotated[
-            int, typer.Option(help="seed of excitation, twin and weights", min=0, max=SEED_MAX)
-        ] = 0,
+        seed: SeedOpt = 0,
         data: Annotated[
             Path | None, typer.Option(help="fit to this log instead: .parquet or .csv with the "
                                            "columns time_s, u_inner_V, u_outer_V, force_inner_N, "

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from flexmpc.cli._options import SEED_MAX
+from flexmpc.cli._options import PlantNameOpt, SeedOpt
 from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
@@ -54,7 +54,7 @@ def register(app: typer.Typer) -> None:
         scheduler: Annotated[
             str | None, typer.Option(help="address of an existing dask scheduler")
         ] = None,
-        seed: Annotated[int, typer.Option(help="base seed of every task", min=0, max=SEED_MAX)] = 0,
+        seed: SeedOpt = 0,
         from_results: Annotated[
             Path | None,
             typer.Option(help="only write the report from an existing results.json"),
@@ -67,10 +67,7 @@ def register(app: typer.Typer) -> None:
             typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON, or fast / "
                               "calibrated for the shipped ones (default: the --plant's)"),
         ] = None,
-        plant: Annotated[
-            str, typer.Option(help="the twin every experiment runs on: a variant (fast, "
-                                   "calibrated) or a TOML [plant] file")
-        ] = "fast",
+        plant: PlantNameOpt = "fast",  # the twin every experiment runs on
         lags: Annotated[
             str, typer.Option(help="NARX lag orders of the controllers' model: 'auto' chooses "
                                    "among 2,3,4 by measurement; N or a list 'N,M' to choose from")

@@ -19,13 +19,14 @@ from flexmpc.cli._options import (
     ControllerOpt,
     LevelOpt,
     ModelOpt,
+    PlantOpt,
     ReferenceOpt,
     RetractOpt,
+    RmseFromOpt,
     SeedOpt,
     UOpt,
     duration_opt,
     finite,
-    settle_opt,
     switch_opt,
 )
 from flexmpc.cli.run_spec import RUN_DEFAULTS as _D
@@ -104,15 +105,12 @@ def register(app: typer.Typer) -> None:
                               "receive the forces by an OPC UA subscription (its own timer: the "
                               "loop delay may vary) or poll them phase-locked to the machine's "
                               "measurement counter (a fixed delay)") = _D.subscribe,
-        plant: Annotated[
-            Path | None, typer.Option(help="plant of --machine twin: a variant (fast, calibrated) "
-                                           "or a TOML [plant] file")
-        ] = _D.plant,
+        plant: PlantOpt = _D.plant,  # of --machine twin
         simulated_time: switch_opt("--simulated-time/--wall-clock",
                                    "--machine twin: step the twin in simulated time, as fast as "
                                    "it computes (the same supervised run, not real time)") = _D.simulated_time,
         seed: SeedOpt = _D.seed,
-        settle_s: settle_opt("rmse_settled_N counts from this time on, s") = _D.settle_s,
+        settle_s: RmseFromOpt = _D.settle_s,
         json_out: Annotated[Path | None, typer.Option("--json", help="summary JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="run log, .parquet (rotated)")] = None,
         hmi: Annotated[

@@ -16,9 +16,9 @@ from flexmpc.cli._options import (
     PlantOpt,
     ReferenceOpt,
     SeedOpt,
+    SettleOpt,
     UOpt,
     duration_opt,
-    settle_opt,
 )
 from flexmpc.errors import InputError
 
@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
         level_n: LevelOpt = 12.0,
         duration_s: duration_opt("simulated time, s (default: the reference's)",
                                  MAX_SIMULATE_S) = None,
-        settle_s: settle_opt("unrecorded settling on the first reference value, s") = 0.0,
+        settle_s: SettleOpt = 0.0,
         seed: SeedOpt = 0,
         json_out: Annotated[Path | None, typer.Option("--json", help="metrics JSON")] = None,
         log: Annotated[Path | None, typer.Option(help="trace, .parquet or .csv")] = None,

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.cli._options import PlantOpt
 from flexmpc.cli._times import time_help
 from flexmpc.errors import InputError
 
@@ -49,9 +50,7 @@ def register(app: typer.Typer) -> None:
     @app.command("tune-pid", help=HELP)
     def tune_pid(
         json_out: Annotated[Path, typer.Option("--json", help="gains JSON to write")],
-        plant: Annotated[
-            str | None, typer.Option(help="plant: a variant name (fast, calibrated) or TOML")
-        ] = None,
+        plant: PlantOpt = None,
         controllers: Annotated[str, typer.Option(help="comma-separated: pid, pid-ff")] = "pid,pid-ff",
         seeds: Annotated[str, typer.Option(help="twin seeds of the objective")] = "0,1,2",
         references: Annotated[
@@ -73,6 +72,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         # lazy: the command's modules load only when it runs (fast --help)
         from flexmpc._io import write_json
+        plant = None if plant is None else str(plant)  # recorded as given
         from flexmpc.cli._common import check_output_path, load_plant_params
         from flexmpc.plant import FlexurePrinterTwin
         from flexmpc.sim.references import REFERENCE_NAMES
