@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from flexmpc._limits import RETRACT_V
 from flexmpc.cli._machine import DEFAULT_CLIENT, ClientOptions, client_options, open_machine
 from flexmpc.cli._options import RetractOpt, finite
 
@@ -36,7 +37,7 @@ def register(app: typer.Typer) -> None:
             float, typer.Option("--max-std-N", help="largest spread of a cell accepted, N",
                                 callback=finite("--max-std-N", 0.0, 5.0, lo_open=True))
         ] = 0.1,
-        retract_v: RetractOpt = (0.0, -2.0),
+        retract_v: RetractOpt = RETRACT_V,
         client: ClientOptions = DEFAULT_CLIENT,  # --cert ... --timeout-s (client_options)
     ) -> None:
         from flexmpc.cli._common import check_outputs

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from flexmpc._io import atomic_path
+from flexmpc._limits import RETRACT_V
 from flexmpc.control.protocol import ControllerInfo
 from flexmpc.errors import InputError
 from flexmpc.ident.dataset import IdentData, read_dataset
@@ -214,7 +215,7 @@ class PacedPlant:
     """
 
     def __init__(self, machine, *, max_force_N: float, max_rate_V_per_s: float = 20.0,
-                 retract_V=(0.0, -2.0), clock=None) -> None:
+                 retract_V=RETRACT_V, clock=None) -> None:
         self.machine = machine
         self.control_period_s = float(machine.control_period_s)
         self.input_limits_V = np.asarray(machine.input_limits_V, dtype=float)

@@ -18,6 +18,7 @@ import numpy as np
 
 from flexmpc import _io
 from flexmpc._io import write_json
+from flexmpc._limits import RETRACT_V
 from flexmpc._validate import check_number
 from flexmpc.errors import InputError
 from flexmpc.runtime.checks import limit_command
@@ -110,7 +111,7 @@ class Tare:
             raise InputError(f"{option} {str(p)!r}: {exc}") from None
 
 
-def measure_tare(machine, *, limits: TareLimits | None = None, retract_V=(0.0, -2.0),
+def measure_tare(machine, *, limits: TareLimits | None = None, retract_V=RETRACT_V,
                  retract_rate_V_per_s: float = 20.0, clock=None, name: str = "") -> Tare:
     """Ramp ``machine`` to ``retract_V``, settle, average the cells; refuse when not steady.
 
