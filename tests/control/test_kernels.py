@@ -304,3 +304,103 @@ def test_line_search_never_lets_the_cost_rise_where_a_fixed_step_may(seed, eta):
                                 ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)
     assert np.isfinite(cost) and cost <= c0 + 1e-12
     assert np.all(U >= lo) and np.all(U <= hi)
+
+
+# ------------------------------------------------------------------- the true force in the cost
+def test_true_force_recovers_a_piecewise_constant_force_behind_a_first_order_filter(rng):
+    """The reading of a first-order filter (time constant tau, period T) of a force held over
+    each period is y(j+1) = a y(j) + (1 - a) f(j), a = exp(-T / tau): the kernel gives f back."""
+    a_f = float(np.exp(-0.01 / 0.02))
+    f = rng.uniform(-1, 1, (9, 2))
+    y = np.zeros((10, 2))
+    y[0] = rng.uniform(-1, 1, 2)
+    for j in range(9):
+        y[j + 1] = a_f * y[j] + (1.0 - a_f) * f[j]
+    out = np.zeros((9, 2))
+    K.true_force(y[1:], y[0], a_f, out)
+    np.testing.assert_allclose(out, f, atol=1e-12)
+    ref, _ = R.true_force_ref(y[1:], y[0], a_f)
+    np.testing.assert_allclose(ref, f, atol=1e-12)
+
+
+@settings(max_examples=examples(40), deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), shape=st.sampled_from(SHAPES[:3] + SHAPES[5:]),
+       omega=st.sampled_from([0.0, 0.5]), a_f=st.floats(0.0, 0.95),
+       w_f=st.sampled_from([0.0, 0.3, 2.0]), rho=st.sampled_from([0.0, 1.0, 30.0]),
+       band=st.floats(0.0, 0.5))
+def test_true_force_solver_equals_reference(seed, shape, omega, a_f, w_f, rho, band):
+    """solve_gn_true_force equals its numpy reference (the residuals stacked) on random problems,
+    with and without the late scenario, to 1e-9."""
+    rng = np.random.default_rng(seed)
+    pb, ws = problem(rng, **shape)
+    u_hist_b, u_fix_b, n_fix_b = late_scenario(rng, pb)
+    lo, hi = -np.ones(2), np.ones(2)
+    common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
+    band_s, floor_s = np.full(2, band), np.array([0.02, 0.05])
+    U = pb["U"].copy()
+    cost, it = K.solve_gn_true_force(
+        *args(pb, U), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens, ws.dx,
+        ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial, u_hist_b, u_fix_b, n_fix_b, omega,
+        ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late, a_f, w_f, rho, 0.1,
+        band_s, floor_s, ws.force, ws.os_sign, ws.os_eps, ws.dforce)
+    U_ref, c_ref, it_ref = R.solve_gn_ref(*args(pb), *common, 10, 1e-3, 1e-12,
+                                          late=(u_hist_b, u_fix_b, n_fix_b, omega),
+                                          true_force=(a_f, w_f, rho, 0.1, band_s, floor_s))
+    np.testing.assert_allclose(U, U_ref, atol=1e-9)
+    assert cost == pytest.approx(c_ref, rel=1e-9, abs=1e-12)
+    assert it == it_ref
+
+
+@pytest.mark.parametrize("shape", SHAPES[:3] + SHAPES[5:])
+def test_true_force_gauss_newton_gradient_equals_central_differences(rng, shape):
+    """The true-force rows' J'r is half the gradient of their cost (the Jacobian rows
+    (sens[j] - a sens[j-1]) / (1 - a)), the overshoot bound active on some rows."""
+    pb, ws = problem(rng, **shape)
+    a_f, w_f, rho = 0.6, 0.7, 5.0
+    band_s, floor_s = np.zeros(2), np.full(2, 0.01)
+    terms = (a_f, w_f, rho, 0.1, band_s, floor_s)
+    K.jacobian(*args(pb), ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a)
+    y0 = pb["y_hist"][0]
+    K.overshoot_directions(pb["target"], y0, 0.1, band_s, floor_s, ws.os_sign, ws.os_eps)
+    K.true_force(ws.ypred, y0, a_f, ws.force)
+    ws.jtr[:] = 0.0
+    ws.jtj[:] = 0.0
+    K._add_true_force_normal(pb["target"], pb["weight"], a_f, w_f, rho, ws.os_sign, ws.os_eps,
+                             ws.force, ws.sens, ws.dforce, ws.jtj, ws.jtr)
+    horizon = pb["target"].shape[0]
+
+    def cost(U):
+        y, _, _ = R.rollout_ref(*args(pb, U), horizon)
+        return R.true_force_cost_ref(pb["target"], pb["weight"], y, y0, terms)
+
+    h = 1e-6
+    fd = np.zeros(pb["U"].size)
+    for q in range(pb["U"].size):
+        e = np.zeros(pb["U"].size)
+        e[q] = h
+        fd[q] = (cost(pb["U"] + e.reshape(-1, 2)) - cost(pb["U"] - e.reshape(-1, 2))) / (2 * h)
+    np.testing.assert_allclose(2.0 * ws.jtr, fd, rtol=1e-5, atol=1e-6)
+    assert K.true_force_cost(pb["target"], pb["weight"], ws.ypred, y0, a_f, w_f, rho,
+                             ws.os_sign, ws.os_eps, ws.force) == pytest.approx(cost(pb["U"]),
+                                                                              rel=1e-12)
+
+
+def test_true_force_terms_off_are_the_two_delay_solver_bit_for_bit(rng):
+    pb, ws = problem(rng)
+    u_hist_b, u_fix_b, n_fix_b = late_scenario(rng, pb)
+    lo, hi = -np.ones(2), np.ones(2)
+    common = (pb["target"], pb["weight"], pb["lam"], pb["u_prev"], lo, hi)
+    U1, U2 = pb["U"].copy(), pb["U"].copy()
+    out1 = K.solve_gn_two_delays(
+        *args(pb, U1), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens, ws.dx,
+        ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial, u_hist_b, u_fix_b, n_fix_b, 0.5,
+        ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late)
+    ws.force[:] = 7.0
+    out2 = K.solve_gn_true_force(
+        *args(pb, U2), *common, 10, 1e-3, 1e-12, ws.x, ws.hid, ws.dlt, ws.ypred, ws.sens, ws.dx,
+        ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial, u_hist_b, u_fix_b, n_fix_b, 0.5,
+        ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late, 0.6, 0.0, 0.0, 0.1,
+        lo, lo, ws.force, ws.os_sign, ws.os_eps, ws.dforce)
+    assert out1 == out2
+    np.testing.assert_array_equal(U1, U2)
+    assert np.all(ws.force == 7.0)

@@ -38,6 +38,10 @@ __all__ = [
     "solve_gd_armijo",
     "solve_gn",
     "solve_gn_two_delays",
+    "solve_gn_true_force",
+    "true_force",
+    "overshoot_directions",
+    "true_force_cost",
     "solve_gd_al",
     "solve_minmax_gd",
     "online_weight_step",
@@ -86,6 +90,11 @@ class Workspace:
         self.ypred_late = np.zeros((h, 2))
         self.sens_late = np.zeros((h, 2, 2 * m))
         self.weight_al = np.zeros((h, 2))
+        # the true force behind the sensor and its overshoot bound (solve_gn_true_force)
+        self.force = np.zeros((h, 2))
+        self.os_sign = np.zeros((h, 2))
+        self.os_eps = np.zeros((h, 2))
+        self.dforce = np.zeros(2 * m)
 
 
 @nb.njit(cache=True, inline="always")
@@ -505,13 +514,133 @@ def solve_gn_two_delays(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, t
     ``n_fix_b = n_fix + 1``), tracking the same target; ``x_b ... sens_b`` are its buffers
     (shapes as ``x ... sens``).
     ``ypred`` and ``x`` hold the nominal scenario's rollout on return.
+
+    :func:`solve_gn_true_force` without the true-force terms (its buffers are never touched
+    then, so the nominal ones stand in for them).
     """
+    return solve_gn_true_force(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target,
+                               weight, lam, u_prev, u_lo, u_hi, n_iter, mu0, tol, x, hid, dlt,
+                               ypred, sens, dx, a, jtj, jtj_d, jtr, step, trial, u_hist_b,
+                               u_fix_b, n_fix_b, omega, x_b, hid_b, dlt_b, ypred_b, sens_b,
+                               0.0, 0.0, 0.0, 0.0, u_lo, u_lo, ypred, ypred, ypred, jtr)
+
+
+@nb.njit(cache=True)
+def true_force(ypred, y0, a_f, force):
+    """The force behind a first-order sensor filter, from its readings: ``force[j]`` (H, 2) is
+    the force over period ``k + j``, ``(y(k+1+j) - a_f y(k+j)) / (1 - a_f)``, with
+    ``ypred[j] = y(k+1+j)`` and ``y0 = y(k)`` (the measurement, row 0); ``a_f`` in [0, 1) is
+    ``exp(-T / tau)`` of the filter.  Exact for a piecewise-constant force; affine, so it holds
+    in the scaled output space as in N."""
+    inv = 1.0 / (1.0 - a_f)
+    for j in range(ypred.shape[0]):
+        for c in range(2):
+            prev = y0[c] if j == 0 else ypred[j - 1, c]
+            force[j, c] = (ypred[j, c] - a_f * prev) * inv
+
+
+@nb.njit(cache=True)
+def overshoot_directions(target, y0, share, band_s, floor_s, os_sign, os_eps):
+    """The overshoot bound's direction and allowance per row and end, frozen for a solve:
+    ``os_sign[j, c]`` is the sign of ``target[j, c] - y0[c]`` where its size exceeds
+    ``band_s[c]`` (else 0: no bound), ``os_eps[j, c] = max(share |target - y0|, floor_s[c])``
+    the overshoot allowed beyond the target (scaled units)."""
+    for j in range(target.shape[0]):
+        for c in range(2):
+            d = target[j, c] - y0[c]
+            size = abs(d)
+            if size > band_s[c]:
+                os_sign[j, c] = 1.0 if d > 0.0 else -1.0
+                os_eps[j, c] = max(share * size, floor_s[c])
+            else:
+                os_sign[j, c] = 0.0
+                os_eps[j, c] = 0.0
+
+
+@nb.njit(cache=True)
+def true_force_cost(target, weight, ypred, y0, a_f, w_f, rho, os_sign, os_eps, force):
+    """The true-force terms of the cost: ``sum w_f weight (target - f)^2`` plus
+    ``rho sum max(0, s (f - target) - eps)^2`` over the rows with a direction ``s``
+    (:func:`overshoot_directions`); ``force`` (H, 2) receives ``f`` (:func:`true_force`)."""
+    true_force(ypred, y0, a_f, force)
+    cost = 0.0
+    for j in range(ypred.shape[0]):
+        for c in range(2):
+            e = target[j, c] - force[j, c]
+            cost += w_f * weight[j, c] * e * e
+            s = os_sign[j, c]
+            if s != 0.0:
+                v = s * (force[j, c] - target[j, c]) - os_eps[j, c]
+                if v > 0.0:
+                    cost += rho * v * v
+    return cost
+
+
+@nb.njit(cache=True)
+def _add_true_force_normal(target, weight, a_f, w_f, rho, os_sign, os_eps, force, sens, dforce,
+                           jtj, jtr):
+    """Add the true-force rows to the normal equations (upper triangle of ``jtj``): tracking
+    residuals ``sqrt(w_f weight) (target - f)`` and overshoot residuals
+    ``sqrt(rho) max(0, s (f - target) - eps)``, with the Jacobian rows of ``f``,
+    ``(sens[j] - a_f sens[j-1]) / (1 - a_f)`` (``sens[0] / (1 - a_f)`` at row 0: ``y(k)`` is
+    measured); ``force`` holds ``f`` of the current plan."""
+    nc = jtr.shape[0]
+    inv = 1.0 / (1.0 - a_f)
+    for j in range(force.shape[0]):
+        for c in range(2):
+            for p in range(nc):
+                prev = 0.0 if j == 0 else sens[j - 1, c, p]
+                dforce[p] = (sens[j, c, p] - a_f * prev) * inv
+            wjc = w_f * weight[j, c]
+            e = target[j, c] - force[j, c]
+            if wjc > 0.0:
+                for p in range(nc):
+                    sp = dforce[p]
+                    jtr[p] -= wjc * sp * e
+                    for q in range(p, nc):
+                        jtj[p, q] += wjc * sp * dforce[q]
+            s = os_sign[j, c]
+            if s != 0.0 and rho > 0.0:
+                v = s * (force[j, c] - target[j, c]) - os_eps[j, c]
+                if v > 0.0:
+                    for p in range(nc):
+                        sp = dforce[p]
+                        jtr[p] += rho * s * v * sp
+                        for q in range(p, nc):
+                            jtj[p, q] += rho * sp * dforce[q]
+
+
+@nb.njit(cache=True)
+def solve_gn_true_force(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
+                        lam, u_prev, u_lo, u_hi, n_iter, mu0, tol, x, hid, dlt, ypred, sens, dx,
+                        a, jtj, jtj_d, jtr, step, trial, u_hist_b, u_fix_b, n_fix_b, omega,
+                        x_b, hid_b, dlt_b, ypred_b, sens_b, a_f, w_f, rho, share, band_s,
+                        floor_s, force, os_sign, os_eps, dforce):
+    """:func:`solve_gn_two_delays` with the true contact force behind the sensor in the cost.
+
+    The force over period ``k + j`` is predicted from the nominal rollout and the sensor's
+    first-order filter (:func:`true_force`, ``a_f = exp(-T / tau)``); the cost gains
+    ``w_f`` times its tracking rows and, with ``rho``, a soft bound on its overshoot beyond the
+    target in the step's direction (:func:`overshoot_directions` with ``share``, ``band_s``,
+    ``floor_s`` (2,), frozen from ``target`` and the measured ``y_hist[0]`` at the start;
+    :func:`true_force_cost`).  The late scenario keeps its measured-force rows only.  With
+    ``w_f = rho = 0`` this is :func:`solve_gn_two_delays` operation for operation, and the
+    buffers ``force``, ``os_sign``, ``os_eps`` (H, 2) and ``dforce`` (2M,) are not touched.
+    Returns ``(cost, iterations)``.
+    """
+    tf = w_f > 0.0 or rho > 0.0
+    y0 = y_hist[0]
+    if tf:
+        overshoot_directions(target, y0, share, band_s, floor_s, os_sign, os_eps)
     m_h = U.shape[0]
     nc = 2 * m_h
     mu = mu0
     _clip(U, u_lo, u_hi)
     cost = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
                       lam, u_prev, x, hid, dlt, ypred)
+    if tf:
+        cost += true_force_cost(target, weight, ypred, y0, a_f, w_f, rho, os_sign, os_eps,
+                                force)
     cost += _late_cost(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U, target,
                        weight, omega, x_b, hid_b, dlt_b, ypred_b)
     it = 0
@@ -525,6 +654,10 @@ def solve_gn_two_delays(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, t
                 jtj[p, q] = 0.0
         # output residuals: r = sqrt(w)(t - y), J = -sqrt(w) S
         _add_tracking_normal(target, weight, 1.0, ypred, sens, jtj, jtr)
+        if tf:
+            true_force(ypred, y0, a_f, force)
+            _add_true_force_normal(target, weight, a_f, w_f, rho, os_sign, os_eps, force, sens,
+                                   dforce, jtj, jtr)
         if omega > 0.0:
             jacobian(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, U, x_b, hid_b,
                      dlt_b, ypred_b, sens_b, dx, a)
@@ -571,6 +704,9 @@ def solve_gn_two_delays(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, t
                     moved = max(moved, abs(v - U[m, c]))
             new = _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, trial, target,
                              weight, lam, u_prev, x, hid, dlt, ypred)
+            if tf:
+                new += true_force_cost(target, weight, ypred, y0, a_f, w_f, rho, os_sign,
+                                       os_eps, force)
             new += _late_cost(w1, b1, w2, b2, y_hist, u_hist_b, u_fix_b, n_fix_b, edge, trial,
                               target, weight, omega, x_b, hid_b, dlt_b, ypred_b)
             if new <= cost:
@@ -588,6 +724,9 @@ def solve_gn_two_delays(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, t
                       weight, omega, x_b, hid_b, dlt_b, ypred_b)
     cost += _cost_only(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, target, weight,
                        lam, u_prev, x, hid, dlt, ypred)
+    if tf:
+        cost += true_force_cost(target, weight, ypred, y0, a_f, w_f, rho, os_sign, os_eps,
+                                force)
     return cost, it
 
 

@@ -21,6 +21,9 @@ __all__ = [
     "solve_gd_armijo_ref",
     "solve_gn_ref",
     "two_delay_cost_ref",
+    "true_force_ref",
+    "overshoot_directions_ref",
+    "true_force_cost_ref",
     "solve_gd_al_ref",
     "solve_minmax_gd_ref",
     "online_weight_step_ref",
@@ -148,13 +151,45 @@ def two_delay_cost_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U, ta
     return cost + omega * float(np.sum(weight * (target - y) ** 2))
 
 
+def true_force_ref(ypred, y0, a_f):
+    """The force behind the sensor's first-order filter (H, 2): ``(y(k+1+j) - a_f y(k+j)) /
+    (1 - a_f)`` with ``y(k) = y0``; and its matrix ``F`` (H, H) with ``force = F @ ypred +
+    g y0``, returned as ``(force, F)``."""
+    horizon = ypred.shape[0]
+    mat = (np.eye(horizon) - a_f * np.eye(horizon, k=-1)) / (1.0 - a_f)
+    prev = np.vstack([np.asarray(y0, dtype=float)[None, :], ypred[:-1]])
+    return (ypred - a_f * prev) / (1.0 - a_f), mat
+
+
+def overshoot_directions_ref(target, y0, share, band_s, floor_s):
+    """``(sign, eps)`` (H, 2) of the overshoot bound (see ``kernels.overshoot_directions``)."""
+    d = target - np.asarray(y0)[None, :]
+    on = np.abs(d) > np.asarray(band_s)[None, :]
+    sign = np.where(on, np.sign(d), 0.0)
+    eps = np.where(on, np.maximum(share * np.abs(d), np.asarray(floor_s)[None, :]), 0.0)
+    return sign, eps
+
+
+def true_force_cost_ref(target, weight, ypred, y0, terms):
+    """The true-force terms of the cost for ``terms = (a_f, w_f, rho, share, band_s,
+    floor_s)``; the bound's directions from ``target`` and ``y0``."""
+    a_f, w_f, rho, share, band_s, floor_s = terms
+    f, _ = true_force_ref(ypred, y0, a_f)
+    sign, eps = overshoot_directions_ref(target, y0, share, band_s, floor_s)
+    over = np.maximum(0.0, sign * (f - target) - eps) * (sign != 0)
+    return float(w_f * np.sum(weight * (target - f) ** 2) + rho * np.sum(over**2))
+
+
 def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target, weight, lam,
                  u_prev,
-                 u_lo, u_hi, n_iter, mu0, tol, late=None):
+                 u_lo, u_hi, n_iter, mu0, tol, late=None, true_force=None):
     """Projected Levenberg-Marquardt with ``numpy.linalg.solve``; returns ``(U, cost, iters)``.
 
     ``late``: ``None``, or ``(u_hist_late, u_fix_late, n_fix_late, omega)``, the late
-    scenario of ``solve_gn_two_delays``, its residual rows stacked below the nominal ones."""
+    scenario of ``solve_gn_two_delays``, its residual rows stacked below the nominal ones.
+    ``true_force``: ``None``, or ``(a_f, w_f, rho, share, band_s, floor_s)``, the true-force
+    rows of ``solve_gn_true_force`` on the nominal scenario: the force ``F y + g y(k)`` and
+    its Jacobian ``F S``, stacked as residuals."""
     U = np.clip(np.array(U0, dtype=float), u_lo, u_hi)
     m_h = U.shape[0]
     horizon = target.shape[0]
@@ -164,8 +199,14 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
     if late is not None and late[3] > 0.0:
         scenarios.append((tuple(late[:3]), float(late[3])))
 
+    tf_on = true_force is not None and (true_force[1] > 0.0 or true_force[2] > 0.0)
+
     def total(plan):
-        return two_delay_cost_ref(*args, plan, target, weight, lam, u_prev, late)
+        cost = two_delay_cost_ref(*args, plan, target, weight, lam, u_prev, late)
+        if tf_on:
+            y, _, _ = rollout_ref(*args, plan, horizon)
+            cost += true_force_cost_ref(target, weight, y, y_hist[0], true_force)
+        return cost
 
     cost = total(U)
     mu = mu0
@@ -175,7 +216,7 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
         du = np.diff(np.vstack([u_prev, U]), axis=0).ravel()
         jtr = lam * d_mat.T @ du
         jtj = lam * d_mat.T @ d_mat
-        for (uh, uf, nf), scale in scenarios:
+        for number, ((uh, uf, nf), scale) in enumerate(scenarios):
             sc_args = (w1, b1, w2, b2, y_hist, uh, uf, nf, edge)
             y, _, _ = rollout_ref(*sc_args, U, horizon)
             sens = jacobian_ref(*sc_args, U, horizon).reshape(2 * horizon, 2 * m_h)
@@ -183,6 +224,20 @@ def solve_gn_ref(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge, U0, target,
             ev = (target - y).ravel()
             jtr = jtr - sens.T @ (wv * ev)
             jtj = jtj + sens.T @ (wv[:, None] * sens)
+            if tf_on and number == 0:  # the nominal scenario's true-force rows
+                a_f, w_f, rho, share, band_s, floor_s = true_force
+                f, f_mat = true_force_ref(y, y_hist[0], a_f)
+                s3 = sens.reshape(horizon, 2, 2 * m_h)
+                dforce = np.einsum("ij,jcq->icq", f_mat, s3).reshape(2 * horizon, 2 * m_h)
+                wf = w_f * weight.ravel()
+                jtr = jtr - dforce.T @ (wf * (target - f).ravel())
+                jtj = jtj + dforce.T @ (wf[:, None] * dforce)
+                sign, eps = overshoot_directions_ref(target, y_hist[0], share, band_s, floor_s)
+                over = (sign * (f - target) - eps).ravel()
+                act = (sign.ravel() != 0) & (over > 0)
+                jo = sign.ravel()[act, None] * dforce[act]
+                jtr = jtr + rho * jo.T @ over[act]
+                jtj = jtj + rho * jo.T @ jo
         accepted, moved = False, 0.0
         # The damping schedule of solve_gn (kernels.py), written again on purpose: the reference
         # is a second implementation, held equal by test_kernels.py::test_solvers_equal_reference.
