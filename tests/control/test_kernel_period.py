@@ -62,6 +62,29 @@ def test_the_compiled_period_is_the_numpy_body(model, disturbance, bias_gain, la
     np.testing.assert_array_equal(cf.estimator.w1, cp.estimator.w1)
 
 
+@settings(max_examples=examples(8), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    disturbance=st.sampled_from(["input", "output"]),
+    late_weight=st.sampled_from([0.0, 0.5]),
+    weights=st.sampled_from([(0.3, 0.0), (0.0, 30.0), (1.0, 100.0)]),
+    sensor_filter_s=st.sampled_from([0.0, 0.02, 0.05]),
+    delay_steps=st.sampled_from([0, 1]),
+    seed=st.integers(0, 3),
+)
+def test_the_compiled_period_is_the_numpy_body_with_the_true_force(
+        model, disturbance, late_weight, weights, sensor_filter_s, delay_steps, seed):
+    config = NNMPCConfig(solver="gn", disturbance_model=disturbance, bias_gain=0.3,
+                         late_weight=late_weight, delay_steps=delay_steps,
+                         sensor_filter_s=sensor_filter_s, true_force_weight=weights[0],
+                         overshoot_weight=weights[1])
+    (fused, cf), (plain, cp) = _run(model, config, True, seed), _run(model, config, False, seed)
+    assert cf.problem.true_force_on
+    np.testing.assert_array_equal(fused.u_V, plain.u_V)
+    assert all(_same_info(a, b) for a, b in zip(fused.info, plain.info, strict=True))
+    np.testing.assert_array_equal(cf.plan_V, cp.plan_V)
+    np.testing.assert_array_equal(cf.estimator.b2, cp.estimator.b2)
+
+
 def test_the_compiled_period_reports_saturation_like_the_numpy_body(model):
     # a set point beyond reach: the command sits at its limit
     config = NNMPCConfig(solver="gn", bias_gain=0.3, disturbance_model="input")

@@ -3,7 +3,7 @@
 :func:`gn_period` is :meth:`flexmpc.control.nnmpc.NNMPC.step`'s body for the Gauss-Newton
 solver (``adaptive``, ``nnmpc-gn`` and their variants): the estimator's update from the last
 one-step error, the shift of the histories, the scaled reference, the disturbance estimate on
-every command row, the warm start, :func:`~flexmpc.control.kernels.solve_gn_two_delays`, the
+every command row, the warm start, :func:`~flexmpc.control.kernels.solve_gn_true_force`, the
 step's status flags and the unscaled command and prediction. The controller's Python body
 (``NNMPC._step_python``) stays its plain twin: the two are held equal, bit for bit, by
 ``tests/control/test_kernel_period.py``. Written once in numpy arrays and numba, so the loop
@@ -25,7 +25,7 @@ import numpy as np
 from flexmpc.control.kernels import (
     disturbance_update,
     online_weight_step,
-    solve_gn_two_delays,
+    solve_gn_true_force,
     step_flags,
 )
 
@@ -50,7 +50,8 @@ def gn_period(y_N, r_N, have_pred, y_min, y_gain, w1, b1, w2, b2, b2_identified,
               eff_all, u_fix_late, late_weight, lam, edge, n_fix, warm_start, U, n_iter, mu0,
               tol, x, hid, dlt, ypred, sens, dx, a, jtj, jtj_d, jtr, step, trial, x_late,
               hid_late, dlt_late, ypred_late, sens_late, lo_s, hi_s, limit_tol, out_gain,
-              out_min, out):
+              out_min, out, tf_a, tf_weight, os_weight, os_share, os_band_s, os_floor_s, force,
+              os_sign, os_eps, dforce):
     """One period ``y(k), r(k+1..k+P) -> u(k)`` of the Gauss-Newton NN-MPC, in place.
 
     Parameters
@@ -105,6 +106,9 @@ def gn_period(y_N, r_N, have_pred, y_min, y_gain, w1, b1, w2, b2, b2_identified,
         (with ``input_model``) the whole disturbance estimate as an input offset, V: the
         offset, and what the output bias carries beyond the identified one back through the
         static gain.
+    tf_a, tf_weight, os_weight, os_share, os_band_s, os_floor_s
+        The true-force terms (:meth:`~flexmpc.control.problem.PeriodData.true_force_args`);
+        ``force`` ... ``dforce`` their buffers.
 
     Returns
     -------
@@ -158,11 +162,12 @@ def gn_period(y_N, r_N, have_pred, y_min, y_gain, w1, b1, w2, b2, b2_identified,
         for i in range(U.shape[0]):
             U[i, 0], U[i, 1] = up_eff[0], up_eff[1]
     d_last[0], d_last[1] = d0, d1
-    cost, iters = solve_gn_two_delays(
+    cost, iters = solve_gn_true_force(
         w1, b1, w2, b2, y_hist, eff_all[:n_u], eff_all[n_u + 1:n_u + 2], n_fix, edge, U, target,
         weight, lam, up_eff, eff_all[n_u + 3], eff_all[n_u + 4], n_iter, mu0, tol, x, hid, dlt,
         ypred, sens, dx, a, jtj, jtj_d, jtr, step, trial, eff_all[1:n_u + 1], u_fix_late,
-        n_fix + 1, late_weight, x_late, hid_late, dlt_late, ypred_late, sens_late)
+        n_fix + 1, late_weight, x_late, hid_late, dlt_late, ypred_late, sens_late, tf_a,
+        tf_weight, os_weight, os_share, os_band_s, os_floor_s, force, os_sign, os_eps, dforce)
     status = CODE_OK
     if not (math.isfinite(cost) and math.isfinite(U.sum())):
         status = CODE_NONFINITE

@@ -24,6 +24,9 @@ from flexmpc.control.kernel_period import (
 )
 from flexmpc.control.problem import (
     LINE_SEARCH_START_FACTOR,
+    OVERSHOOT_BAND_N,
+    OVERSHOOT_FLOOR_N,
+    OVERSHOOT_SHARE,
     SETTLE_STEPS,
     SETTLED_OUTPUT_BOUND,
     SINGULAR_GAIN_DETERMINANT,
@@ -58,6 +61,8 @@ __all__ = [
     "static_input_gain",
     "terminal_constraint_horizon",
     "DEFAULT_INPUT_LIMITS_V",
+    "SENSOR_FILTER_UNKNOWN",
+    "sensor_filter_of",
 ]
 
 #: The amplifier's safe command range per channel (inner, outer), V: the twin's defaults.
@@ -71,6 +76,11 @@ LIMIT_TOLERANCE = 1e-9
 _STATUS_OF_CODE = {CODE_OK: STATUS_OK, CODE_SATURATED: STATUS_SATURATED,
                    CODE_EXTRAPOLATING: STATUS_EXTRAPOLATING, CODE_NONFINITE: STATUS_NONFINITE}
 DISTURBANCE_MODELS = ("output", "input")
+#: ``sensor_filter_s`` of a machine whose load-cell filter is not known: the true-force terms
+#: are off (``ControllerInfo.extra["true_force"]`` says so).
+SENSOR_FILTER_UNKNOWN = "unknown"
+#: The sources of a model file's ``sensor_filter_s`` that the controller takes as known.
+_KNOWN_FILTER_SOURCES = ("option", "twin")
 
 
 #: Largest iterations x P x M (x terminal outer iterations) of one step: ten times the largest
@@ -145,6 +155,26 @@ class NNMPCConfig:
         rows predicted with every input one period later than the model's delay (0: the plain
         cost (4)).  The plan then also suits a loop one period slower than designed: the delay
         margin (``docs/control.md``).
+    sensor_filter_s : float, "unknown" or None
+        The load cell's first-order filter time constant, s, behind which the contact force
+        lies: ``None`` takes it from the model file where its source is ``"option"`` or
+        ``"twin"`` (:func:`sensor_filter_of`), else it is unknown; ``"unknown"``: not known.
+        Unknown, the true-force terms are off and ``ControllerInfo.extra["true_force"]`` says
+        so.
+    true_force_weight : float
+        With the Gauss-Newton solver: ``w_f``, weight of the true force's tracking rows
+        ``sqrt(w_f) (r - f)`` in cost (4), ``f`` the force behind the sensor predicted from
+        the rollout (:func:`~flexmpc.control.kernels.true_force`; 0: none).
+    overshoot_weight : float
+        With the Gauss-Newton solver: ``rho``, weight of the soft bound on the true force's
+        overshoot beyond the target in the step's direction (0: none).
+    overshoot_share : float
+        The overshoot the bound allows, as a share of the step still to go
+        ``|r(k+1+j) - y(k)|``.
+    overshoot_band_N : float
+        The bound is active only where the step still to go exceeds this, N.
+    overshoot_floor_N : float
+        The least overshoot the bound allows, N.
     """
 
     prediction_horizon_steps: int = 7
@@ -167,6 +197,12 @@ class NNMPCConfig:
     online_rate: float = 0.0
     input_limits_V: tuple = field(default=DEFAULT_INPUT_LIMITS_V)
     late_weight: float = 0.0
+    sensor_filter_s: float | str | None = None
+    true_force_weight: float = 0.0
+    overshoot_weight: float = 0.0
+    overshoot_share: float = OVERSHOOT_SHARE
+    overshoot_band_N: float = OVERSHOOT_BAND_N
+    overshoot_floor_N: float = OVERSHOOT_FLOOR_N
 
     def __post_init__(self) -> None:
         def _int(name: str, lo: int, hi: int) -> None:
@@ -226,6 +262,22 @@ class NNMPCConfig:
         if self.late_weight > 0 and self.solver != "gn":
             raise InputError(f"late_weight = {self.late_weight} needs solver 'gn', got "
                              f"{self.solver!r}")
+        if self.sensor_filter_s is not None and self.sensor_filter_s != SENSOR_FILTER_UNKNOWN:
+            if isinstance(self.sensor_filter_s, str):
+                raise InputError(
+                    f"sensor_filter_s must be a time constant in s, {SENSOR_FILTER_UNKNOWN!r} "
+                    f"or None (from the model file), got {self.sensor_filter_s!r}",
+                    param="sensor_filter_s")
+            _float("sensor_filter_s", 0.0, _limits.MAX_SENSOR_FILTER_S)
+        _float("true_force_weight", 0.0, 1e3)
+        _float("overshoot_weight", 0.0, 1e6)
+        _float("overshoot_share", 0.0, 1.0)
+        _float("overshoot_band_N", 0.0, 100.0)
+        _float("overshoot_floor_N", 0.0, 100.0)
+        for name in ("true_force_weight", "overshoot_weight"):
+            if getattr(self, name) > 0 and self.solver != "gn":
+                raise InputError(f"{name} = {getattr(self, name)} needs solver 'gn', got "
+                                 f"{self.solver!r}", param=name)
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any], base: NNMPCConfig | None = None) -> NNMPCConfig:
@@ -233,8 +285,43 @@ class NNMPCConfig:
         return replace_from_mapping(cls, values, base, what="controller")
 
 
-def problem_from_config(weights: NarxWeights, config: NNMPCConfig) -> MPCProblem:
-    """The :class:`~flexmpc.control.problem.MPCProblem` of ``config`` on ``weights``."""
+def sensor_filter_of(model: Any, config: NNMPCConfig) -> tuple[float | None, str]:
+    """The load cell's filter time constant the controller uses, s, and where it comes from.
+
+    ``config.sensor_filter_s`` where it is a number (``"config"``); ``"unknown"`` there, or
+    ``None`` with a model file that does not state it, gives ``(None, "unknown")``; else the
+    model file's ``sensor_filter_s`` where its ``sensor_filter_source`` is ``"option"`` or
+    ``"twin"`` (that source).
+    """
+    value = config.sensor_filter_s
+    if value == SENSOR_FILTER_UNKNOWN:
+        return None, SENSOR_FILTER_UNKNOWN
+    if value is not None:
+        return float(value), "config"
+    meta = getattr(model, "metadata_", None)
+    if isinstance(meta, dict) and meta.get("sensor_filter_source") in _KNOWN_FILTER_SOURCES:
+        tau = meta.get("sensor_filter_s")
+        if isinstance(tau, (int, float)) and 0.0 <= float(tau) <= _limits.MAX_SENSOR_FILTER_S:
+            return float(tau), str(meta["sensor_filter_source"])
+    return None, SENSOR_FILTER_UNKNOWN
+
+
+def _filter_factor(tau_s: float | None, period_s: float | None, config: NNMPCConfig
+                   ) -> float | None:
+    """``exp(-T / tau)`` of the sensor filter (0 without a filter), or ``None`` where it is
+    unknown or the true-force terms are off."""
+    if tau_s is None or not (config.true_force_weight > 0 or config.overshoot_weight > 0):
+        return None
+    if period_s is None:
+        raise InputError("true_force_weight and overshoot_weight need the control period: the "
+                         "model records none; give control_period_s", param="control_period_s")
+    return math.exp(-period_s / tau_s) if tau_s > 0 else 0.0
+
+
+def problem_from_config(weights: NarxWeights, config: NNMPCConfig,
+                        sensor_filter_factor: float | None = None) -> MPCProblem:
+    """The :class:`~flexmpc.control.problem.MPCProblem` of ``config`` on ``weights``, with the
+    sensor filter's ``exp(-T / tau)`` (``None``: unknown, the true-force terms off)."""
     c, w = config, weights
     p, m = c.prediction_horizon_steps, c.control_horizon_steps
     n_c = terminal_constraint_horizon(w.n_y, w.n_u, m, p) if c.terminal else 0
@@ -243,7 +330,10 @@ def problem_from_config(weights: NarxWeights, config: NNMPCConfig) -> MPCProblem
     return MPCProblem(weights=w, prediction_horizon_steps=p, control_horizon_steps=m,
                       move_weight=c.move_weight, input_limits_V=c.input_limits_V,
                       delay_steps=c.delay_steps, terminal_steps=n_c, model_box_edge=edge,
-                      late_weight=c.late_weight)
+                      late_weight=c.late_weight, sensor_filter_factor=sensor_filter_factor,
+                      true_force_weight=c.true_force_weight, overshoot_weight=c.overshoot_weight,
+                      overshoot_share=c.overshoot_share, overshoot_band_N=c.overshoot_band_N,
+                      overshoot_floor_N=c.overshoot_floor_N)
 
 
 def gd_step_size(weights: NarxWeights, config: NNMPCConfig, *, n_points: int = 24,
@@ -399,7 +489,16 @@ class NNMPC:
         self.name = name
         c, w = self.config, self.weights
         check_sample_period(w.sample_period_s, control_period_s)
-        self.problem = problem_from_config(w, c)
+        #: the load cell's filter time constant in use, s (``None``: unknown), and its source
+        self.sensor_filter_s, self.sensor_filter_source = sensor_filter_of(model, c)
+        period = w.sample_period_s if w.sample_period_s is not None else control_period_s
+        self.problem = problem_from_config(
+            w, c, _filter_factor(self.sensor_filter_s, period, c))
+        # what the status says of the true-force terms where they were asked for but are off
+        self._true_force_note = (
+            "off: the sensor filter is unknown"
+            if (c.true_force_weight > 0 or c.overshoot_weight > 0)
+            and self.sensor_filter_s is None else None)
         self.preview_steps = self.problem.horizon_steps
         if c.learning_rate is not None:
             self.eta = c.learning_rate
@@ -485,6 +584,7 @@ class NNMPC:
             ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
             ws.x_late, ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late, self._lo_s,
             self._hi_s, LIMIT_TOLERANCE, self._out_gain, self._out_min, self._out_N,
+            *data.true_force_args(), ws.force, ws.os_sign, ws.os_eps, ws.dforce,
         )
 
     # ------------------------------------------------------------------------------- state
@@ -590,6 +690,8 @@ class NNMPC:
             extra["extrapolating"] = True
         if self._input_model:
             extra["input_disturbance_V"] = out[2].tolist()
+        if self._true_force_note is not None:
+            extra["true_force"] = self._true_force_note
         u_V = out[0].copy()
         self.last_info = ControllerInfo._make((
             cost, iters, out[1].copy(), self.estimator.b2.copy(), time.perf_counter() - t0,
@@ -671,6 +773,8 @@ class NNMPC:
             extra["input_disturbance_V"] = (d_total / self._u_gain).tolist()
         if c.terminal:
             extra["terminal_residual_N"] = float(resid / self._y_gain_min)
+        if self._true_force_note is not None:
+            extra["true_force"] = self._true_force_note
         out = self._out_s
         out[0] = u_apply
         out[1] = self._pred_s

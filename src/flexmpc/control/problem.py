@@ -26,6 +26,9 @@ __all__ = [
     "SETTLED_OUTPUT_BOUND",
     "STATIC_GAIN_STEP",
     "SINGULAR_GAIN_DETERMINANT",
+    "OVERSHOOT_SHARE",
+    "OVERSHOOT_BAND_N",
+    "OVERSHOOT_FLOOR_N",
     "MPCProblem",
     "PeriodData",
     "ProblemSnapshot",
@@ -60,6 +63,14 @@ LINE_SEARCH_START_FACTOR = 32.0
 STATIC_GAIN_STEP = 1e-3
 #: Below this |det G| the static input gain counts as singular.
 SINGULAR_GAIN_DETERMINANT = 1e-6
+#: The true force's overshoot bound allows this share of the step still to go,
+#: ``|r(k+1+j) - y(k)|``, beyond the target (``docs/control.md``).
+OVERSHOOT_SHARE = 0.1
+#: The bound is active only where the step still to go exceeds this, N: about three times the
+#: calibrated twin's load-cell noise (0.03 N rms), so noise and ripple never set a direction.
+OVERSHOOT_BAND_N = 0.1
+#: The least overshoot the bound allows, N: the runout ripple's size on the calibrated twin.
+OVERSHOOT_FLOOR_N = 0.05
 
 
 def terminal_constraint_horizon(n_y: int, n_u: int, m: int, p: int) -> int:
@@ -96,6 +107,19 @@ class MPCProblem:
         is everywhere; ``e``, as it is within ``[-e, e]`` in every feature and, beyond, its
         first-order Taylor extension at the nearest point of that box (value and gradient
         continuous, the boundary's slope kept: :func:`flexmpc.narx.rollout`).
+    sensor_filter_factor : float or None
+        ``a = exp(-T / tau)`` of the load cell's first-order filter (time constant ``tau``,
+        period ``T``), in [0, 1); ``None``: the filter is unknown and the true-force terms are
+        off (:func:`~flexmpc.control.kernels.solve_gn_true_force`).
+    true_force_weight : float
+        ``w_f``: weight of the true force's tracking rows (0: none).
+    overshoot_weight : float
+        ``rho``: weight of the true force's soft overshoot bound (0: none).
+    overshoot_share : float
+        The overshoot the bound allows, as a share of the step still to go.
+    overshoot_band_N, overshoot_floor_N : float
+        The bound is active only where the step still to go exceeds ``overshoot_band_N``; it
+        allows at least ``overshoot_floor_N``, N.
     """
 
     weights: NarxWeights
@@ -107,6 +131,30 @@ class MPCProblem:
     terminal_steps: int = 0
     model_box_edge: float | None = None
     late_weight: float = 0.0
+    sensor_filter_factor: float | None = None
+    true_force_weight: float = 0.0
+    overshoot_weight: float = 0.0
+    overshoot_share: float = OVERSHOOT_SHARE
+    overshoot_band_N: float = OVERSHOOT_BAND_N
+    overshoot_floor_N: float = OVERSHOOT_FLOOR_N
+
+    @property
+    def true_force_on(self) -> bool:
+        """Whether the cost has true-force terms: a known sensor filter and a positive
+        ``true_force_weight`` or ``overshoot_weight``."""
+        return self.sensor_filter_factor is not None and (
+            self.true_force_weight > 0.0 or self.overshoot_weight > 0.0)
+
+    def true_force_args(self) -> tuple:
+        """``(a_f, w_f, rho, share, band_s, floor_s)`` of
+        :func:`~flexmpc.control.kernels.solve_gn_true_force` (scaled units; ``w_f = rho = 0``
+        where the terms are off)."""
+        gain = np.asarray(self.weights.y_gain, dtype=float)
+        on = self.true_force_on
+        return (float(self.sensor_filter_factor) if on else 0.0,
+                float(self.true_force_weight) if on else 0.0,
+                float(self.overshoot_weight) if on else 0.0, float(self.overshoot_share),
+                self.overshoot_band_N * gain, self.overshoot_floor_N * gain)
 
     @property
     def horizon_steps(self) -> int:
@@ -161,6 +209,10 @@ class PeriodData:
         The input before the plan, as the network sees it.
     u_lo, u_hi : ndarray, shape (2,)
         The command box as the network sees it.
+    tf_a, tf_weight, os_weight, os_share : float
+        The true-force terms (:meth:`MPCProblem.true_force_args`; weights 0: off).
+    os_band_s, os_floor_s : ndarray, shape (2,)
+        The overshoot bound's band and floor, scaled.
     """
 
     @staticmethod
@@ -191,6 +243,14 @@ class PeriodData:
         self.target = np.zeros((problem.horizon_steps, 2))
         self.weight = np.ones((problem.horizon_steps, 2))
         self.lam = float(problem.move_weight)
+        (self.tf_a, self.tf_weight, self.os_weight, self.os_share, self.os_band_s,
+         self.os_floor_s) = problem.true_force_args()
+
+    def true_force_args(self) -> tuple:
+        """``(a_f, w_f, rho, share, band_s, floor_s)``: the true-force arguments of
+        :func:`~flexmpc.control.kernels.solve_gn_true_force` (its buffers follow them)."""
+        return (self.tf_a, self.tf_weight, self.os_weight, self.os_share, self.os_band_s,
+                self.os_floor_s)
 
     def fill_late(self) -> None:
         """Fill the late scenario's :attr:`u_fix_late` from this period's rows: ``u(k-1)``,
@@ -207,6 +267,8 @@ class PeriodData:
             weight=self.weight.copy(), lam=self.lam, u_prev=self.u_prev.copy(),
             u_lo=self.u_lo.copy(), u_hi=self.u_hi.copy(), late_weight=self.late_weight,
             u_hist_late=self.u_hist_late.copy(), u_fix_late=self.u_fix_late.copy(),
+            true_force=tuple(np.copy(v) if isinstance(v, np.ndarray) else v
+                             for v in self.true_force_args()),
         )
 
 
@@ -234,6 +296,7 @@ class ProblemSnapshot:
     late_weight: float = 0.0
     u_hist_late: np.ndarray | None = None
     u_fix_late: np.ndarray | None = None
+    true_force: tuple | None = None
 
     def late_args(self) -> tuple:
         """``(u_hist_late, u_fix_late, n_fix + 1, late_weight)``: the late scenario's arguments
@@ -242,6 +305,13 @@ class ProblemSnapshot:
         u_fix = np.vstack([self.u_fix, self.u_fix]) if self.u_fix_late is None \
             else self.u_fix_late
         return (u_hist, u_fix, self.n_fix + 1, float(self.late_weight))
+
+    def true_force_args(self) -> tuple:
+        """``(a_f, w_f, rho, share, band_s, floor_s)`` of
+        :func:`~flexmpc.control.kernels.solve_gn_true_force` (off where not recorded)."""
+        if self.true_force is None:
+            return (0.0, 0.0, 0.0, OVERSHOOT_SHARE, np.zeros(2), np.zeros(2))
+        return self.true_force
 
     def model_args(self) -> tuple:
         """``(w1, b1, w2, b2, y_hist, u_hist, u_fix, n_fix, edge)``: the kernels' leading

@@ -99,7 +99,9 @@ class GradientDescent:
 class GaussNewton:
     """Projected Levenberg-Marquardt on the sum of squares (4): at most ``iterations``
     iterations from damping :data:`~flexmpc.control.problem.GN_INITIAL_DAMPING`; with the
-    problem's ``late_weight`` also over the late scenario (one period more delay)."""
+    problem's ``late_weight`` also over the late scenario (one period more delay), and with its
+    true-force terms the force behind the sensor
+    (:func:`~flexmpc.control.kernels.solve_gn_true_force`)."""
 
     def __init__(self, problem: MPCProblem, *, iterations: int, tolerance: float,
                  initial_damping: float = GN_INITIAL_DAMPING):
@@ -112,13 +114,14 @@ class GaussNewton:
 
     def solve(self, problem: MPCProblem, data: PeriodData, plan: np.ndarray) -> SolveResult:
         ws = self.workspace
-        cost, it = K.solve_gn_two_delays(
+        cost, it = K.solve_gn_true_force(
             data.w1, data.b1, data.w2, data.b2, data.y_hist, data.u_hist, data.u_fix,
             data.n_fix, data.edge, plan, data.target, data.weight, data.lam, data.u_prev, data.u_lo,
             data.u_hi, self.iterations, self.initial_damping, self.tolerance, ws.x, ws.hid,
             ws.dlt, ws.ypred, ws.sens, ws.dx, ws.a, ws.jtj, ws.jtj_d, ws.jtr, ws.step, ws.trial,
             data.u_hist_late, data.u_fix_late, data.n_fix_late, data.late_weight, ws.x_late,
-            ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late,
+            ws.hid_late, ws.dlt_late, ws.ypred_late, ws.sens_late, *data.true_force_args(),
+            ws.force, ws.os_sign, ws.os_eps, ws.dforce,
         )
         return SolveResult(cost, it)
 
