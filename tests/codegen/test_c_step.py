@@ -7,6 +7,8 @@ import subprocess
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from flexmpc.cli import main
 from flexmpc.codegen import CompiledStep, check_exportable, find_compiler, generate_c, write_c
@@ -14,6 +16,7 @@ from flexmpc.control.registry import DELAY_MARGIN, make_controller, paper_cost_o
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.sim import StepReference
+from tests.conftest import examples
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
 
@@ -229,3 +232,79 @@ def test_template_conditions_resolve_and_refuse_malformed_blocks():
     for bad in ("@if Z\nx\n@endif\n", "@if X\nx\n", "x\n@endif\n", "@else\n", "@iff X\n"):
         with pytest.raises(RuntimeError):
             _select(bad, {"X": True})
+
+
+# ------------------------------------------------------------------- the true force behind the sensor
+#: The true-force terms on (the load cell's filter as the calibrated twin's), over two delays
+#: (``adaptive``'s default) and on the plain cost, with the tracking rows, the bound, or both.
+TRUE_FORCE_VARIANTS = pytest.mark.parametrize("config", [
+    {"sensor_filter_s": 0.02, "true_force_weight": 0.3, "overshoot_weight": 30.0},
+    {**PLAIN, "sensor_filter_s": 0.02, "true_force_weight": 0.0, "overshoot_weight": 100.0},
+    {**PLAIN, "sensor_filter_s": 0.05, "true_force_weight": 1.0, "overshoot_weight": 0.0,
+     "delay_steps": 1},
+], ids=["late-both", "plain-bound", "plain-tracking-delay1"])
+
+_COMPILED: dict[str, tuple] = {}
+
+
+def _compiled(model, config):
+    key = repr(sorted(config.items()))
+    if key not in _COMPILED:
+        py = make_controller("adaptive", model=model, config=config)
+        _COMPILED[key] = (py, CompiledStep(py))
+    return _COMPILED[key]
+
+
+@needs_cc
+@TRUE_FORCE_VARIANTS
+def test_true_force_c_step_equals_python_in_closed_loop_on_a_filtered_twin(model, config):
+    import dataclasses
+
+    from flexmpc.plant import PlantParams
+    params = dataclasses.replace(PlantParams(), loadcell_filter_time_constant_s=0.02)
+    tw_py, tw_c = FlexurePrinterTwin(params, seed=3), FlexurePrinterTwin(params, seed=3)
+    py = make_controller("adaptive", model=model, config=config,
+                         input_limits_V=tw_py.input_limits_V)
+    assert py.problem.true_force_on
+    cs = CompiledStep(py)
+    y_py, y_c = tw_py.reset(seed=3), tw_c.reset(seed=3)
+    u0 = tw_py.initial_command_V
+    py.reset(np.tile(y_py, (4, 1)), np.tile(u0, (4, 1)))
+    cs.reset(np.tile(y_c, (4, 1)), np.tile(u0, (4, 1)))
+    dt, p = tw_py.control_period_s, py.preview_steps
+    ref = StepReference(levels_N=(12.0, 14.0, 11.0, 13.5, 12.0) * 2, hold_s=0.5)
+    worst = 0.0
+    for k in range(1000):
+        r = ref.preview(k * dt, p, dt)
+        u_py, u_c = py.step(y_py, r), cs.step(y_c, r)
+        assert cs.status == 0
+        worst = max(worst, float(np.max(np.abs(u_py - u_c))))
+        assert cs.last_cost() == pytest.approx(py.last_info.cost, rel=1e-6, abs=1e-12)
+        y_py, y_c = tw_py.step(u_py), tw_c.step(u_c)
+    assert worst <= 1e-9, f"commands differ by up to {worst:.3e} V"
+
+
+@needs_cc
+@TRUE_FORCE_VARIANTS
+@settings(max_examples=examples(10), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_true_force_c_step_equals_python_on_random_problems(model, config, seed):
+    """Random measurements and previews (steps up and down, within and beyond the bound's
+    band), 30 periods from a random start: C and Python agree to 1e-9 on every command and on
+    the adaptation's state."""
+    rng = np.random.default_rng(seed)
+    py, cs = _compiled(model, config)
+    y0 = rng.uniform(10.0, 14.0, 2)
+    u0 = rng.uniform([4.0, 0.6], [5.5, 1.4])
+    py.reset(np.tile(y0, (4, 1)), np.tile(u0, (4, 1)))
+    cs.reset(np.tile(y0, (4, 1)), np.tile(u0, (4, 1)))
+    y = y0.copy()
+    for _ in range(30):
+        r = np.repeat(rng.uniform(10.0, 14.5, (1, 2)), py.preview_steps, axis=0)
+        r[: rng.integers(0, py.preview_steps)] = y  # the step arrives within the preview
+        u_py, u_c = py.step(y, r), cs.step(y, r)
+        np.testing.assert_allclose(u_c, u_py, rtol=0, atol=1e-9)
+        b2, _ = cs.bias()
+        np.testing.assert_allclose(b2, py.output_bias, rtol=0, atol=1e-9)
+        y = y + rng.normal(0.0, 0.3, 2)

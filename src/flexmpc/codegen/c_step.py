@@ -6,7 +6,8 @@ controller's public :meth:`~flexmpc.control.nnmpc.NNMPC.snapshot`.
 The generated step does, in the same order and with the same floating-point operations, what
 :meth:`flexmpc.control.nnmpc.NNMPC.step` does with the gradient-descent solver
 (:func:`flexmpc.control.kernels.solve_gd`) or the Gauss-Newton one (``solve_gn``; with
-``late_weight > 0``, ``solve_gn_two_delays``): scale the
+``late_weight > 0``, ``solve_gn_two_delays``; with the true-force terms,
+``solve_gn_true_force``): scale the
 measurement, update the output bias or the input-disturbance estimate from the one-step
 prediction error (Algorithm 1 lines 10-12), shift the histories, run ``N`` iterations of the
 solver on cost (4), and return the first command in volts.  No heap, no globals written, only ``<math.h>``.
@@ -188,6 +189,13 @@ def state_fields(snapshot: NNMPCSnapshot) -> list[StateField]:
             f("double", "step", (nc,)),
             f("double", "trial", (m, two)),
         ]
+        if snapshot.problem.true_force_on:
+            out += [
+                f("double", "force", (p, two), "", "true-force workspace"),
+                f("double", "os_sign", (p, two)),
+                f("double", "os_eps", (p, two)),
+                f("double", "dforce", (nc,)),
+            ]
     return out
 
 
@@ -297,6 +305,11 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
                f"{'warm' if c.warm_start else 'cold'} start")
     if late:
         variant += f", late-scenario weight {c.late_weight:g}"
+    true_force = gn and snap.problem.true_force_on
+    tf_a, tf_w, os_w, os_share, os_band, os_floor = snap.problem.true_force_args()
+    if true_force:
+        variant += (f", true force behind a {controller.sensor_filter_s:g} s sensor filter "
+                    f"(weight {tf_w:g}, overshoot bound weight {os_w:g})")
     name = model_name.replace("*/", "* /").replace("@", "(at)")
     values = {
         "MODEL": name,
@@ -345,9 +358,12 @@ def generate_c(controller: NNMPC, *, model_name: str = "a flexmpc model") -> CSo
         "ARMIJO_SIGMA": _num(ARMIJO_SUFFICIENT_DECREASE),
         "LO0": f"{lim[0, 0]:g}", "HI0": f"{lim[0, 1]:g}",
         "LO1": f"{lim[1, 0]:g}", "HI1": f"{lim[1, 1]:g}",
+        "TF_A": _num(tf_a), "TF_WEIGHT": _num(tf_w), "OS_WEIGHT": _num(os_w),
+        "OS_SHARE": _num(os_share), "OS_BAND": _vec(os_band), "OS_FLOOR": _vec(os_floor),
     }
-    # the late scenario (solve_gn_two_delays): template blocks only its variant renders
-    flags = {"LATE": late}
+    # the late scenario (solve_gn_two_delays) and the true force (solve_gn_true_force):
+    # template blocks only their variants render
+    flags = {"LATE": late, "TRUE_FORCE": true_force}
     return CSource(header=_render("flexmpc_step.h.in", values, flags),
                    source=_render("flexmpc_step.c.in", values, flags),
                    readme=_render("README.md.in", values, flags))
