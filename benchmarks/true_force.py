@@ -32,7 +32,7 @@ from flexmpc.ident import NarxNet
 from flexmpc.plant import FlexurePrinterTwin
 from flexmpc.plant.params import plant_variant
 from flexmpc.sim import simulate_closed_loop
-from flexmpc.sim.metrics import rmse_N, step_overshoot_pct
+from flexmpc.sim.metrics import rmse_N, rmse_true_N, step_overshoot_pct
 from flexmpc.sim.paired import paired_verdict
 from flexmpc.sim.references import make_reference
 
@@ -43,8 +43,8 @@ GRID = ((0.0, 0.0), (0.3, 0.0), (1.0, 0.0), (0.0, 10.0), (0.0, 100.0), (0.3, 10.
 
 
 def run_cell(model, reference: str, seed: int, w_f: float, rho: float) -> dict:
-    """One closed loop: mean measured RMSE over the ends, N, and mean true-force step overshoot
-    over the ends, % (nan without steps)."""
+    """One closed loop: mean measured and true-force RMSE over the ends, N, and mean true-force
+    step overshoot over the ends, % (``None`` without steps)."""
     twin = FlexurePrinterTwin(plant_variant("calibrated"), seed=seed)
     ctrl = make_controller("adaptive", model=model, input_limits_V=twin.input_limits_V,
                            control_period_s=twin.control_period_s,
@@ -54,6 +54,7 @@ def run_cell(model, reference: str, seed: int, w_f: float, rho: float) -> dict:
     over = step_overshoot_pct(res.time_s, res.true_force_N, res.reference_N)
     statuses = sorted(set(res.status))
     return {"rmse_N": float(np.mean(rmse_N(res))),
+            "rmse_true_N": float(np.mean(rmse_true_N(res))),
             "overshoot_pct": float(np.nanmean(over)) if np.any(np.isfinite(over)) else None,
             "statuses": statuses,
             "true_force": ctrl.problem.true_force_on}
@@ -94,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         for ref in REFERENCES:
             rm = [v["rmse_N"] for v in cell[ref]]
             entry[f"{ref}_rmse_N"] = float(np.mean(rm))
+            entry[f"{ref}_rmse_true_N"] = float(np.mean([v["rmse_true_N"] for v in cell[ref]]))
             if key != "0:0":
                 entry[f"{ref}_rmse_verdict"] = paired_verdict(rm, [v["rmse_N"] for v in base[ref]])
         ov = [v["overshoot_pct"] for v in cell["step"]]
@@ -105,14 +107,16 @@ def main(argv: list[str] | None = None) -> int:
                 ov, [v["overshoot_pct"] for v in base["step"]])
         table.append(entry)
     write_json(args.out, {"model": str(args.model), "table": table, "cells": cells})
-    print(f"{'setting':>9} {'step':>8} {'ramp':>8} {'sine':>8} {'overshoot':>10}  verdicts "
-          "(RMSE step/ramp/sine vs off; overshoot)")
+    print(f"{'setting':>9} {'step':>8} {'ramp':>8} {'sine':>8} {'overshoot':>10}  "
+          f"{'true step/ramp/sine':>22}  verdicts (RMSE step/ramp/sine vs off; overshoot)")
     for e in table:
         v = "" if e["setting"] == "0:0" else " ".join(
             e[f"{r}_rmse_verdict"]["verdict"] for r in REFERENCES) + "; " + \
             e["step_overshoot_verdict"]["verdict"]
         print(f"{e['setting']:>9} {e['step_rmse_N']:8.4f} {e['ramp_rmse_N']:8.4f} "
-              f"{e['sine_rmse_N']:8.4f} {e['step_overshoot_pct']:9.1f}%  {v}")
+              f"{e['sine_rmse_N']:8.4f} {e['step_overshoot_pct']:9.1f}%  "
+              f"{e['step_rmse_true_N']:6.4f} {e['ramp_rmse_true_N']:6.4f} "
+              f"{e['sine_rmse_true_N']:6.4f}  {v}")
     return 0
 
 
