@@ -10,13 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from flexmpc.control import NNMPC, NNMPCConfig
+from flexmpc.control import NNMPCConfig
 from flexmpc.control.nnmpc import sensor_filter_of
 from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.plant import FlexurePrinterTwin, PlantParams
 from flexmpc.sim import ConstantReference, StepReference, simulate_closed_loop
-from flexmpc.sim.metrics import rmse_N, step_overshoot_pct, steady_state_error_N
+from flexmpc.sim.metrics import rmse_N, steady_state_error_N, step_overshoot_pct
 
 MISMATCHED = dataclasses.replace(PlantParams(), flexure_stiffness_N_per_mm=12.0,
                                  stamp_modulus_MPa=1.2)
