@@ -123,3 +123,68 @@ def test_cli_tune_pid_writes_a_gains_file_compare_reads(tmp_path, capsys):
     bad = ["tune-pid", "--json", str(tmp_path / "x.json"), "--controllers", "pd"]
     assert main(bad) == 2
     assert main(["tune-pid", "--json", str(tmp_path / "y.json"), "--plant", "slow"]) == 2
+
+
+class ResonantPlant(LagPlant):
+    """A lightly damped second-order contact force behind the same gain matrix (poles
+    0.9 +- 0.3i per period): a quick loop overshoots; the plant reports its true force."""
+
+    def reset(self, *, seed=None):
+        self.rng = np.random.default_rng(seed)
+        self.x = self.G @ self.initial_command_V
+        self.v = np.zeros(2)
+        return self.x.copy()
+
+    @property
+    def true_contact_force_N(self) -> np.ndarray:
+        return self.x.copy()
+
+    def step(self, u):
+        u = np.clip(u, self.input_limits_V[:, 0], self.input_limits_V[:, 1])
+        target = self.G @ u
+        self.v = 0.8 * self.v + 0.1 * (target - self.x)
+        self.x = self.x + self.v
+        return self.x + 0.01 * self.rng.standard_normal(2)
+
+
+def test_the_overshoot_bound_is_met_and_the_free_tuning_reported_beside():
+    obj = TuningObjective(references=("step",), seeds=(0,), duration_s=4.0)
+    res = tune_pid_gains(lambda s: ResonantPlant(seed=s), objective=obj, max_evaluations=25,
+                         controllers=("pid", "pid-2dof"), max_overshoot_pct=5.0,
+                         preview_steps=4)
+    pid = res["pid"]
+    # the bound binds: the free tuning overshoots it, the tuning under it keeps within
+    assert pid.unconstrained.overshoot_pct > 5.0
+    assert pid.meets_requirement and pid.overshoot_pct <= 5.0
+    assert pid.score_N >= pid.unconstrained.score_N
+    for r in res.values():
+        assert r.max_overshoot_pct == 5.0 and np.isfinite(r.unconstrained.overshoot_pct)
+        if not r.meets_requirement:  # nothing evaluated met it: the free tuning, said so
+            assert r.config == r.unconstrained.config and r.overshoot_pct > 5.0
+    two = res["pid-2dof"].config
+    assert two.preview_steps == 4 and two.static_gain_N_per_V is not None
+    assert all(0.0 <= b <= 1.0 for b in two.setpoint_weight)
+    assert 0.0 <= two.dominant_lag_s <= (4 - two.loop_delay_periods) * two.control_period_s
+    doc = json.loads(json.dumps(gains_document(res, obj, plant="resonant", command="test")))
+    assert doc["overshoot_requirement"]["max_overshoot_pct"] == 5.0
+    entry = doc["controllers"]["pid-2dof"]
+    assert "true_force_overshoot_pct" in entry and "unconstrained" in entry
+    assert PIDConfig.from_mapping(gains_configs(doc)["pid-2dof"]).preview_steps == 4
+
+
+def test_the_overshoot_bound_needs_a_step_and_a_sane_bound():
+    with pytest.raises(InputError, match="max_overshoot_pct"):
+        tune_pid_gains(lambda s: LagPlant(seed=s), max_overshoot_pct=30.0,
+                       objective=TuningObjective(references=("sine",), seeds=(0,)))
+    with pytest.raises(InputError, match="max_overshoot_pct"):
+        tune_pid_gains(lambda s: LagPlant(seed=s), max_overshoot_pct=-1.0)
+
+
+def test_the_feedforward_gain_on_the_twin_is_its_small_signal_gain():
+    from flexmpc.plant import FlexurePrinterTwin, small_signal_gain_N_per_V
+    from flexmpc.plant.spec import resolve_plant
+    from flexmpc.tuning.pid_tuner import plant_static_gain
+
+    params = resolve_plant("calibrated")
+    np.testing.assert_array_equal(plant_static_gain(FlexurePrinterTwin(params, seed=3)),
+                                  small_signal_gain_N_per_V(params))

@@ -11,7 +11,7 @@ from flexmpc.control import registry
 from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.experiments.model_spec import resolve_model
-from flexmpc.tuning.pid_tuner import load_gains
+from flexmpc.tuning.pid_tuner import TUNED_CONTROLLERS, load_gains
 
 __all__ = [
     "available_controllers",
@@ -87,9 +87,9 @@ def pid_gains_document(config: Any) -> dict[str, Any]:
 
 
 def baseline_settings(config: Any, controller: str) -> dict[str, Any] | None:
-    """The ``[controller]`` settings of ``pid`` / ``pid-ff`` given by ``config.pid_gains``
-    (None: the registry's defaults, which are the shipped gains)."""
-    if getattr(config, "pid_gains", None) is None or controller not in ("pid", "pid-ff"):
+    """The ``[controller]`` settings of ``pid`` / ``pid-ff`` / ``pid-2dof`` given by
+    ``config.pid_gains`` (None: the registry's defaults, which are the shipped gains)."""
+    if getattr(config, "pid_gains", None) is None or controller not in TUNED_CONTROLLERS:
         return None
     entry = config.pid_gains["controllers"].get(controller)
     return None if entry is None else dict(entry["gains"])

@@ -33,24 +33,38 @@ from scipy.optimize import minimize
 
 from flexmpc import _io
 from flexmpc._json import jsonable
+from flexmpc.control.nnmpc import NNMPCConfig
 from flexmpc.control.pid import PIDConfig, PIDController
 from flexmpc.errors import InputError
+from flexmpc.plant import PlantParams, small_signal_gain_N_per_V
 from flexmpc.plant.params import plant_variant
 from flexmpc.sim import make_reference, simulate_closed_loop
-from flexmpc.sim.metrics import rmse_N
-from flexmpc.tuning.delay_margin import MarginCriteria, PlantFactory, ReferenceCheck, check_delay
+from flexmpc.sim.metrics import rmse_N, step_response_metrics
+from flexmpc.tuning.delay_margin import (
+    MarginCriteria,
+    PlantFactory,
+    ReferenceCheck,
+    check_delay,
+    loop_delay_periods,
+)
 from flexmpc.tuning.pid import simc_config, step_test
 
-__all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "tune_pid_gains",
-           "load_gains", "gains_configs", "gains_for_plant", "gains_for_loop_delay",
-           "pid_configs_for_loop", "portable_command", "GAIN_FIELDS", "TUNED_CONTROLLERS",
-           "SHIPPED_GAINS"]
+__all__ = ["TuningObjective", "PIDTuningResult", "static_gain_matrix", "plant_static_gain",
+           "tune_pid_gains", "load_gains", "gains_configs", "gains_for_plant",
+           "gains_for_loop_delay", "pid_configs_for_loop", "portable_command", "GAIN_FIELDS",
+           "TUNED_CONTROLLERS", "SHIPPED_GAINS", "MAX_TRUE_OVERSHOOT_PCT"]
 
 #: The PIDConfig fields a gains file sets (the rest, limits and period, come from the plant).
 GAIN_FIELDS = ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N", "derivative_filter_s",
-               "tracking_time_s", "static_gain_N_per_V")
+               "tracking_time_s", "static_gain_N_per_V", "setpoint_weight", "preview_steps",
+               "loop_delay_periods", "dominant_lag_s", "chain_filter_s")
 #: Controllers a gains file can hold.
-TUNED_CONTROLLERS = ("pid", "pid-ff")
+TUNED_CONTROLLERS = ("pid", "pid-ff", "pid-2dof")
+#: The bound on the true contact force's step overshoot the comparison tunes under, %
+#: (``flexmpc tune-pid --max-overshoot-pct``).
+MAX_TRUE_OVERSHOOT_PCT = 30.0
+#: Score of a run whose true force cannot be judged (non-finite, out of the stroke), %.
+_OVERSHOOT_PENALTY_PCT = 1e3
 #: Score of a run that left the finite range or the stroke: a bad but finite number, so the
 #: simplex moves away from it.
 _PENALTY_N = 100.0
@@ -110,7 +124,7 @@ class PIDTuningResult:
     Attributes
     ----------
     name : str
-        ``pid`` or ``pid-ff``.
+        One of :data:`TUNED_CONTROLLERS`.
     config : PIDConfig
         Tuned gains (limits and period of the plant).
     score_N : float
@@ -128,14 +142,22 @@ class PIDTuningResult:
         ``{extra_delay_periods: {reference: ReferenceCheck}}`` of ``config`` at ``1, ..., R``
         (empty without a requirement).
     meets_requirement : bool or None
-        ``config`` passes every check (None without a requirement); False only if no gains
-        evaluated met it, and then ``config`` is the unconstrained tuning.
+        ``config`` meets every requirement (the delay margin, the overshoot bound; None
+        without one); False only if no gains evaluated met them, and then ``config`` is the
+        unconstrained tuning.
     unconstrained : PIDTuningResult or None
-        The tuning without the requirement, its checks filled in (None without a
-        requirement); the same gains as ``config`` where the requirement did not bind.
+        The tuning without the requirements, its checks filled in (None without one); the
+        same gains as ``config`` where the requirements did not bind.
     tuned_under_requirement : bool
-        ``config`` was chosen under the requirement (False: tuned without it, its checks only
-        reported).
+        ``config`` was chosen under the requirements (False: tuned without them, its checks
+        only reported).
+    overshoot_pct : float
+        True contact force step overshoot at ``config``, %: per end the mean over the step
+        runs' seeds of :func:`flexmpc.sim.metrics.step_response_metrics` of the true force
+        (each run's mean over its steps), the worse end; nan where the objective has no step or
+        the plant no true force.
+    max_overshoot_pct : float or None
+        The overshoot bound tuned under (None: none).
     """
 
     name: str
@@ -150,11 +172,15 @@ class PIDTuningResult:
     meets_requirement: bool | None = None
     unconstrained: PIDTuningResult | None = None
     tuned_under_requirement: bool = False
+    overshoot_pct: float = float("nan")
+    max_overshoot_pct: float | None = None
 
 
 def static_gain_matrix(plant: Any, *, du_V: float = 0.2, hold_s: float = 1.0,
                        seed: int = 0) -> np.ndarray:
-    """Static gain matrix ``G[i, j]`` (force ``i`` per command ``j``, N/V) by open-loop steps.
+    """Static gain matrix ``G[i, j]`` (force ``i`` per command ``j``, N/V) by open-loop steps,
+    for a plant that is not the twin (on the twin the runout ripple biases it by 9-33 %:
+    :func:`plant_static_gain` uses the twin's equilibria instead).
 
     From the plant's initial command, ``+du_V`` on command ``j`` held ``hold_s``; the change of
     the mean reading over the second half of the hold, per volt.
@@ -180,9 +206,22 @@ def static_gain_matrix(plant: Any, *, du_V: float = 0.2, hold_s: float = 1.0,
     return g
 
 
+def plant_static_gain(plant: Any) -> np.ndarray:
+    """The feedforward's gain matrix for ``plant``, N/V, shape (2, 2): the twin's small-signal
+    gain at its initial command (:func:`flexmpc.plant.small_signal_gain_N_per_V`) where the
+    plant is the twin (has ``params``), else :func:`static_gain_matrix` by open-loop steps."""
+    params = getattr(plant, "params", None)
+    if isinstance(params, PlantParams):
+        return small_signal_gain_N_per_V(params, u_V=np.asarray(plant.initial_command_V))
+    return static_gain_matrix(plant, seed=0)
+
+
 def _score(cfg: PIDConfig, make_plant: Callable[[int], Any], objective: TuningObjective
-           ) -> tuple[float, dict]:
+           ) -> tuple[float, dict, float]:
+    """The objective, its value per reference, and the true-force step overshoot (the worse
+    end of the mean over the step runs' seeds, %; nan without a step reference)."""
     per_ref: dict = {}
+    overshoots: list[np.ndarray] = []
     for ref_name in objective.references:
         vals = []
         for seed in objective.seeds:
@@ -193,8 +232,14 @@ def _score(cfg: PIDConfig, make_plant: Callable[[int], Any], objective: TuningOb
             faults = getattr(plant, "faults", ())
             ok = np.all(np.isfinite(res.y_N)) and "stroke_limit" not in faults
             vals.append(float(np.mean(rmse_N(res))) if ok else _PENALTY_N)
+            if ref_name == "step":
+                overshoots.append(step_response_metrics(res, true_force=True)[0] if ok
+                                  else np.full(2, _OVERSHOOT_PENALTY_PCT))
         per_ref[ref_name] = float(np.mean(vals))
-    return float(np.mean(list(per_ref.values()))), per_ref
+    overshoot = np.nan
+    if overshoots and not np.all(np.isnan(overshoots)):
+        overshoot = float(np.nanmax(np.nanmean(np.array(overshoots), axis=0)))
+    return float(np.mean(list(per_ref.values()))), per_ref, overshoot
 
 
 def _margin_checks(cfg: PIDConfig, make_delayed_plant: PlantFactory, objective: TuningObjective,
@@ -236,10 +281,54 @@ def _violation_N(checks: dict[int, dict[str, ReferenceCheck]], per_ref_N: dict,
     return v
 
 
+def _overshoot_violation_N(overshoot_pct: float, max_overshoot_pct: float | None) -> float:
+    """The overshoot beyond the bound, 1 N per 100 % (0 if met or unbounded)."""
+    if max_overshoot_pct is None:
+        return 0.0
+    if np.isnan(overshoot_pct):
+        return _PENALTY_N
+    return max(0.0, overshoot_pct - max_overshoot_pct) / 100.0
+
+
+def _vector(cfg: PIDConfig, name: str) -> np.ndarray:
+    """The searched parameters of ``cfg``: the six gains; for ``pid-2dof`` also the set-point
+    weights and the feedforward's dominant lag (s)."""
+    x = [*cfg.kp_V_per_N, *cfg.ki_V_per_N_s, *cfg.kd_V_s_per_N]
+    if name == "pid-2dof":
+        x += [*cfg.setpoint_weight, cfg.dominant_lag_s]
+    return np.array(x)
+
+
 def _with_gains(base: PIDConfig, x: np.ndarray) -> PIDConfig:
     g = np.abs(x)  # reflection keeps every gain >= 0 without a bound the simplex must respect
-    return replace(base, kp_V_per_N=(g[0], g[1]), ki_V_per_N_s=(g[2], g[3]),
-                   kd_V_s_per_N=(g[4], g[5]))
+    cfg = replace(base, kp_V_per_N=(g[0], g[1]), ki_V_per_N_s=(g[2], g[3]),
+                  kd_V_s_per_N=(g[4], g[5]))
+    if g.size > 6:
+        # the weights within [0, 1]; the lag within what the preview holds
+        room_s = (base.preview_steps - base.loop_delay_periods) * base.control_period_s
+        cfg = replace(cfg, setpoint_weight=(min(g[6], 1.0), min(g[7], 1.0)),
+                      dominant_lag_s=float(min(g[8], room_s, 1.0)))
+    return cfg
+
+
+def _start_config(name: str, start: PIDConfig, gain: np.ndarray, *, preview_steps: int,
+                  loop_delay: int, chain_filter_s: float) -> PIDConfig:
+    """The SIMC start of controller ``name``: ``pid`` as it is; ``pid-ff`` with the measured
+    static gain; ``pid-2dof`` with the preview, the loop delay, the chain inverse, set-point
+    weights 1 and no lag."""
+    if name == "pid":
+        return start
+    ff = replace(start, static_gain_N_per_V=tuple(map(tuple, gain.tolist())))
+    if name == "pid-ff":
+        return ff
+    return replace(ff, preview_steps=preview_steps, loop_delay_periods=loop_delay,
+                   chain_filter_s=chain_filter_s, setpoint_weight=(1.0, 1.0), dominant_lag_s=0.0)
+
+
+def _initial_simplex(x0: np.ndarray) -> np.ndarray:
+    steps = np.array([0.1, 0.1, 0.3 * x0[2] + 1.0, 0.3 * x0[3] + 1.0, 2e-3, 2e-3,
+                      -0.2, -0.2, 5e-3][: x0.size])
+    return np.vstack([x0, x0 + np.diag(steps)])
 
 
 def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjective | None = None,
@@ -250,13 +339,19 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
                    make_delayed_plant: PlantFactory | None = None,
                    margin_controllers: Sequence[str] | None = None,
                    criteria: MarginCriteria | None = None,
+                   max_overshoot_pct: float | None = None,
+                   preview_steps: int | None = None,
+                   chain_filter_s: float = 0.0,
                    ) -> dict[str, PIDTuningResult]:
-    """Tune ``pid`` and/or ``pid-ff`` on the plant built by ``make_plant(seed)``.
+    """Tune ``pid``, ``pid-ff`` and/or ``pid-2dof`` on the plant built by ``make_plant(seed)``.
 
     Start: the SIMC rules (:func:`flexmpc.tuning.pid.simc_config`, closed-loop time
     constant ``tau_c_s``) on the open-loop step model of seed 0, no derivative; ``pid-ff`` adds
-    the reference feedforward through the inverse of :func:`static_gain_matrix`. Then
-    Nelder-Mead (scipy) over the six gains, at most ``max_evaluations`` objective evaluations.
+    the reference feedforward through the inverse of :func:`plant_static_gain`; ``pid-2dof``
+    reads ``preview_steps`` of the reference, leads by the plant's loop delay and inverts a
+    sensor filter of ``chain_filter_s``. Then Nelder-Mead (scipy) over the six gains (for
+    ``pid-2dof`` also the two set-point weights and the feedforward's dominant lag), at most
+    ``max_evaluations`` objective evaluations for every controller alike.
 
     Parameters
     ----------
@@ -278,12 +373,21 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
     make_delayed_plant : callable, optional
         ``make_delayed_plant(seed, extra_delay_periods) -> Plant``, the plant with that many
         more periods of loop delay (e.g. :func:`flexmpc.tuning.delay_margin.twin_factory`);
-        required with a requirement.
+        required with a requirement; its ``design_loop_delay_periods`` (if any) is the loop
+        delay ``pid-2dof`` leads by (else 1).
     margin_controllers : sequence of str, optional
-        The controllers tuned under the requirement (default: all of ``controllers``); the
-        others are tuned without it and their checks reported.
+        The controllers tuned under the requirements (default: all of ``controllers``); the
+        others are tuned without them and their checks reported.
     criteria : MarginCriteria, optional
         What "stable" asks at an extra delay.
+    max_overshoot_pct : float, optional
+        Bound on the true contact force's step overshoot (:data:`MAX_TRUE_OVERSHOOT_PCT` in
+        the comparison), % (None: none); needs ``step`` among the objective's references.
+    preview_steps : int, optional
+        Reference samples ``pid-2dof`` is given (default: the MPC's prediction horizon,
+        :class:`~flexmpc.control.nnmpc.NNMPCConfig`).
+    chain_filter_s : float
+        Sensor filter time constant ``pid-2dof``'s feedforward inverts, s (0: none).
 
     Returns
     -------
@@ -293,7 +397,8 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
     objective = objective or TuningObjective()
     bad = [c for c in controllers if c not in TUNED_CONTROLLERS]
     if bad or not controllers:
-        raise InputError(f"controllers {list(controllers)!r}: allowed {', '.join(TUNED_CONTROLLERS)}")
+        raise InputError(f"controllers {list(controllers)!r}: allowed {', '.join(TUNED_CONTROLLERS)}",
+                         param="controllers")
     if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int) \
             or max_evaluations < 1:
         raise InputError(f"max_evaluations must be a positive integer, got {max_evaluations!r}")
@@ -303,6 +408,16 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
                          f"{required_margin_periods!r}")
     if required_margin_periods and make_delayed_plant is None:
         raise InputError("a delay requirement needs make_delayed_plant(seed, extra_delay_periods)")
+    if max_overshoot_pct is not None:
+        if isinstance(max_overshoot_pct, bool) or not isinstance(max_overshoot_pct, (int, float)) \
+                or not (0.0 < max_overshoot_pct < 1e3):
+            raise InputError(f"max_overshoot_pct must be a percentage in (0, 1000), got "
+                             f"{max_overshoot_pct!r}", param="max_overshoot_pct")
+        if "step" not in objective.references:
+            raise InputError("max_overshoot_pct needs the step reference among the objective's "
+                             f"references, got {', '.join(objective.references)}",
+                             param="max_overshoot_pct")
+    preview = NNMPCConfig().prediction_horizon_steps if preview_steps is None else preview_steps
     constrained = set(controllers if margin_controllers is None else margin_controllers)
     criteria = criteria or MarginCriteria()
     plant0 = make_plant(0)
@@ -310,14 +425,16 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
     base = replace(base or PIDConfig(), input_limits_V=lim,
                    control_period_s=float(plant0.control_period_s), static_gain_N_per_V=None)
     start = simc_config(step_test(plant0, seed=0), tau_c_s, base)
-    gain = static_gain_matrix(make_plant(0), seed=0)
+    gain = plant_static_gain(make_plant(0))
+    params = getattr(plant0, "params", None)
+    loop_delay = (loop_delay_periods(params) if isinstance(params, PlantParams) else
+                  int(getattr(make_delayed_plant, "design_loop_delay_periods", 1)))
     out: dict[str, PIDTuningResult] = {}
     for name in controllers:
-        cfg0 = start if name == "pid" else replace(start, static_gain_N_per_V=tuple(
-            map(tuple, gain.tolist())))
-        x0 = np.array([*cfg0.kp_V_per_N, *cfg0.ki_V_per_N_s, *cfg0.kd_V_s_per_N])
-        steps = np.array([0.1, 0.1, 0.3 * x0[2] + 1.0, 0.3 * x0[3] + 1.0, 2e-3, 2e-3])
-        simplex = np.vstack([x0, x0 + np.diag(steps)])
+        cfg0 = _start_config(name, start, gain, preview_steps=preview, loop_delay=loop_delay,
+                             chain_filter_s=chain_filter_s)
+        x0 = _vector(cfg0, name)
+        simplex = _initial_simplex(x0)
         count = [0]
         cache: dict = {}
 
@@ -330,20 +447,21 @@ def tune_pid_gains(make_plant: Callable[[int], Any], *, objective: TuningObjecti
                     on_evaluation(name, count[0], cache[key])
             return cache[key]
 
-        start_score, _ = _score(cfg0, make_plant, objective)
+        start_score, start_per_ref, start_over = _score(cfg0, make_plant, objective)
         res = minimize(f, x0, method="Nelder-Mead",
                        options={"initial_simplex": simplex, "maxfev": max_evaluations,
                                 "xatol": 1e-4, "fatol": 1e-5})
         best = _with_gains(cfg0, res.x)
-        score, per_ref = _score(best, make_plant, objective)
+        score, per_ref, over = _score(best, make_plant, objective)
         if start_score < score:  # never hand back worse than the start
-            best, score = cfg0, start_score
-            per_ref = _score(cfg0, make_plant, objective)[1]
-        result = PIDTuningResult(name, best, score, cfg0, start_score, per_ref, count[0])
-        if required_margin_periods:
+            best, score, per_ref, over = cfg0, start_score, start_per_ref, start_over
+        result = PIDTuningResult(name, best, score, cfg0, start_score, per_ref, count[0],
+                                 overshoot_pct=over)
+        if required_margin_periods or max_overshoot_pct is not None:
             result = _under_requirement(result, x0, simplex, make_plant, make_delayed_plant,
                                         objective, required_margin_periods, criteria,
-                                        max_evaluations, name in constrained, on_evaluation)
+                                        max_evaluations, name in constrained, on_evaluation,
+                                        max_overshoot_pct)
         out[name] = result
     return out
 
@@ -352,15 +470,25 @@ def _under_requirement(free: PIDTuningResult, x0: np.ndarray, simplex: np.ndarra
                        make_plant: Callable[[int], Any], make_delayed_plant: Any,
                        objective: TuningObjective, required: int, criteria: MarginCriteria,
                        max_evaluations: int, constrain: bool,
-                       on_evaluation: Callable[[str, int, float], None] | None
+                       on_evaluation: Callable[[str, int, float], None] | None,
+                       max_overshoot_pct: float | None = None,
                        ) -> PIDTuningResult:
-    """The unconstrained tuning ``free`` checked against the requirement and, where it fails and
-    ``constrain``, the penalised search for gains that meet it."""
-    checks = _margin_checks(free.config, make_delayed_plant, objective, free.per_reference_N,
-                            required, criteria)
-    ok = _meets(checks, required)
+    """The unconstrained tuning ``free`` checked against the requirements (the delay margin
+    ``required``, the overshoot bound) and, where it fails and ``constrain``, the penalised
+    search for gains that meet them."""
+    def checks_of(cfg: PIDConfig, per_ref: dict) -> dict:
+        if not required:
+            return {}
+        return _margin_checks(cfg, make_delayed_plant, objective, per_ref, required, criteria)
+
+    def meets(chk: dict, overshoot: float) -> bool:
+        return _meets(chk, required) and _overshoot_violation_N(overshoot,
+                                                                max_overshoot_pct) == 0.0
+
+    checks = checks_of(free.config, free.per_reference_N)
+    ok = meets(checks, free.overshoot_pct)
     free = replace(free, required_margin_periods=required, margin_checks=checks,
-                   meets_requirement=ok)
+                   meets_requirement=ok, max_overshoot_pct=max_overshoot_pct)
     if ok or not constrain:
         return replace(free, unconstrained=free, tuned_under_requirement=constrain)
     cfg0 = free.start_config
@@ -372,22 +500,25 @@ def _under_requirement(free: PIDTuningResult, x0: np.ndarray, simplex: np.ndarra
         key = tuple(np.round(np.abs(x), 12))
         if key not in cache:
             cfg = _with_gains(cfg0, x)
-            score, per_ref = _score(cfg, make_plant, objective)
-            chk = _margin_checks(cfg, make_delayed_plant, objective, per_ref, required, criteria)
-            if _meets(chk, required):
+            score, per_ref, over = _score(cfg, make_plant, objective)
+            # the margin's runs only where the overshoot's bound is met (they cost as much
+            # again)
+            over_v = _overshoot_violation_N(over, max_overshoot_pct)
+            chk = checks_of(cfg, per_ref) if over_v == 0.0 else {}
+            if over_v == 0.0 and _meets(chk, required):
                 cache[key] = score
                 feasible.append((score, key))
             else:
-                cache[key] = score + _MARGIN_PENALTY_N + _violation_N(chk, per_ref, criteria)
+                cache[key] = (score + _MARGIN_PENALTY_N + over_v
+                              + _violation_N(chk, per_ref, criteria))
             count[0] += 1
             if on_evaluation is not None:
                 on_evaluation(free.name, free.evaluations + count[0], cache[key])
         return cache[key]
 
-    # a start that meets the requirement: the unconstrained gains detuned (all scaled down
-    # together) until they do, else the SIMC start
-    x_free = np.array([*free.config.kp_V_per_N, *free.config.ki_V_per_N_s,
-                       *free.config.kd_V_s_per_N])
+    # a start that meets the requirements: the unconstrained parameters detuned (all scaled
+    # down together) until they do, else the SIMC start
+    x_free = _vector(free.config, free.name)
     start, start_simplex = x0, simplex
     for factor in DETUNE_FACTORS:
         f(factor * x_free)
@@ -404,11 +535,11 @@ def _under_requirement(free: PIDTuningResult, x0: np.ndarray, simplex: np.ndarra
                        tuned_under_requirement=True)
     key = min(feasible)[1]
     best = _with_gains(cfg0, np.asarray(key))
-    score, per_ref = _score(best, make_plant, objective)
-    chk = _margin_checks(best, make_delayed_plant, objective, per_ref, required, criteria)
+    score, per_ref, over = _score(best, make_plant, objective)
+    chk = checks_of(best, per_ref)
     return replace(free, config=best, score_N=score, per_reference_N=per_ref,
-                   evaluations=evaluations, margin_checks=chk,
-                   meets_requirement=_meets(chk, required), unconstrained=free,
+                   evaluations=evaluations, margin_checks=chk, overshoot_pct=over,
+                   meets_requirement=meets(chk, over), unconstrained=free,
                    tuned_under_requirement=True)
 
 
@@ -422,6 +553,8 @@ def _config_gains(cfg: PIDConfig) -> dict:
 def _margin_entry(r: PIDTuningResult) -> dict:
     return jsonable({
         "required_margin_periods": r.required_margin_periods,
+        "max_overshoot_pct": r.max_overshoot_pct,
+        "true_force_overshoot_pct": r.overshoot_pct,
         "meets_requirement": r.meets_requirement,
         "extra_delay": {
             f"+{e}": {ref: {"rmse_mean_N": c.rmse_mean_N, "rmse_ratio": c.rmse_ratio,
@@ -441,8 +574,9 @@ def _controller_entry(r: PIDTuningResult) -> dict:
         "start_gains": _config_gains(r.start_config),
         "start_score_N": r.start_score_N,
         "evaluations": r.evaluations,
+        "true_force_overshoot_pct": jsonable(r.overshoot_pct),
     }
-    if r.required_margin_periods:
+    if r.required_margin_periods or r.max_overshoot_pct is not None:
         entry["tuned_under_requirement"] = r.tuned_under_requirement
         entry["delay_margin"] = _margin_entry(r)
         u = r.unconstrained
@@ -496,6 +630,16 @@ def gains_document(results: dict[str, PIDTuningResult], objective: TuningObjecti
         "elapsed_s": elapsed_s,
         "controllers": {name: _controller_entry(r) for name, r in results.items()},
     }
+    bounds = {r.max_overshoot_pct for r in results.values()} - {None}
+    if bounds:
+        doc["overshoot_requirement"] = {
+            "max_overshoot_pct": max(bounds),
+            "tuned_under_it": [n for n, r in results.items()
+                               if r.tuned_under_requirement and r.max_overshoot_pct is not None],
+            "statement": "the true contact force's overshoot beyond the new set point on the "
+                         "step reference (per step over the step size, mean over the steps and "
+                         "the seeds, the worse end) at most the bound",
+        }
     if any(r.required_margin_periods for r in results.values()):
         criteria = criteria or MarginCriteria()
         doc["delay_requirement"] = {
