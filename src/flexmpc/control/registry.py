@@ -74,8 +74,8 @@ _NNMPC_DEFAULTS: dict[str, NNMPCConfig] = {
     "robust": NNMPCConfig(bias_gain=0.0, robust_bias_N=0.3, iterations=100),
 }
 
-#: The shipped gains of ``pid`` and ``pid-ff``: a ``flexmpc tune-pid`` run on the nominal twin
-#: (the file records the command, the objective and the scores).
+#: The shipped gains of ``pid``, ``pid-ff`` and ``pid-2dof``: ``flexmpc tune-pid`` runs on the
+#: nominal twin (the file records the commands, the objective and the scores).
 PID_GAINS_FILE = Path(__file__).resolve().parent.parent / "data" / "pid_gains.json"
 
 
@@ -89,9 +89,16 @@ PID_DEFAULT = _shipped_gains("pid")
 #: ``pid-ff``: the two-degree-of-freedom PID (feedback on r(k), the next reference through the
 #: inverse of the measured static gain matrix), tuned the same way.
 PID_FF_DEFAULT = _shipped_gains("pid-ff")
-_PID_DEFAULTS: dict[str, PIDConfig] = {"pid": PID_DEFAULT, "pid-ff": PID_FF_DEFAULT}
+#: ``pid-2dof``: set-point weighting, and the reference the loop's delay and dominant lag make
+#: act now, ``r(k + L)`` of the MPC's preview, fed forward through the inverse of the static
+#: gain at the operating point (:class:`~flexmpc.control.pid.PIDConfig`); every gain, the
+#: set-point weights and the lag tuned to the objective of ``pid`` and ``pid-ff`` under the same
+#: requirements.
+PID_2DOF_DEFAULT = _shipped_gains("pid-2dof")
+_PID_DEFAULTS: dict[str, PIDConfig] = {"pid": PID_DEFAULT, "pid-ff": PID_FF_DEFAULT,
+                                       "pid-2dof": PID_2DOF_DEFAULT}
 
-CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "pid-ff", "constant")
+CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "pid-ff", "pid-2dof", "constant")
 #: Controllers that need an identified model.
 MODEL_CONTROLLERS: tuple[str, ...] = tuple(_NNMPC_DEFAULTS)
 #: The rows of Table IV in ``flexmpc compare``: gradient descent against Gauss-Newton for the

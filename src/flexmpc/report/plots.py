@@ -50,6 +50,7 @@ FILM_RANGE_MPA = (0.05, 0.2)
 CONTROLLER_LABELS = {
     "pid": "PID",
     "pid-ff": "PID + reference feedforward",
+    "pid-2dof": "2-DOF PID + preview feedforward",
     "nnmpc": "NN standard MPC",
     "robust": "NN robust MPC",
     "adaptive": "NN adaptive MPC",
@@ -63,6 +64,7 @@ CONTROLLER_LABELS = {
 CONTROLLER_COLORS = {
     "pid": "#7f7f7f",
     "pid-ff": "#17becf",
+    "pid-2dof": "#1f77b4",
     "nnmpc": "#ff7f0e",
     "robust": "#9467bd",
     "adaptive": "#2ca02c",
