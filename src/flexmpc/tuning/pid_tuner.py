@@ -1,5 +1,7 @@
 """Closed-loop tuning of the shipped PID class: every gain of both ends (proportional, integral,
-derivative) optimised by Nelder-Mead on a stated objective, from a SIMC start.
+derivative; for ``pid-2dof`` also the set-point weights and the feedforward's lag) optimised by
+Nelder-Mead on a stated objective, from a SIMC start, with the same number of evaluations for
+``pid``, ``pid-ff`` and ``pid-2dof``.
 
 The objective (:class:`TuningObjective`) is the mean RMSE of the measured force over the two
 ends, the references (step, ramp, sine, constant 12 N) and several twin seeds, each run after the
@@ -13,7 +15,9 @@ step's error within max(10 % of the step, 0.1 N) from 1 s after it), on the obje
 and seeds: the unconstrained optimum is checked; if it fails, a second Nelder-Mead, from the
 unconstrained gains scaled down by :data:`DETUNE_FACTORS` in turn until they meet the requirement
 (else from the SIMC start), minimises the objective plus a penalty on the violation, and the best
-evaluated gains that meet the requirement are kept. Both tunings are reported. The tuned gains are written to a JSON
+evaluated gains that meet the requirement are kept. A bound on the true contact force's step
+overshoot (``max_overshoot_pct``, :data:`MAX_TRUE_OVERSHOOT_PCT` = 30 % on the command line)
+joins the requirement the same way. Both tunings are reported. The tuned gains are written to a JSON
 gains file (``flexmpc tune-pid --json gains.json``) that ``compare`` and ``reproduce`` read with
 ``--pid-gains``; the gains shipped as the defaults of ``pid`` and ``pid-ff``
 (``flexmpc/data/pid_gains.json``) come from such a run, with the command recorded in the file.
