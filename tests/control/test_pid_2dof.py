@@ -192,6 +192,8 @@ def test_a_lead_between_samples_reads_the_reference_between_them():
     ctrl = PIDController(cfg)
     preview = np.array([[1.0, 2.0], [3.0, 6.0], [5.0, 10.0]])
     np.testing.assert_allclose(ctrl.feedforward_reference_N(np.zeros(2), preview), [2.0, 4.0])
+    with pytest.raises(InputError, match="reference_future_N"):
+        ctrl.feedforward_reference_N(np.zeros(2), preview[:1])
 
 
 @pytest.mark.parametrize("settings_, name", [

@@ -212,9 +212,20 @@ class PIDController:
             ``r(k)``, N.
         reference_future_N : ndarray, shape (>= ceil(L), 2)
             ``r(k+1..)``, N.
+
+        Raises
+        ------
+        InputError
+            For other shapes.
         """
         c = self.config
-        rows = np.vstack([reference_now_N, reference_future_N[: self._rows]])
+        now, future = np.asarray(reference_now_N, float), np.asarray(reference_future_N, float)
+        if now.shape != (2,) or future.ndim != 2 or future.shape[1] != 2 \
+                or future.shape[0] < self._rows:
+            raise InputError(f"reference_now_N must be (2,) and reference_future_N at least "
+                             f"({self._rows}, 2), got {now.shape} and {future.shape}",
+                             param="reference_future_N")
+        rows = np.vstack([now, future[: self._rows]])
 
         def at(lead: float) -> np.ndarray:  # r(k + lead), linear between the samples
             i = min(int(math.floor(lead + 1e-9)), rows.shape[0] - 1)
