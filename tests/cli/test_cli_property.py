@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import io
 import os
@@ -48,8 +49,8 @@ FLOAT_OPTS = {"--u-V", "--level-N", "--duration-s", "--settle-s", "--rmse-from-s
               "--timeout-s", "--test-fraction", "--inner-range-V", "--outer-range-V",
               "--retract-V", "--force-range-N", "--max-split-N", "--handover-N", "--average-s",
               "--max-std-N", "--setpoint-range-N", "--hold-s", "--max-rmse-N",
-              "--sensor-filter-s"}
-INT_OPTS = {"--seed", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
+              "--sensor-filter-s", "--max-overshoot-pct", "--chain-filter-s"}
+INT_OPTS = {"--seed", "--preview-steps", "--samples", "--horizon-steps", "--hidden", "--restarts", "--max-iter",
             "--port", "--watchdog-periods", "--extra-delay-periods", "--days", "--workers", "--cpu",
             "--lags", "--max-evaluations", "--delay-margin-periods"}
 TEXT_OPTS = {"--controller", "--fallback", "--training", "--host", "--user", "--name",
@@ -107,9 +108,15 @@ class _WorkStarts(Exception):
     """Raised where a whole job's work would begin: every check of its options has passed."""
 
 
+@functools.cache
 def _options():
     cmd = typer.main.get_command(app)
     return {name: {p.opts[0]: p for p in c.params} for name, c in cmd.commands.items()}
+
+
+# built once at import, outside any strategy: building the commands may import rich, which
+# draws from the random module at import (hypothesis refuses strategies that touch it)
+_options()
 
 
 def test_every_option_of_every_command_is_covered():
