@@ -44,7 +44,8 @@ ALLOWED: dict[str, frozenset[str]] = {
     "tuning": frozenset({"plant", "control", "sim"}),
     "runtime": frozenset({"plant", "ident", "control", "sim"}),
     "experiments": frozenset({"plant", "ident", "control", "sim", "tuning"}),
-    "report": frozenset(),  # figures and pages from arrays and results
+    "report": frozenset({"control"}),  # figures and pages from arrays and results; the
+    # controllers' labels and colours from flexmpc.control.specs
     "gym": frozenset({"plant", "sim"}),
     "hmi": frozenset({"runtime", "sim"}),
     "demo_control": frozenset({"plant", "ident", "control", "sim", "report"}),

@@ -14,6 +14,8 @@ from typing import Annotated, Any
 
 import typer
 
+from flexmpc.control.specs import CONTROLLER_NAMES, MODEL_CONTROLLERS
+
 __all__ = [
     "FLAGS",
     "MAX_RUN_S",
@@ -131,7 +133,8 @@ SeedOpt = Annotated[
     int, typer.Option(help="seed of the twin's noise and runout", min=0, max=SEED_MAX)
 ]
 ControllerOpt = Annotated[
-    str, typer.Option(help="controller name: adaptive, nnmpc, pid, constant, ...")
+    str, typer.Option(help="controller name: " + ", ".join(CONTROLLER_NAMES)
+                      + " (" + ", ".join(MODEL_CONTROLLERS) + " need --model)")
 ]
 ModelOpt = Annotated[Path | None, typer.Option(help="identified model, .npz (MPC controllers)")]
 UOpt = Annotated[

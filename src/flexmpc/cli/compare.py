@@ -9,7 +9,11 @@ import typer
 
 from flexmpc.cli._options import PlantOpt, SeedOpt, settle_opt
 from flexmpc.cli._times import time_help
+from flexmpc.control.specs import CONTROLLER_SPECS, TABLE4_CONTROLLERS
 from flexmpc.errors import InputError
+
+#: What --controllers may name: every closed-loop controller (not the open-loop constant).
+COMPARABLE = tuple(n for n, s in CONTROLLER_SPECS.items() if s.family != "open-loop")
 
 HELP = """Run every controller on the step, ramp and sine references on the twin and write
 Table IV (RMSE per controller and reference) as JSON.
@@ -46,7 +50,9 @@ def register(app: typer.Typer) -> None:
             Path | None, typer.Option(help="gains of pid / pid-ff from flexmpc tune-pid, JSON")
         ] = None,
         controllers: Annotated[
-            str | None, typer.Option(help="comma-separated names (default: all of Table IV)")
+            str | None, typer.Option(help="comma-separated names among " + ", ".join(COMPARABLE)
+                                     + " (default: Table IV's, " + ", ".join(TABLE4_CONTROLLERS)
+                                     + ")")
         ] = None,
         seed: SeedOpt = 0,
         settle_s: settle_opt("unrecorded settling before each run, s") = 1.0,
@@ -56,7 +62,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         from flexmpc._io import write_json
         from flexmpc.cli._common import check_outputs, load_model, load_plant_params
-        from flexmpc.control.registry import CONTROLLER_NAMES, TABLE4_CONTROLLERS
         from flexmpc.sim.compare import compare_controllers, format_table4
 
         check_outputs({"--model": model, "--plant": plant},
@@ -64,11 +69,11 @@ def register(app: typer.Typer) -> None:
         names = TABLE4_CONTROLLERS
         if controllers is not None:
             names = tuple(n.strip() for n in controllers.split(",") if n.strip())
-            bad = [n for n in names if n not in CONTROLLER_NAMES or n == "constant"]
+            bad = [n for n in names if n not in COMPARABLE]
             if bad or not names:
                 raise InputError(
                     f"--controllers {controllers!r}: {', '.join(bad) or 'empty'} not among "
-                    f"{', '.join(n for n in CONTROLLER_NAMES if n != 'constant')}"
+                    f"{', '.join(COMPARABLE)}"
                 )
         params = load_plant_params(plant)
         # lazy: the tuning module loads only when the command runs

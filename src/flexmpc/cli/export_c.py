@@ -7,13 +7,15 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.control.specs import C_EXPORTABLE
+
 HELP = """Write C99 source and header of the NN-MPC step (default: the adaptive controller)
 with the model's weights and sizes fixed in: no heap, only libm, an API of init, reset, step
 (measurement and reference preview to command) and the bias state; and a README.
 
-Covers adaptive and nnmpc-gn (Gauss-Newton), adaptive-gd, adaptive-paper and nnmpc (gradient
-descent), with their settings (--config C.toml, its [controller] table).  Command limits are the twin's unless --plant says
-otherwise.
+Covers """ + ", ".join(C_EXPORTABLE) + """ (each by its solver, Gauss-Newton or gradient
+descent), with their settings (--config C.toml, its [controller] table).  Command limits are
+the twin's unless --plant says otherwise.
 
 Examples:
 
@@ -26,17 +28,13 @@ files (e.g. a README.md of yours) is refused unless --force.
 """
 
 
-#: The named controllers the C export implements.
-EXPORTABLE = ("adaptive", "adaptive-gd", "adaptive-paper", "nnmpc", "nnmpc-gn")
-
-
 def register(app: typer.Typer) -> None:
     @app.command("export-c", help=HELP)
     def export_c(
         model: Annotated[Path, typer.Option(help="identified model, .npz")],
         out: Annotated[Path, typer.Option(help="directory to write the C files into")],
         controller: Annotated[
-            str, typer.Option(help="adaptive, adaptive-gd, adaptive-paper, nnmpc or nnmpc-gn")
+            str, typer.Option(help="one of " + ", ".join(C_EXPORTABLE))
         ] = "adaptive",
         config: Annotated[
             Path | None, typer.Option(help="controller settings, TOML [controller]")
@@ -64,9 +62,9 @@ def register(app: typer.Typer) -> None:
             {f"--out ({n})": out / n
              for n in (CSource.HEADER_NAME, CSource.SOURCE_NAME, CSource.README_NAME)},
         )
-        if controller not in EXPORTABLE:
+        if controller not in C_EXPORTABLE:
             raise InputError(
-                f"--controller {controller!r}: the C export covers {', '.join(EXPORTABLE)}"
+                f"--controller {controller!r}: the C export covers {', '.join(C_EXPORTABLE)}"
             )
         settings = load_controller_config(config)
         params = load_plant_params(plant)

@@ -7,9 +7,12 @@ from typing import Annotated
 
 import typer
 
+from flexmpc.control.specs import ONNX_EXPORTABLE
+
 HELP = """Write one step of the identified NARX map, its [-1, 1] scaling included, as an ONNX
 graph in double precision: inputs y_past_N (batch, 2 n_y: y(k-1), ..., y(k-n_y), inner and
-outer, N) and u_past_V (batch, 2 n_u: u(k-1), ..., u(k-n_u), V); output y_next_N (batch, 2), N.
+outer, N) and u_past_V (batch, 2 n_u: u(k-1), ..., u(k-n_u), V); output y_next_N (batch, 2), N:
+the model of """ + ", ".join(ONNX_EXPORTABLE) + """.
 Needs the onnx package (pip install 'flexmpc[onnx]'); with onnxruntime installed too, the file
 written is evaluated once against the model and the largest relative difference printed.
 

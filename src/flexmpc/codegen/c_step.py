@@ -28,6 +28,7 @@ from flexmpc.control.problem import (
     ARMIJO_SUFFICIENT_DECREASE,
     GN_INITIAL_DAMPING,
 )
+from flexmpc.control.specs import C_EXPORTABLE
 from flexmpc.errors import InputError
 
 __all__ = ["CSource", "generate_c", "write_c", "check_exportable", "state_fields", "state_bytes",
@@ -88,8 +89,7 @@ def check_exportable(controller: NNMPC) -> None:
     if unsupported:
         raise InputError(
             "the C export covers the NN-MPC with output-bias or input-disturbance adaptation "
-            "and the gradient-descent or Gauss-Newton solver (adaptive, adaptive-gd, "
-            "adaptive-paper, nnmpc, nnmpc-gn); not "
+            f"and the gradient-descent or Gauss-Newton solver ({', '.join(C_EXPORTABLE)}); not "
             + ", ".join(unsupported)
         )
 

@@ -16,11 +16,37 @@ import numpy as np
 from flexmpc.control.constant import ConstantController
 from flexmpc.control.nnmpc import NNMPC, NNMPCConfig
 from flexmpc.control.pid import PIDConfig, PIDController
+from flexmpc.control.specs import (
+    C_EXPORTABLE,
+    CONTROLLER_NAMES,
+    CONTROLLER_SPECS,
+    MARGIN_ROW,
+    MODEL_CONTROLLERS,
+    ONNX_EXPORTABLE,
+    PID_CONTROLLERS,
+    ROW_SPECS,
+    TABLE4_CONTROLLERS,
+    ControllerSpec,
+    controller_spec,
+    row_colour,
+    row_label,
+)
 from flexmpc.errors import InputError
 
 __all__ = [
+    "ControllerSpec",
+    "CONTROLLER_SPECS",
+    "ROW_SPECS",
+    "MARGIN_ROW",
     "CONTROLLER_NAMES",
+    "MODEL_CONTROLLERS",
+    "PID_CONTROLLERS",
     "TABLE4_CONTROLLERS",
+    "C_EXPORTABLE",
+    "ONNX_EXPORTABLE",
+    "controller_spec",
+    "row_label",
+    "row_colour",
     "make_controller",
     "check_request",
     "default_config",
@@ -91,17 +117,6 @@ PID_DEFAULT = _shipped_gains("pid")
 #: inverse of the measured static gain matrix), tuned the same way.
 PID_FF_DEFAULT = _shipped_gains("pid-ff")
 _PID_DEFAULTS: dict[str, PIDConfig] = {"pid": PID_DEFAULT, "pid-ff": PID_FF_DEFAULT}
-
-CONTROLLER_NAMES: tuple[str, ...] = (*_NNMPC_DEFAULTS, "pid", "pid-ff", "constant")
-#: Controllers that need an identified model.
-MODEL_CONTROLLERS: tuple[str, ...] = tuple(_NNMPC_DEFAULTS)
-#: The rows of Table IV in ``flexmpc compare``: gradient descent against Gauss-Newton for the
-#: standard (``nnmpc`` / ``nnmpc-gn``) and the adaptive (``adaptive-gd`` / ``adaptive``) NN-MPC.
-TABLE4_CONTROLLERS: tuple[str, ...] = (
-    "pid", "pid-ff", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
-    "adaptive-terminal", "full-update",
-)
-
 
 def paper_cost_overrides(name: str) -> dict[str, Any]:
     """The settings that give controller ``name`` the paper's cost (4) and the adaptation of
@@ -185,13 +200,11 @@ def check_request(name: str, *, model: Any = None, u_V: Any = None,
         Naming the argument: ``controller`` unknown, ``u_V`` missing for ``constant``, ``model``
         missing for a model-based controller or identified at another loop delay.
     """
-    if name not in CONTROLLER_NAMES:
-        raise InputError(f"controller {name!r} is not one of {', '.join(CONTROLLER_NAMES)}",
-                         param="controller")
+    spec = controller_spec(name)
     if name == "constant" and u_V is None:
         raise InputError("controller 'constant' needs u_V, the command (inner, outer), V",
                          param="u_V")
-    if name in _NNMPC_DEFAULTS:
+    if spec.needs_model:
         if model is None:
             raise InputError(f"controller {name!r} needs model, an identified network (.npz file)",
                              param="model")

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from flexmpc.control.specs import TABLE4_CONTROLLERS
 from flexmpc.errors import InputError
 from flexmpc.plant.params import PLANT_VARIANTS
 from flexmpc.plant.spec import resolve_plant
@@ -86,7 +87,8 @@ class ReproduceConfig:
     fig8_plant : dict
         Plant parameters of the mismatch of Fig. 8 (``PlantParams`` keys).
     table4_controllers : tuple of str
-        Controllers of Table IV (every registered one that is listed).
+        Controllers of Table IV (every registered one that is listed; default: those whose
+        spec says so, :data:`flexmpc.control.specs.TABLE4_CONTROLLERS`).
     table4_seeds : int
         Twin seeds (noise and runout phases) each Table IV cell runs on, the same for every
         controller; its cells are the mean and spread over them and its verdict the paired rule
@@ -156,10 +158,7 @@ class ReproduceConfig:
     fig8_plant: dict = field(
         default_factory=lambda: {"flexure_stiffness_N_per_mm": 12.0, "stamp_modulus_MPa": 1.2}
     )
-    table4_controllers: tuple[str, ...] = (
-        "pid", "pid-ff", "nnmpc", "nnmpc-gn", "robust", "adaptive", "adaptive-gd", "adaptive-paper",
-        "adaptive-terminal", "full-update",
-    )
+    table4_controllers: tuple[str, ...] = TABLE4_CONTROLLERS
     table4_seeds: int = 5
     fig12_duration_s: float = field(default_factory=one_revolution_s)
     pressure_every_steps: int = 10

@@ -25,7 +25,7 @@ __all__ = [
 
 def available_controllers() -> tuple[str, ...]:
     """Names the controller registry offers now."""
-    return tuple(getattr(registry, "CONTROLLER_NAMES", ()))
+    return registry.CONTROLLER_NAMES
 
 
 def controller_available(name: str) -> bool:
@@ -89,7 +89,7 @@ def pid_gains_document(config: Any) -> dict[str, Any]:
 def baseline_settings(config: Any, controller: str) -> dict[str, Any] | None:
     """The ``[controller]`` settings of ``pid`` / ``pid-ff`` given by ``config.pid_gains``
     (None: the registry's defaults, which are the shipped gains)."""
-    if getattr(config, "pid_gains", None) is None or controller not in ("pid", "pid-ff"):
+    if getattr(config, "pid_gains", None) is None or controller not in registry.PID_CONTROLLERS:
         return None
     entry = config.pid_gains["controllers"].get(controller)
     return None if entry is None else dict(entry["gains"])

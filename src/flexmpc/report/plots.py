@@ -15,6 +15,7 @@ import numpy as np
 
 from flexmpc._io import atomic_path
 from flexmpc._paper import TABLE4_REFERENCES
+from flexmpc.control.specs import row_colour, row_label
 from flexmpc.report.figures import (
     END_COLORS,
     END_NAMES,
@@ -39,7 +40,6 @@ __all__ = [
     "pressure_limits",
     "plot_table6",
     "plot_monte_carlo",
-    "CONTROLLER_LABELS",
     "FILM_RANGE_MPA",
     "twin_name",
 ]
@@ -47,36 +47,7 @@ __all__ = [
 #: Film range of the paper's pressure-sensitive film (Fujifilm Prescale), MPa.
 FILM_RANGE_MPA = (0.05, 0.2)
 
-CONTROLLER_LABELS = {
-    "pid": "PID",
-    "pid-ff": "PID + reference feedforward",
-    "nnmpc": "NN standard MPC",
-    "robust": "NN robust MPC",
-    "adaptive": "NN adaptive MPC",
-    "adaptive-margin": "NN adaptive MPC, delay margin (default)",
-    "adaptive-gd": "NN adaptive MPC (gradient descent)",
-    "adaptive-paper": "NN adaptive MPC (gain 1)",
-    "adaptive-terminal": "NN adaptive MPC + terminal",
-    "full-update": "NN MPC, full online update",
-    "nnmpc-gn": "NN standard MPC (Gauss-Newton)",
-}
-CONTROLLER_COLORS = {
-    "pid": "#7f7f7f",
-    "pid-ff": "#17becf",
-    "nnmpc": "#ff7f0e",
-    "robust": "#9467bd",
-    "adaptive": "#2ca02c",
-    "adaptive-margin": "#006d2c",
-    "adaptive-gd": "#98df8a",
-    "adaptive-paper": "#e377c2",
-    "adaptive-terminal": "#8c564b",
-    "full-update": "#d62728",
-    "nnmpc-gn": "#bcbd22",
-}
-
-
-def _label(name: str) -> str:
-    return CONTROLLER_LABELS.get(name, name)
+_label = row_label
 
 
 def twin_name(section: Any, *, simulation: bool = False) -> str:
@@ -272,10 +243,10 @@ def draw_fig9_11(table4: dict[str, Any], reference: str, fig_label: str = ""):
         for c, tr in traces.items():
             rm = table4["rmse"].get(c, {}).get(reference, {}).get("rmse_N", [np.nan, np.nan])
             y = np.asarray(tr["y_N"])[:, k]
-            ax.plot(tr["time_s"], y, lw=0.9, color=CONTROLLER_COLORS.get(c),
+            ax.plot(tr["time_s"], y, lw=0.9, color=row_colour(c),
                     label=f"{_label(c)} (RMSE {rm[k]:.3f} N)")
             errors.append((tr["time_s"], np.asarray(tr["reference_N"])[:, k], y,
-                           CONTROLLER_COLORS.get(c), _label(c)))
+                           row_colour(c), _label(c)))
         draw_error_panel(axes[2 * k + 1, 0], ax, errors)
         ax.set_title(f"({'ab'[k]}) {END_NAMES[k]} flexure", fontsize=10)
         ax.set_ylabel("force (N)")
@@ -326,7 +297,7 @@ def draw_table4_bars(table4: dict[str, Any]):
         vals = np.asarray(table[c], dtype=float)
         shown = np.minimum(vals, top) if top else vals
         x = np.arange(3) + i * width
-        ours_ax.bar(x, shown, width, color=CONTROLLER_COLORS.get(c), label=_label(c))
+        ours_ax.bar(x, shown, width, color=row_colour(c), label=_label(c))
         if top:
             for xi, v in zip(x, vals, strict=True):
                 if np.isfinite(v) and v > top:
@@ -342,7 +313,7 @@ def draw_table4_bars(table4: dict[str, Any]):
     w2 = 0.8 / len(pc)
     for i, c in enumerate(pc):
         paper_ax.bar(np.arange(3) + i * w2, [paper[c][r] for r in refs], w2,
-                     color=CONTROLLER_COLORS.get(c), label=_label(c))
+                     color=row_colour(c), label=_label(c))
     paper_ax.set_xticks(np.arange(3) + 0.4 - w2 / 2, refs)
     paper_ax.set_ylabel("RMSE (N)")
     paper_ax.tick_params(labelleft=True)
@@ -372,11 +343,11 @@ def plot_fig12(fig12: dict[str, Any], path: str | Path) -> Path | None:
             tr = v["trace"]
             t = np.asarray(tr["time_s"])
             y = np.asarray(tr["y_N"])[:, k]
-            ax.plot(t, y, lw=0.5, alpha=0.35, color=CONTROLLER_COLORS.get(c))
+            ax.plot(t, y, lw=0.5, alpha=0.35, color=row_colour(c))
             win = max(1, int(round(1.0 / max(t[1] - t[0], 1e-9)))) if t.size > 1 else 1
             if y.size > win:
                 mean = np.convolve(y, np.ones(win) / win, mode="valid")
-                ax.plot(t[win - 1:], mean, lw=1.6, color=CONTROLLER_COLORS.get(c),
+                ax.plot(t[win - 1:], mean, lw=1.6, color=row_colour(c),
                         label=f"{_label(c)} (RMSE {v['rmse_N'][k]:.3f} N; thick: 1 s mean)")
         ax.axhline(level, color="k", lw=0.8, ls=":")
         ax.axhspan(level - bound, level + bound, color="#2ca02c", alpha=0.08,
@@ -488,7 +459,7 @@ def draw_fig13(fig13: dict[str, Any]):
     styles = {f"nominal {twin_name(fig13)}": "-", f"mismatched {twin_name(fig13)}": "--"}
     for cond, c, v in panels:
         length, inner, outer = _half_means(v["map"])
-        col = CONTROLLER_COLORS.get(c)
+        col = row_colour(c)
         ax.plot(length, inner, color=col, ls=styles[cond], lw=1.0,
                 label=f"{_label(c)}, {cond}: inner")
         ax.plot(length, outer, color=col, ls=styles[cond], lw=2.2, alpha=0.5,
@@ -560,7 +531,7 @@ def plot_monte_carlo(mc: dict[str, Any], path: str | Path) -> Path | None:
     rng = np.random.default_rng(0)
     for i, (c, d) in enumerate(zip(ctrls, data, strict=True)):
         ax.scatter(i + 1 + rng.uniform(-0.12, 0.12, d.size), d, s=12,
-                   color=CONTROLLER_COLORS.get(c), alpha=0.7, zorder=3)
+                   color=row_colour(c), alpha=0.7, zorder=3)
     ax.set_xticks(range(1, len(ctrls) + 1), [textwrap.fill(_label(c), 16) for c in ctrls],
                   fontsize=8)
     ax.axhline(mc.get("bound_N", 0.075), color="k", ls="--", lw=0.8, label="0.075 N")

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from flexmpc._paper import TABLE4_REFERENCES
+from flexmpc.control.specs import row_colour
 from flexmpc.report.figures import END_NAMES, draw_error_panel, new_figure, save_figure
-from flexmpc.report.plots import CONTROLLER_COLORS
 
 __all__ = ["draw_tracking", "plot_tracking"]
 
@@ -74,7 +74,7 @@ def draw_tracking(
                     ax.plot(res.time_s, res.reference_N[:, k], color="k", lw=1.2, label="reference")
                     drawn_ref = True
                 # each controller in the colour it has in every figure (Figs. 9-11, Table IV)
-                (line,) = ax.plot(res.time_s, res.y_N[:, k], color=CONTROLLER_COLORS.get(name),
+                (line,) = ax.plot(res.time_s, res.y_N[:, k], color=row_colour(name),
                                   lw=0.7, label=name)
                 color = line.get_color()  # the cycle's colour for a controller without a style
                 errors.append((res.time_s, res.reference_N[:, k], res.y_N[:, k], color, name))

@@ -17,6 +17,7 @@ from typing import Any
 from flexmpc import _io
 from flexmpc._io import atomic_open
 from flexmpc._paper import TABLE4_REFERENCES
+from flexmpc.control.specs import row_label
 from flexmpc.errors import InputError
 from flexmpc.report import plots, story
 
@@ -96,8 +97,7 @@ def _status(section: Any) -> str | None:
     return None
 
 
-def _label(name: str) -> str:
-    return plots.CONTROLLER_LABELS.get(name, name)
+_label = row_label
 
 
 # --------------------------------------------------------------------------------- sections
