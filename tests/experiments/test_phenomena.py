@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexmpc.experiments.phenomena import PHENOMENA, THRESHOLDS, judge_all
-from flexmpc.experiments.seed_cells import seed_cell
+from flexmpc.sim.seed_cells import seed_cell
 from tests.conftest import examples
 from tests.experiments.test_report import synthetic_results
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -85,8 +85,10 @@ def register(app: typer.Typer) -> None:
         if net is None:
             raise InputError("--model is required")
 
-        def on_run(name: str, ref: str, summ: dict) -> None:
-            typer.echo(f"  {name:18s} {ref:5s} RMSE {summ['rmse_mean_N']:.4f} N", err=True)
+        def on_run(run: Any, summ: dict) -> None:
+            typer.echo(f"  {run.row.label:18s} {run.reference_name:5s} "
+                       f"({run.reference.duration_s:g} s) RMSE {summ['rmse_mean_N']:.4f} N",
+                       err=True)
 
         comp = compare_controllers(net, params=params, controllers=names, seed=seed,
                                    settle_s=settle_s, configs=configs, on_run=on_run)

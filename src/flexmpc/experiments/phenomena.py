@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from flexmpc._paper import TABLE4_REFERENCES
-from flexmpc.experiments.seed_cells import per_seed_values
 from flexmpc.sim.paired import MIN_WIN_SHARE, SPREADS, paired_verdict
+from flexmpc.sim.seed_cells import per_seed_values
 
 __all__ = ["THRESHOLDS", "judge_all", "PHENOMENA", "TABLE4_BASELINES"]
 

@@ -5,7 +5,7 @@ the paper's experiments.  RMSE is on the measured force (as in the paper) and, b
 twin's true contact force, with the true force's per-step overshoot and the line-width deviation
 it prints.  Each cell runs on ``config.table4_seeds`` twin seeds, the same for every controller
 (:func:`seeds`), and reports the mean and spread over them
-(:func:`flexmpc.experiments.seed_cells.seed_cell`); the verdict compares the runs seed by seed
+(:func:`flexmpc.sim.seed_cells.seed_cell`); the verdict compares the runs seed by seed
 (:func:`flexmpc.sim.paired.paired_verdict`).
 
 The paper's proposed controller is ``adaptive`` on the paper's cost (4) (lambda = 0.1, no late
@@ -21,27 +21,25 @@ import sys
 from typing import Any
 
 from flexmpc.control import registry
+from flexmpc.control.specs import MARGIN_ROW
 from flexmpc.experiments.base import Context, outcome_value, run_module, task_error
 from flexmpc.experiments.closed_loop import closed_loop
 from flexmpc.experiments.config import ReproduceConfig
 from flexmpc.experiments.controllers import (
     baseline_settings,
-    controller_available,
     mpc_settings,
     pid_gains_document,
 )
 from flexmpc.experiments.paper import paper_values
 from flexmpc.experiments.plants import twin_caption
-from flexmpc.experiments.reference_specs import reference_specs
-from flexmpc.experiments.seed_cells import seed_cell
+from flexmpc.experiments.reference_specs import make_reference_from_spec, reference_specs
 from flexmpc.experiments.sweep import Task, TaskOutcome, task_seed
+from flexmpc.sim.compare import Table4Plan, Table4Row
 from flexmpc.tuning.pid_tuner import portable_command
 
-__all__ = ["KEY", "tasks", "assemble", "run", "TRACED", "MARGIN_ROW", "rows", "seeds"]
+__all__ = ["KEY", "tasks", "assemble", "run", "TRACED", "MARGIN_ROW", "rows", "seeds", "plan"]
 
 KEY = "table4"
-#: The row of the shipped ``adaptive`` (its defaults: the delay margin of one period).
-MARGIN_ROW = "adaptive-margin"
 #: Controllers whose traces are kept for Figs. 9-11 (the paper shows these two).
 TRACED = ("adaptive", "nnmpc", "pid")
 
@@ -68,58 +66,40 @@ def seeds(config: ReproduceConfig, reference: str) -> list[int]:
             for i in range(config.table4_seeds)]
 
 
-def _key(row: str, reference: str, i: int) -> str:
-    return f"table4/{row}/{reference}" + (f"/seed{i}" if i else "")
+def plan(config: ReproduceConfig) -> Table4Plan:
+    """The reproduction's Table IV (:class:`~flexmpc.sim.compare.Table4Plan`): :func:`rows`,
+    the references of ``config`` (:func:`~flexmpc.experiments.reference_specs.reference_specs`,
+    recorded from their start), :func:`seeds` of each, :data:`TRACED` traced."""
+    refs = {name: make_reference_from_spec(spec) for name, spec in reference_specs(config).items()}
+    return Table4Plan(
+        rows=tuple(Table4Row(label, ctrl, settings)
+                   for label, (ctrl, settings) in rows(config).items()),
+        references=refs, seeds={name: tuple(seeds(config, name)) for name in refs},
+        settle_s=0.0, traced=TRACED)
 
 
 def tasks(config: ReproduceConfig, context: Context) -> list[Task]:
-    """One task per row, reference and seed (:func:`seeds`); the first seed's run of a row of
-    :data:`TRACED` keeps its trace."""
-    out = []
-    for row, (ctrl, settings) in rows(config).items():
-        if not controller_available(ctrl):
-            continue
-        for name, spec in reference_specs(config).items():
-            for i, seed in enumerate(seeds(config, name)):
-                out.append(Task(
-                    _key(row, name, i), closed_loop,
-                    {"controller": ctrl, "model": context.spec, "reference": spec,
-                     "seed": seed, "settings": settings, "plant": config.plant(),
-                     "trace_every_steps": 2 if row in TRACED and i == 0 else 0},
-                    cost_s=3.0,
-                ))
-    return out
+    """One task per run of :func:`plan` (row, reference and seed); the first seed's run of a
+    row of :data:`TRACED` keeps its trace."""
+    return [Task(run.key, closed_loop,
+                 {"controller": run.row.controller, "model": context.spec,
+                  "reference": run.reference.to_spec(), "seed": run.seed,
+                  "settings": None if run.row.settings is None else dict(run.row.settings),
+                  "plant": config.plant(), "trace_every_steps": 2 if run.trace else 0},
+                 cost_s=3.0)
+            for run in plan(config).runs()]
 
 
 def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, TaskOutcome]
              ) -> dict[str, Any]:
     """Per controller and reference, the cell over the seeds (every figure of a run: RMSE of
     both ends and their mean, of the true force, its per-step overshoot, the line-width
-    deviation, ...; mean, ``spread`` and ``per_seed``), beside the paper's; a cell with a
-    failed seed is an error naming it."""
-    refs = list(reference_specs(config))
-    paper = paper_values()["table4"]
-    table: dict[str, Any] = {}
-    traces: dict[str, Any] = {}
-    for label, (ctrl, _) in rows(config).items():
-        if not controller_available(ctrl):
-            table[label] = {"status": "unavailable",
-                            "reason": f"controller {ctrl!r} is not registered"}
-            continue
-        row: dict[str, Any] = {}
-        for name in refs:
-            keys = [_key(label, name, i) for i in range(config.table4_seeds)]
-            runs = [outcome_value(outcomes, key) for key in keys]
-            failed = [key for key, v in zip(keys, runs, strict=True) if v is None]
-            if failed:
-                row[name] = {"status": "error", "reason": "; ".join(
-                    f"{key}: {task_error(outcomes.get(key))}" for key in failed)}
-                continue
-            trace = runs[0].pop("trace", None)
-            if trace is not None:
-                traces.setdefault(label, {})[name] = trace
-            row[name] = seed_cell(runs, seeds(config, name))
-        table[label] = row
+    deviation, ...; mean, ``spread`` and ``per_seed``; the reference, the length of its record
+    and the settling before it), beside the paper's; a cell with a failed seed is an error
+    naming it (:meth:`~flexmpc.sim.compare.Table4Plan.assemble`)."""
+    table, traces = plan(config).assemble(
+        lambda run: outcome_value(outcomes, run.key),
+        lambda run: task_error(outcomes.get(run.key)))
     return {
         "caption": twin_caption("RMSE (N) of the measured force for each controller and "
                                 "reference", config.plant_variant,
@@ -131,7 +111,7 @@ def assemble(config: ReproduceConfig, context: Context, outcomes: dict[str, Task
         "rmse": table,
         "traces": traces,
         "baselines": baselines_entry(config),
-        "paper": paper,
+        "paper": paper_values()["table4"],
     }
 
 

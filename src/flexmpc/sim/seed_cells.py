@@ -1,7 +1,7 @@
 """A cell of a comparison over twin seeds: the runs of one controller on one reference, each on
 its own seed (the same seeds for every controller), summarised as one record.
 
-The cell keeps the keys of a run (:func:`flexmpc.experiments.closed_loop.closed_loop`), so that
+The cell keeps the keys of a run (its :func:`flexmpc.sim.metrics.summary`), so that
 what reads one run reads a cell: every number and every list of numbers (a pair per end) is the
 mean over the seeds (``None`` where a seed lacks it or it is not finite: a diverged run, an
 overshoot without a step); ``spread`` holds their standard deviation over the seeds
@@ -86,7 +86,7 @@ def _merge(records: list[dict[str, Any]], spread: dict[str, Any] | None,
 
 
 def seed_cell(runs: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
-    """The cell of ``runs`` (one record per seed, as :func:`closed_loop` returns them) over
+    """The cell of ``runs`` (one record per seed, each a run's summary) over
     ``seeds`` (the module docstring).
 
     Parameters

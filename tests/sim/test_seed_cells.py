@@ -1,4 +1,4 @@
-"""A comparison's cell over twin seeds (flexmpc.experiments.seed_cells): the mean, spread and
+"""A comparison's cell over twin seeds (flexmpc.sim.seed_cells): the mean, spread and
 every seed's value of each figure, and nothing of a run lost."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flexmpc.experiments.seed_cells import per_seed_values, seed_cell
+from flexmpc.sim.seed_cells import per_seed_values, seed_cell
 from tests.conftest import examples
 
 
