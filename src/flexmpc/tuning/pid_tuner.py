@@ -39,6 +39,7 @@ from flexmpc import _io
 from flexmpc._json import jsonable
 from flexmpc.control.nnmpc import NNMPCConfig
 from flexmpc.control.pid import PIDConfig, PIDController
+from flexmpc.control.specs import PID_CONTROLLERS
 from flexmpc.errors import InputError
 from flexmpc.plant import PlantParams, small_signal_gain_N_per_V
 from flexmpc.plant.params import plant_variant
@@ -63,7 +64,7 @@ GAIN_FIELDS = ("kp_V_per_N", "ki_V_per_N_s", "kd_V_s_per_N", "derivative_filter_
                "tracking_time_s", "static_gain_N_per_V", "setpoint_weight", "preview_steps",
                "loop_delay_periods", "dominant_lag_s", "chain_filter_s")
 #: Controllers a gains file can hold.
-TUNED_CONTROLLERS = ("pid", "pid-ff", "pid-2dof")
+TUNED_CONTROLLERS = PID_CONTROLLERS
 #: The bound on the true contact force's step overshoot the comparison tunes under, %
 #: (``flexmpc tune-pid --max-overshoot-pct``).
 MAX_TRUE_OVERSHOOT_PCT = 30.0
