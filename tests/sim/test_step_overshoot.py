@@ -45,7 +45,14 @@ def _distinct(level_list):
 @settings(max_examples=examples(40), deadline=None)
 @given(levels, holds, st.floats(0.02, 1.0))
 def test_a_first_order_response_never_overshoots(level_list, hold_list, alpha):
-    r = _staircase(_distinct(level_list), hold_list)
+    # each level held until the lag has come within 1 N of it: a response still on its way
+    # from the level before is past a new level in the new step's direction when the steps
+    # turn back (6 -> 2 -> 3 N, 20 periods each at alpha 0.0625: 3.1 N when the set point
+    # rises to 3), which the metric rightly counts
+    distinct = _distinct(level_list)
+    span = max(distinct) - min(distinct)
+    settle = int(np.ceil(np.log(1.0 / span) / np.log(1.0 - alpha))) + 1 if alpha < 1 else 1
+    r = _staircase(distinct, [max(h, settle) for h in hold_list])
     f = np.empty_like(r)
     f[0] = r[0]
     for k in range(1, r.shape[0]):  # the discrete first-order lag: never passes its target

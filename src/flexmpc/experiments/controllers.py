@@ -11,7 +11,7 @@ from flexmpc.control import registry
 from flexmpc.control.registry import make_controller
 from flexmpc.errors import InputError
 from flexmpc.experiments.model_spec import resolve_model
-from flexmpc.tuning.pid_tuner import TUNED_CONTROLLERS, load_gains
+from flexmpc.tuning.pid_tuner import load_gains
 
 __all__ = [
     "available_controllers",
