@@ -230,7 +230,9 @@ class PIDController:
         def at(lead: float) -> np.ndarray:  # r(k + lead), linear between the samples
             i = min(int(math.floor(lead + 1e-9)), rows.shape[0] - 1)
             frac = min(max(lead - i, 0.0), 1.0)
-            return rows[i] if frac == 0.0 else (1.0 - frac) * rows[i] + frac * rows[i + 1]
+            if frac <= 1e-9 or i + 1 >= rows.shape[0]:  # on a sample (to rounding), or the last
+                return rows[i]
+            return (1.0 - frac) * rows[i] + frac * rows[i + 1]
 
         x = at(c.lead_periods)
         if self._filter_pole > 0.0:
