@@ -191,6 +191,8 @@ x1, hid1 = rng.uniform(-1, 1, 8), np.zeros(w.hidden)
 a = (w.w1, w.b1, w.w2, w.b2, yh, uh, uf, 0, 0.5)
 uh_late = np.ascontiguousarray(np.vstack([uh[1:], rng.uniform(-1, 1, (1, 2))]))
 uf_late = np.vstack([uh[:1], uf])
+tf_force, tf_sign, tf_eps = np.zeros((p, 2)), np.zeros((p, 2)), np.zeros((p, 2))
+tf_band, tf_floor, tf_dforce = np.full(2, 0.01), np.full(2, 0.005), np.zeros(2 * m)
 calls = {
     "rollout": (K.rollout, (*a, U, wsp.x, wsp.hid, wsp.dlt, wsp.ypred)),
     "cost_grad": (K.cost_grad, (*a, U, t, wt, 0.1, up, wsp.grad, wsp.x, wsp.hid, wsp.dlt,
@@ -209,6 +211,16 @@ calls = {
         *a, U, t, wt, 0.1, up, lo, hi, 10, 1e-3, 0.0, wsp.x, wsp.hid, wsp.dlt, wsp.ypred, wsp.sens,
         wsp.dx, wsp.a, wsp.jtj, wsp.jtj_d, wsp.jtr, wsp.step, wsp.trial, uh_late, uf_late, 1, 0.5,
         wsp.x_late, wsp.hid_late, wsp.dlt_late, wsp.ypred_late, wsp.sens_late)),
+    "true_force": (K.true_force, (wsp.ypred, yh[0], 0.6, tf_force)),
+    "overshoot_directions": (K.overshoot_directions, (t, yh[0], 0.1, tf_band, tf_floor,
+                                                      tf_sign, tf_eps)),
+    "true_force_cost": (K.true_force_cost, (t, wt, wsp.ypred, yh[0], 0.6, 0.3, 10.0, tf_sign,
+                                            tf_eps, tf_force)),
+    "solve_gn_true_force": (K.solve_gn_true_force, (
+        *a, U, t, wt, 0.1, up, lo, hi, 10, 1e-3, 0.0, wsp.x, wsp.hid, wsp.dlt, wsp.ypred, wsp.sens,
+        wsp.dx, wsp.a, wsp.jtj, wsp.jtj_d, wsp.jtr, wsp.step, wsp.trial, uh_late, uf_late, 1, 0.5,
+        wsp.x_late, wsp.hid_late, wsp.dlt_late, wsp.ypred_late, wsp.sens_late, 0.6, 0.3, 10.0,
+        0.1, tf_band, tf_floor, tf_force, tf_sign, tf_eps, tf_dforce)),
     "solve_gd_al": (K.solve_gd_al, (*a, U, t_al, p, 0.1, up, lo, hi, 3, 20, 0.05, 10.0, 20,
                                          1e-4, lagr, ws.target_al, ws.weight_al, ws.grad,
                                          ws.trial, ws.x, ws.hid, ws.dlt, ws.gy, ws.ypred)),
