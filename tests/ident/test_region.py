@@ -17,6 +17,7 @@ from flexmpc.cli import main
 from flexmpc.errors import InputError
 from flexmpc.ident import NarxConfig, NarxNet, pulse_train
 from flexmpc.ident.evaluation import rmse_by_force_band
+from flexmpc.ident.model_io import FORMAT_VERSION
 from flexmpc.ident.region import (
     CommandRegion,
     find_command_region,
@@ -173,11 +174,11 @@ def test_format_version_1_files_still_load(tmp_path):
     u = rng.uniform([4.0, 0.5], [5.5, 1.5], (400, 2))
     y = 10 + u @ np.array([[2.0, 0.5], [0.5, 2.0]]) + rng.normal(0, 0.01, (400, 2))
     net = NarxNet(NarxConfig(max_iter=5, restarts=1)).fit(u, y)
-    path = net.save(tmp_path / "v3.npz")
+    path = net.save(tmp_path / "v4.npz")
     with np.load(path, allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
     meta = json.loads(str(arrays["metadata"]))
-    assert meta["format_version"] == 3 and meta["region"]["source"] == "scaling"
+    assert meta["format_version"] == FORMAT_VERSION and meta["region"]["source"] == "scaling"
     meta["format_version"] = 1
     del meta["region"]
     arrays["metadata"] = np.array(json.dumps(meta))
@@ -187,10 +188,10 @@ def test_format_version_1_files_still_load(tmp_path):
     old.write_bytes(buf.getvalue())
     again = NarxNet.load(old)
     assert np.array_equal(model_region(again).box_V[:, 0], net.scaler_.u_min_)
-    meta["format_version"] = 4  # a version newer than this flexmpc writes
+    meta["format_version"] = FORMAT_VERSION + 1  # a version newer than this flexmpc writes
     arrays["metadata"] = np.array(json.dumps(meta))
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    (tmp_path / "v4.npz").write_bytes(buf.getvalue())
-    with pytest.raises(InputError, match="format_version 4"):
-        NarxNet.load(tmp_path / "v4.npz")
+    (tmp_path / "newer.npz").write_bytes(buf.getvalue())
+    with pytest.raises(InputError, match=f"format_version {FORMAT_VERSION + 1}"):
+        NarxNet.load(tmp_path / "newer.npz")

@@ -78,8 +78,9 @@ def register(app: typer.Typer) -> None:
         ] = 7,
         hidden: Annotated[int, typer.Option(help="hidden tanh nodes (paper: 7)", min=1, max=64)] = 7,
         lags: Annotated[
-            int, typer.Option(help="NARX lags n_y = n_u (paper: 2)", min=1, max=20)
-        ] = 2,
+            int | None, typer.Option(help="NARX lags n_y = n_u (default: the record's loop "
+                                          "delay + 1, at least 2; paper: 2)", min=1, max=20)
+        ] = None,
         restarts: Annotated[int, typer.Option(help="seeded LM restarts", min=1, max=20)] = 3,
         max_iter: Annotated[
             int, typer.Option(help="LM iterations per restart", min=0, max=5000)
@@ -133,7 +134,12 @@ def register(app: typer.Typer) -> None:
         from flexmpc.ident import NarxConfig, identify_on_data, read_dataset, write_dataset
         from flexmpc.ident.chain import describe_chain
         from flexmpc.ident.excitation import PAPER_RANGES_V
-        from flexmpc.ident.identify import excitation_data
+        from flexmpc.ident.identify import (
+            PAPER_LAGS,
+            data_loop_delay,
+            default_lags,
+            excitation_data,
+        )
         from flexmpc.ident.region import find_command_region
         from flexmpc.plant import FlexurePrinterTwin
 
@@ -146,8 +152,8 @@ def register(app: typer.Typer) -> None:
             raise InputError("give one of --data, --plant and --machine")
         try:
             config = NarxConfig(hidden=hidden, restarts=restarts, max_iter=max_iter, seed=seed,
-                                training=training, horizon_steps=horizon_steps, n_y=lags,
-                                n_u=lags)
+                                training=training, horizon_steps=horizon_steps,
+                                n_y=lags or PAPER_LAGS, n_u=lags or PAPER_LAGS)
         except InputError as exc:  # "max_iter must be ..." -> "--max-iter must be ..."
             msg = str(exc)
             name = msg.split(" ", 1)[0]
@@ -192,10 +198,18 @@ def register(app: typer.Typer) -> None:
                                      region=region)
         if save_data is not None:
             write_dataset(record, save_data)
+        delay = data_loop_delay(record)["periods"]
+        chosen = lags if lags is not None else default_lags(delay)
+        config = dataclasses.replace(config, n_y=chosen, n_u=chosen)
+        lag_choice = {"lags": chosen, "rule": "given (--lags)" if lags is not None else
+                      "the loop delay + 1, at least 2" if delay is not None else
+                      "the paper's 2 (the loop delay not known)",
+                      "loop_delay_periods": delay}
         res = identify_on_data(record, config=config, test_fraction=test_fraction,
                                progress=progress, sensor_filter_s=sensor_filter_s)
         summary = dict(res.metrics)
         summary["config"] = dataclasses.asdict(config)
+        summary["lag_choice"] = lag_choice
         summary["model_file"] = str(out)
         if compare:
             from flexmpc.ident.comparison import compare_models
@@ -232,6 +246,7 @@ def register(app: typer.Typer) -> None:
                if reg["unreachable_N"] else "")
         )
         typer.echo(f"chain: {describe_chain(res.model.metadata_)}")
+        typer.echo(f"lags: {chosen} ({lag_choice['rule']})")
         for band in summary.get("one_step_rmse_by_band_N", []):
             lo_b, hi_b = band["band_N"]
             cells = " / ".join("-" if v is None else f"{v:.4f}" for v in band["rmse_N"])

@@ -42,6 +42,8 @@ __all__ = [
     "excitation_data",
     "data_region",
     "select_lags",
+    "default_lags",
+    "data_loop_delay",
 ]
 
 
@@ -138,6 +140,8 @@ def identify_on_data(
     ----------
     data : IdentData
     config : NarxConfig, optional
+        Network and training settings (default: :class:`NarxConfig`'s, with the lag order of
+        :func:`default_lags` for the record's loop delay).
     test_fraction : float
         Final fraction kept for testing (paper: 0.2).
     callback : callable, optional
@@ -155,14 +159,16 @@ def identify_on_data(
         ``sensor_filter_s`` and ``sensor_filter_source`` for its file (the metrics are
         unchanged).
     """
-    config = config or NarxConfig()
     if sensor_filter_s is not None:
         check_sensor_filter_s(sensor_filter_s)
+    delay = data_loop_delay(data)
+    if config is None:  # the default lag order is the loop's (default_lags)
+        lags = default_lags(delay["periods"])
+        config = NarxConfig(n_y=lags, n_u=lags)
     if not isinstance(config, NarxConfig):
         raise InputError(f"config must be a NarxConfig, got {type(config).__name__}")
     check_excitation(data.u, data.y, config.n_y, config.n_u,
                      name=str(data.source.get("file", "data")))
-    delay = data_loop_delay(data)
     check_lags_cover_delay(config.n_u, delay["periods"])
     lag = data_dominant_lag(data, delay["periods"])
     sensor = data_sensor_filter(data, sensor_filter_s)
@@ -238,6 +244,25 @@ def data_loop_delay(data: IdentData) -> dict[str, Any]:
                      recorded, estimated)
     return {"periods": periods, "recorded": None if recorded is None else int(recorded),
             "estimated": estimated}
+
+
+#: The lag order without a loop delay to go by (the paper's).
+PAPER_LAGS = 2
+
+
+def default_lags(delay_periods: int | None) -> int:
+    """The NARX lag order ``identify`` fits by default: the loop delay plus one (the command
+    that acts and one more period of the dynamics), at least the paper's 2; the paper's 2 where
+    the delay is not known.
+
+    Measured (docs/identification.md, "The lag order"): on the fast twin (delay 1) lags 2 is
+    within two spreads of the best of lags 2-6 on the step, the ramp and the sine in closed loop;
+    on the calibrated twin (delay 2) lags 3 is the best there, and lags 2 is 1.5-2.8x worse,
+    while its prediction error ranks 3 below 2.
+    """
+    if delay_periods is None:
+        return PAPER_LAGS
+    return max(PAPER_LAGS, int(delay_periods) + 1)
 
 
 def check_lags_cover_delay(n_u: int, delay_periods: int | None) -> None:
