@@ -44,6 +44,8 @@ def test_identify_fits_the_lags_of_its_loop(tmp_path, capsys, plant, given, want
     assert f"lags: {want} (" in capsys.readouterr().out
 
 
-def test_a_forced_order_below_the_delay_is_refused_by_name(tmp_path):
+def test_a_forced_order_below_the_delay_is_refused_by_name(tmp_path, capsys):
     assert main(["identify", "--plant", "calibrated", "--lags", "1",
                  "--out", str(tmp_path / "m.npz"), *QUICK]) == 2
+    err = capsys.readouterr().err
+    assert "--lags (n_u) 1 is shorter than the record's loop delay of 2" in err

@@ -63,6 +63,7 @@ FLAGS = {
     "level_N": "--level-N",
     "duration_s": "--duration-s",
     "settle_s": "--settle-s",
+    "lags": "--lags",
     "out_dir": "--out",
     "input_limits_V": "input_limits_V (in --config)",
     "cert_path": "--cert",
