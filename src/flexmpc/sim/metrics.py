@@ -127,6 +127,17 @@ _EDGE_S = 1e-9
 
 
 # ------------------------------------------------------------------------- on plain arrays
+
+def _force_trajectories(t_s, f_N, r_N) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t_s`` (n,), ``f_N`` and ``r_N`` (n, 2) as float arrays; InputError on other shapes."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    f = np.asarray(f_N, dtype=float)
+    r = np.asarray(r_N, dtype=float)
+    if f.shape != (t.size, 2) or r.shape != (t.size, 2):
+        raise InputError(f"f_N and r_N must have shape ({t.size}, 2) as t_s has {t.size} "
+                         f"samples, got {f.shape} and {r.shape}")
+    return t, f, r
+
 def _after(t_s: np.ndarray, skip_s: float) -> slice:
     """The samples with ``t >= skip_s``."""
     return slice(int(np.searchsorted(t_s, skip_s)), None)
@@ -227,12 +238,7 @@ def step_overshoots(t_s: np.ndarray, f_N: np.ndarray, r_N: np.ndarray, *,
     InputError
         On arrays of other shapes, or a ``within_s`` that is not a positive number.
     """
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    f = np.asarray(f_N, dtype=float)
-    r = np.asarray(r_N, dtype=float)
-    if f.shape != (t.size, 2) or r.shape != (t.size, 2):
-        raise InputError(f"f_N and r_N must have shape ({t.size}, 2) as t_s has {t.size} "
-                         f"samples, got {f.shape} and {r.shape}")
+    t, f, r = _force_trajectories(t_s, f_N, r_N)
     if not (isinstance(within_s, (int, float)) and math.isfinite(within_s) and within_s > 0):
         raise InputError(f"within_s must be a positive number of seconds, got {within_s!r}")
     out: list[dict[str, Any]] = []
@@ -300,12 +306,7 @@ def line_width_deviation_um(t_s: np.ndarray, f_N: np.ndarray, r_N: np.ndarray,
     InputError
         On arrays of other shapes, or a curve that is not finite and increasing in force.
     """
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    f = np.asarray(f_N, dtype=float)
-    r = np.asarray(r_N, dtype=float)
-    if f.shape != (t.size, 2) or r.shape != (t.size, 2):
-        raise InputError(f"f_N and r_N must have shape ({t.size}, 2) as t_s has {t.size} "
-                         f"samples, got {f.shape} and {r.shape}")
+    t, f, r = _force_trajectories(t_s, f_N, r_N)
     force, width = (np.asarray(a, dtype=float).reshape(-1) for a in width_curve)
     if (force.size < 2 or force.shape != width.shape or not np.all(np.isfinite(force))
             or not np.all(np.isfinite(width)) or not np.all(np.diff(force) > 0)):
